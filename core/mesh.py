@@ -1,0 +1,129 @@
+"""Triangle-mesh basics shared by every algorithm: validation, normals, areas, sub-meshes.
+
+A mesh is a pair of arrays: ``vertices`` (N, 3) float64 in millimetres and ``faces``
+(M, 3) int32/int64 vertex indices. Functions take and return plain arrays (no mesh class),
+so they compose with numpy and with the Blender bridge without conversions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def as_points(points, name: str = "points", min_count: int = 1) -> np.ndarray:
+    """``points`` as a finite (N, 3) float64 array, or a ValueError naming what is wrong."""
+    arr = np.asarray(points, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
+    if arr.shape[0] < min_count:
+        raise ValueError(f"{name} needs at least {min_count} points, got {arr.shape[0]}")
+    if not np.isfinite(arr).all():
+        bad = int((~np.isfinite(arr)).any(axis=1).sum())
+        raise ValueError(f"{name} has {bad} point(s) with NaN or infinite coordinates")
+    return arr
+
+
+def validate_mesh(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.ndarray]:
+    """Checked copies of a triangle mesh: finite (N, 3) float64 vertices, (M, 3) int64 faces.
+
+    Raises ValueError for wrong shapes, non-finite coordinates, no faces or indices out of range.
+    """
+    v = as_points(vertices, f"{name} vertices", min_count=3)
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise ValueError(f"{name} faces must have shape (M, 3), got {f.shape}")
+    if f.shape[0] == 0:
+        raise ValueError(f"{name} has no triangles")
+    if not np.issubdtype(f.dtype, np.integer):
+        if not np.all(np.mod(f, 1) == 0):
+            raise ValueError(f"{name} faces must hold integer vertex indices")
+    f = f.astype(np.int64)
+    if f.min() < 0 or f.max() >= len(v):
+        raise ValueError(
+            f"{name} faces index vertices 0..{int(f.max())}, but there are only {len(v)} vertices"
+        )
+    return v, f
+
+
+def _cross_and_norm(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    cross = np.cross(b - a, c - a)
+    return cross, np.linalg.norm(cross, axis=1)
+
+
+def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area of every triangle (M,)."""
+    return 0.5 * _cross_and_norm(vertices, faces)[1]
+
+
+def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit normal of every triangle (M, 3), right-hand rule; zero for degenerate triangles."""
+    cross, norm = _cross_and_norm(vertices, faces)
+    out = np.zeros_like(cross)
+    ok = norm > 0
+    out[ok] = cross[ok] / norm[ok, None]
+    return out
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (N, 3); zero for vertices no triangle uses."""
+    cross, _ = _cross_and_norm(vertices, faces)
+    acc = np.zeros((len(vertices), 3))
+    for k in range(3):
+        np.add.at(acc, faces[:, k], cross)
+    norm = np.linalg.norm(acc, axis=1)
+    ok = norm > 0
+    acc[ok] /= norm[ok, None]
+    return acc
+
+
+def referenced_vertices(faces: np.ndarray, vertex_count: int) -> np.ndarray:
+    """Boolean mask (N,) of the vertices some triangle uses."""
+    used = np.zeros(vertex_count, dtype=bool)
+    used[np.asarray(faces).ravel()] = True
+    return used
+
+
+def submesh(
+    vertices: np.ndarray, faces: np.ndarray, face_mask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The triangles selected by ``face_mask`` with unreferenced vertices dropped.
+
+    Returns ``(vertices, faces, kept_vertex_indices)`` where ``kept_vertex_indices`` maps each
+    new vertex to its index in the input (so per-vertex data can follow the crop).
+    """
+    kept_faces = np.asarray(faces)[np.asarray(face_mask, dtype=bool)]
+    kept = np.flatnonzero(referenced_vertices(kept_faces, len(vertices)))
+    remap = np.full(len(vertices), -1, dtype=np.int64)
+    remap[kept] = np.arange(len(kept))
+    return np.asarray(vertices)[kept], remap[kept_faces], kept
+
+
+def remove_unreferenced(
+    vertices: np.ndarray, faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Drop vertices no triangle uses; returns ``(vertices, faces, kept_vertex_indices)``."""
+    return submesh(vertices, faces, np.ones(len(faces), dtype=bool))
+
+
+def edges(faces: np.ndarray) -> np.ndarray:
+    """Unique undirected edges (E, 2), each as (low, high) vertex index."""
+    f = np.asarray(faces)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e.sort(axis=1)
+    return np.unique(e, axis=0)
+
+
+def boundary_edges(faces: np.ndarray) -> np.ndarray:
+    """Edges used by exactly one triangle (B, 2): the mesh's open borders."""
+    f = np.asarray(faces)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e.sort(axis=1)
+    uniq, counts = np.unique(e, axis=0, return_counts=True)
+    return uniq[counts == 1]
+
+
+def mean_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Mean length of the unique edges: the mesh's resolution in its units."""
+    e = edges(faces)
+    return float(np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1).mean())
