@@ -1,0 +1,340 @@
+"""Blender mesh <-> numpy: the one place where scene data becomes arrays and back.
+
+Reads give world-space float64 vertices (millimetres, one scene unit = 1 mm) and int64
+triangles; writes take numpy arrays and store them as point-domain attributes or new objects
+in the "FaceRecon" collection. Only the fast paths are used (``foreach_get``/``foreach_set``
+on the ``position`` attribute and on attribute data with float32/int32 buffers): a 1M-vertex
+mesh reads and writes in milliseconds.
+
+Every function checks its input before it touches the scene, so a ValueError leaves the
+scene as it was.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+COLLECTION_NAME = "FaceRecon"
+POINT_COLOR_ATTRIBUTE = "fr_color"
+POINT_RADIUS_ATTRIBUTE = "radius"
+
+# Attributes Blender owns; overwriting them through write_attribute would corrupt the mesh.
+_RESERVED = frozenset({"position", "sharp_face", "material_index", "radius"})
+
+
+def _require_mesh_object(obj, what: str = "object"):
+    if obj is None:
+        raise ValueError(f"no {what} given")
+    if getattr(obj, "type", None) != "MESH":
+        kind = getattr(obj, "type", type(obj).__name__)
+        raise ValueError(f"{what} '{getattr(obj, 'name', obj)}' is a {kind}, not a mesh")
+    return obj
+
+
+def _positions(mesh) -> np.ndarray:
+    buf = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.attributes["position"].data.foreach_get("vector", buf)
+    return buf.reshape(-1, 3)
+
+
+def _to_world(local: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    out = local.astype(np.float64)
+    if np.array_equal(matrix, np.eye(4)):
+        return out
+    out = out @ matrix[:3, :3].T
+    out += matrix[:3, 3]
+    return out
+
+
+def world_matrix(obj) -> np.ndarray:
+    """The object's world matrix as a float64 (4, 4) array (column-vector convention)."""
+    return np.array(obj.matrix_world, dtype=np.float64)
+
+
+def set_world_matrix(obj, rotation, translation=None) -> None:
+    """Set ``obj.matrix_world`` to ``x -> R x + t``; ``rotation`` may also be a full 4x4 matrix."""
+    m = np.asarray(rotation, dtype=np.float64)
+    if m.shape == (3, 3):
+        t = np.zeros(3) if translation is None else np.asarray(translation, dtype=np.float64)
+        if t.shape != (3,):
+            raise ValueError(f"translation must have shape (3,), got {t.shape}")
+        full = np.eye(4)
+        full[:3, :3] = m
+        full[:3, 3] = t
+        m = full
+    elif m.shape != (4, 4) or translation is not None:
+        raise ValueError(f"expected a (3, 3) rotation and a (3,) translation or one (4, 4) matrix, got {m.shape}")
+    if not np.isfinite(m).all():
+        raise ValueError("world matrix has NaN or infinite entries")
+    from mathutils import Matrix
+
+    obj.matrix_world = Matrix(m.tolist())
+
+
+def read_mesh(obj, evaluated: bool = True, depsgraph=None) -> tuple[np.ndarray, np.ndarray]:
+    """World-space vertices (N, 3) float64 and triangles (M, 3) int64 of a mesh object.
+
+    ``evaluated=True`` reads the mesh after modifiers (what the viewport shows); quads and
+    n-gons come back triangulated (Blender's own loop triangles). Vertex order is the mesh's,
+    so per-vertex results can be written back with :func:`write_attribute` when no modifier
+    changes the vertex count. ValueError for a non-mesh object, an empty mesh or a mesh with
+    loose vertices only.
+    """
+    _require_mesh_object(obj)
+    if obj.mode == "EDIT":
+        obj.update_from_editmode()
+    if evaluated:
+        if depsgraph is None:
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+        source = obj.evaluated_get(depsgraph)
+    else:
+        source = obj
+    mesh = source.data
+    if len(mesh.vertices) == 0:
+        raise ValueError(f"mesh '{obj.name}' is empty (no vertices)")
+    tris = mesh.loop_triangles
+    if len(tris) == 0:
+        raise ValueError(
+            f"mesh '{obj.name}' has {len(mesh.vertices)} vertices but no faces (loose vertices only)"
+        )
+    faces = np.empty(len(tris) * 3, dtype=np.int32)
+    tris.foreach_get("vertices", faces)
+    vertices = _to_world(_positions(mesh), world_matrix(source))
+    return vertices, faces.reshape(-1, 3).astype(np.int64)
+
+
+def read_attribute(obj, name: str) -> np.ndarray:
+    """A point attribute of the object's own mesh as numpy: (N,) or (N, 3) / (N, 4)."""
+    _require_mesh_object(obj)
+    attr = obj.data.attributes.get(name)
+    if attr is None:
+        raise ValueError(f"mesh '{obj.name}' has no attribute '{name}'")
+    if attr.domain != "POINT":
+        raise ValueError(f"attribute '{name}' of '{obj.name}' is on the {attr.domain} domain, not POINT")
+    n = len(obj.data.vertices)
+    key, dtype, width = _READ_LAYOUT[attr.data_type]
+    buf = np.empty(n * width, dtype=dtype)
+    attr.data.foreach_get(key, buf)
+    return buf if width == 1 else buf.reshape(n, width)
+
+
+_READ_LAYOUT = {
+    "FLOAT": ("value", np.float32, 1),
+    "INT": ("value", np.int32, 1),
+    "BOOLEAN": ("value", bool, 1),
+    "FLOAT_VECTOR": ("vector", np.float32, 3),
+    "FLOAT_COLOR": ("color", np.float32, 4),
+    "BYTE_COLOR": ("color", np.float32, 4),
+}
+
+
+def _writable_mesh(obj, name: str, count: int):
+    """The object's mesh after checking name and length; raises before anything changes."""
+    _require_mesh_object(obj)
+    if obj.mode == "EDIT":
+        raise ValueError(f"'{obj.name}' is in Edit Mode; attributes are written in Object Mode")
+    if not isinstance(name, str) or not name or name.startswith(".") or name in _RESERVED:
+        raise ValueError(f"'{name}' cannot be used as an attribute name")
+    mesh = obj.data
+    n = len(mesh.vertices)
+    if count != n:
+        hint = ""
+        if any(m.show_viewport for m in obj.modifiers):
+            hint = " (modifiers change the evaluated vertex count; apply them or read with evaluated=False)"
+        raise ValueError(f"'{obj.name}' has {n} vertices but {count} values were given{hint}")
+    return mesh
+
+
+def _fresh_attribute(mesh, name: str, data_type: str, color: bool = False):
+    """An attribute ``name`` of ``data_type`` on the POINT domain, replacing any other of that name."""
+    old = mesh.attributes.get(name)
+    if old is not None:
+        if old.data_type == data_type and old.domain == "POINT":
+            return old
+        mesh.attributes.remove(old)
+    if color:
+        attr = mesh.color_attributes.new(name, data_type, "POINT")
+    else:
+        attr = mesh.attributes.new(name, data_type, "POINT")
+    if attr.name != name:  # cannot happen after the removal above; guards against 'name.001'
+        mesh.attributes.remove(attr)
+        raise ValueError(f"could not create attribute '{name}'")
+    return attr
+
+
+def write_attribute(obj, name: str, values) -> None:
+    """Store per-vertex ``values`` as a POINT attribute ``name`` on the object's mesh.
+
+    bool (N,) -> BOOLEAN, integer (N,) -> INT, float (N,) -> FLOAT, (N, 3) -> FLOAT_VECTOR.
+    An existing attribute of the same name is replaced (never ``name.001``).
+    """
+    arr = np.asarray(values)
+    if arr.ndim == 2 and arr.shape[1] == 3:
+        data_type, key, buf = "FLOAT_VECTOR", "vector", arr.astype(np.float32).ravel()
+    elif arr.ndim == 1 and arr.dtype == bool:
+        data_type, key, buf = "BOOLEAN", "value", arr
+    elif arr.ndim == 1 and np.issubdtype(arr.dtype, np.integer):
+        if arr.size and (arr.min() < np.iinfo(np.int32).min or arr.max() > np.iinfo(np.int32).max):
+            raise ValueError(f"attribute '{name}' values do not fit in 32-bit integers")
+        data_type, key, buf = "INT", "value", arr.astype(np.int32)
+    elif arr.ndim == 1 and np.issubdtype(arr.dtype, np.floating):
+        data_type, key, buf = "FLOAT", "value", arr.astype(np.float32)
+    else:
+        raise ValueError(
+            f"attribute '{name}' values must be (N,) bool/int/float or (N, 3) float, got {arr.shape} {arr.dtype}"
+        )
+    mesh = _writable_mesh(obj, name, arr.shape[0])
+    _fresh_attribute(mesh, name, data_type).data.foreach_set(key, buf)
+    mesh.update_tag()
+
+
+def write_color_attribute(obj, name: str, rgba, active: bool = True) -> None:
+    """Store per-vertex colours (N, 4) or (N, 3) linear RGB(A) as a FLOAT_COLOR POINT attribute.
+
+    ``active=True`` makes it the active and the render colour attribute, so solid shading in
+    'Attribute' colour mode and materials without an explicit name show it.
+    """
+    arr = np.asarray(rgba, dtype=np.float32)
+    if arr.ndim != 2 or arr.shape[1] not in (3, 4):
+        raise ValueError(f"colours must have shape (N, 3) or (N, 4), got {arr.shape}")
+    if arr.shape[1] == 3:
+        arr = np.concatenate([arr, np.ones((len(arr), 1), np.float32)], axis=1)
+    mesh = _writable_mesh(obj, name, arr.shape[0])
+    attr = _fresh_attribute(mesh, name, "FLOAT_COLOR", color=True)
+    attr.data.foreach_set("color", np.ascontiguousarray(arr).ravel())
+    if active:
+        colors = mesh.color_attributes
+        colors.active_color_name = name
+        index = list(colors.keys()).index(name)
+        colors.render_color_index = index
+    mesh.update_tag()
+
+
+def write_positions(obj, vertices) -> None:
+    """Move the object's own mesh vertices to world-space ``vertices`` (N, 3).
+
+    Changes the user's mesh in place: call it only where the user asked for that.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"vertices must have shape (N, 3), got {v.shape}")
+    if not np.isfinite(v).all():
+        raise ValueError("vertices have NaN or infinite coordinates")
+    _require_mesh_object(obj)
+    if obj.mode == "EDIT":
+        raise ValueError(f"'{obj.name}' is in Edit Mode; vertices are written in Object Mode")
+    mesh = obj.data
+    if len(v) != len(mesh.vertices):
+        raise ValueError(f"'{obj.name}' has {len(mesh.vertices)} vertices but {len(v)} positions were given")
+    m = world_matrix(obj)
+    if not np.array_equal(m, np.eye(4)):
+        v = (v - m[:3, 3]) @ np.linalg.inv(m[:3, :3]).T
+    mesh.attributes["position"].data.foreach_set("vector", v.astype(np.float32).ravel())
+    mesh.update()
+
+
+def facerecon_collection(context_or_scene=None):
+    """The scene's "FaceRecon" collection (created and linked under the scene when missing)."""
+    if context_or_scene is None:
+        context_or_scene = bpy.context
+    scene = getattr(context_or_scene, "scene", context_or_scene)
+    root = scene.collection
+    for child in root.children:
+        if child.name == COLLECTION_NAME:
+            return child
+    coll = bpy.data.collections.get(COLLECTION_NAME)
+    if coll is None or coll.library is not None:
+        coll = bpy.data.collections.new(COLLECTION_NAME)
+    root.children.link(coll)
+    return coll
+
+
+def _mesh_data(name: str, vertices: np.ndarray, faces: np.ndarray | None):
+    """A new mesh datablock from checked arrays (float64 positions are stored as float32)."""
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(vertices))
+    mesh.attributes["position"].data.foreach_set("vector", vertices.astype(np.float32).ravel())
+    if faces is not None and len(faces):
+        n_faces = len(faces)
+        mesh.loops.add(n_faces * 3)
+        mesh.loops.foreach_set("vertex_index", faces.astype(np.int32).ravel())
+        mesh.polygons.add(n_faces)
+        mesh.polygons.foreach_set("loop_start", np.arange(0, n_faces * 3, 3, dtype=np.int32))
+    mesh.update(calc_edges=True)
+    return mesh
+
+
+def _link_new_object(name: str, data, collection):
+    if collection is None:
+        collection = facerecon_collection(bpy.context)
+    obj = bpy.data.objects.new(name, data)
+    collection.objects.link(obj)
+    return obj
+
+
+def new_mesh_object(name: str, vertices, faces, collection=None):
+    """A new object holding triangle mesh (V, F) with world-space vertices, identity transform."""
+    from ..core.mesh import validate_mesh
+
+    v, f = validate_mesh(vertices, faces, name=name)
+    return _link_new_object(name, _mesh_data(name, v, f), collection)
+
+
+def new_point_cloud_object(name: str, points, colors=None, radius=0.5, collection=None):
+    """A new point-cloud object with a ``radius`` attribute and, given ``colors``, ``fr_color``.
+
+    Blender 5.0 cannot resize a PointCloud from Python, so the points go into a
+    vertices-only mesh that ``object.convert`` turns into a point cloud; custom attributes
+    carry over. ``radius`` is a scalar or (N,) array in mm.
+    """
+    from ..core.mesh import as_points
+
+    p = as_points(points, f"{name} points")
+    r = np.broadcast_to(np.asarray(radius, dtype=np.float32), (len(p),)) if np.ndim(radius) == 0 \
+        else np.asarray(radius, dtype=np.float32)
+    if r.shape != (len(p),) or not np.isfinite(r).all() or (r < 0).any():
+        raise ValueError(f"radius must be a non-negative scalar or ({len(p)},) array")
+    rgba = None
+    if colors is not None:
+        rgba = np.asarray(colors, dtype=np.float32)
+        if rgba.ndim != 2 or rgba.shape[0] != len(p) or rgba.shape[1] not in (3, 4):
+            raise ValueError(f"colors must have shape ({len(p)}, 3) or ({len(p)}, 4), got {rgba.shape}")
+        if rgba.shape[1] == 3:
+            rgba = np.concatenate([rgba, np.ones((len(p), 1), np.float32)], axis=1)
+
+    mesh = _mesh_data(name, p, None)
+    mesh.attributes.new(POINT_RADIUS_ATTRIBUTE, "FLOAT", "POINT").data.foreach_set("value", np.ascontiguousarray(r))
+    if rgba is not None:
+        mesh.color_attributes.new(POINT_COLOR_ATTRIBUTE, "FLOAT_COLOR", "POINT").data.foreach_set(
+            "color", np.ascontiguousarray(rgba).ravel()
+        )
+    obj = _link_new_object(name, mesh, collection)
+    _convert_to_point_cloud(obj)
+    return obj
+
+
+def _convert_to_point_cloud(obj) -> None:
+    """Turn a vertices-only mesh object into a point cloud, leaving selection and no orphan mesh."""
+    view_layer = bpy.context.view_layer
+    previous_active = view_layer.objects.active
+    previous_selected = [o for o in view_layer.objects if o.select_get()]
+    mesh = obj.data
+    try:
+        with bpy.context.temp_override(
+            active_object=obj, object=obj, selected_objects=[obj], selected_editable_objects=[obj]
+        ):
+            result = bpy.ops.object.convert(target="POINTCLOUD")
+        if "FINISHED" not in result or obj.type != "POINTCLOUD":
+            raise RuntimeError(f"Blender could not convert '{obj.name}' to a point cloud")
+    except Exception:
+        bpy.data.objects.remove(obj)
+        if mesh.users == 0:
+            bpy.data.meshes.remove(mesh)
+        raise
+    if mesh.users == 0:
+        bpy.data.meshes.remove(mesh)
+    obj.data.name = obj.name
+    for o in view_layer.objects:
+        o.select_set(o in previous_selected)
+    view_layer.objects.active = previous_active

@@ -1,0 +1,91 @@
+"""Blender tests run on the extension as a user gets it: built into a zip and installed.
+
+``BLENDER_USER_RESOURCES`` points at a temporary folder *before* ``bpy`` is imported, so
+installing, enabling and uninstalling never touch the developer's own Blender configuration.
+
+The zip is built from the working tree with Blender's own ``blender_ext.py build`` for this
+machine's platform only, with the real bundled wheels (scipy, opencv-python-headless for
+CPython 3.11): ``pip download --only-binary=:all:`` fetches them into ``wheels/`` the first time
+(the same cache ``make extension`` uses) and later sessions reuse them, so build + install
+take about 4 s. Installing unpacks the wheels into the extension's private site-packages as on
+a user's machine. In this venv the same pinned scipy/cv2 are importable anyway, so a test checks
+the unpacked wheel folders rather than which copy Python imports.
+
+``empty_scene`` uses ``wm.read_homefile(use_empty=True, use_factory_startup=True)``: it gives
+a factory empty scene but keeps the preferences, so the extension stays enabled.
+``wm.read_factory_settings`` would reset the preferences and disable it.
+"""
+
+import atexit
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+_USER_RESOURCES = tempfile.mkdtemp(prefix="facerecon-blender-user-")
+os.environ["BLENDER_USER_RESOURCES"] = _USER_RESOURCES
+atexit.register(shutil.rmtree, _USER_RESOURCES, ignore_errors=True)
+
+import bpy  # noqa: E402  (must come after BLENDER_USER_RESOURCES is set)
+import pytest  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "scripts"))
+import build_extension  # noqa: E402
+
+EXTENSION_ID = build_extension.read_manifest()["id"]
+REPO = "user_default"
+PACKAGE = f"bl_ext.{REPO}.{EXTENSION_ID}"
+
+
+def install_extension(zip_path: Path):
+    """Install ``zip_path`` into the sandboxed user repository, enabled; the package module."""
+    result = bpy.ops.extensions.package_install_files(
+        filepath=str(zip_path), repo=REPO, enable_on_install=True
+    )
+    assert result == {"FINISHED"}, result
+    assert PACKAGE in bpy.context.preferences.addons, "extension installed but not enabled"
+    return sys.modules[PACKAGE]
+
+
+def uninstall_extension():
+    repo = next(r for r in bpy.context.preferences.extensions.repos if r.module == REPO)
+    result = bpy.ops.extensions.package_uninstall(repo_directory=repo.directory, pkg_id=EXTENSION_ID)
+    assert result == {"FINISHED"}, result
+
+
+@pytest.fixture(scope="session")
+def extension_zip(tmp_path_factory):
+    """The extension zip for this platform, built from the working tree."""
+    return build_extension.build_single_platform(
+        build_extension.host_platform(), tmp_path_factory.mktemp("dist")
+    )
+
+
+@pytest.fixture(scope="session")
+def installed(extension_zip):
+    """Installs the zip once per session."""
+    install_extension(extension_zip)
+
+
+@pytest.fixture
+def fr(installed):
+    """The installed package ``bl_ext.user_default.facerecon`` (the copy Blender loaded)."""
+    return sys.modules[PACKAGE]
+
+
+@pytest.fixture
+def bridge(fr):
+    import importlib
+
+    return importlib.import_module(f"{PACKAGE}.facerecon_addon.bridge")
+
+
+@pytest.fixture
+def empty_scene(fr):
+    """A fresh, empty factory scene; the extension stays installed and enabled."""
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    assert PACKAGE in bpy.context.preferences.addons
+    assert len(bpy.data.objects) == 0
+    return bpy.context.scene
