@@ -1,0 +1,171 @@
+"""Exactness of the surface index: closest points on triangles against brute force, including
+degenerate triangles, mixed triangle sizes and points far from the surface."""
+
+import numpy as np
+import pytest
+
+from facerecon.core.surface import Surface, closest_on_triangles
+
+
+def _segment_d2(p, a, b):
+    ab = b - a
+    length2 = np.einsum("ij,ij->i", ab, ab)
+    t = np.divide(np.einsum("ij,ij->i", p - a, ab), length2, out=np.zeros(len(a)), where=length2 > 0)
+    q = a + np.clip(t, 0, 1)[:, None] * ab
+    return np.einsum("ij,ij->i", p - q, p - q)
+
+
+def brute_force_d2(vertices, faces, point):
+    """Squared distance from ``point`` to every triangle, by a different route than the index:
+    projection onto the plane when it falls inside (solved barycentrics), else the nearest edge."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    p = np.broadcast_to(point, a.shape)
+    d2 = np.minimum(np.minimum(_segment_d2(p, a, b), _segment_d2(p, b, c)), _segment_d2(p, c, a))
+    n = np.cross(b - a, c - a)
+    nn = np.einsum("ij,ij->i", n, n)
+    ok = nn > 1e-20 * np.einsum("ij,ij->i", b - a, b - a) * np.einsum("ij,ij->i", c - a, c - a)
+    h = np.einsum("ij,ij->i", p - a, n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        proj = p - (h / nn)[:, None] * n
+        u = np.einsum("ij,ij->i", np.cross(c - b, proj - b), n) / nn
+        v = np.einsum("ij,ij->i", np.cross(a - c, proj - c), n) / nn
+        inside = ok & (u >= 0) & (v >= 0) & (1 - u - v >= 0)
+        d2 = np.where(inside, np.minimum(d2, h * h / nn), d2)
+    return d2
+
+
+def assert_exact(surface, points, tolerance=1e-9):
+    closest, dist, tri = surface.closest_points(points)
+    scale = surface.diagonal
+    for i, p in enumerate(points):
+        ref = np.sqrt(brute_force_d2(surface.vertices, surface.faces, p).min())
+        assert abs(dist[i] - ref) <= tolerance * (scale + ref), (i, dist[i], ref)
+    # the closest point lies on the reported triangle at the reported distance
+    own = np.sqrt([brute_force_d2(surface.vertices, surface.faces[t : t + 1], c).min() for t, c in zip(tri, closest)])
+    assert own.max() <= tolerance * scale
+    np.testing.assert_allclose(np.linalg.norm(points - closest, axis=1), dist, atol=tolerance * scale)
+
+
+def height_field(n=24, seed=0):
+    rng = np.random.default_rng(seed)
+    x, y = np.meshgrid(np.linspace(-50, 50, n), np.linspace(-60, 60, n))
+    z = 25 * np.exp(-(x**2 + y**2) / 700) + rng.normal(scale=0.3, size=x.shape)
+    v = np.c_[x.ravel(), y.ravel(), z.ravel()]
+    i = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
+    f = np.r_[np.c_[i, i + 1, i + n], np.c_[i + 1, i + n + 1, i + n]]
+    return v, f
+
+
+def query_points(vertices, rng, count=150):
+    """Points near the surface, on vertices, moderately off it, and far away."""
+    near = vertices[rng.integers(len(vertices), size=count)] + rng.normal(scale=1.0, size=(count, 3))
+    on = vertices[rng.integers(len(vertices), size=20)]
+    off = vertices[rng.integers(len(vertices), size=30)] + rng.normal(scale=15.0, size=(30, 3))
+    far = rng.normal(size=(10, 3))
+    far = 2000.0 * far / np.linalg.norm(far, axis=1, keepdims=True)
+    return np.concatenate([near, on, off, far])
+
+
+def test_height_field_matches_brute_force():
+    v, f = height_field()
+    assert_exact(Surface(v, f), query_points(v, np.random.default_rng(1)))
+
+
+def test_random_triangle_soup_with_mixed_sizes_matches_brute_force():
+    # slivers, huge and tiny triangles: exercises the split proxies of large triangles
+    rng = np.random.default_rng(2)
+    v = rng.uniform(-40, 40, size=(120, 3))
+    f = rng.integers(0, len(v), size=(200, 3))
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    small = np.arange(3)[None, :] + 3 * np.arange(40)[:, None] + len(v)
+    v = np.concatenate([v, rng.uniform(-40, 40, size=(40, 1, 3)).repeat(3, axis=1).reshape(-1, 3) + rng.normal(scale=0.2, size=(120, 3))])
+    f = np.concatenate([f, small])
+    s = Surface(v, f)
+    assert s._tree.n > len(f)  # large triangles got several proxies
+    assert_exact(s, query_points(v, rng))
+
+
+def test_degenerate_triangles_match_brute_force():
+    v, f = height_field(n=10, seed=3)
+    rng = np.random.default_rng(3)
+    extra_v = np.array([[0, 0, 40.0], [10, 0, 40], [20, 0, 40], [5, 5, 45], [5, 5, 45], [-30, 10, 35]])
+    base = len(v)
+    extra_f = np.array(
+        [
+            [base, base + 1, base + 2],  # collinear
+            [base + 3, base + 4, base + 3],  # a single point (all corners equal in space)
+            [base + 3, base + 3, base + 5],  # repeated index: a segment
+            [base + 5, base + 5, base + 5],  # one vertex three times
+            [base, base + 2, base + 1],  # collinear, other orientation
+        ]
+    )
+    s = Surface(np.concatenate([v, extra_v]), np.concatenate([f, extra_f]))
+    pts = np.concatenate(
+        [query_points(v, rng, 60), extra_v + rng.normal(scale=2.0, size=extra_v.shape), extra_v, [[5.0, 0.1, 40.0], [30, 0, 40]]]
+    )
+    assert_exact(s, pts)
+    # a point beside the collinear triangle's middle: nearest to the segment, not to an end
+    _, d, tri = s.closest_points([[10.0, 3.0, 40.0]])
+    assert d[0] == pytest.approx(3.0)
+    assert tri[0] in (len(f), len(f) + 4)
+
+
+def test_regions_of_a_single_triangle():
+    a, b, c = np.array([0.0, 0, 0]), np.array([4.0, 0, 0]), np.array([0.0, 3, 0])
+    cases = {  # point: expected closest
+        (1, 1, 2): (1, 1, 0),  # interior
+        (-1, -1, 0): (0, 0, 0),  # vertex a
+        (6, -1, 1): (4, 0, 0),  # vertex b
+        (-1, 5, 0): (0, 3, 0),  # vertex c
+        (2, -2, 0): (2, 0, 0),  # edge ab
+        (-2, 1, 0): (0, 1, 0),  # edge ac
+        (4, 3, 0): (2.56, 1.08, 0),  # edge bc: t = 9/25 along b->c
+    }
+    p = np.array(list(cases), dtype=float)
+    closest, d2 = closest_on_triangles(p, *(np.broadcast_to(x, p.shape) for x in (a, b, c)))
+    np.testing.assert_allclose(closest, np.array(list(cases.values())), atol=1e-12)
+    np.testing.assert_allclose(d2, np.einsum("ij,ij->i", p - closest, p - closest))
+
+
+def test_tracker_gives_the_same_answers_as_a_fresh_query_while_points_move():
+    from facerecon.core import rigid
+
+    v, f = height_field(n=40, seed=4)
+    s = Surface(v, f)
+    rng = np.random.default_rng(4)
+    p = query_points(v, rng, 300)
+    tracker = s.tracker()
+    rot = rigid.rotation_about_axis((1, 2, 0), 2.0)
+    for step in range(6):
+        closest, d, tri = tracker.closest_points(p)
+        c0, d0, _ = s.closest_points(p)
+        np.testing.assert_allclose(d, d0, atol=1e-9)
+        np.testing.assert_allclose(closest, c0, atol=1e-9)
+        p = p @ rot.T + np.array([1.5, -1.0, 0.5]) * (step % 3)
+    # a different point count starts afresh
+    assert tracker.closest_points(p[:10])[1].shape == (10,)
+
+
+def test_normals_and_signed_distances():
+    v, f = height_field(n=30, seed=5)
+    s = Surface(v, f)
+    assert np.allclose(np.linalg.norm(s.vertex_normals, axis=1), 1)
+    assert (s.face_normals[:, 2] > 0).all()  # height field triangulated counter-clockwise from above
+    idx = np.random.default_rng(5).integers(len(v), size=50)
+    above = v[idx] + [0, 0, 2.0]
+    below = v[idx] - [0, 0, 2.0]
+    assert (s.signed_distances(above) > 0).all()
+    assert (s.signed_distances(below) < 0).all()
+    _, d, _, normals = s.closest_points_and_normals(above)
+    assert np.allclose(np.linalg.norm(normals, axis=1), 1)
+    assert (normals[:, 2] > 0.5).all()
+
+
+def test_bad_input_is_rejected():
+    v, f = height_field(n=5)
+    with pytest.raises(ValueError, match="index vertices"):
+        Surface(v, f + 100)
+    with pytest.raises(ValueError, match="NaN"):
+        Surface(v, f).closest_points([[np.nan, 0, 0]])
+    with pytest.raises(ValueError, match="shape"):
+        Surface(v, f).closest_points([1.0, 2.0])
