@@ -273,12 +273,17 @@ def _link_new_object(name: str, data, collection):
     return obj
 
 
-def new_mesh_object(name: str, vertices, faces, collection=None):
-    """A new object holding triangle mesh (V, F) with world-space vertices, identity transform."""
+def new_mesh(name: str, vertices, faces):
+    """A new mesh datablock (not linked to any object) from a checked triangle mesh (V, F)."""
     from ..core.mesh import validate_mesh
 
     v, f = validate_mesh(vertices, faces, name=name)
-    return _link_new_object(name, _mesh_data(name, v, f), collection)
+    return _mesh_data(name, v, f)
+
+
+def new_mesh_object(name: str, vertices, faces, collection=None):
+    """A new object holding triangle mesh (V, F) with world-space vertices, identity transform."""
+    return _link_new_object(name, new_mesh(name, vertices, faces), collection)
 
 
 def new_point_cloud_object(name: str, points, colors=None, radius=0.5, collection=None):
