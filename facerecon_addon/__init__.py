@@ -10,6 +10,7 @@ import importlib
 
 _MODULE_NAMES = (
     "panel",
+    "ops_synthetic",
 )
 
 _modules = []
