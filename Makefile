@@ -31,5 +31,10 @@ test-blender: venv
 demo: venv
 	$(PY) demo/make_demo.py
 
+# Downloads the pinned scipy/OpenCV wheels into wheels/ (cached), builds and validates
+# dist/facerecon-<version>-<platform>.zip for each platform, installs this platform's zip as a check.
+extension: venv
+	$(PY) scripts/build_extension.py
+
 clean:
 	rm -rf dist build demo/out .pytest_cache
