@@ -1,0 +1,217 @@
+"""make demo: procedural faces through the whole FaceRecon pipeline, saved and rendered headless.
+
+    python demo/make_demo.py          # (= make demo) writes demo/out/demo.blend and demo/out/demo.png
+
+Runs on the bpy module with a throw-away Blender user folder: the extension is enabled from
+this source tree as a development repository, so the demo uses the operators a user has.
+
+The pipeline is the list ``STEPS``: each step is one function ``step(demo) -> list[str]``
+that adds objects or attributes to ``demo.scene`` and returns its summary lines. Add a
+feature's step by writing one such function and appending it to ``STEPS``. Framing, lighting,
+saving and rendering come after the last step and adapt to whatever the steps created.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+OUT = HERE / "out"
+
+os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="facerecon-demo-")  # before bpy
+import bpy  # noqa: E402  (first: it makes Blender's own modules importable)
+import addon_utils  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "scripts"))
+import _bootstrap  # noqa: E402,F401  (the repository as package ``facerecon``)
+from facerecon.core import colormap, rigid, synthetic  # noqa: E402
+from facerecon.core.surface import Surface  # noqa: E402
+from facerecon.facerecon_addon import bridge, shading  # noqa: E402
+
+RENDER_SIZE = (960, 540)
+RENDER_SAMPLES = 24
+SPACING = 175.0  # mm between neighbouring faces
+UPRIGHT = (math.pi / 2, 0.0, 0.0)  # face frame (+y up, +z out) -> Blender front view (+z up, facing -y)
+
+
+@dataclass
+class Demo:
+    """What the steps share: the scene, named objects, and the summary so far."""
+
+    scene: object
+    objects: dict = field(default_factory=dict)  # key -> object name (names survive undo, references may not)
+    summary: list = field(default_factory=list)
+
+    def obj(self, key):
+        return bpy.data.objects[self.objects[key]]
+
+    def local_mesh(self, key):
+        """The object's evaluated mesh in its own (canonical face) frame."""
+        obj = self.obj(key)
+        v, f = bridge.read_mesh(obj)
+        r, t = rigid.from_matrix4(bridge.world_matrix(obj))
+        return rigid.apply(v, *rigid.invert(r, t)), f
+
+
+PEOPLE = {"A": 11, "B": 23}  # person -> seed of its random identity
+EXPRESSIONS = {"neutral": synthetic.FaceExpression(), "smile": synthetic.FaceExpression(smile=1.0)}
+
+
+def step_faces(demo: Demo) -> list[str]:
+    """Two people, neutral and smiling, side by side, through Add > Mesh > Synthetic Face."""
+    x = -SPACING * (len(PEOPLE) * len(EXPRESSIONS) - 1) / 2
+    for person, seed in PEOPLE.items():
+        identity = synthetic.random_identity(np.random.default_rng(seed))
+        for label, expression in EXPRESSIONS.items():
+            params = {**asdict(identity), **asdict(expression)}
+            bpy.ops.facerecon.face_add(n_vertices=6000, align="WORLD", location=(x, 0.0, 0.0),
+                                       rotation=UPRIGHT, **params)
+            obj = bpy.context.active_object
+            obj.name = f"Person {person} {label}"
+            demo.objects[(person, label)] = obj.name
+            x += SPACING
+    n = len(demo.obj(("A", "neutral")).data.vertices)
+    return [f"faces: {len(demo.objects)} ({len(PEOPLE)} people x {', '.join(EXPRESSIONS)}), {n} vertices each"]
+
+
+def step_expression_distance(demo: Demo) -> list[str]:
+    """Signed distance between each person's neutral and smiling surfaces, shown blue-white-red.
+
+    On both faces, red means the smiling surface lies outside the neutral one there, blue inside.
+    """
+    signed = {}
+    for person in PEOPLE:
+        vn, fn = demo.local_mesh((person, "neutral"))
+        vs, fs = demo.local_mesh((person, "smile"))
+        signed[(person, "smile")] = Surface(vn, fn).signed_distances(vs)
+        signed[(person, "neutral")] = -Surface(vs, fs).signed_distances(vn)
+    limit = max(float(np.abs(d).max()) for d in signed.values())
+    lines = []
+    for key, d in signed.items():
+        obj = demo.obj(key)
+        bridge.write_attribute(obj, "fr_expression_distance", d)
+        bridge.write_color_attribute(obj, "fr_expression_color", colormap.diverging(d, limit=limit))
+        shading.show_attribute(obj, "fr_expression_color")
+        if key[1] == "smile":
+            lines.append(f"expression distance, person {key[0]}: {d.min():+.1f} .. {d.max():+.1f} mm, "
+                         f"RMS {np.sqrt(np.mean(d ** 2)):.1f} mm")
+    lines.append(f"colour: blue -{limit:.1f} mm - white 0 - red +{limit:.1f} mm")
+    return lines
+
+
+STEPS = [step_faces, step_expression_distance]
+
+
+def enable_extension() -> str:
+    """Enable this source tree as extension ``bl_ext.demo.facerecon`` (a development repository)."""
+    repo_dir = Path(tempfile.mkdtemp(prefix="facerecon-demo-repo-"))
+    (repo_dir / _bootstrap.load_package().__name__).symlink_to(ROOT, target_is_directory=True)
+    bpy.context.preferences.extensions.repos.new(
+        name="demo", module="demo", custom_directory=str(repo_dir), source="USER")
+    addon_utils.extensions_refresh(ensure_wheels=False)  # scipy/cv2 come from the venv here
+    module = "bl_ext.demo.facerecon"
+    addon_utils.enable(module, default_set=True, handle_error=None)
+    if module not in bpy.context.preferences.addons:
+        raise RuntimeError(f"could not enable {module}")
+    return module
+
+
+def _bounds(scene) -> tuple[np.ndarray, np.ndarray]:
+    corners = [np.array(o.matrix_world) @ np.r_[c[:], 1.0] for o in scene.objects
+               if o.type in ("MESH", "POINTCLOUD") for c in o.bound_box]
+    pts = np.array(corners)[:, :3]
+    return pts.min(axis=0), pts.max(axis=0)
+
+
+def stage(scene) -> None:
+    """Millimetre units, a camera framing every object, key/fill lights, Cycles CPU."""
+    scene.unit_settings.system = "METRIC"
+    scene.unit_settings.scale_length = 0.001
+    scene.unit_settings.length_unit = "MILLIMETERS"
+    lo, hi = _bounds(scene)
+    centre, size = (lo + hi) / 2, hi - lo
+    cam_data = bpy.data.cameras.new("Camera")
+    cam_data.lens = 50.0
+    cam_data.clip_start, cam_data.clip_end = 10.0, 100_000.0
+    aspect = RENDER_SIZE[0] / RENDER_SIZE[1]
+    width = max(size[0], size[2] * aspect) * 1.12
+    distance = width * cam_data.lens / cam_data.sensor_width
+    cam = bpy.data.objects.new("Camera", cam_data)
+    scene.collection.objects.link(cam)
+    elevation = math.radians(8.0)
+    cam.location = centre + distance * np.array([0.0, -math.cos(elevation), math.sin(elevation)])
+    cam.rotation_euler = (math.pi / 2 - elevation, 0.0, 0.0)
+    scene.camera = cam
+
+    for name, energy, rot in (("Key", 2.4, (45, 0, -50)), ("Fill", 0.5, (75, 0, 55))):
+        light = bpy.data.lights.new(name, "SUN")
+        light.energy = energy
+        light.angle = math.radians(8.0)
+        obj = bpy.data.objects.new(name, light)
+        obj.rotation_euler = tuple(math.radians(a) for a in rot)
+        scene.collection.objects.link(obj)
+    world = scene.world or bpy.data.worlds.new("World")
+    scene.world = world
+    world.color = (0.03, 0.03, 0.035)
+    if world.node_tree is not None:
+        background = world.node_tree.nodes.get("Background")
+        if background is not None:
+            background.inputs["Color"].default_value = (0.03, 0.03, 0.035, 1.0)
+
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = RENDER_SAMPLES
+    scene.cycles.use_denoising = True
+    scene.cycles.denoiser = "OPENIMAGEDENOISE"
+    scene.render.resolution_x, scene.render.resolution_y = RENDER_SIZE
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.image_settings.compression = 90
+    scene.view_settings.view_transform = "Standard"  # keep the colour maps' colours as designed
+
+    # Solid viewport shading shows the active colour attribute when the .blend is opened.
+    for screen in bpy.data.screens:
+        for area in screen.areas:
+            for space in area.spaces:
+                if space.type == "VIEW_3D":
+                    space.shading.color_type = "VERTEX"
+                    space.clip_end = 100_000.0
+
+
+def main() -> int:
+    start = time.perf_counter()
+    enable_extension()
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    demo = Demo(scene=bpy.context.scene)
+    for step in STEPS:
+        t = time.perf_counter()
+        lines = step(demo)
+        demo.summary += lines
+        print(f"[{time.perf_counter() - t:5.1f} s] {step.__name__}: {lines[0] if lines else 'done'}", flush=True)
+    stage(demo.scene)
+    OUT.mkdir(parents=True, exist_ok=True)
+    blend, png = OUT / "demo.blend", OUT / "demo.png"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), compress=True)
+    t = time.perf_counter()
+    demo.scene.render.filepath = str(png)
+    bpy.ops.render.render(write_still=True)
+    render_s = time.perf_counter() - t
+    print("\nfacerecon demo")
+    for line in demo.summary:
+        print(f"  {line}")
+    print(f"  saved {blend.relative_to(ROOT)}")
+    print(f"  rendered {png.relative_to(ROOT)} ({RENDER_SIZE[0]}x{RENDER_SIZE[1]}, Cycles CPU, "
+          f"{RENDER_SAMPLES} samples, denoised) in {render_s:.1f} s; total {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
