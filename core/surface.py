@@ -204,7 +204,7 @@ class Surface:
         # first-pass candidates: the proxies within 1.5 x cover on a flat patch (an estimate;
         # exactness does not depend on it)
         area = float(_mesh.face_areas(v, f).sum())
-        density = len(proxies) / area if area > 0 else 1.0
+        self._density = density = len(proxies) / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.5 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
 
@@ -318,15 +318,20 @@ class _Query:
         reach = np.sqrt(self.hits.d2[rows])
         self.consider(rows, self.s._owner[idx], lower < reach[:, None])
 
-    def search(self, rows, k):
+    def search(self, rows, k, examined=None):
         """Tree pass over ``rows`` with ``k`` proxies: the nearest one first, then every candidate
-        that can still beat it. Returns the k-th proxy distance (R,)."""
+        that can still beat the best so far. Proxies nearer than ``examined`` (R,) were evaluated
+        by an earlier pass and are skipped. Returns the k-th proxy distance (R,)."""
         s = self.s
         dist, idx = s._tree.query(self.p[rows], k=k)
         dist, idx = dist.reshape(len(rows), k), idx.reshape(len(rows), k)
-        self.consider(rows, s._owner[idx[:, :1]])
-        self.consider_near(rows, idx, dist - s._radius[idx])
-        self.idx, self.dist = idx, dist
+        lower = dist - s._radius[idx]
+        if examined is None:
+            self.consider(rows, s._owner[idx[:, :1]])
+            self.idx, self.dist = idx, dist
+        else:
+            lower[dist < examined[:, None]] = np.inf
+        self.consider_near(rows, idx, lower)
         return dist[:, -1] if k < len(s._owner) else np.full(len(rows), np.inf)
 
     def certified(self, rows, bound):
@@ -336,20 +341,28 @@ class _Query:
         return self.hits.d2[rows] <= lower * lower
 
     def run(self, rows=None):
-        """Exact answers for ``rows`` (all points by default): a first pass, then doubling ``k``
-        for the points it does not certify."""
+        """Exact answers for ``rows`` (all points by default): a first pass, then larger passes for
+        the points it does not certify, sized from the density of proxies and the distance found
+        (a point at height h over a flat patch needs the proxies of a disc of radius
+        sqrt(cover^2 + 2 h cover)), doubling when that estimate falls short."""
+        s = self.s
         rows = np.arange(len(self.p)) if rows is None else rows
-        k = self.s._k_start
-        self.kth = kth = self.search(rows, k)
-        first = (self.idx, self.dist)
+        k = np.full(len(rows), s._k_start)
+        kth = self.kth = self.search(rows, s._k_start)
+        total = len(s._owner)
         while len(rows):
             open_ = ~self.certified(rows, kth)
-            rows = rows[open_]
+            rows, k, kth = rows[open_], k[open_], kth[open_]
             if not len(rows):
                 break
-            k = min(2 * k, len(self.s._owner))
-            kth = self.search(rows, k)
-        self.idx, self.dist = first
+            h = np.sqrt(self.hits.d2[rows])
+            estimate = 1.5 * np.pi * (s.cover**2 + 2.0 * h * s.cover) * s._density
+            want = np.maximum(2 * k, estimate)
+            # one tree pass per power-of-two size class, so a far point does not enlarge the rest
+            k = np.minimum(s._k_start * 2 ** np.ceil(np.log2(want / s._k_start)), total).astype(np.int64)
+            for size in np.unique(k):
+                group = k == size
+                kth[group] = self.search(rows[group], int(size), examined=kth[group])
         return self.hits
 
 

@@ -1,0 +1,266 @@
+"""Partial ICP: rigid matching of a probe point set onto a surface, using the best pairs only.
+
+Each iteration pairs every probe point with its exact closest point on the surface
+(``core.surface``), sorts the pair distances, keeps the best ``p_rate`` fraction, and computes
+both the transform step and the registration error E from the kept pairs only (Wang et al.,
+"Exploring facial expression effects in 3D face recognition using partial ICP", sec. 2): with
+``p_rate < 1`` the regions an expression deformed drop out of the match, so E stays small for two
+scans of one person.
+
+E is reported as an RMS in millimetres, ``sqrt(mean(d_kept^2))``: the square root of the paper's
+eq. (1), so rankings by it are the paper's.
+
+Steps: ``"point_to_plane"`` (default), a Gauss-Newton step on the point-to-surface distance
+(each kept pair's residual is measured along ``(q - c) / |q - c|``, the gradient of the distance
+to the surface, which is the face normal when ``c`` is inside a triangle); ``"point_to_point"``,
+the paper's closed-form least-squares step (Kabsch) onto the closest points.
+
+Automatic overlap (``p_rate="auto"``): each iteration keeps the fraction ``xi`` that minimises
+``e(xi) / xi^(1 + lambda)`` with ``e`` the trimmed mean squared distance and ``lambda = 2``
+(Chetverikov et al., "Robust Euclidean alignment of 3D point sets: the trimmed iterative closest
+point algorithm", 2005), with ``xi`` bounded to ``overlap_range`` (default [0.4, 1]). The
+criterion is scale-free: on residuals that are pure noise along the normal (half-normal) it keeps
+about 85 %, so it trims a noise tail on top of the true non-overlap.
+
+No overlap: ICP is a local method. A probe whose nearest point is farther from the surface than
+the surface's own bounding-box diagonal is not iterated at all, and a match whose kept pairs end
+with an RMS above ``max_rms`` (default 5 % of that diagonal, about 12 mm on a face) is reported
+with ``overlap=False``, ``converged=False`` and ``status="no_overlap"`` (its numbers are still
+filled in).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import rigid
+from .mesh import as_points
+from .surface import Surface
+
+STEPS = ("point_to_plane", "point_to_point")
+STATUSES = ("converged", "max_iterations", "no_overlap")
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """Outcome of ``partial_icp``. ``rotation``/``translation`` map the probe onto the surface
+    (``x' = x @ R.T + t``); the per-point arrays describe the final pose."""
+
+    rotation: np.ndarray  # (3, 3)
+    translation: np.ndarray  # (3,)
+    rms: float  # E: RMS distance of the kept pairs at the final pose, surface units (mm)
+    distances: np.ndarray  # (N,) point-to-surface distance of every probe point at the final pose
+    kept: np.ndarray  # (N,) bool, the pairs E and the last step used
+    iterations: int  # transform steps taken
+    converged: bool  # a stopping tolerance was met and the probe overlaps the surface
+    score: float  # dissimilarity: RMS of the best ``score_rate`` fraction (= rms by default)
+    p_rate_used: float  # kept fraction at the final pose (the chosen one with "auto")
+    overlap: bool  # False: the probe does not overlap the surface (see module docstring)
+    status: str  # "converged", "max_iterations" or "no_overlap"
+    history: np.ndarray  # E at each evaluated pose, starting with the initial one
+    closest: np.ndarray  # (N, 3) closest surface point of every transformed probe point
+    triangle_ids: np.ndarray  # (N,) surface triangle holding each closest point
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The transform as a 4x4 matrix (column-vector convention, like Blender's)."""
+        return rigid.to_matrix4(self.rotation, self.translation)
+
+    def transform(self, points) -> np.ndarray:
+        """``points`` moved by the found transform."""
+        return rigid.apply(as_points(points), self.rotation, self.translation)
+
+
+def partial_icp(
+    points,
+    surface: Surface,
+    p_rate: float | str = 1.0,
+    *,
+    step: str = "point_to_plane",
+    max_iterations: int = 50,
+    initial=None,
+    score_rate: float | None = None,
+    score_pairs: int | None = None,
+    tolerance: float = 1e-6,
+    step_tolerance: float = 1e-7,
+    overlap_range: tuple[float, float] = (0.4, 1.0),
+    overlap_lambda: float = 2.0,
+    max_rms: float | None = None,
+) -> IcpResult:
+    """Match ``points`` (N, 3) onto ``surface`` by partial ICP; see the module docstring.
+
+    ``p_rate``: kept fraction of pairs in (0, 1], or ``"auto"``. ``initial``: starting transform,
+    ``(R, t)`` or a 4x4 matrix. ``score_rate`` / ``score_pairs``: compute the returned ``score`` from
+    the best fraction / number of final pairs (the paper's scoring variants, down to the single
+    best pair) while ICP itself runs on ``p_rate``. Stops after ``max_iterations`` steps, when E
+    changes by at most ``tolerance`` (relative), or when a step moves no probe point by more than
+    ``step_tolerance`` x the surface's diagonal.
+    """
+    p = as_points(points, "probe points", min_count=3)
+    if not isinstance(surface, Surface):
+        raise TypeError(f"surface must be a core.surface.Surface, got {type(surface).__name__}")
+    n = len(p)
+    select = _selector(p_rate, n, overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
+    if step not in STEPS:
+        raise ValueError(f"step must be one of {STEPS}, got {step!r}")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 0:
+        raise ValueError(f"max_iterations must be a non-negative integer, got {max_iterations!r}")
+    score_count = _score_count(score_rate, score_pairs, n)
+    rotation, translation = _initial_transform(initial)
+    limit = 0.05 * surface.diagonal if max_rms is None else float(max_rms)
+    step_limit = step_tolerance * surface.diagonal
+    centre = p.mean(axis=0)
+    radius = float(np.linalg.norm(p - centre, axis=1).max())
+
+    tracker = surface.tracker()
+    history = []
+    status = "max_iterations"
+    moved = np.inf
+    for iteration in range(max_iterations + 1):
+        q = rigid.apply(p, rotation, translation)
+        closest, dist, tri = tracker.closest_points(q)
+        kept = select(dist)
+        history.append(_rms(dist[kept]))
+        if iteration == 0 and dist.min() > surface.diagonal:
+            status = "no_overlap"
+            break
+        if iteration > 0 and (
+            abs(history[-2] - history[-1]) <= tolerance * history[-2] or moved <= step_limit
+        ):
+            status = "converged"
+            break
+        if iteration == max_iterations:
+            break
+        if step == "point_to_plane":
+            d_rot, d_trans = _point_to_plane_step(q[kept], closest[kept], dist[kept], surface.face_normals[tri[kept]])
+        else:
+            d_rot, d_trans = rigid.kabsch(q[kept], closest[kept])
+        moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
+        rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
+
+    rms = history[-1]
+    overlap = status != "no_overlap" and rms <= limit
+    if not overlap:
+        status = "no_overlap"
+    scored = dist[kept] if score_count is None else np.partition(dist, score_count - 1)[:score_count]
+    return IcpResult(
+        rotation=rotation,
+        translation=translation,
+        rms=rms,
+        distances=dist,
+        kept=_mask(kept, n),
+        iterations=len(history) - 1,
+        converged=status == "converged",
+        score=_rms(scored),
+        p_rate_used=len(kept) / n,
+        overlap=overlap,
+        status=status,
+        history=np.asarray(history),
+        closest=closest,
+        triangle_ids=tri,
+    )
+
+
+def _rms(d) -> float:
+    return float(np.sqrt(np.mean(np.square(d)))) if len(d) else 0.0
+
+
+def _mask(indices, n):
+    out = np.zeros(n, dtype=bool)
+    out[indices] = True
+    return out
+
+
+def _selector(p_rate, n, overlap_range, lam, resolution):
+    """A function distances (N,) -> indices of the kept pairs. With "auto", distances below
+    ``resolution`` count as zero: the overlap criterion is scale-free, and rounding noise on an
+    exact match would otherwise decide the overlap."""
+    if isinstance(p_rate, str):
+        if p_rate != "auto":
+            raise ValueError(f"p_rate must be a number in (0, 1] or 'auto', got {p_rate!r}")
+        lo, hi = (float(x) for x in overlap_range)
+        if not 0.0 < lo <= hi <= 1.0:
+            raise ValueError(f"overlap_range must satisfy 0 < low <= high <= 1, got {overlap_range!r}")
+        counts = np.arange(1, n + 1)
+        first = min(max(3, int(np.ceil(lo * n))), n)
+        last = max(first, int(np.floor(hi * n)))
+        penalty = (counts[first - 1 : last] / n) ** (1.0 + lam)
+
+        def select_auto(dist):
+            order = np.argsort(dist)
+            d = dist[order]
+            mse = np.cumsum(np.square(np.where(d > resolution, d, 0.0)))[first - 1 : last] / counts[first - 1 : last]
+            objective = mse / penalty
+            best = len(objective) - 1 - int(np.argmin(objective[::-1]))  # ties: the larger overlap
+            return order[: first + best]
+
+        return select_auto
+    if isinstance(p_rate, bool) or not isinstance(p_rate, (int, float, np.integer, np.floating)):
+        raise ValueError(f"p_rate must be a number in (0, 1] or 'auto', got {p_rate!r}")
+    if not 0.0 < float(p_rate) <= 1.0:
+        raise ValueError(f"p_rate must be in (0, 1], got {p_rate}")
+    count = min(max(3, int(round(float(p_rate) * n))), n)
+    if count == n:
+        everything = np.arange(n)
+        return lambda dist: everything
+    return lambda dist: np.argpartition(dist, count - 1)[:count]
+
+
+def _score_count(score_rate, score_pairs, n):
+    """Number of best final pairs the score uses, or None for 'the kept pairs'."""
+    if score_rate is not None and score_pairs is not None:
+        raise ValueError("give score_rate or score_pairs, not both")
+    if score_pairs is not None:
+        if isinstance(score_pairs, bool) or not isinstance(score_pairs, (int, np.integer)) or not 1 <= score_pairs <= n:
+            raise ValueError(f"score_pairs must be an integer in [1, {n}], got {score_pairs!r}")
+        return int(score_pairs)
+    if score_rate is not None:
+        if not 0.0 < float(score_rate) <= 1.0:
+            raise ValueError(f"score_rate must be in (0, 1], got {score_rate}")
+        return max(1, int(round(float(score_rate) * n)))
+    return None
+
+
+def _initial_transform(initial):
+    if initial is None:
+        return np.eye(3), np.zeros(3)
+    if isinstance(initial, (tuple, list)) and len(initial) == 2:
+        rotation = np.asarray(initial[0], dtype=np.float64)
+        translation = np.asarray(initial[1], dtype=np.float64)
+    else:
+        m = np.asarray(initial, dtype=np.float64)
+        if m.shape != (4, 4):
+            raise ValueError(f"initial must be (R, t) or a 4x4 matrix, got shape {m.shape}")
+        rotation, translation = rigid.from_matrix4(m)
+    if rotation.shape != (3, 3) or translation.shape != (3,):
+        raise ValueError(f"initial (R, t) must have shapes (3, 3) and (3,), got {rotation.shape} and {translation.shape}")
+    if not (np.isfinite(rotation).all() and np.isfinite(translation).all()):
+        raise ValueError("initial transform has NaN or infinite entries")
+    if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) or np.linalg.det(rotation) < 0:
+        raise ValueError("initial rotation is not a proper rotation matrix (no scale, no reflection)")
+    return rotation, translation
+
+
+def _point_to_plane_step(q, c, d, face_normals):
+    """Gauss-Newton step minimising ``sum (n . (R q + t - c))^2`` linearised about the kept
+    points' centroid; ``n = (q - c) / |q - c|`` (face normal where q is on the surface)."""
+    diff = q - c
+    ok = d > 1e-12 * max(1.0, float(np.abs(c).max()))
+    normals = face_normals.copy()
+    normals[ok] = diff[ok] / d[ok, None]
+    centre = q.mean(axis=0)
+    jac = np.hstack([np.cross(q - centre, normals), normals])
+    residual = np.einsum("ij,ij->i", diff, normals)
+    x, *_ = np.linalg.lstsq(jac, -residual, rcond=None)
+    omega, shift = x[:3], x[3:]
+    angle = float(np.linalg.norm(omega))
+    d_rot = rigid.rotation_about_axis(omega, np.degrees(angle)) if angle > 0 else np.eye(3)
+    return d_rot, centre - d_rot @ centre + shift
+
+
+def _displacement(d_rot, d_trans, centre, radius) -> float:
+    """Upper bound on how far the step moves any probe point (all lie within ``radius`` of ``centre``)."""
+    angle = np.radians(rigid.rotation_angle_deg(d_rot))
+    return float(np.linalg.norm(d_rot @ centre + d_trans - centre) + 2 * np.sin(angle / 2) * radius)

@@ -1,0 +1,196 @@
+"""Partial ICP on known transforms: exact self-match, partial overlap with outliers, automatic
+overlap, expression regions dropping out, scoring variants, and clear failures."""
+
+import numpy as np
+import pytest
+
+from facerecon.core import rigid
+from facerecon.core.icp import partial_icp
+from facerecon.core.mesh import submesh
+from facerecon.core.surface import Surface
+from facerecon.core.synthetic import FaceExpression, FaceIdentity, synthetic_face
+
+TRUE_R = rigid.euler_xyz(3.0, -4.0, 2.5)
+TRUE_T = np.array([4.0, -3.0, 2.5])
+
+
+def moved_away(points):
+    """``points`` moved so that (TRUE_R, TRUE_T) maps them back."""
+    r_inv, t_inv = rigid.invert(TRUE_R, TRUE_T)
+    return rigid.apply(points, r_inv, t_inv)
+
+
+def errors(result):
+    return rigid.rotation_angle_deg(result.rotation, TRUE_R), float(np.linalg.norm(result.translation - TRUE_T))
+
+
+def sample_on_mesh(vertices, faces, count, rng):
+    """``count`` random points on the triangles, uniform by area."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    tri = rng.choice(len(faces), count, p=area / area.sum())
+    u, v = rng.random((2, count))
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    return a[tri] + u[:, None] * (b - a)[tri] + v[:, None] * (c - a)[tri]
+
+
+@pytest.fixture(scope="module")
+def face():
+    return synthetic_face(n_vertices=3000)
+
+
+@pytest.fixture(scope="module")
+def surface(face):
+    return Surface(face.vertices, face.faces)
+
+
+@pytest.fixture(scope="module")
+def partial_case(face):
+    """A probe of which 80 % lies on the reference, 15 % beyond its border and 5 % are outliers.
+
+    The probe is 4000 random points on the face's triangles (no vertex correspondence) with
+    0.05 mm noise; the reference lacks the forehead the probe has. Returns the moved probe, the
+    reference and the mask of probe points that lie on it.
+    """
+    rng = np.random.default_rng(7)
+    pts = sample_on_mesh(face.vertices, face.faces, 4000, rng)
+    cut = np.quantile(pts[:, 1], 0.7)
+    ref_v, ref_f, _ = submesh(face.vertices, face.faces, face.vertices[face.faces].max(axis=1)[:, 1] < cut)
+    reference = Surface(ref_v, ref_f)
+    on_ref = reference.closest_points(pts)[1] < 1e-9
+    beyond = ~on_ref & (pts[:, 1] > cut + 3.0)  # clearly past the cut
+    on_idx = np.flatnonzero(on_ref)
+    on_idx = on_idx[: len(on_idx) - len(on_idx) % 16]  # so that 80 / 15 / 5 % are whole counts
+    n_on = len(on_idx)
+    n_beyond, n_out = n_on * 3 // 16, n_on // 16
+    beyond_idx = rng.choice(np.flatnonzero(beyond), n_beyond, replace=False)
+    src_idx = rng.choice(on_idx, n_out, replace=False)
+    normals = Surface(face.vertices, face.faces).closest_points_and_normals(pts[src_idx])[3]
+    outliers = pts[src_idx] + normals * rng.uniform(8.0, 25.0, size=(n_out, 1))
+    probe = np.concatenate([pts[on_idx], pts[beyond_idx], outliers])
+    probe = probe + rng.normal(scale=0.05, size=probe.shape)
+    inlier = np.arange(len(probe)) < n_on
+    return moved_away(probe), reference, inlier
+
+
+def test_self_match_recovers_the_transform(face, surface):
+    result = partial_icp(moved_away(face.vertices), surface)
+    rot, trans = errors(result)
+    assert result.converged and result.status == "converged" and result.overlap
+    assert rot < 0.01 and trans < 0.01
+    assert result.rms < 1e-6 and result.distances.max() < 1e-6
+    assert result.kept.all() and result.p_rate_used == 1.0
+    assert result.iterations <= 15
+    np.testing.assert_allclose(result.transform(moved_away(face.vertices)), face.vertices, atol=1e-6)
+    np.testing.assert_allclose(result.matrix, rigid.to_matrix4(TRUE_R, TRUE_T), atol=1e-6)
+
+
+def test_point_to_point_step_converges_too(face, surface):
+    result = partial_icp(moved_away(face.vertices), surface, step="point_to_point", max_iterations=300)
+    rot, trans = errors(result)
+    assert rot < 0.01 and trans < 0.01
+
+
+def test_partial_overlap_with_outliers(partial_case):
+    probe, ref, inlier = partial_case
+    result = partial_icp(probe, ref, p_rate=0.8)
+    rot, trans = errors(result)
+    assert rot < 0.05 and trans < 0.05, (rot, trans)
+    assert result.converged
+    assert result.kept.sum() == inlier.sum() == 0.8 * len(probe)
+    assert (result.kept == inlier).all()  # the kept pairs are the points on the reference
+    # using every pair (classic ICP) is pulled away by the same data
+    full = partial_icp(probe, ref, p_rate=1.0)
+    assert max(errors(full)[0] / 0.05, errors(full)[1] / 0.05) > 1.0
+
+
+def test_automatic_overlap(partial_case):
+    probe, ref, inlier = partial_case
+    result = partial_icp(probe, ref, p_rate="auto")
+    rot, trans = errors(result)
+    assert rot < 0.1 and trans < 0.1, (rot, trans)
+    assert result.converged
+    # never keeps an outlier or a point off the reference; with noisy residuals the criterion also
+    # trims the noise tail (about 15 % of a half-normal sample), so less than the true 80 %
+    assert not result.kept[~inlier].any()
+    assert 0.8 * 0.8 <= result.p_rate_used <= 0.8
+
+
+def test_expression_regions_are_discarded():
+    """Smiling probe onto the neutral face of the same person: the pairs partial ICP discards are
+    the ones the smile moved (the paper's Fig. 1b)."""
+    identity = FaceIdentity(nose_length=52.0, cheeks=10.0)
+    neutral = synthetic_face(identity, n_vertices=2500)
+    smile = synthetic_face(identity, FaceExpression(smile=1.0), n_vertices=2500)
+    deformation = np.linalg.norm(smile.vertices - neutral.vertices, axis=1)  # same lattice
+    result = partial_icp(moved_away(smile.vertices), Surface(neutral.vertices, neutral.faces), p_rate=0.7)
+    assert deformation[~result.kept].mean() > 4 * deformation[result.kept].mean()
+    rot, trans = errors(result)
+    assert rot < 0.5 and trans < 1.0  # a smile moves the face a little as a whole
+    assert result.score == pytest.approx(result.rms)
+    whole = partial_icp(moved_away(smile.vertices), Surface(neutral.vertices, neutral.faces), p_rate=1.0)
+    assert result.rms < 0.5 * whole.rms
+
+
+def test_scoring_variants(partial_case):
+    probe, ref, _ = partial_case
+    single = partial_icp(probe, ref, p_rate=0.8, score_pairs=1)
+    assert single.score == pytest.approx(single.distances.min())
+    half = partial_icp(probe, ref, p_rate=0.8, score_rate=0.5)
+    best_half = np.sort(half.distances)[: round(0.5 * len(probe))]
+    assert half.score == pytest.approx(np.sqrt(np.mean(best_half**2)))
+    np.testing.assert_allclose(half.rotation, single.rotation)
+
+
+def test_initial_transform_forms_agree_and_start_at_the_answer(face, surface):
+    probe = moved_away(face.vertices)
+    as_pair = partial_icp(probe, surface, initial=(TRUE_R, TRUE_T))
+    as_matrix = partial_icp(probe, surface, initial=rigid.to_matrix4(TRUE_R, TRUE_T))
+    assert as_pair.iterations <= 2 and as_pair.rms < 1e-6
+    np.testing.assert_allclose(as_pair.matrix, as_matrix.matrix)
+    frozen = partial_icp(probe, surface, max_iterations=0)
+    assert frozen.iterations == 0 and not frozen.converged and frozen.status == "max_iterations"
+    np.testing.assert_allclose(frozen.rotation, np.eye(3))
+    assert frozen.rms > 1.0
+
+
+def test_no_overlap_is_reported_not_silent(face, surface):
+    far = partial_icp(face.vertices + [0.0, 0.0, 1000.0], surface)
+    assert not far.converged and not far.overlap and far.status == "no_overlap"
+    assert far.iterations == 0
+    # a probe that ends far from the surface under a strict limit is flagged too
+    flagged = partial_icp(moved_away(face.vertices) + [0, 0, 3.0], surface, max_iterations=0, max_rms=1.0)
+    assert flagged.status == "no_overlap" and not flagged.converged
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"p_rate": 0.0}, "p_rate"),
+        ({"p_rate": 1.5}, "p_rate"),
+        ({"p_rate": -0.2}, "p_rate"),
+        ({"p_rate": float("nan")}, "p_rate"),
+        ({"p_rate": "half"}, "p_rate"),
+        ({"step": "point_to_line"}, "step"),
+        ({"max_iterations": -1}, "max_iterations"),
+        ({"score_rate": 0.5, "score_pairs": 3}, "not both"),
+        ({"score_rate": 2.0}, "score_rate"),
+        ({"score_pairs": 0}, "score_pairs"),
+        ({"initial": np.eye(3)}, "initial"),
+        ({"initial": (2 * np.eye(3), np.zeros(3))}, "rotation"),
+        ({"p_rate": "auto", "overlap_range": (0.0, 1.0)}, "overlap_range"),
+    ],
+)
+def test_bad_options_raise(surface, face, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        partial_icp(face.vertices[:50], surface, **kwargs)
+
+
+def test_bad_points_raise(surface):
+    with pytest.raises(ValueError, match="at least 3"):
+        partial_icp(np.zeros((2, 3)), surface)
+    with pytest.raises(ValueError, match="NaN"):
+        partial_icp([[0.0, 0, 0], [1, 0, 0], [np.nan, 0, 1]], surface)
+    with pytest.raises(TypeError, match="Surface"):
+        partial_icp(np.zeros((5, 3)), (np.zeros((3, 3)), [[0, 1, 2]]))
