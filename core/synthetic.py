@@ -41,7 +41,7 @@ class FaceIdentity:
 
     face_width: float = 140.0  # cheek to cheek at the widest
     face_height: float = 190.0  # chin bottom to hairline
-    nose_length: float = 48.0  # nose tip to nasion, along y
+    nose_length: float = 40.0  # nose tip to nasion, along y
     nose_width: float = 34.0  # alar width
     nose_projection: float = 24.0  # tip height above the surrounding face
     brow_ridge: float = 8.0  # glabella / brow prominence
@@ -84,11 +84,11 @@ class FaceIdentity:
 # Population spread (standard deviations, mm) used by random_identity. Chosen so two random
 # identities differ by a few mm RMS over corresponding vertices, like two people in the ICT model.
 _IDENTITY_SD = {
-    "face_width": 8.0,
-    "face_height": 10.0,
-    "nose_length": 4.0,
+    "face_width": 9.0,
+    "face_height": 12.0,
+    "nose_length": 4.5,
     "nose_width": 3.0,
-    "nose_projection": 2.5,
+    "nose_projection": 3.0,
     "brow_ridge": 2.0,
     "cheeks": 2.5,
     "chin": 2.0,
@@ -174,7 +174,7 @@ def _pchip(xk, yk):
 _NOSE_U = (-0.42, -0.28, -0.17, -0.07, 0.0, 0.2, 0.45, 0.7, 0.9, 1.0, 1.15)
 _NOSE_R = (0.0, 0.10, 0.45, 0.88, 1.0, 0.86, 0.64, 0.40, 0.18, 0.05, 0.0)
 _NOSE_WU = (-0.45, -0.1, 0.0, 0.3, 0.7, 1.0, 1.2)
-_NOSE_WQ = (0.42, 0.42, 0.36, 0.28, 0.24, 0.27, 0.33)
+_NOSE_WQ = (0.48, 0.48, 0.42, 0.34, 0.3, 0.33, 0.4)
 
 
 @lru_cache(maxsize=1)
@@ -225,11 +225,13 @@ class _Geometry:
         sig = p.nose_width / 2 * np.nan_to_num(width(np.clip(u, _NOSE_WU[0], _NOSE_WU[-1])))
         z += p.nose_projection * r * np.exp(-0.5 * (ax / sig) ** 2)
         z += 0.3 * p.nose_projection * _pair(ax, y, 0.4 * p.nose_width, -0.12 * L, 5.0, 4.5)
-        # nasion dip, brow ridge (flat across, falling off laterally), eye sockets with eyeballs
-        z -= 2.0 * _g(ax, y - self.y_n, 10.0, 5.0)
-        z += p.brow_ridge * np.exp(-0.5 * ((y - self.y_b) / 6.0) ** 2 - (ax / (0.32 * W)) ** 4)
-        z -= p.eye_depth * _pair(ax, y, self.x_e, self.y_e, 13.0, 9.0)
-        z += 0.45 * p.eye_depth * _pair(ax, y, self.x_e, self.y_e, 8.0, 5.0)
+        # nasion dip, brow ridge (glabella and the two brows), eye sockets with eyeballs and lids
+        z -= 1.5 * _g(ax, y - self.y_n, 10.0, 5.0)
+        z += 0.6 * p.brow_ridge * _g(ax, y - self.y_b, 12.0, 7.0)
+        z += 0.7 * p.brow_ridge * _pair(ax, y, self.x_e, self.y_b - 1.0, 17.0, 6.5)
+        z -= p.eye_depth * _pair(ax, y, self.x_e, self.y_e, 15.0, 10.0)
+        z += 0.55 * p.eye_depth * _pair(ax, y, self.x_e, self.y_e, 9.0, 6.0)
+        z -= 0.15 * p.eye_depth * _pair(ax, y, self.x_e, self.y_e - 0.5, 9.0, 1.6)
         # cheeks and cheekbones
         z += p.cheeks * _pair(ax, y, 0.27 * W, -0.1 * L, 16.0, 14.0)
         z += 0.6 * p.cheeks * _pair(ax, y, 0.34 * W, 0.35 * L, 12.0, 9.0)
@@ -270,24 +272,25 @@ class _Geometry:
 
         if e.smile:
             s = e.smile
-            add(s * _pair(ax, y, self.hw, self.y_m, 11.0, 10.0), 4.0 * sx, 6.0, -4.0)
-            add(s * _g(ax, y - self.y_m, 1.2 * self.hw, 10.0), 3.0 * x / self.hw, 0.0, -1.5)
-            add(s * _pair(ax, y, 0.27 * W, -0.05 * p.nose_length, 15.0, 13.0), 1.0 * sx, 4.0, 3.0)
-            add(s * _pair(ax, y, self.x_e, self.y_e - 7.0, 10.0, 5.0), 0.0, 2.0, 1.0)
+            add(s * _pair(ax, y, self.hw, self.y_m, 14.0, 12.0), 6.0 * sx, 9.0, -6.0)
+            add(s * _g(ax, y - self.y_m, 1.3 * self.hw, 12.0), 4.0 * x / self.hw, 0.0, -2.0)
+            add(s * _g(ax, y - (self.y_m + 8.0), self.hw, 10.0), 0.0, 3.0, -1.0)
+            add(s * _pair(ax, y, 0.27 * W, -0.05 * p.nose_length, 18.0, 16.0), 1.5 * sx, 6.0, 4.0)
+            add(s * _pair(ax, y, self.x_e, self.y_e - 7.0, 10.0, 5.0), 0.0, 2.5, 1.5)
         if e.surprise:
             s = e.surprise
-            drop = 14.0 * s
+            drop = 20.0 * s
             add(self.jaw_weight(ax, y), 0.0, -drop, -0.35 * drop)
             add(self.upper_lip_weight(ax, y), 0.0, 0.15 * drop, 0.0)
-            add(s * _pair(ax, y, 0.22 * W, self.y_b + 2.0, 22.0, 12.0), 0.0, 8.0, 0.5)
-            add(s * _g(ax, y - (self.y_b + 25.0), 0.4 * W, 25.0), 0.0, 3.0, 0.0)
+            add(s * _pair(ax, y, 0.22 * W, self.y_b + 2.0, 22.0, 12.0), 0.0, 10.0, 0.5)
+            add(s * _g(ax, y - (self.y_b + 25.0), 0.4 * W, 25.0), 0.0, 4.0, 0.0)
             add(s * _pair(ax, y, self.x_e, self.y_e + 5.0, 10.0, 4.0), 0.0, 3.0, 0.5)
         if e.sad:
             s = e.sad
-            add(s * _pair(ax, y, self.hw, self.y_m, 10.0, 9.0), -1.0 * sx, -4.5, -1.5)
-            add(s * _g(ax, y - (self.y_m - 12.0), 0.9 * self.hw, 10.0), 0.0, 2.5, 2.0)
-            add(s * _pair(ax, y, 0.09 * W, self.y_b, 9.0, 8.0), -0.5 * sx, 5.0, 1.0)
-            add(s * _pair(ax, y, 0.26 * W, self.y_b, 10.0, 7.0), 0.0, -1.5, 0.0)
+            add(s * _pair(ax, y, self.hw, self.y_m, 12.0, 10.0), -1.5 * sx, -7.0, -2.5)
+            add(s * _g(ax, y - (self.y_m - 12.0), 0.9 * self.hw, 11.0), 0.0, 4.0, 3.0)
+            add(s * _pair(ax, y, 0.09 * W, self.y_b, 10.0, 9.0), -0.7 * sx, 7.0, 1.5)
+            add(s * _pair(ax, y, 0.26 * W, self.y_b, 10.0, 7.0), 0.0, -2.0, 0.0)
         # the nose stays put: fade every field to zero at the nose tip
         d *= (1.0 - np.exp(-0.5 * (x * x + (y - self.y_tip) ** 2) / 9.0**2))[:, None]
         return d

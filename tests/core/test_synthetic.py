@@ -75,7 +75,7 @@ def test_nose_base_is_the_first_chord_distance_minimum_above_the_tip(neutral):
     assert np.linalg.norm(prof[i] - neutral.nose_base) < 1.5 * spacing
     # on the nose bridge between the eyes, well behind the tip
     assert neutral.nose_base[0] == 0.0
-    assert 0.8 * 48 < neutral.nose_base[1] < 1.2 * 48
+    assert 0.8 * neutral.identity.nose_length < neutral.nose_base[1] < 1.2 * neutral.identity.nose_length
     assert -35 < neutral.nose_base[2] < -15
 
 
