@@ -1,0 +1,90 @@
+"""Linear Pixel Shuffling (Anderson, J. Electronic Imaging 2(2), 1993): a pixel order whose
+every prefix is spread evenly over the image.
+
+The sequence G_k = G_{k-1} + G_{k-3} with G_0 = 0, G_1 = G_2 = 1 (0 1 1 1 2 3 4 6 9 13 19
+28 41 60 88 129 189 277 406 ...) is also run backwards for negative k
+(G_{k-3} = G_k - G_{k-1}). For an image W x H the torus side is the first term
+N = G_n >= max(W, H), and the shuffle visits, for x = 0..N-1 (the pass) and y = 0..N-1,
+
+    (i, j) = M (x, y) mod N,   M = [[G_{1-n}, G_{n-3}], [G_{-n}, G_{n-2}]],
+
+skipping (i, j) outside the image. det M = +-1 (mod N), so the map is a bijection of the
+N x N torus and every pixel is visited exactly once; pixel (i, j) is visited in pass
+T = (i G_{n-2} + j G_{n-1}) mod N. ``i`` is the row and ``j`` the column: with that reading the
+first row of the pass table for N = 88 is 0 60 32 4 64 36 8 68, as printed in the paper.
+
+The whole order is computed at once (N^2 torus points, vectorised) and cached per size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+
+def gibonacci(k: int) -> int:
+    """G_k of the recurrence G_k = G_{k-1} + G_{k-3}, for any integer k (negative runs it backwards)."""
+    a, b, c = 0, 1, 1  # G_0, G_1, G_2
+    if k >= 0:
+        for _ in range(k):
+            a, b, c = b, c, c + a
+        return a
+    for _ in range(-k):  # (G_{m-1}, G_m, G_{m+1}) from (G_m, G_{m+1}, G_{m+2})
+        a, b, c = c - b, a, b
+    return a
+
+
+@dataclass(frozen=True)
+class ShuffleParameters:
+    """The torus side N = G_n and the shuffle matrix M for one image size."""
+
+    n: int
+    side: int
+    matrix: tuple[tuple[int, int], tuple[int, int]]
+
+
+def shuffle_parameters(width: int, height: int) -> ShuffleParameters:
+    """n, N = G_n (the first term >= max(width, height)) and M for a ``width`` x ``height`` image."""
+    width, height = _check_size(width, height)
+    n = 1
+    while gibonacci(n) < max(width, height):
+        n += 1
+    matrix = ((gibonacci(1 - n), gibonacci(n - 3)), (gibonacci(-n), gibonacci(n - 2)))
+    return ShuffleParameters(n=n, side=gibonacci(n), matrix=matrix)
+
+
+def pass_table(side_index: int) -> np.ndarray:
+    """The (N, N) table T[i, j] = (i G_{n-2} + j G_{n-1}) mod N of the pass in which (i, j) is visited."""
+    side = gibonacci(side_index)
+    i, j = np.ogrid[:side, :side]
+    return (i * gibonacci(side_index - 2) + j * gibonacci(side_index - 1)) % side
+
+
+def shuffle_order(width: int, height: int) -> np.ndarray:
+    """Row-major pixel indices ``i * width + j`` of a ``width`` x ``height`` image in shuffled order.
+
+    A read-only int64 array of length width*height, a permutation; cached per size.
+    """
+    return _cached_order(*_check_size(width, height))
+
+
+@lru_cache(maxsize=16)
+def _cached_order(width: int, height: int) -> np.ndarray:
+    params = shuffle_parameters(width, height)
+    side = params.side
+    (m00, m01), (m10, m11) = params.matrix
+    x, y = np.divmod(np.arange(side * side, dtype=np.int64), side)  # x is the pass, the outer loop
+    i = (m00 * x + m01 * y) % side
+    j = (m10 * x + m11 * y) % side
+    inside = (i < height) & (j < width)
+    order = i[inside] * width + j[inside]
+    order.flags.writeable = False
+    return order
+
+
+def _check_size(width, height) -> tuple[int, int]:
+    if int(width) != width or int(height) != height or width < 1 or height < 1:
+        raise ValueError(f"image size must be positive integers, got {width} x {height}")
+    return int(width), int(height)
