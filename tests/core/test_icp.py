@@ -6,7 +6,7 @@ import pytest
 
 from facerecon.core import rigid
 from facerecon.core.icp import partial_icp
-from facerecon.core.mesh import submesh
+from facerecon.core.probes import partial_probe
 from facerecon.core.surface import Surface
 from facerecon.core.synthetic import FaceExpression, FaceIdentity, synthetic_face
 
@@ -24,17 +24,6 @@ def errors(result):
     return rigid.rotation_angle_deg(result.rotation, TRUE_R), float(np.linalg.norm(result.translation - TRUE_T))
 
 
-def sample_on_mesh(vertices, faces, count, rng):
-    """``count`` random points on the triangles, uniform by area."""
-    a, b, c = (vertices[faces[:, k]] for k in range(3))
-    area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    tri = rng.choice(len(faces), count, p=area / area.sum())
-    u, v = rng.random((2, count))
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    return a[tri] + u[:, None] * (b - a)[tri] + v[:, None] * (c - a)[tri]
-
-
 @pytest.fixture(scope="module")
 def face():
     return synthetic_face(n_vertices=3000)
@@ -47,31 +36,10 @@ def surface(face):
 
 @pytest.fixture(scope="module")
 def partial_case(face):
-    """A probe of which 80 % lies on the reference, 15 % beyond its border and 5 % are outliers.
-
-    The probe is 4000 random points on the face's triangles (no vertex correspondence) with
-    0.05 mm noise; the reference lacks the forehead the probe has. Returns the moved probe, the
-    reference and the mask of probe points that lie on it.
-    """
-    rng = np.random.default_rng(7)
-    pts = sample_on_mesh(face.vertices, face.faces, 4000, rng)
-    cut = np.quantile(pts[:, 1], 0.7)
-    ref_v, ref_f, _ = submesh(face.vertices, face.faces, face.vertices[face.faces].max(axis=1)[:, 1] < cut)
-    reference = Surface(ref_v, ref_f)
-    on_ref = reference.closest_points(pts)[1] < 1e-9
-    beyond = ~on_ref & (pts[:, 1] > cut + 3.0)  # clearly past the cut
-    on_idx = np.flatnonzero(on_ref)
-    on_idx = on_idx[: len(on_idx) - len(on_idx) % 16]  # so that 80 / 15 / 5 % are whole counts
-    n_on = len(on_idx)
-    n_beyond, n_out = n_on * 3 // 16, n_on // 16
-    beyond_idx = rng.choice(np.flatnonzero(beyond), n_beyond, replace=False)
-    src_idx = rng.choice(on_idx, n_out, replace=False)
-    normals = Surface(face.vertices, face.faces).closest_points_and_normals(pts[src_idx])[3]
-    outliers = pts[src_idx] + normals * rng.uniform(8.0, 25.0, size=(n_out, 1))
-    probe = np.concatenate([pts[on_idx], pts[beyond_idx], outliers])
-    probe = probe + rng.normal(scale=0.05, size=probe.shape)
-    inlier = np.arange(len(probe)) < n_on
-    return moved_away(probe), reference, inlier
+    """3200 random points on the face (no vertex correspondence), 0.05 mm noise: 80 % on the
+    reference, 15 % beyond it (the reference lacks the top of the forehead), 5 % outliers."""
+    probe = partial_probe(face.vertices, face.faces, 3200, np.random.default_rng(7), noise=0.05)
+    return moved_away(probe.points), Surface(probe.reference_vertices, probe.reference_faces), probe.inlier
 
 
 def test_self_match_recovers_the_transform(face, surface):
