@@ -272,10 +272,10 @@ class _Geometry:
 
         if e.smile:
             s = e.smile
-            add(s * _pair(ax, y, self.hw, self.y_m, 14.0, 12.0), 6.0 * sx, 9.0, -6.0)
+            add(s * _pair(ax, y, self.hw, self.y_m, 14.0, 12.0), 7.0 * sx, 11.0, -7.0)
             add(s * _g(ax, y - self.y_m, 1.3 * self.hw, 12.0), 4.0 * x / self.hw, 0.0, -2.0)
             add(s * _g(ax, y - (self.y_m + 8.0), self.hw, 10.0), 0.0, 3.0, -1.0)
-            add(s * _pair(ax, y, 0.27 * W, -0.05 * p.nose_length, 18.0, 16.0), 1.5 * sx, 6.0, 4.0)
+            add(s * _pair(ax, y, 0.27 * W, -0.05 * p.nose_length, 18.0, 16.0), 2.0 * sx, 7.5, 5.0)
             add(s * _pair(ax, y, self.x_e, self.y_e - 7.0, 10.0, 5.0), 0.0, 2.5, 1.5)
         if e.surprise:
             s = e.surprise
