@@ -319,15 +319,15 @@ def head_extras(vertices, faces, *, neck=True, shoulders=True, hair=True, ears=T
         nv, nf = _sheet(theta, yy, cyl, lambda p: (p - neck_c) * (1.0, 0.0, 1.0))
         parts.append((nv, nf, NECK))
     if shoulders:  # upper chest and shoulders: a sheet curving back at the sides, sloping down
-        width = 2.6 * x_half
+        width = 2.4 * x_half
 
         def torso(x, t):
             top = y_lo - 75.0 - 0.45 * np.clip(np.abs(x) - 0.45 * x_half * 2, 0, None)
-            y = top - t * 110.0
+            y = top - t * 80.0
             z = neck_c[2] + neck_r[1] + 12.0 - 70.0 * (x / width) ** 2
             return np.stack([x, y, z], axis=-1)
 
-        sv, sf = _sheet(np.linspace(-width, width, n_steps(2 * width)), np.linspace(0, 1, n_steps(110.0)), torso,
+        sv, sf = _sheet(np.linspace(-width, width, n_steps(2 * width)), np.linspace(0, 1, n_steps(80.0)), torso,
                         lambda p: np.tile([0.0, 0.0, 1.0], (len(p), 1)))
         parts.append((sv, sf, SHOULDERS))
     if not parts:
