@@ -68,6 +68,7 @@ def range_scan(
     max_angle: float = 80.0,
     offset=(0.0, 0.0),
     labels=None,
+    backfaces: bool = False,
 ):
     """What an orthographic range scanner looking along ``view_direction`` sees, re-meshed.
 
@@ -75,7 +76,10 @@ def range_scan(
     shifts the pixel grid, in mm); ``noise`` is the standard deviation (mm) of Gaussian error along
     the viewing direction. Triangles whose normal is more than ``max_angle`` degrees from the
     direction back to the scanner are dropped: grazing surfaces and depth discontinuities, which
-    real scanners lose too. Output triangles face the scanner; vertices no triangle uses are dropped.
+    real scanners lose too. Triangles facing away from the scanner are ignored unless ``backfaces``:
+    a face mesh is skin seen from outside, so through an open mouth or eye hole the scanner sees
+    nothing rather than the inside of the head. Output triangles face the scanner; vertices no
+    triangle uses are dropped.
     Returns ``(V, F)`` in the input's frame, or ``(V, F, vertex_labels)`` when per-triangle
     ``labels`` are given (each scan vertex gets the label of the surface it sampled).
     """
@@ -88,6 +92,12 @@ def range_scan(
         raise ValueError(f"max_angle must be in (0, 90] degrees, got {max_angle}")
     basis = _view_basis(view_direction, up)
     local = v @ basis.T  # (a, b, height toward the scanner)
+    front = np.ones(len(f), bool)
+    if not backfaces:
+        a, b, c = (local[f[:, k]] for k in range(3))
+        front = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]) > 0
+        if not front.any():
+            raise ValueError("the scanner sees no surface: every triangle faces away from it")
     ox, oy = (float(o) for o in offset)
     lo = np.floor((local[:, :2].min(axis=0) - (ox, oy)) / spacing) * spacing + (ox, oy)
     hi = local[:, :2].max(axis=0)
@@ -95,10 +105,13 @@ def range_scan(
         raise ValueError(f"spacing {spacing} mm is too fine for a {np.ptp(local[:, 0]):.0f} mm wide mesh")
     grid = DepthGrid(lo[0], max(hi[0], lo[0] + spacing), lo[1], max(hi[1], lo[1] + spacing), spacing)
     if labels is None:
-        depth = depth_image(local, f, grid)
+        depth = depth_image(local, f[front], grid)
         label_image = None
     else:
-        depth, label_image = _labelled_depth(local, f, grid, labels)
+        lab = np.asarray(labels)
+        if lab.shape != (len(f),):
+            raise ValueError(f"labels must give one value per triangle ({len(f)}), got shape {lab.shape}")
+        depth, label_image = _labelled_depth(local, f[front], grid, lab[front])
     valid = np.isfinite(depth)
     gx, gy = grid.centres()
     pts_local = np.stack([gx, gy, np.where(valid, depth, 0.0)], axis=-1)
@@ -124,8 +137,6 @@ def range_scan(
 def _labelled_depth(local, faces, grid, labels):
     """Depth image and, per pixel, the label of the front-most surface (one raster per label)."""
     lab = np.asarray(labels)
-    if lab.shape != (len(faces),):
-        raise ValueError(f"labels must give one value per triangle ({len(faces)}), got shape {lab.shape}")
     values = np.unique(lab)
     stack = np.stack([depth_image(local, faces[lab == val], grid) for val in values])
     front = np.where(np.isnan(stack), -np.inf, stack)
@@ -260,7 +271,9 @@ def _sheet(u, v, fn, orient_to):
 def head_extras(vertices, faces, *, neck=True, shoulders=True, hair=True, ears=True, step=3.0):
     """Neck, shoulders, hair cap and ears around a face in the canonical frame (nose tip at the
     origin, +y up, +z out), sized from the face's extent. They sit behind the face's border, so a
-    frontal scan shows them around it. Returns ``(V, F, triangle_labels)`` of the extras only."""
+    frontal scan shows them around it. Give it the face proper (for the ICT model ``region="face"``;
+    its whole region already has ears and a neck: switch those off). Returns ``(V, F,
+    triangle_labels)`` of the extras only."""
     v, f = validate_mesh(vertices, faces, "face")
     x_half = 0.5 * np.ptp(v[:, 0])
     y_lo, y_hi = v[:, 1].min(), v[:, 1].max()

@@ -83,9 +83,27 @@ def test_a_small_plate_in_front_hides_the_big_one_behind_it():
     # no triangle bridges the 20 mm step (84 degrees seen at 2 mm spacing)
     zs = sv[sf, 2]
     assert (np.ptp(zs, axis=1) == 0).all()
-    # seen from behind, the big plate hides the small one
-    bv, _ = scanner.range_scan(v, f, view_direction=(0, 0, 1), spacing=2.0)
+    # seen from behind (both sides captured), the big plate hides the small one
+    bv, bf = scanner.range_scan(v, f, view_direction=(0, 0, 1), spacing=2.0, backfaces=True)
     np.testing.assert_allclose(bv[:, 2], 0.0)
+    assert (mesh.face_normals(bv, bf)[:, 2] < 0).all()  # re-meshed to face that scanner
+    # one-sided by default: from behind, the plates show nothing
+    with pytest.raises(ValueError, match="faces away"):
+        scanner.range_scan(v, f, view_direction=(0, 0, 1), spacing=2.0)
+
+
+def test_back_faces_are_not_seen_through_a_hole():
+    # a plate with a square hole in front of a plate facing away: nothing shows through the hole
+    front_v, front_f = _plate(60.0, 10.0, step=2.0)
+    centre = front_v[front_f].mean(axis=1)
+    front_f = front_f[(np.abs(centre[:, :2]) > 10).any(axis=1)]
+    back_v, back_f = _plate(60.0, -20.0, step=2.0)
+    v = np.vstack([front_v, back_v])
+    f = np.vstack([front_f, back_f[:, ::-1] + len(front_v)])
+    sv, _ = scanner.range_scan(v, f, spacing=1.0)
+    np.testing.assert_allclose(sv[:, 2], 10.0)
+    both, _ = scanner.range_scan(v, f, spacing=1.0, backfaces=True)
+    assert (both[:, 2] == -20.0).sum() > 300
 
 
 def test_bad_scanner_arguments_raise():
