@@ -38,13 +38,30 @@ def _positions(mesh) -> np.ndarray:
     return buf.reshape(-1, 3)
 
 
-def _to_world(local: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    out = local.astype(np.float64)
-    if np.array_equal(matrix, np.eye(4)):
-        return out
-    out = out @ matrix[:3, :3].T
-    out += matrix[:3, 3]
+def _affine(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """A new float64 array ``points @ A.T + t`` for the affine part (A, t) of a 4x4 matrix."""
+    a, t = matrix[:3, :3], matrix[:3, 3]
+    if np.array_equal(a, np.eye(3)):
+        out = points.astype(np.float64)
+    else:
+        out = np.dot(points.astype(np.float64, copy=False), a.T)
+    if t.any():
+        out += t
     return out
+
+
+def _triangles(mesh) -> np.ndarray:
+    """(M, 3) int64 triangles; all-triangle meshes are read straight from the corner array."""
+    n_poly, n_loop = len(mesh.polygons), len(mesh.loops)
+    corner = mesh.attributes.get(".corner_vert")
+    if n_loop == 3 * n_poly and corner is not None:  # every polygon has >= 3 corners: all triangles
+        buf = np.empty(n_loop, dtype=np.int32)
+        corner.data.foreach_get("value", buf)
+    else:
+        tris = mesh.loop_triangles
+        buf = np.empty(len(tris) * 3, dtype=np.int32)
+        tris.foreach_get("vertices", buf)
+    return buf.reshape(-1, 3).astype(np.int64)
 
 
 def world_matrix(obj) -> np.ndarray:
@@ -72,6 +89,26 @@ def set_world_matrix(obj, rotation, translation=None) -> None:
     obj.matrix_world = Matrix(m.tolist())
 
 
+def _evaluated_source(obj, evaluated: bool, depsgraph):
+    """The object whose ``data`` is read: the evaluated copy (after modifiers) or the original."""
+    _require_mesh_object(obj)
+    if obj.mode == "EDIT":
+        obj.update_from_editmode()
+    if not evaluated:
+        return obj
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    return obj.evaluated_get(depsgraph)
+
+
+def read_positions(obj, evaluated: bool = True, depsgraph=None) -> np.ndarray:
+    """World-space vertex positions (N, 3) float64, without the triangles (see :func:`read_mesh`)."""
+    source = _evaluated_source(obj, evaluated, depsgraph)
+    if len(source.data.vertices) == 0:
+        raise ValueError(f"mesh '{obj.name}' is empty (no vertices)")
+    return _affine(_positions(source.data), world_matrix(source))
+
+
 def read_mesh(obj, evaluated: bool = True, depsgraph=None) -> tuple[np.ndarray, np.ndarray]:
     """World-space vertices (N, 3) float64 and triangles (M, 3) int64 of a mesh object.
 
@@ -81,27 +118,15 @@ def read_mesh(obj, evaluated: bool = True, depsgraph=None) -> tuple[np.ndarray, 
     changes the vertex count. ValueError for a non-mesh object, an empty mesh or a mesh with
     loose vertices only.
     """
-    _require_mesh_object(obj)
-    if obj.mode == "EDIT":
-        obj.update_from_editmode()
-    if evaluated:
-        if depsgraph is None:
-            depsgraph = bpy.context.evaluated_depsgraph_get()
-        source = obj.evaluated_get(depsgraph)
-    else:
-        source = obj
+    source = _evaluated_source(obj, evaluated, depsgraph)
     mesh = source.data
     if len(mesh.vertices) == 0:
         raise ValueError(f"mesh '{obj.name}' is empty (no vertices)")
-    tris = mesh.loop_triangles
-    if len(tris) == 0:
+    if len(mesh.polygons) == 0:
         raise ValueError(
             f"mesh '{obj.name}' has {len(mesh.vertices)} vertices but no faces (loose vertices only)"
         )
-    faces = np.empty(len(tris) * 3, dtype=np.int32)
-    tris.foreach_get("vertices", faces)
-    vertices = _to_world(_positions(mesh), world_matrix(source))
-    return vertices, faces.reshape(-1, 3).astype(np.int64)
+    return _affine(_positions(mesh), world_matrix(source)), _triangles(mesh)
 
 
 def read_attribute(obj, name: str) -> np.ndarray:
@@ -228,9 +253,8 @@ def write_positions(obj, vertices) -> None:
     if len(v) != len(mesh.vertices):
         raise ValueError(f"'{obj.name}' has {len(mesh.vertices)} vertices but {len(v)} positions were given")
     m = world_matrix(obj)
-    if not np.array_equal(m, np.eye(4)):
-        v = (v - m[:3, 3]) @ np.linalg.inv(m[:3, :3]).T
-    mesh.attributes["position"].data.foreach_set("vector", v.astype(np.float32).ravel())
+    local = _affine(v, np.linalg.inv(m)) if not np.array_equal(m, np.eye(4)) else v
+    mesh.attributes["position"].data.foreach_set("vector", local.astype(np.float32).ravel())
     mesh.update()
 
 
