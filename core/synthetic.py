@@ -100,7 +100,8 @@ _IDENTITY_SD = {
 
 
 def random_identity(rng: np.random.Generator | None = None) -> FaceIdentity:
-    """A random adult face: each parameter normal about the default, clipped to 2.5 SD."""
+    """A random adult face: each parameter normal about the default (SDs in ``_IDENTITY_SD``),
+    clipped to 2.5 SD and to the valid ranges."""
     rng = np.random.default_rng() if rng is None else rng
     base = FaceIdentity()
     values = {}
@@ -108,6 +109,9 @@ def random_identity(rng: np.random.Generator | None = None) -> FaceIdentity:
         z = float(np.clip(rng.normal(), -2.5, 2.5))
         lo, hi = FaceIdentity._LIMITS[name]
         values[name] = float(np.clip(getattr(base, name) + sd * z, lo, hi))
+    # keep the features inside the face for the narrowest draws
+    values["eye_spacing"] = min(values["eye_spacing"], 0.6 * values["face_width"])
+    values["mouth_width"] = min(values["mouth_width"], 0.55 * values["face_width"])
     return FaceIdentity(**values)
 
 

@@ -79,8 +79,10 @@ def test_nose_base_is_the_first_chord_distance_minimum_above_the_tip(neutral):
     assert -35 < neutral.nose_base[2] < -15
 
 
-def test_neutral_face_is_exactly_mirror_symmetric(neutral):
-    v, f = neutral.vertices, neutral.faces
+@pytest.mark.parametrize("expression", [FaceExpression(), FaceExpression(smile=0.7, surprise=0.4, sad=0.2)])
+def test_faces_are_exactly_mirror_symmetric(expression):
+    face = synthetic_face(random_identity(np.random.default_rng(4)), expression, n_vertices=N)
+    v, f = face.vertices, face.faces
     mirror = v * [-1.0, 1.0, 1.0]
     dist, partner = cKDTree(v).query(mirror)
     assert dist.max() < 1e-9
@@ -156,8 +158,11 @@ def test_random_identities_differ_by_a_few_mm(neutral):
     for face in faces:
         assert len(face.vertices) == len(neutral.vertices)
         np.testing.assert_array_equal(face.vertices[np.argmax(face.vertices[:, 2])], [0, 0, 0])
-    # deterministic from the generator
+    # deterministic from the generator, and always valid
     assert random_identity(np.random.default_rng(5)) == random_identity(np.random.default_rng(5))
+    many = np.random.default_rng(1)
+    for _ in range(10000):  # the narrowest faces once raised for too wide-set eyes
+        random_identity(many)
 
 
 def test_bad_parameters_raise():
