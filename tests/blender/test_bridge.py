@@ -206,7 +206,14 @@ def test_every_class_is_registered_and_wheels_are_unpacked(fr):
                 operators.append(cls.bl_idname)
     for idname in operators:
         group, name = idname.split(".")
-        assert hasattr(getattr(bpy.ops, group), name), idname
+        assert group == "facerecon" and hasattr(getattr(bpy.ops, group), name), idname
+    # Every feature panel hangs under the main FaceRecon panel in the sidebar tab.
+    main_id = fr.facerecon_addon.panel.PANEL_ID
+    panels = [c for m in addon._modules for c in m.classes if issubclass(c, bpy.types.Panel)]
+    assert any(p.bl_idname == main_id for p in panels)
+    for p in panels:
+        assert (p.bl_space_type, p.bl_region_type) == ("VIEW_3D", "UI"), p.__name__
+        assert p.bl_idname == main_id or getattr(p, "bl_parent_id", "") == main_id, p.__name__
     site = os.path.join(bpy.utils.user_resource("EXTENSIONS"), ".local", "lib", "python3.11", "site-packages")
     for package in ("scipy", "cv2"):
         assert os.path.isdir(os.path.join(site, package)), f"bundled wheel {package} not installed"
