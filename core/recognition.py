@@ -1,0 +1,293 @@
+"""1:N face recognition by partial-ICP matching: gallery, probe x gallery scores, p-rate sweeps.
+
+A probe's dissimilarity to a gallery face is the final registration error E of partial ICP that
+maps the probe's points onto the gallery face's surface (lower = better). Each gallery surface is
+indexed once (``Surface``) and reused for every probe.
+
+A ``Scoring`` says how one score column is made: the p-rate ICP trims with, and which final
+pair distances E is taken from (the pairs ICP kept, the best fraction of all pairs, or the single
+best pair - the paper's "extreme instance" that runs ICP on all pairs). Several scorings that share
+a p-rate share one ICP run per probe/gallery pair, so the paper's sweep (12 p-rates plus the single
+pair) costs 12 ICP runs per pair, and any number of extra score rates cost nothing.
+
+Identification runs in a process pool (``Matcher(gallery, workers=N)``): the gallery surfaces go
+to each worker once, when the worker starts; a task ships one probe and a slice of gallery
+indices. ``workers=1`` computes in-process without a pool.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .icp import partial_icp
+from .mesh import as_points
+from .surface import Surface
+
+PAPER_P_RATES = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0)
+SINGLE_PAIR = "single"  # score_rate: E from the single best pair
+
+
+def check_p_rate(p_rate, name: str = "p_rate"):
+    """``p_rate`` as a float in (0, 1] or the string "auto"; ValueError otherwise."""
+    if isinstance(p_rate, str):
+        if p_rate == "auto":
+            return p_rate
+        try:
+            p_rate = float(p_rate)
+        except ValueError:
+            raise ValueError(f"{name} must be a number in (0, 1] or 'auto', got {p_rate!r}") from None
+    p = float(p_rate)
+    if not (0.0 < p <= 1.0):
+        raise ValueError(f"{name} must be in (0, 1], got {p_rate}")
+    return p
+
+
+def as_probe(points, name: str = "probe") -> np.ndarray:
+    """Probe points as a finite (N, 3) float64 array with N >= 3 (a rigid fit needs three)."""
+    return as_points(points, name, min_count=3)
+
+
+def trimmed_rms(distances: np.ndarray, rate) -> float:
+    """RMS of the smallest ``round(rate * N)`` (at least 1) of ``distances``, the count
+    ``partial_icp`` uses for its ``score_rate``; ``SINGLE_PAIR`` -> the smallest distance."""
+    d = np.asarray(distances, dtype=np.float64)
+    if rate == SINGLE_PAIR:
+        return float(d.min())
+    k = max(1, int(round(float(rate) * len(d))))
+    part = np.partition(d, k - 1)[:k] if k < len(d) else d
+    return float(np.sqrt(np.mean(part * part)))
+
+
+@dataclass(frozen=True)
+class Scoring:
+    """One way to turn a partial-ICP match into a score.
+
+    ``p_rate``: fraction of pairs ICP keeps each iteration (or "auto"). ``score_rate``: None ->
+    E is the ICP's own RMS over the pairs it kept; a fraction -> RMS of that best fraction of the
+    final pair distances; ``SINGLE_PAIR`` -> the smallest final pair distance.
+    """
+
+    p_rate: float | str = 1.0
+    score_rate: float | str | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "p_rate", check_p_rate(self.p_rate))
+        if self.score_rate not in (None, SINGLE_PAIR):
+            object.__setattr__(self, "score_rate", check_p_rate(self.score_rate, "score_rate"))
+
+    @property
+    def label(self) -> str:
+        base = "p=auto" if self.p_rate == "auto" else f"p={self.p_rate:g}"
+        if self.score_rate is None:
+            return base
+        if self.score_rate == SINGLE_PAIR:
+            return "single pair" if self.p_rate == 1.0 else f"{base}, single pair"
+        return f"{base}, E from best {self.score_rate:g}"
+
+    def score(self, result) -> float:
+        if self.score_rate is None:
+            return float(result.rms)
+        return trimmed_rms(result.distances, self.score_rate)
+
+
+def paper_sweep() -> tuple[Scoring, ...]:
+    """The paper's sweep: the 12 p-rates, then ICP on all pairs with E from the single best pair."""
+    return tuple(Scoring(p) for p in PAPER_P_RATES) + (Scoring(1.0, SINGLE_PAIR),)
+
+
+class Gallery:
+    """Enrolled faces: names, identity labels and one ``Surface`` index per face, built once."""
+
+    def __init__(self, meshes, names=None, labels=None):
+        meshes = list(meshes)
+        if not meshes:
+            raise ValueError("the gallery is empty: enrol at least one face")
+        self.names = tuple(str(n) for n in (names if names is not None else range(len(meshes))))
+        self.labels = np.asarray(labels if labels is not None else self.names)
+        if len(self.names) != len(meshes) or len(self.labels) != len(meshes):
+            raise ValueError(f"{len(meshes)} gallery meshes but {len(self.names)} names / {len(self.labels)} labels")
+        self.surfaces = tuple(Surface(v, f) for v, f in meshes)
+
+    def __len__(self) -> int:
+        return len(self.surfaces)
+
+
+def match_scores(probe: np.ndarray, surfaces, scorings, icp_options=None) -> np.ndarray:
+    """(len(scorings), len(surfaces)) scores of one probe against each surface.
+
+    One ``partial_icp`` run per distinct p-rate and surface; every scoring with that p-rate reads
+    its E from that run.
+    """
+    icp_options = dict(icp_options or {})
+    out = np.empty((len(scorings), len(surfaces)))
+    by_rate: dict = {}
+    for k, s in enumerate(scorings):
+        by_rate.setdefault(s.p_rate, []).append(k)
+    for j, surface in enumerate(surfaces):
+        for p_rate, ks in by_rate.items():
+            result = partial_icp(probe, surface, p_rate=p_rate, **icp_options)
+            for k in ks:
+                out[k, j] = scorings[k].score(result)
+    return out
+
+
+# --- process pool ----------------------------------------------------------------------------
+
+_WORKER_SURFACES: tuple = ()
+
+
+def _init_worker(surfaces):
+    global _WORKER_SURFACES
+    _WORKER_SURFACES = surfaces
+
+
+def _worker_block(probe, indices, scorings, icp_options):
+    return match_scores(probe, [_WORKER_SURFACES[i] for i in indices], scorings, icp_options)
+
+
+def _pool_context():
+    """fork where the platform has it (the gallery is inherited, no pickling); spawn elsewhere."""
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+
+
+@dataclass(frozen=True)
+class Ranking:
+    """One probe's gallery ranking.
+
+    ``scores`` (G,) in gallery order (lower = better); ``order`` (G,) gallery indices best first;
+    ``refined`` (G,) bool - False for entries that kept their coarse score when pruning (they are
+    ranked after every refined entry); ``seconds`` wall time.
+    """
+
+    scores: np.ndarray
+    order: np.ndarray
+    refined: np.ndarray
+    seconds: float
+
+    @property
+    def best(self) -> int:
+        return int(self.order[0])
+
+
+@dataclass(frozen=True)
+class Pruning:
+    """Two-stage identification: a coarse partial ICP with ``points`` probe points (a fixed random
+    subset) and ``iterations`` iterations against every gallery face, then the full match against
+    the ``candidates`` best (at least ``min_candidates``, or ``fraction`` of the gallery)."""
+
+    points: int = 200
+    iterations: int = 8
+    fraction: float = 0.02
+    min_candidates: int = 10
+
+    def candidate_count(self, gallery_size: int) -> int:
+        return min(gallery_size, max(self.min_candidates, math.ceil(self.fraction * gallery_size)))
+
+
+@dataclass
+class Matcher:
+    """Scores probes against a gallery, in-process (``workers=1``) or in a process pool.
+
+    Use as a context manager so the pool (created on first use) is shut down. ``icp_options`` go
+    to ``partial_icp`` (e.g. ``step``, ``max_iterations``).
+    """
+
+    gallery: Gallery
+    workers: int = 1
+    icp_options: dict = field(default_factory=dict)
+    _pool: ProcessPoolExecutor | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self):
+        if int(self.workers) < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        self.workers = int(self.workers)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+
+    def _get_pool(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=_pool_context(),
+                initializer=_init_worker, initargs=(self.gallery.surfaces,),
+            )
+        return self._pool
+
+    def iter_blocks(self, probes, scorings, indices=None, icp_options=None, chunk: int | None = None):
+        """Yield ``(probe_index, gallery_indices, block (K, len))`` as blocks finish.
+
+        ``indices`` restricts the gallery (default: all of it); ``chunk`` gallery faces per task
+        (default: about 4 tasks per worker and probe; 1 in-process so progress is smooth).
+        """
+        probes = [as_probe(p, f"probe {i}") for i, p in enumerate(probes)]
+        scorings = tuple(scorings)
+        if not scorings:
+            raise ValueError("no scorings given")
+        options = {**self.icp_options, **(icp_options or {})}
+        idx = np.arange(len(self.gallery)) if indices is None else np.asarray(indices, dtype=np.int64)
+        if chunk is None:
+            chunk = 1 if self.workers == 1 else max(1, math.ceil(len(idx) / (4 * self.workers)))
+        slices = [idx[s:s + chunk] for s in range(0, len(idx), chunk)]
+        if self.workers == 1:
+            surfaces = self.gallery.surfaces
+            for i, probe in enumerate(probes):
+                for sl in slices:
+                    yield i, sl, match_scores(probe, [surfaces[j] for j in sl], scorings, options)
+            return
+        pool = self._get_pool()
+        futures = {pool.submit(_worker_block, probe, sl, scorings, options): (i, sl)
+                   for i, probe in enumerate(probes) for sl in slices}
+        try:
+            from concurrent.futures import as_completed
+
+            for fut in as_completed(futures):
+                i, sl = futures[fut]
+                yield i, sl, fut.result()
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+    def scores(self, probes, scorings, icp_options=None) -> np.ndarray:
+        """(K, P, G) score tensor: scoring k, probe i, gallery face j."""
+        probes = list(probes)
+        scorings = tuple(scorings)
+        out = np.full((len(scorings), len(probes), len(self.gallery)), np.nan)
+        for i, sl, block in self.iter_blocks(probes, scorings, icp_options=icp_options):
+            out[:, i, sl] = block
+        return out
+
+    def rank(self, probe, scoring: Scoring = Scoring(), pruning: Pruning | None = None) -> Ranking:
+        """Rank the gallery for one probe, exhaustively or with ``pruning``."""
+        start = time.perf_counter()
+        probe = as_probe(probe)
+        g = len(self.gallery)
+        if pruning is None or pruning.candidate_count(g) >= g:
+            scores = self.scores([probe], [scoring])[0, 0]
+            refined = np.ones(g, dtype=bool)
+        else:
+            rng = np.random.default_rng(0)
+            coarse_probe = probe[rng.permutation(len(probe))[: max(3, pruning.points)]]
+            coarse_options = {"max_iterations": pruning.iterations}
+            scores = self.scores([coarse_probe], [scoring], icp_options=coarse_options)[0, 0]
+            candidates = np.argsort(scores, kind="stable")[: pruning.candidate_count(g)]
+            refined = np.zeros(g, dtype=bool)
+            refined[candidates] = True
+            for _, sl, block in self.iter_blocks([probe], [scoring], indices=candidates):
+                scores[sl] = block[0]
+        order = np.lexsort((scores, ~refined))
+        return Ranking(scores=scores, order=order, refined=refined, seconds=time.perf_counter() - start)

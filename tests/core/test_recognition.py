@@ -1,0 +1,128 @@
+"""Gallery / probe scoring by partial ICP on procedural faces whose identities are known."""
+
+import numpy as np
+import pytest
+
+from facerecon.core import recognition, rigid
+from facerecon.core.icp import partial_icp
+from facerecon.core.metrics import rank_k_rate
+from facerecon.core.recognition import (
+    PAPER_P_RATES,
+    SINGLE_PAIR,
+    Gallery,
+    Matcher,
+    Pruning,
+    Scoring,
+    paper_sweep,
+)
+from facerecon.core.scanner import range_scan
+from facerecon.core.synthetic import FaceExpression, random_identity, synthetic_face
+
+N_IDENTITIES = 5
+
+
+@pytest.fixture(scope="module")
+def faces():
+    """Gallery: 5 neutral faces. Probes: each identity re-scanned (no shared vertices), moved by
+    up to 2 deg / 2 mm, neutral and smiling."""
+    rng = np.random.default_rng(3)
+    ids = [random_identity(rng) for _ in range(N_IDENTITIES)]
+    gallery = [(s.vertices, s.faces) for s in (synthetic_face(i, n_vertices=2000) for i in ids)]
+
+    def probe(ident, expression):
+        s = synthetic_face(ident, expression, n_vertices=2500)
+        moved = rigid.apply(s.vertices, rigid.random_rotation(rng, 2.0), rng.uniform(-2, 2, 3))
+        return range_scan(moved, s.faces, spacing=4.0, noise=0.1, rng=rng)[0]
+
+    neutral = [probe(i, None) for i in ids]
+    smile = [probe(i, FaceExpression(smile=0.9)) for i in ids]
+    return gallery, neutral, smile
+
+
+@pytest.fixture(scope="module")
+def gallery(faces):
+    return Gallery(faces[0], names=[f"face{i}" for i in range(N_IDENTITIES)], labels=np.arange(N_IDENTITIES))
+
+
+def test_rescanned_faces_are_identified_and_genuine_scores_are_small(gallery, faces):
+    _, neutral, smile = faces
+    labels = np.arange(N_IDENTITIES)
+    with Matcher(gallery, icp_options={"max_iterations": 30}) as m:
+        scores = m.scores(neutral + smile, [Scoring(1.0), Scoring(0.4)])
+    assert scores.shape == (2, 2 * N_IDENTITIES, N_IDENTITIES)
+    probe_labels = np.concatenate([labels, labels])
+    neutral, smiling = slice(0, N_IDENTITIES), slice(N_IDENTITIES, None)
+    for k in range(2):
+        assert rank_k_rate(scores[k, neutral], labels, labels) == 1.0
+    # the smile moves the lower face: all pairs (p = 1) may be fooled, the best 40 % are not
+    assert rank_k_rate(scores[1, smiling], labels, labels) == 1.0
+    genuine = scores[1][np.arange(2 * N_IDENTITIES), probe_labels]
+    impostor = np.where(probe_labels[:, None] == labels[None, :], np.inf, scores[1]).min(axis=1)
+    # a re-scanned neutral face fits its own gallery face far better than any other face
+    assert 3 * genuine[neutral].max() < impostor.min()
+
+
+def test_a_process_pool_gives_the_same_scores(gallery, faces):
+    probes = faces[2][:2]
+    scorings = [Scoring(0.8), Scoring(1.0, SINGLE_PAIR)]
+    options = {"max_iterations": 10}
+    with Matcher(gallery, workers=1, icp_options=options) as m:
+        serial = m.scores(probes, scorings)
+    with Matcher(gallery, workers=2, icp_options=options) as m:
+        pooled = m.scores(probes, scorings)
+        again = m.scores(probes[::-1], scorings)  # the pool is reused
+    np.testing.assert_array_equal(serial, pooled)
+    np.testing.assert_array_equal(serial[:, ::-1], again)
+
+
+def test_the_paper_sweep_runs_one_icp_per_p_rate_and_reads_score_rates_from_it(gallery, faces, monkeypatch):
+    results = []
+
+    def counting_icp(points, surface, p_rate=1.0, **kw):
+        results.append((p_rate, partial_icp(points, surface, p_rate, **kw)))
+        return results[-1][1]
+
+    monkeypatch.setattr(recognition, "partial_icp", counting_icp)
+    sweep = paper_sweep() + (Scoring(1.0, 0.5),)
+    assert [s.label for s in sweep][-3:] == ["p=1", "single pair", "p=1, E from best 0.5"]
+    probe = faces[2][0]
+    options = {"max_iterations": 5}
+    with Matcher(Gallery(faces[0][:1]), icp_options=options) as m:
+        scores = m.scores([probe], sweep)[:, 0, 0]
+    assert [p for p, _ in results] == list(PAPER_P_RATES)  # 12 runs for 14 columns
+    full = dict(results)[1.0]
+    assert scores[11] == full.rms
+    assert scores[12] == full.distances.min()
+    # the score rate read from the p = 1 run is what partial_icp's own score_rate gives
+    own = partial_icp(probe, m.gallery.surfaces[0], 1.0, score_rate=0.5, **options)
+    assert scores[13] == pytest.approx(own.score, rel=1e-12)
+    assert scores[0] < scores[11]  # the best 5 % fit far closer than all pairs
+
+
+def test_pruned_ranking_has_the_exhaustive_rank_1(gallery, faces):
+    pruning = Pruning(points=150, iterations=4, min_candidates=2, fraction=0.0)
+    with Matcher(gallery) as m:
+        for probe in faces[2][:3]:
+            full = m.rank(probe, Scoring(0.6))
+            pruned = m.rank(probe, Scoring(0.6), pruning)
+            assert pruned.best == full.best
+            assert pruned.refined.sum() == 2 and pruned.refined[pruned.order[:2]].all()
+            assert pruned.scores[pruned.best] == full.scores[full.best]
+            assert full.refined.all() and np.all(np.diff(full.scores[full.order]) >= 0)
+
+
+def test_bad_input_is_a_clear_error(gallery):
+    with pytest.raises(ValueError, match="gallery is empty"):
+        Gallery([])
+    with pytest.raises(ValueError, match="at least 3"):
+        Matcher(gallery).rank(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="NaN"):
+        Matcher(gallery).rank(np.full((10, 3), np.nan))
+    for bad in (0.0, 1.5, -0.2, "x"):
+        with pytest.raises(ValueError, match="p_rate"):
+            Scoring(bad)
+    with pytest.raises(ValueError, match="score_rate"):
+        Scoring(1.0, 2.0)
+    with pytest.raises(ValueError, match="workers"):
+        Matcher(gallery, workers=0)
+    assert Scoring("auto").label == "p=auto" and Scoring("0.5").p_rate == 0.5
