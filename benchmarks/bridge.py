@@ -32,12 +32,14 @@ def grid(n_side):
 
 
 def timed(fn, runs):
-    out = []
+    """(median wall ms, min wall ms, median CPU ms); CPU time is what a shared, loaded machine distorts least."""
+    wall, cpu = [], []
     for _ in range(runs):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        out.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(out), min(out)
+        wall.append((time.perf_counter() - t) * 1e3)
+        cpu.append((time.process_time() - c) * 1e3)
+    return statistics.median(wall), min(wall), statistics.median(cpu)
 
 
 def main():
@@ -51,7 +53,8 @@ def main():
     n = len(v)
     values = np.random.default_rng(0).random(n)
     co = np.empty(n * 3)
-    print(f"bridge on {n:,} vertices, {len(f):,} triangles; median and min of {args.runs} runs (ms)")
+    print(f"bridge on {n:,} vertices, {len(f):,} triangles; wall median, wall min, CPU median of {args.runs} runs (ms); "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     for label, matrix in (("identity world matrix", None),
                           ("rotated + translated object", (rigid.euler_xyz(10, 20, 30), [1.0, 2.0, 3.0]))):
         obj = bridge.new_mesh_object(label, v, f)
@@ -73,16 +76,17 @@ def main():
             obj.data.vertices.foreach_set("co", co)
 
         base = timed(baseline, max(3, args.runs // 2))
-        total = sum(med for med, _ in results.values())
+        total = sum(r[0] for r in results.values())
+        total_cpu = sum(r[2] for r in results.values())
         positions = results["read positions (world, float64)"][0] + results["write positions (world -> local)"][0]
         print(f"\n{label}")
-        print(f"  {'operation':40s} {'median':>8s} {'min':>8s}")
-        for name, (med, lo) in results.items():
-            print(f"  {name:40s} {med:8.1f} {lo:8.1f}")
-        print(f"  {'= read+write positions and one attribute':40s} {total:8.1f}"
+        print(f"  {'operation':40s} {'median':>8s} {'min':>8s} {'cpu':>8s}")
+        for name, (med, lo, c) in results.items():
+            print(f"  {name:40s} {med:8.1f} {lo:8.1f} {c:8.1f}")
+        print(f"  {'= read+write positions and one attribute':40s} {total:8.1f} {'':8s} {total_cpu:8.1f}"
               f"   goal <= 50 ms: {'met' if total <= 50 else 'MISSED'}")
-        print(f"  {'read_mesh (positions + triangles)':40s} {mesh_read[0]:8.1f} {mesh_read[1]:8.1f}")
-        print(f"  {'baseline: vertices co get+set, float64':40s} {base[0]:8.1f} {base[1]:8.1f}"
+        print(f"  {'read_mesh (positions + triangles)':40s} {mesh_read[0]:8.1f} {mesh_read[1]:8.1f} {mesh_read[2]:8.1f}")
+        print(f"  {'baseline: vertices co get+set, float64':40s} {base[0]:8.1f} {base[1]:8.1f} {base[2]:8.1f}"
               f"   (bridge positions read+write {base[0] / positions:.1f}x faster)")
         bpy.data.objects.remove(obj)
 
