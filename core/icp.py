@@ -53,13 +53,14 @@ class IcpResult:
     rms: float  # E: RMS distance of the kept pairs at the final pose, surface units (mm)
     distances: np.ndarray  # (N,) point-to-surface distance of every probe point at the final pose
     kept: np.ndarray  # (N,) bool, the pairs E and the last step used
-    iterations: int  # transform steps taken
+    iterations: int  # transform steps taken, coarse ones included
+    coarse_iterations: int  # of which on the coarse subsample (see ``coarse_points``)
     converged: bool  # a stopping tolerance was met and the probe overlaps the surface
     score: float  # dissimilarity: RMS of the best ``score_rate`` fraction (= rms by default)
     p_rate_used: float  # kept fraction at the final pose (the chosen one with "auto")
     overlap: bool  # False: the probe does not overlap the surface (see module docstring)
     status: str  # "converged", "max_iterations" or "no_overlap"
-    history: np.ndarray  # E at each evaluated pose, starting with the initial one
+    history: np.ndarray  # E of the whole probe at each pose it was evaluated at, after the coarse start
     closest: np.ndarray  # (N, 3) closest surface point of every transformed probe point
     triangle_ids: np.ndarray  # (N,) surface triangle holding each closest point
 
@@ -88,6 +89,7 @@ def partial_icp(
     overlap_range: tuple[float, float] = (0.4, 1.0),
     overlap_lambda: float = 2.0,
     max_rms: float | None = None,
+    coarse_points: int | None = 500,
 ) -> IcpResult:
     """Match ``points`` (N, 3) onto ``surface`` by partial ICP; see the module docstring.
 
@@ -97,12 +99,19 @@ def partial_icp(
     best pair) while ICP itself runs on ``p_rate``. Stops after ``max_iterations`` steps, when E
     changes by at most ``tolerance`` (relative), or when a step moves no probe point by more than
     ``step_tolerance`` x the surface's diagonal.
+
+    ``coarse_points``: a probe of more than twice this many points starts with iterations on an
+    evenly drawn subsample of that size (same p-rate, same step), until a step moves the probe by
+    less than the surface's proxy cover radius (about one triangle); the rest of the iterations,
+    the stopping tests, E and every reported array use all points. Far-off early poses are the
+    expensive ones for exact closest points, and a subsample finds those first steps as well.
+    ``None`` disables it.
     """
     p = as_points(points, "probe points", min_count=3)
     if not isinstance(surface, Surface):
         raise TypeError(f"surface must be a core.surface.Surface, got {type(surface).__name__}")
     n = len(p)
-    select = _selector(p_rate, n, overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
+    select, needed = _selector(p_rate, n, overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
     if step not in STEPS:
         raise ValueError(f"step must be one of {STEPS}, got {step!r}")
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 0:
@@ -114,16 +123,42 @@ def partial_icp(
     centre = p.mean(axis=0)
     radius = float(np.linalg.norm(p - centre, axis=1).max())
 
+    def step_from(q, closest, dist, tri, kept):
+        if step == "point_to_plane":
+            return _point_to_plane_step(q[kept], closest[kept], dist[kept], surface.face_normals[tri[kept]])
+        return rigid.kabsch(q[kept], closest[kept])
+
+    # coarse start: while steps are longer than a triangle, a subsample is enough to find them
+    coarse_steps, far = 0, False
+    subset = _coarse_subset(n, coarse_points)
+    if subset is not None:
+        sub = p[subset]
+        select_sub, needed_sub = _selector(p_rate, len(sub), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
+        sub_tracker = surface.tracker()
+        while coarse_steps < max_iterations:
+            q = rigid.apply(sub, rotation, translation)
+            closest, dist, tri = sub_tracker.closest_points(q, exact_count=needed_sub)
+            if coarse_steps == 0 and dist.min() > surface.diagonal:
+                far = True
+                break
+            d_rot, d_trans = step_from(q, closest, dist, tri, select_sub(dist))
+            moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
+            rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
+            coarse_steps += 1
+            if moved <= surface.cover:
+                break
+
     tracker = surface.tracker()
     history = []
     status = "max_iterations"
     moved = np.inf
-    for iteration in range(max_iterations + 1):
+    for iteration in range(max_iterations - coarse_steps + 1):
         q = rigid.apply(p, rotation, translation)
-        closest, dist, tri = tracker.closest_points(q)
+        # only the pairs that can be kept need exact distances while iterating
+        closest, dist, tri = tracker.closest_points(q, exact_count=needed)
         kept = select(dist)
         history.append(_rms(dist[kept]))
-        if iteration == 0 and dist.min() > surface.diagonal:
+        if far or (iteration == 0 and dist.min() > surface.diagonal):
             status = "no_overlap"
             break
         if iteration > 0 and (
@@ -131,15 +166,14 @@ def partial_icp(
         ):
             status = "converged"
             break
-        if iteration == max_iterations:
+        if iteration == max_iterations - coarse_steps:
             break
-        if step == "point_to_plane":
-            d_rot, d_trans = _point_to_plane_step(q[kept], closest[kept], dist[kept], surface.face_normals[tri[kept]])
-        else:
-            d_rot, d_trans = rigid.kabsch(q[kept], closest[kept])
+        d_rot, d_trans = step_from(q, closest, dist, tri, kept)
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
 
+    if needed is not None:  # every reported distance exact at the final pose
+        closest, dist, tri = tracker.closest_points(q)
     rms = history[-1]
     overlap = status != "no_overlap" and rms <= limit
     if not overlap:
@@ -151,7 +185,8 @@ def partial_icp(
         rms=rms,
         distances=dist,
         kept=_mask(kept, n),
-        iterations=len(history) - 1,
+        iterations=coarse_steps + len(history) - 1,
+        coarse_iterations=coarse_steps,
         converged=status == "converged",
         score=_rms(scored),
         p_rate_used=len(kept) / n,
@@ -161,6 +196,17 @@ def partial_icp(
         closest=closest,
         triangle_ids=tri,
     )
+
+
+def _coarse_subset(n, coarse_points):
+    """Sorted indices of a fixed pseudo-random subsample, or None when it would not pay."""
+    if coarse_points is None:
+        return None
+    if isinstance(coarse_points, bool) or not isinstance(coarse_points, (int, np.integer)) or coarse_points < 3:
+        raise ValueError(f"coarse_points must be an integer >= 3 or None, got {coarse_points!r}")
+    if n <= 2 * coarse_points:
+        return None
+    return np.sort(np.random.default_rng(0).choice(n, int(coarse_points), replace=False))
 
 
 def _rms(d) -> float:
@@ -174,7 +220,8 @@ def _mask(indices, n):
 
 
 def _selector(p_rate, n, overlap_range, lam, resolution):
-    """A function distances (N,) -> indices of the kept pairs. With "auto", distances below
+    """``(select, needed)``: a function distances (N,) -> indices of the kept pairs, and how many
+    of the smallest distances it reads (None: all). With "auto", distances below
     ``resolution`` count as zero: the overlap criterion is scale-free, and rounding noise on an
     exact match would otherwise decide the overlap."""
     if isinstance(p_rate, str):
@@ -196,7 +243,7 @@ def _selector(p_rate, n, overlap_range, lam, resolution):
             best = len(objective) - 1 - int(np.argmin(objective[::-1]))  # ties: the larger overlap
             return order[: first + best]
 
-        return select_auto
+        return select_auto, (last if last < n else None)
     if isinstance(p_rate, bool) or not isinstance(p_rate, (int, float, np.integer, np.floating)):
         raise ValueError(f"p_rate must be a number in (0, 1] or 'auto', got {p_rate!r}")
     if not 0.0 < float(p_rate) <= 1.0:
@@ -204,8 +251,8 @@ def _selector(p_rate, n, overlap_range, lam, resolution):
     count = min(max(3, int(round(float(p_rate) * n))), n)
     if count == n:
         everything = np.arange(n)
-        return lambda dist: everything
-    return lambda dist: np.argpartition(dist, count - 1)[:count]
+        return (lambda dist: everything), None
+    return (lambda dist: np.argpartition(dist, count - 1)[:count]), count
 
 
 def _score_count(score_rate, score_pairs, n):

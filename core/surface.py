@@ -21,6 +21,8 @@ no tree query at all.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from . import mesh as _mesh
@@ -39,8 +41,8 @@ def closest_on_triangles(points, a, b, c):
     """
     p, a, b, c = (np.asarray(x, dtype=np.float64) for x in (points, a, b, c))
     data = _triangle_data(a, b, c)
-    closest, d2, _, _ = _closest(p.T, data, _degenerate(data))
-    return closest.T, d2
+    d2, v, w = _evaluate(p.T, data, _degenerate(data))
+    return a + v[:, None] * (b - a) + w[:, None] * (c - a), d2
 
 
 def _triangle_data(a, b, c):
@@ -56,50 +58,106 @@ def _degenerate(data):
     return aa * cc - bc * bc <= _DEGENERATE_SIN2 * aa * cc
 
 
-def _closest(p, data, degenerate):
-    """Ericson's region method ("Real-Time Collision Detection", 5.1.5), elementwise.
+_CHUNK = 4096  # pairs per evaluation chunk: the workspace stays in cache
+_workspace = threading.local()
 
-    ``p`` (3, ...) points and ``data`` (12, ...) triangles (see ``_triangle_data``), broadcast
-    against each other. Only two dot products per pair: the other four region tests follow from
-    the precomputed ``|ab|^2, |ac|^2, ab.ac``. Regions are blended arithmetically (masked
-    selection is several times slower in numpy). Returns ``(closest (3, ...), squared distance,
-    v, w)`` with ``closest = a + v ab + w ac``.
+
+def _buffers():
+    """This thread's scratch arrays for ``_closest`` (numpy temporaries would be reallocated,
+    and their pages touched afresh, on every operation: twice the time on this hot path)."""
+    ws = getattr(_workspace, "arrays", None)
+    if ws is None:
+        ws = _workspace.arrays = (np.empty((17, _CHUNK)), np.empty((1, _CHUNK), dtype=bool))
+    return ws
+
+
+def _evaluate(p, data, degenerate):
+    """Squared distance and barycentric ``(v, w)`` of points ``p`` (3, K) on triangles ``data``
+    (12, K), in chunks. Returns new arrays ``(d2, v, w)``, each (K,)."""
+    n = p.shape[1]
+    d2, v, w = np.empty(n), np.empty(n), np.empty(n)
+    for lo in range(0, n, _CHUNK):
+        hi = min(lo + _CHUNK, n)
+        d2[lo:hi], v[lo:hi], w[lo:hi] = _closest(p[:, lo:hi], data[:, lo:hi], degenerate[lo:hi])
+    return d2, v, w
+
+
+def _closest(p, data, degenerate):
+    """Ericson's region method ("Real-Time Collision Detection", 5.1.5) for at most ``_CHUNK``
+    pairs: points ``p`` (3, K) on triangles ``data`` (12, K) (see ``_triangle_data``).
+
+    Two dot products per pair: the other four region tests follow from the precomputed
+    ``|ab|^2, |ac|^2, ab.ac``. Every operation writes into this thread's scratch arrays. The regions
+    are applied in reverse priority, each overriding the previous ones where it holds. Returns
+    views ``(squared distance, v, w)`` (valid until the next call) with closest point
+    ``a + v ab + w ac``.
     """
     ax, ay, az, bx, by, bz, cx, cy, cz, aa, cc, bc = data
-    px, py, pz = p[0] - ax, p[1] - ay, p[2] - az  # ap
-    d1 = bx * px + by * py + bz * pz
-    d2 = cx * px + cy * py + cz * pz
-    d3, d4 = d1 - aa, d2 - bc  # ab.bp, ac.bp
-    d5, d6 = d1 - bc, d2 - cc  # ab.cp, ac.cp
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
+    n = p.shape[1]
+    f, b = _buffers()
+    px, py, pz, d1, d2, d3, d4, d5, d6, va, vb, vc, t1, t2, v, w, out = (row[:n] for row in f)
+    m1 = b[0, :n]
+    mul, sub, le, ge = np.multiply, np.subtract, np.less_equal, np.greater_equal
+
+    def dot(x, y, z, into):  # into = x.px + y.py + z.pz
+        mul(x, px, out=into)
+        mul(y, py, out=t1)
+        into += t1
+        mul(z, pz, out=t1)
+        into += t1
+
+    def region(first, second, third=None):  # m1 = first & second (& third)
+        np.logical_and(first, second, out=m1)
+        if third is not None:
+            np.logical_and(m1, third, out=m1)
+
+    sub(p[0], ax, out=px), sub(p[1], ay, out=py), sub(p[2], az, out=pz)  # ap
+    dot(bx, by, bz, d1)  # ab.ap
+    dot(cx, cy, cz, d2)  # ac.ap
+    sub(d1, aa, out=d3), sub(d2, bc, out=d4)  # ab.bp, ac.bp
+    sub(d1, bc, out=d5), sub(d2, cc, out=d6)  # ab.cp, ac.cp
+    for into, (x, y), (z, u) in ((va, (d3, d6), (d5, d4)), (vb, (d5, d2), (d1, d6)), (vc, (d1, d4), (d3, d2))):
+        mul(x, y, out=into)
+        mul(z, u, out=t1)
+        into -= t1
     with np.errstate(divide="ignore", invalid="ignore"):
-        den = va + vb + vc  # = |ab x ac|^2 > 0 unless degenerate
-        v, w = vb / den, vc / den  # interior; the regions below take priority in Ericson's order
-        e_bc, f_bc = d4 - d3, d5 - d6
-        t_bc = e_bc / (e_bc + f_bc)
-        regions = (  # lowest priority first: a later region overrides an earlier one
-            ((va <= 0) & (e_bc >= 0) & (f_bc >= 0), 1.0 - t_bc, t_bc),  # edge bc
-            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), 0.0, d2 / cc),  # edge ac
-            ((d6 >= 0) & (d5 <= d6), 0.0, 1.0),  # vertex c
-            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), d1 / aa, 0.0),  # edge ab
-            ((d3 >= 0) & (d4 <= d3), 1.0, 0.0),  # vertex b
-            ((d1 <= 0) & (d2 <= 0), 0.0, 0.0),  # vertex a
-        )
-        for mask, rv, rw in regions:
-            keep = ~mask
-            v = v * keep + mask * rv
-            w = w * keep + mask * rw
+        np.add(va, vb, out=t1)
+        t1 += vc  # |ab x ac|^2 > 0 unless degenerate
+        np.divide(vb, t1, out=v)  # interior
+        np.divide(vc, t1, out=w)
+        sub(d4, d3, out=t1), sub(d5, d6, out=t2)  # edge bc: t = t1 / (t1 + t2)
+        region(le(va, 0), ge(t1, 0), ge(t2, 0))
+        t2 += t1
+        np.divide(t1, t2, out=t2)
+        np.copyto(w, t2, where=m1)
+        sub(1.0, t2, out=t2)
+        np.copyto(v, t2, where=m1)
+        region(le(vb, 0), ge(d2, 0), le(d6, 0))  # edge ac
+        np.divide(d2, cc, out=t2)
+        np.copyto(v, 0.0, where=m1), np.copyto(w, t2, where=m1)
+        region(ge(d6, 0), le(d5, d6))  # vertex c
+        np.copyto(v, 0.0, where=m1), np.copyto(w, 1.0, where=m1)
+        region(le(vc, 0), ge(d1, 0), le(d3, 0))  # edge ab
+        np.divide(d1, aa, out=t2)
+        np.copyto(v, t2, where=m1), np.copyto(w, 0.0, where=m1)
+        region(ge(d3, 0), le(d4, d3))  # vertex b
+        np.copyto(v, 1.0, where=m1), np.copyto(w, 0.0, where=m1)
+        region(le(d1, 0), le(d2, 0))  # vertex a
+        np.copyto(v, 0.0, where=m1), np.copyto(w, 0.0, where=m1)
     if degenerate.any():
-        v[degenerate], w[degenerate] = _closest_on_edges(
-            np.stack([px, py, pz])[:, degenerate].T,
-            np.stack([bx, by, bz])[:, degenerate].T,
-            np.stack([cx, cy, cz])[:, degenerate].T,
-        )
-    ox, oy, oz = v * bx + w * cx, v * by + w * cy, v * bz + w * cz
-    dx, dy, dz = px - ox, py - oy, pz - oz
-    return np.stack([ax + ox, ay + oy, az + oz]), dx * dx + dy * dy + dz * dz, v, w
+        ap = np.stack([px[degenerate], py[degenerate], pz[degenerate]], axis=1)
+        ab = np.stack([bx[degenerate], by[degenerate], bz[degenerate]], axis=1)
+        ac = np.stack([cx[degenerate], cy[degenerate], cz[degenerate]], axis=1)
+        v[degenerate], w[degenerate] = _closest_on_edges(ap, ab, ac)
+    out[:] = 0.0
+    for q, x, y in ((px, bx, cx), (py, by, cy), (pz, bz, cz)):  # |ap - v ab - w ac|^2
+        mul(v, x, out=t1)
+        mul(w, y, out=t2)
+        t1 += t2
+        sub(q, t1, out=t1)
+        t1 *= t1
+        out += t1
+    return out, v, w
 
 
 def _closest_on_edges(ap, ab, ac):
@@ -212,6 +270,11 @@ class Surface:
     def triangle_count(self) -> int:
         return len(self.faces)
 
+    def _point_at(self, triangle_ids, v, w):
+        """Points at barycentric ``(v, w)`` of triangles: ``a + v ab + w ac`` (K, 3)."""
+        d = self._data[:, triangle_ids]
+        return (d[0:3] + v * d[3:6] + w * d[6:9]).T
+
     def closest_points(self, points):
         """Exact closest point on the surface for every point.
 
@@ -254,9 +317,6 @@ class Surface:
         return ClosestPointTracker(self)
 
 
-_CHUNK = 8192  # pairs per evaluation chunk: temporaries stay small enough to be reused by malloc
-
-
 class _Hits:
     """Best closest point found so far for each of ``n`` query points."""
 
@@ -275,9 +335,7 @@ class _Query:
         self.s = surface
         self.p = points
         self.hits = _Hits(len(points))
-        self.idx = None  # (R, k) proxies of the last tree pass per point, for the tracker
-        self.dist = None  # (R, k) their distances
-        self.kth = None  # (R,) k-th proxy distance of that pass (inf: every proxy examined)
+        self.passes = []  # (rows, proxy ids (R, k), their distances (R, k), k-th distance (R,))
 
     def consider(self, rows, tri, active=None):
         """Evaluate triangles ``tri`` (R, k) for points ``rows`` (R,) where ``active`` (R, k);
@@ -288,15 +346,7 @@ class _Query:
         if n == 0:
             return
         ids, pts = tri[rr, jj], self.p[rows[rr]].T
-        d2 = np.empty(n)
-        vw = np.empty((2, n))
-        closest = np.empty((3, n))
-        for lo in range(0, n, _CHUNK):
-            hi = min(lo + _CHUNK, n)
-            sel = ids[lo:hi]
-            closest[:, lo:hi], d2[lo:hi], vw[0, lo:hi], vw[1, lo:hi] = _closest(
-                pts[:, lo:hi], np.take(s._data, sel, axis=1), s._degenerate[sel]
-            )
+        d2, v, w = _evaluate(pts, np.take(s._data, ids, axis=1), s._degenerate[ids])
         full = np.full(tri.shape, np.inf)
         full[rr, jj] = d2
         pair = np.zeros(tri.shape, dtype=np.int64)
@@ -309,8 +359,8 @@ class _Query:
         r = rows[better]
         h.d2[r] = best[better]
         h.tri[r] = ids[pick]
-        h.v[r], h.w[r] = vw[0, pick], vw[1, pick]
-        h.closest[r] = closest[:, pick].T
+        h.v[r], h.w[r] = v[pick], w[pick]
+        h.closest[r] = self.s._point_at(h.tri[r], h.v[r], h.w[r])
 
     def consider_near(self, rows, idx, lower):
         """Evaluate proxies ``idx`` (R, k) whose triangle may beat the best so far: its distance is
@@ -328,30 +378,43 @@ class _Query:
         lower = dist - s._radius[idx]
         if examined is None:
             self.consider(rows, s._owner[idx[:, :1]])
-            self.idx, self.dist = idx, dist
         else:
             lower[dist < examined[:, None]] = np.inf
         self.consider_near(rows, idx, lower)
-        return dist[:, -1] if k < len(s._owner) else np.full(len(rows), np.inf)
+        kth = dist[:, -1] if k < len(s._owner) else np.full(len(rows), np.inf)
+        self.passes.append((rows, idx, dist, kth))
+        return kth
 
-    def certified(self, rows, bound):
-        """Mask of ``rows`` whose best distance is no more than ``bound - cover``: the least
-        distance of any triangle without a proxy within ``bound``."""
-        lower = np.maximum(bound - self.s.cover, 0.0)
-        return self.hits.d2[rows] <= lower * lower
+    def certified(self, rows, bound, exact_count=None):
+        """Mask of ``rows`` done: the best distance is no more than ``bound - cover`` (the least
+        distance of any triangle without a proxy within ``bound``), or, with ``exact_count``,
+        that lower bound exceeds the ``exact_count``-th smallest best distance of all points."""
+        lower = np.maximum(bound - self.s.cover, 0.0) ** 2
+        done = self.hits.d2[rows] <= lower
+        if exact_count is not None and exact_count < len(self.p):
+            cut = np.partition(self.hits.d2, exact_count - 1)[exact_count - 1]
+            done |= lower > cut
+        return done
 
-    def run(self, rows=None):
+    def run(self, rows=None, exact_count=None, searched=False, kth=None):
         """Exact answers for ``rows`` (all points by default): a first pass, then larger passes for
         the points it does not certify, sized from the density of proxies and the distance found
         (a point at height h over a flat patch needs the proxies of a disc of radius
-        sqrt(cover^2 + 2 h cover)), doubling when that estimate falls short."""
+        sqrt(cover^2 + 2 h cover)), doubling when that estimate falls short.
+
+        ``exact_count``: only the points that may be among the ``exact_count`` nearest of all need
+        an exact answer; a point whose lower bound exceeds the current ``exact_count``-th smallest
+        distance is left with its upper bound. ``searched``/``kth``: ``rows`` already had a pass
+        whose k-th proxy distance is ``kth`` (the tracker's cache).
+        """
         s = self.s
         rows = np.arange(len(self.p)) if rows is None else rows
+        if not searched:
+            kth = self.search(rows, s._k_start)
         k = np.full(len(rows), s._k_start)
-        kth = self.kth = self.search(rows, s._k_start)
         total = len(s._owner)
         while len(rows):
-            open_ = ~self.certified(rows, kth)
+            open_ = ~self.certified(rows, kth, exact_count)
             rows, k, kth = rows[open_], k[open_], kth[open_]
             if not len(rows):
                 break
@@ -365,42 +428,108 @@ class _Query:
                 kth[group] = self.search(rows[group], int(size), examined=kth[group])
         return self.hits
 
+    def last_passes(self, n):
+        """The passes restricted to each point's last one (the one that certified it): a list of
+        (rows, proxy ids, distances, k-th distance) in which every examined point appears once."""
+        last = np.full(n, -1)
+        for i, (rows, *_) in enumerate(self.passes):
+            last[rows] = i
+        out = []
+        for i, (rows, idx, dist, kth) in enumerate(self.passes):
+            mine = last[rows] == i
+            if mine.any():
+                out.append((rows[mine], idx[mine], dist[mine], kth[mine]))
+        return out
+
 
 class ClosestPointTracker:
     """Exact closest points for a point set queried repeatedly as it moves (ICP iterations).
 
-    Same answers as ``Surface.closest_points``. Between calls each point keeps its first-pass
-    proxies (ids and distances), its anchor position and best triangle; after a move by
-    ``delta``, a cached proxy's triangle is at least ``distance - delta - radius`` away and any
-    other triangle at least ``kth - delta - cover``, so most points need no tree query. A call
-    with a different number of points starts afresh.
+    Same answers as ``Surface.closest_points``. Between calls each point keeps the proxies of the
+    tree pass that certified it (ids and distances), its anchor position and its best triangle;
+    after a move by ``delta``, a cached proxy's triangle is at least ``distance - delta - radius``
+    away and any other triangle at least ``kth - delta - cover``, so most points need no tree
+    query, far ones included. A call with a different number of points starts afresh.
     """
 
     def __init__(self, surface: Surface):
         self.surface = surface
         self._anchor = None
 
-    def closest_points(self, points):
-        """``(closest (N, 3), distances (N,), triangle_ids (N,))``, exact."""
-        hit = self._run(as_points(points))
+    def closest_points(self, points, exact_count=None):
+        """``(closest (N, 3), distances (N,), triangle_ids (N,))``, exact.
+
+        With ``exact_count`` (trimmed ICP), only the ``exact_count`` smallest distances are
+        guaranteed exact: the other points may get a farther surface point (an upper bound), and
+        every one of them is truly farther than the ``exact_count``-th smallest distance.
+        """
+        if exact_count is not None and not 1 <= exact_count <= len(points):
+            raise ValueError(f"exact_count must be in [1, {len(points)}], got {exact_count}")
+        hit = self._run(as_points(points), exact_count)
         return hit.closest, np.sqrt(hit.d2), hit.tri
 
-    def _run(self, p):
+    def _remember(self, q, p, rows):
+        """Cache the certifying passes of ``rows`` (replacing what they had)."""
+        fresh = q.last_passes(len(p))
+        if self._anchor is None:
+            self._anchor, self._kth, self._floor, self._entries = p.copy(), np.empty(len(p)), np.empty(len(p)), []
+        else:
+            stale = np.zeros(len(p), dtype=bool)
+            stale[rows] = True
+            kept = []
+            for r, idx, dist in self._entries:
+                mine = ~stale[r]
+                if mine.any():
+                    kept.append((r[mine], idx[mine], dist[mine]))
+            self._entries = kept
+            self._anchor[rows] = p[rows]
+        for r, idx, dist, kth in fresh:
+            self._entries.append((r, idx, dist))
+            self._kth[r] = kth
+            # a lower bound of the true distance at the anchor: the best found if certified,
+            # else the bound of the triangles not examined
+            self._floor[r] = np.minimum(np.sqrt(q.hits.d2[r]), np.maximum(kth - self.surface.cover, 0.0))
+        self._entries = _merge_by_width(self._entries)
+        self._best = q.hits.tri.copy()
+
+    def _run(self, p, exact_count):
         s = self.surface
         q = _Query(s, p)
         if self._anchor is None or len(self._anchor) != len(p):
-            hits = q.run()
-            self._anchor, self._idx, self._dist, self._kth = p.copy(), q.idx, q.dist, q.kth
-            self._best = hits.tri.copy()
+            self._anchor = None
+            hits = q.run(exact_count=exact_count)
+            self._remember(q, p, np.arange(len(p)))
             return hits
-        rows = np.arange(len(p))
+        all_rows = np.arange(len(p))
         moved = np.linalg.norm(p - self._anchor, axis=1)
-        q.consider(rows, self._best[:, None])
-        q.consider_near(rows, self._idx, self._dist - moved[:, None] - s._radius[self._idx])
-        stale = rows[~q.certified(rows, self._kth - moved)]
+        q.consider(all_rows, self._best[:, None])
+        bound = self._kth - moved
+        active = np.ones(len(p), dtype=bool)
+        if exact_count is not None and exact_count < len(p):
+            # points that cannot be among the exact_count nearest keep the upper bound just found
+            cut = np.partition(q.hits.d2, exact_count - 1)[exact_count - 1]
+            active = np.maximum(self._floor - moved, 0.0) ** 2 <= cut
+        for rows, idx, dist in self._entries:
+            mine = active[rows]
+            if mine.all():
+                q.consider_near(rows, idx, dist - moved[rows, None] - s._radius[idx])
+            elif mine.any():
+                r, i = rows[mine], idx[mine]
+                q.consider_near(r, i, dist[mine] - moved[r, None] - s._radius[i])
+        stale = all_rows[active & ~q.certified(all_rows, bound, exact_count)]
         if len(stale):
-            q.run(stale)
-            self._anchor[stale] = p[stale]
-            self._idx[stale], self._dist[stale], self._kth[stale] = q.idx, q.dist, q.kth
-        self._best = q.hits.tri.copy()
+            q.run(stale, exact_count, searched=True, kth=bound[stale])
+        refreshed = np.unique(np.concatenate([r for r, *_ in q.passes])) if q.passes else stale[:0]
+        self._remember(q, p, refreshed)
         return q.hits
+
+
+def _merge_by_width(entries):
+    """Concatenate cache entries of equal candidate count (fewer, larger numpy calls)."""
+    by_width = {}
+    for rows, idx, dist in entries:
+        by_width.setdefault(idx.shape[1], []).append((rows, idx, dist))
+    return [
+        tuple(np.concatenate(parts) for parts in zip(*group)) if len(group) > 1 else group[0]
+        for group in by_width.values()
+    ]

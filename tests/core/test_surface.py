@@ -169,3 +169,29 @@ def test_bad_input_is_rejected():
         Surface(v, f).closest_points([[np.nan, 0, 0]])
     with pytest.raises(ValueError, match="shape"):
         Surface(v, f).closest_points([1.0, 2.0])
+
+
+def test_tracker_with_exact_count_is_exact_for_the_nearest_points():
+    """Trimmed ICP needs only the nearest ``m`` distances exact: those must be, and every other
+    point must be truly farther, with a real surface point at its reported distance."""
+    from facerecon.core import rigid
+
+    v, f = height_field(n=40, seed=6)
+    s = Surface(v, f)
+    rng = np.random.default_rng(6)
+    p = np.concatenate([query_points(v, rng, 400), v[:60] + [0, 0, 30.0]])
+    m = int(0.7 * len(p))
+    tracker = s.tracker()
+    rot = rigid.rotation_about_axis((1, 0, 1), 1.0)
+    for step in range(6):
+        closest, d, _ = tracker.closest_points(p, exact_count=m)
+        _, d0, _ = s.closest_points(p)
+        nearest = np.argsort(d0)[:m]
+        np.testing.assert_allclose(d[nearest], d0[nearest], atol=1e-9)
+        assert set(np.argsort(d)[:m]) == set(nearest)
+        assert (d >= d0 - 1e-9).all()
+        np.testing.assert_allclose(np.linalg.norm(p - closest, axis=1), d, atol=1e-9)
+        assert np.allclose(s.closest_points(closest)[1], 0, atol=1e-9)  # on the surface
+        p = p @ rot.T + np.array([0.5, 0.2, 0.1])
+    with pytest.raises(ValueError, match="exact_count"):
+        tracker.closest_points(p, exact_count=0)

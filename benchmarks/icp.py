@@ -1,0 +1,172 @@
+"""Partial ICP timing and accuracy, with Open3D's ICP on the same data when it is installed.
+
+Data: a procedural face (``core.synthetic``) as the reference surface and a probe of N random
+points on its triangles (``core.probes``): "clean" (every point on the surface, no noise) or
+"partial" (80 % on a reference that lacks the top of the forehead, 15 % beyond it, 5 % outliers
+8-25 mm off the surface, 0.05 mm noise). The probe starts at a random pose 3 deg / 3 mm from the
+truth (a different one per run). Reported: median wall time (the reference's index is built
+once, outside the timing, as for a gallery face), median rotation / translation error of the
+found transform, iterations, and ratios against Open3D point-to-plane in the same process.
+
+Open3D gets the reference's vertices with their (area-weighted) normals as target, the same
+probe, the same start, at most 50 iterations and a 10 mm correspondence distance (it has no
+trimming; that distance is its outlier rejection).
+
+    python benchmarks/icp.py [--runs 5] [--sizes 2000 20000] [--json benchmarks/out/icp.json]
+"""
+
+import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from facerecon.core import rigid
+from facerecon.core.icp import partial_icp
+from facerecon.core.probes import partial_probe, sample_surface
+from facerecon.core.surface import Surface
+from facerecon.core.synthetic import synthetic_face
+
+OUT = Path(__file__).resolve().parent / "out"
+MAX_ITERATIONS = 50
+OPEN3D_DISTANCE = 10.0
+
+
+def make_case(kind, size, rng):
+    """(probe points in the face frame, reference Surface, reference vertices, normals, p-rate)."""
+    face = synthetic_face(n_vertices=size)
+    if kind == "clean":
+        points, _ = sample_surface(face.vertices, face.faces, size, rng)
+        ref_v, ref_f, p_rate = face.vertices, face.faces, 1.0
+    else:
+        probe = partial_probe(face.vertices, face.faces, size, rng, noise=0.05)
+        points, ref_v, ref_f, p_rate = probe.points, probe.reference_vertices, probe.reference_faces, 0.8
+    surface = Surface(ref_v, ref_f)
+    return points, surface, p_rate
+
+
+def ours(step, p_rate):
+    def run(probe, surface, _target):
+        r = partial_icp(probe, surface, p_rate, step=step, max_iterations=MAX_ITERATIONS)
+        return r.rotation, r.translation, r.iterations
+
+    return run
+
+
+def open3d_method(kind):
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    estimation = (
+        reg.TransformationEstimationPointToPlane() if kind == "plane" else reg.TransformationEstimationPointToPoint()
+    )
+    criteria = reg.ICPConvergenceCriteria(max_iteration=MAX_ITERATIONS)
+
+    def run(probe, _surface, target):
+        source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(probe))
+        result = reg.registration_icp(source, target, OPEN3D_DISTANCE, np.eye(4), estimation, criteria)
+        r, t = rigid.from_matrix4(np.asarray(result.transformation))
+        return r, t, -1
+
+    return run
+
+
+def open3d_target(surface):
+    import open3d as o3d
+
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(surface.vertices)))
+    target.normals = o3d.utility.Vector3dVector(np.array(surface.vertex_normals))
+    return target
+
+
+def methods(p_rate, have_open3d):
+    out = {
+        "point-to-plane": ours("point_to_plane", p_rate),
+        "point-to-point": ours("point_to_point", p_rate),
+        "auto overlap": ours("point_to_plane", "auto"),
+    }
+    if have_open3d:
+        out["open3d point-to-plane"] = open3d_method("plane")
+        out["open3d point-to-point"] = open3d_method("point")
+    return out
+
+
+def bench(kind, size, runs, have_open3d, seed=0):
+    rng = np.random.default_rng(seed)
+    points, surface, p_rate = make_case(kind, size, rng)
+    target = open3d_target(surface) if have_open3d else None
+    rows = {}
+    poses = []
+    for _ in range(runs):
+        axis = rng.normal(size=3)
+        r_true = rigid.rotation_about_axis(axis, 3.0)
+        direction = rng.normal(size=3)
+        t_true = 3.0 * direction / np.linalg.norm(direction)
+        r_inv, t_inv = rigid.invert(r_true, t_true)
+        poses.append((r_true, t_true, rigid.apply(points, r_inv, t_inv)))
+    for name, run in methods(p_rate, have_open3d).items():
+        run(poses[0][2], surface, target)  # warm-up: first-call costs (imports, allocations)
+        times, rot, trans, its = [], [], [], []
+        for r_true, t_true, probe in poses:
+            start = time.perf_counter()
+            r, t, n = run(probe, surface, target)
+            times.append(time.perf_counter() - start)
+            rot.append(rigid.rotation_angle_deg(r, r_true))
+            trans.append(float(np.linalg.norm(t - t_true)))
+            its.append(n)
+        rows[name] = {
+            "time_ms": 1000 * float(np.median(times)),
+            "rotation_deg": float(np.median(rot)),
+            "translation_mm": float(np.median(trans)),
+            "iterations": float(np.median(its)),
+        }
+    return {"case": kind, "points": len(points), "triangles": surface.triangle_count, "p_rate": p_rate, "methods": rows}
+
+
+def print_table(result):
+    rows = result["methods"]
+    base = rows.get("open3d point-to-plane")
+    print(f"\n{result['case']}: {result['points']} probe points, {result['triangles']} reference triangles, p-rate {result['p_rate']}")
+    print(f"{'method':24s} {'time ms':>9s} {'x o3d':>7s} {'rot deg':>10s} {'trans mm':>10s} {'o3d err / err':>14s} {'iters':>6s}")
+    for name, r in rows.items():
+        ratio = f"{r['time_ms'] / base['time_ms']:7.2f}" if base else "      -"
+        if base:
+            acc = min(base["rotation_deg"] / max(r["rotation_deg"], 1e-12), base["translation_mm"] / max(r["translation_mm"], 1e-12))
+            acc_s = f"{acc:14.1f}"
+        else:
+            acc_s = "             -"
+        its = f"{r['iterations']:6.0f}" if r["iterations"] >= 0 else "     -"
+        print(f"{name:24s} {r['time_ms']:9.1f} {ratio} {r['rotation_deg']:10.2e} {r['translation_mm']:10.2e} {acc_s} {its}")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=int, default=5, help="poses per case (median over them)")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 20000])
+    parser.add_argument("--cases", nargs="+", default=["clean", "partial"], choices=["clean", "partial"])
+    parser.add_argument("--json", type=Path, default=OUT / "icp.json")
+    args = parser.parse_args(argv)
+    try:
+        import open3d  # noqa: F401
+
+        have_open3d = True
+    except ImportError:
+        have_open3d = False
+        print("open3d not importable: its columns are skipped (pip install -r requirements-bench.txt)")
+    results = []
+    for size in args.sizes:
+        for kind in args.cases:
+            result = bench(kind, size, args.runs if size <= 5000 else max(1, args.runs // 2), have_open3d)
+            print_table(result)
+            results.append(result)
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    import json
+
+    args.json.write_text(json.dumps(results, indent=2))
+    print(f"\nwritten {args.json}")
+
+
+if __name__ == "__main__":
+    main()
