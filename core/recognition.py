@@ -10,6 +10,12 @@ best pair - the paper's "extreme instance" that runs ICP on all pairs). Several 
 a p-rate share one ICP run per probe/gallery pair, so the paper's sweep (12 p-rates plus the single
 pair) costs 12 ICP runs per pair, and any number of extra score rates cost nothing.
 
+The paper starts every run from the canonical alignment (``warm_start=False``). With
+``warm_start=True`` the p-rates of one pair run from the largest down, each starting from the
+previous one's transform: a continuation that needs about a third of the iterations and, at low
+p-rates, ends in lower minima than a cold start (the trimmed error has more local minima the
+fewer pairs it keeps). "auto" always starts cold.
+
 Identification runs in a process pool (``Matcher(gallery, workers=N)``): the gallery surfaces go
 to each worker once, when the worker starts; a task ships one probe and a slice of gallery
 indices. ``workers=1`` computes in-process without a pool.
@@ -118,21 +124,27 @@ class Gallery:
         return len(self.surfaces)
 
 
-def match_scores(probe: np.ndarray, surfaces, scorings, icp_options=None) -> np.ndarray:
+def match_scores(probe: np.ndarray, surfaces, scorings, icp_options=None, warm_start: bool = False) -> np.ndarray:
     """(len(scorings), len(surfaces)) scores of one probe against each surface.
 
     One ``partial_icp`` run per distinct p-rate and surface; every scoring with that p-rate reads
-    its E from that run.
+    its E from that run. ``warm_start``: see the module docstring.
     """
     icp_options = dict(icp_options or {})
+    first_initial = icp_options.pop("initial", None)
     out = np.empty((len(scorings), len(surfaces)))
     by_rate: dict = {}
     for k, s in enumerate(scorings):
         by_rate.setdefault(s.p_rate, []).append(k)
+    rates = sorted(by_rate, key=lambda p: -1.0 if p == "auto" else p, reverse=True)
     for j, surface in enumerate(surfaces):
-        for p_rate, ks in by_rate.items():
-            result = partial_icp(probe, surface, p_rate=p_rate, **icp_options)
-            for k in ks:
+        initial = first_initial
+        for p_rate in rates:
+            start = first_initial if p_rate == "auto" else initial
+            result = partial_icp(probe, surface, p_rate=p_rate, initial=start, **icp_options)
+            if warm_start and p_rate != "auto":
+                initial = (result.rotation, result.translation)
+            for k in by_rate[p_rate]:
                 out[k, j] = scorings[k].score(result)
     return out
 
@@ -147,11 +159,11 @@ def _init_worker(surfaces):
     _WORKER_SURFACES = surfaces
 
 
-def _worker_block(probe, indices, scorings, icp_options):
-    return match_scores(probe, [_WORKER_SURFACES[i] for i in indices], scorings, icp_options)
+def _worker_block(probe, indices, scorings, icp_options, warm_start):
+    return match_scores(probe, [_WORKER_SURFACES[i] for i in indices], scorings, icp_options, warm_start)
 
 
-def _pool_context():
+def pool_context():
     """fork where the platform has it (the gallery is inherited, no pickling); spawn elsewhere."""
     methods = multiprocessing.get_all_start_methods()
     return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
@@ -196,12 +208,14 @@ class Matcher:
     """Scores probes against a gallery, in-process (``workers=1``) or in a process pool.
 
     Use as a context manager so the pool (created on first use) is shut down. ``icp_options`` go
-    to ``partial_icp`` (e.g. ``step``, ``max_iterations``).
+    to ``partial_icp`` (e.g. ``step``, ``max_iterations``, ``tolerance``); ``warm_start`` chains the
+    p-rates of a pair (module docstring).
     """
 
     gallery: Gallery
     workers: int = 1
     icp_options: dict = field(default_factory=dict)
+    warm_start: bool = False
     _pool: ProcessPoolExecutor | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
@@ -223,7 +237,7 @@ class Matcher:
     def _get_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
             self._pool = ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=_pool_context(),
+                max_workers=self.workers, mp_context=pool_context(),
                 initializer=_init_worker, initargs=(self.gallery.surfaces,),
             )
         return self._pool
@@ -247,10 +261,10 @@ class Matcher:
             surfaces = self.gallery.surfaces
             for i, probe in enumerate(probes):
                 for sl in slices:
-                    yield i, sl, match_scores(probe, [surfaces[j] for j in sl], scorings, options)
+                    yield i, sl, match_scores(probe, [surfaces[j] for j in sl], scorings, options, self.warm_start)
             return
         pool = self._get_pool()
-        futures = {pool.submit(_worker_block, probe, sl, scorings, options): (i, sl)
+        futures = {pool.submit(_worker_block, probe, sl, scorings, options, self.warm_start): (i, sl)
                    for i, probe in enumerate(probes) for sl in slices}
         try:
             from concurrent.futures import as_completed

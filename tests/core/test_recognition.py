@@ -79,7 +79,7 @@ def test_the_paper_sweep_runs_one_icp_per_p_rate_and_reads_score_rates_from_it(g
     results = []
 
     def counting_icp(points, surface, p_rate=1.0, **kw):
-        results.append((p_rate, partial_icp(points, surface, p_rate, **kw)))
+        results.append((p_rate, partial_icp(points, surface, p_rate, **kw), kw["initial"]))
         return results[-1][1]
 
     monkeypatch.setattr(recognition, "partial_icp", counting_icp)
@@ -89,8 +89,9 @@ def test_the_paper_sweep_runs_one_icp_per_p_rate_and_reads_score_rates_from_it(g
     options = {"max_iterations": 5}
     with Matcher(Gallery(faces[0][:1]), icp_options=options) as m:
         scores = m.scores([probe], sweep)[:, 0, 0]
-    assert [p for p, _ in results] == list(PAPER_P_RATES)  # 12 runs for 14 columns
-    full = dict(results)[1.0]
+    assert [p for p, _, _ in results] == list(PAPER_P_RATES)[::-1]  # 12 runs for 14 columns
+    assert all(initial is None for _, _, initial in results)  # each from the canonical alignment
+    full = results[0][1]
     assert scores[11] == full.rms
     assert scores[12] == full.distances.min()
     # the score rate read from the p = 1 run is what partial_icp's own score_rate gives
@@ -126,3 +127,21 @@ def test_bad_input_is_a_clear_error(gallery):
     with pytest.raises(ValueError, match="workers"):
         Matcher(gallery, workers=0)
     assert Scoring("auto").label == "p=auto" and Scoring("0.5").p_rate == 0.5
+
+
+def test_warm_start_chains_each_p_rate_from_the_previous_transform(gallery, faces, monkeypatch):
+    results = []
+
+    def recording_icp(points, surface, p_rate=1.0, **kw):
+        results.append((p_rate, partial_icp(points, surface, p_rate, **kw), kw["initial"]))
+        return results[-1][1]
+
+    monkeypatch.setattr(recognition, "partial_icp", recording_icp)
+    sweep = [Scoring(p) for p in (0.3, 1.0, 0.6)] + [Scoring("auto")]
+    with Matcher(Gallery(faces[0][:1]), icp_options={"max_iterations": 8}, warm_start=True) as m:
+        m.scores([faces[2][0]], sweep)
+    assert [p for p, _, _ in results] == [1.0, 0.6, 0.3, "auto"]
+    assert results[0][2] is None and results[3][2] is None  # the first and "auto" start cold
+    for (_, previous, _), (_, _, initial) in zip(results[:2], results[1:3]):
+        np.testing.assert_array_equal(initial[0], previous.rotation)
+        np.testing.assert_array_equal(initial[1], previous.translation)
