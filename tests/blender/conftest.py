@@ -21,7 +21,6 @@ import os
 import shutil
 import sys
 import tempfile
-from pathlib import Path
 
 _USER_RESOURCES = tempfile.mkdtemp(prefix="facerecon-blender-user-")
 os.environ["BLENDER_USER_RESOURCES"] = _USER_RESOURCES
@@ -30,29 +29,7 @@ atexit.register(shutil.rmtree, _USER_RESOURCES, ignore_errors=True)
 import bpy  # noqa: E402  (must come after BLENDER_USER_RESOURCES is set)
 import pytest  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "scripts"))
-import build_extension  # noqa: E402
-
-EXTENSION_ID = build_extension.read_manifest()["id"]
-REPO = "user_default"
-PACKAGE = f"bl_ext.{REPO}.{EXTENSION_ID}"
-
-
-def install_extension(zip_path: Path):
-    """Install ``zip_path`` into the sandboxed user repository, enabled; the package module."""
-    result = bpy.ops.extensions.package_install_files(
-        filepath=str(zip_path), repo=REPO, enable_on_install=True
-    )
-    assert result == {"FINISHED"}, result
-    assert PACKAGE in bpy.context.preferences.addons, "extension installed but not enabled"
-    return sys.modules[PACKAGE]
-
-
-def uninstall_extension():
-    repo = next(r for r in bpy.context.preferences.extensions.repos if r.module == REPO)
-    result = bpy.ops.extensions.package_uninstall(repo_directory=repo.directory, pkg_id=EXTENSION_ID)
-    assert result == {"FINISHED"}, result
+from helpers import PACKAGE, build_extension, install_extension  # noqa: E402
 
 
 @pytest.fixture(scope="session")

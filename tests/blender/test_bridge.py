@@ -6,35 +6,11 @@ import bpy
 import numpy as np
 import pytest
 
-from conftest import PACKAGE, install_extension, uninstall_extension
-
-
-def _grid_mesh(n=12, seed=0):
-    """A bumpy triangulated grid whose coordinates are exact in float32."""
-    rng = np.random.default_rng(seed)
-    x, y = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float))
-    z = rng.normal(0.0, 3.0, x.shape)
-    v = np.column_stack([x.ravel() * 2.5 - 10, y.ravel() * 2.5 - 10, z.ravel()])
-    v = v.astype(np.float32).astype(np.float64)
-    i = np.arange(n * n).reshape(n, n)
-    a, b, c, d = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()
-    f = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
-    return v, f
-
-
-def _scene_state():
-    """What a failed bridge call must not change: datablocks, links and attribute names."""
-    return (
-        sorted(o.name for o in bpy.data.objects),
-        sorted((m.name, tuple(sorted(a.name for a in m.attributes))) for m in bpy.data.meshes),
-        sorted(c.name for c in bpy.data.collections),
-        sorted(p.name for p in bpy.data.pointclouds),
-        sorted(o.name for o in bpy.context.scene.objects),
-    )
+from helpers import PACKAGE, grid_mesh, install_extension, scene_state, uninstall_extension
 
 
 def test_new_mesh_positions_and_triangles_round_trip_exactly(empty_scene, bridge):
-    v, f = _grid_mesh()
+    v, f = grid_mesh()
     obj = bridge.new_mesh_object("grid", v, f)
     assert obj.users_collection[0].name == "FaceRecon"
     assert obj.users_collection[0].name in {c.name for c in empty_scene.collection.children}
@@ -49,7 +25,7 @@ def test_new_mesh_positions_and_triangles_round_trip_exactly(empty_scene, bridge
 
 
 def test_every_attribute_type_round_trips_and_replaces_by_name(empty_scene, bridge):
-    v, f = _grid_mesh()
+    v, f = grid_mesh()
     obj = bridge.new_mesh_object("grid", v, f)
     n = len(v)
     rng = np.random.default_rng(1)
@@ -108,7 +84,7 @@ def test_world_transform_is_applied_on_read(empty_scene, bridge, fr):
     from importlib import import_module
 
     rigid = import_module(f"{PACKAGE}.core.rigid")
-    v, f = _grid_mesh()
+    v, f = grid_mesh()
     obj = bridge.new_mesh_object("grid", v, f)
     r = rigid.euler_xyz(20.0, -35.0, 70.0)
     t = np.array([5.0, -12.0, 30.0])
@@ -121,15 +97,15 @@ def test_world_transform_is_applied_on_read(empty_scene, bridge, fr):
 
 
 def test_evaluated_read_sees_modifiers_and_a_length_mismatch_is_refused(empty_scene, bridge):
-    v, f = _grid_mesh(6)
+    v, f = grid_mesh(6)
     obj = bridge.new_mesh_object("grid", v, f)
     obj.modifiers.new("subdivide", "SUBSURF")
     ev, _ = bridge.read_mesh(obj, evaluated=True)
     assert len(ev) > len(v)
-    before = _scene_state()
+    before = scene_state()
     with pytest.raises(ValueError, match="modifiers"):
         bridge.write_attribute(obj, "fr_distance", np.zeros(len(ev)))
-    assert _scene_state() == before
+    assert scene_state() == before
 
 
 def test_point_cloud_holds_positions_colours_and_radius(empty_scene, bridge):
@@ -172,13 +148,13 @@ def test_bad_input_raises_a_clear_error_and_leaves_the_scene_unchanged(empty_sce
             data.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [])
     obj = bpy.data.objects.new(case, data)
     empty_scene.collection.objects.link(obj)
-    before = _scene_state()
+    before = scene_state()
     message = {"empty mesh": "empty", "loose vertices": "no faces", "curve": "not a mesh"}[case]
     with pytest.raises(ValueError, match=message):
         bridge.read_mesh(obj)
     with pytest.raises(ValueError):
         bridge.write_attribute(obj, "fr_x", np.zeros(1))
-    assert _scene_state() == before
+    assert scene_state() == before
     # Creating objects from bad arrays fails before anything is added.
     with pytest.raises(ValueError):
         bridge.new_mesh_object("bad", np.zeros((3, 3)), np.array([[0, 1, 5]]))
@@ -186,7 +162,7 @@ def test_bad_input_raises_a_clear_error_and_leaves_the_scene_unchanged(empty_sce
         bridge.new_point_cloud_object("bad", np.full((4, 3), np.nan))
     with pytest.raises(ValueError):
         bridge.new_point_cloud_object("bad", np.zeros((4, 3)), colors=np.zeros((3, 4)))
-    assert _scene_state() == before
+    assert scene_state() == before
 
 
 def test_facerecon_collection_is_created_once(empty_scene, bridge):

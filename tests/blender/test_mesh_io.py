@@ -6,8 +6,7 @@ import bpy
 import numpy as np
 import pytest
 
-from conftest import PACKAGE
-from test_bridge import _grid_mesh, _scene_state
+from helpers import PACKAGE, grid_mesh, scene_state
 
 
 @pytest.fixture
@@ -17,7 +16,7 @@ def mesh_io(fr):
 
 def _asymmetric_mesh():
     """A mesh whose x, y and z ranges differ, so any axis swap or flip would show."""
-    v, f = _grid_mesh(10, seed=3)
+    v, f = grid_mesh(10, seed=3)
     v = v * np.array([1.0, 2.0, 0.5]) + np.array([100.0, -40.0, 7.25])
     return v.astype(np.float32).astype(np.float64), f
 
@@ -28,11 +27,11 @@ def test_save_then_load_keeps_coordinates(empty_scene, mesh_io, tmp_path, ext, a
     keep = bpy.data.objects.new("keep", None)
     empty_scene.collection.objects.link(keep)
     keep.select_set(True)
-    before = _scene_state()
+    before = scene_state()
     path = tmp_path / f"face{ext}"
     mesh_io.save_mesh(path, v, f)
     rv, rf = mesh_io.load_mesh(path)
-    assert _scene_state() == before and keep.select_get()
+    assert scene_state() == before and keep.select_get()
     assert len(rf) == len(f)
     if ext == ".stl":  # STL has no shared vertices: compare triangle corners
         np.testing.assert_array_equal(np.sort(rv[rf].reshape(-1, 3), axis=0), np.sort(v[f].reshape(-1, 3), axis=0))
@@ -63,7 +62,7 @@ def test_ply_keeps_point_attributes(empty_scene, mesh_io, tmp_path):
 
 
 def test_bad_files_raise_clear_errors(empty_scene, mesh_io, tmp_path):
-    before = _scene_state()
+    before = scene_state()
     with pytest.raises(OSError):
         mesh_io.load_mesh(tmp_path / "missing.ply")
     with pytest.raises(ValueError, match="unsupported"):
@@ -81,4 +80,4 @@ def test_bad_files_raise_clear_errors(empty_scene, mesh_io, tmp_path):
         mesh_io.save_mesh(tmp_path / "bad.ply", np.zeros((3, 3)), [[0, 1, 3]])
     with pytest.raises(OSError):
         mesh_io.save_mesh(tmp_path / "no" / "dir.ply", *_asymmetric_mesh())
-    assert _scene_state() == before
+    assert scene_state() == before

@@ -6,8 +6,7 @@ import bpy
 import numpy as np
 import pytest
 
-from conftest import PACKAGE
-from test_bridge import _scene_state
+from helpers import PACKAGE, scene_state
 
 
 @pytest.fixture
@@ -51,10 +50,10 @@ def test_expression_changes_the_shape_but_not_the_vertex_order(empty_scene, brid
 
 
 def test_impossible_parameters_cancel_with_an_error_and_add_nothing(empty_scene):
-    before = _scene_state()
+    before = scene_state()
     with pytest.raises(RuntimeError, match="eye_spacing"):
         bpy.ops.facerecon.face_add(face_width=95.0, eye_spacing=80.0)
-    assert _scene_state() == before
+    assert scene_state() == before
 
 
 def test_poll_refuses_edit_mode(empty_scene):

@@ -6,13 +6,12 @@ import bpy
 import numpy as np
 import pytest
 
-from conftest import PACKAGE
-from test_bridge import _grid_mesh
+from helpers import PACKAGE, grid_mesh
 
 
 def test_material_reads_the_named_colour_attribute(empty_scene, bridge, fr):
     shading = importlib.import_module(f"{PACKAGE}.facerecon_addon.shading")
-    v, f = _grid_mesh(5)
+    v, f = grid_mesh(5)
     a = bridge.new_mesh_object("a", v, f)
     b = bridge.new_mesh_object("b", v, f)
     for obj in (a, b):
