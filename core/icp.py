@@ -22,11 +22,13 @@ point algorithm", 2005), with ``xi`` bounded to ``overlap_range`` (default [0.4,
 criterion is scale-free: on residuals that are pure noise along the normal (half-normal) it keeps
 about 85 %, so it trims a noise tail on top of the true non-overlap.
 
-No overlap: ICP is a local method. A probe whose nearest point is farther from the surface than
-the surface's own bounding-box diagonal is not iterated at all, and a match whose kept pairs end
-with an RMS above ``max_rms`` (default 5 % of that diagonal, about 12 mm on a face) is reported
-with ``overlap=False``, ``converged=False`` and ``status="no_overlap"`` (its numbers are still
-filled in).
+No overlap: ICP is a local method. A match whose kept pairs end with an RMS above ``max_rms``
+(default 5 % of the surface's bounding-box diagonal, about 12 mm on a face) is reported with
+``overlap=False``, ``converged=False`` and ``status="no_overlap"`` (its numbers are still filled
+in). A probe whose every point starts farther from the surface's bounding box than that
+diagonal is not iterated at all: it comes back the same way, with the box distances (lower
+bounds of the true ones, so rms and score are large and finite, safe to rank) as ``distances``,
+NaN ``closest`` and ``triangle_ids`` of -1.
 """
 
 from __future__ import annotations
@@ -123,13 +125,19 @@ def partial_icp(
     centre = p.mean(axis=0)
     radius = float(np.linalg.norm(p - centre, axis=1).max())
 
+    gap = surface.box_distances(rigid.apply(p, rotation, translation))
+    if gap.min() > surface.diagonal:  # out of reach: see the module docstring
+        kept = select(gap)
+        nowhere = np.full((n, 3), np.nan), np.full(n, -1, dtype=np.int64)
+        return _result(rotation, translation, gap, kept, score_count, 0, 0, "no_overlap", [_rms(gap[kept])], *nowhere)
+
     def step_from(q, closest, dist, tri, kept):
         if step == "point_to_plane":
             return _point_to_plane_step(q[kept], closest[kept], dist[kept], surface.face_normals[tri[kept]])
         return rigid.kabsch(q[kept], closest[kept])
 
     # coarse start: while steps are longer than a triangle, a subsample is enough to find them
-    coarse_steps, far = 0, False
+    coarse_steps = 0
     subset = _coarse_subset(n, coarse_points)
     if subset is not None:
         sub = p[subset]
@@ -138,9 +146,6 @@ def partial_icp(
         while coarse_steps < max_iterations:
             q = rigid.apply(sub, rotation, translation)
             closest, dist, tri = sub_tracker.closest_points(q, exact_count=needed_sub)
-            if coarse_steps == 0 and dist.min() > surface.diagonal:
-                far = True
-                break
             d_rot, d_trans = step_from(q, closest, dist, tri, select_sub(dist))
             moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
             rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
@@ -158,9 +163,6 @@ def partial_icp(
         closest, dist, tri = tracker.closest_points(q, exact_count=needed)
         kept = select(dist)
         history.append(_rms(dist[kept]))
-        if far or (iteration == 0 and dist.min() > surface.diagonal):
-            status = "no_overlap"
-            break
         if iteration > 0 and (
             abs(history[-2] - history[-1]) <= tolerance * history[-2] or moved <= step_limit
         ):
@@ -174,25 +176,29 @@ def partial_icp(
 
     if needed is not None:  # every reported distance exact at the final pose
         closest, dist, tri = tracker.closest_points(q)
-    rms = history[-1]
-    overlap = status != "no_overlap" and rms <= limit
-    if not overlap:
+    if history[-1] > limit:
         status = "no_overlap"
+    return _result(rotation, translation, dist, kept, score_count, coarse_steps + len(history) - 1, coarse_steps,
+                   status, history, closest, tri)
+
+
+def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):
+    n = len(dist)
     scored = dist[kept] if score_count is None else np.partition(dist, score_count - 1)[:score_count]
     return IcpResult(
         rotation=rotation,
         translation=translation,
-        rms=rms,
+        rms=float(history[-1]),
         distances=dist,
         kept=_mask(kept, n),
-        iterations=coarse_steps + len(history) - 1,
-        coarse_iterations=coarse_steps,
+        iterations=iterations,
+        coarse_iterations=coarse,
         converged=status == "converged",
         score=_rms(scored),
         p_rate_used=len(kept) / n,
-        overlap=overlap,
+        overlap=status != "no_overlap",
         status=status,
-        history=np.asarray(history),
+        history=np.asarray(history, dtype=np.float64),
         closest=closest,
         triangle_ids=tri,
     )

@@ -238,8 +238,9 @@ class Surface:
 
     ``vertices`` (N, 3) and ``faces`` (M, 3) are validated by ``core.mesh.validate_mesh``.
     Attributes: ``vertices``, ``faces``, ``face_normals`` (M, 3, zero for degenerate triangles),
-    ``vertex_normals`` (N, 3, area-weighted), ``diagonal`` (bounding-box diagonal of the used
-    vertices), ``cover`` (largest distance from a triangle point to its nearest proxy).
+    ``vertex_normals`` (N, 3, area-weighted), ``bounds`` (min, max corners of the used vertices),
+    ``diagonal`` (their distance), ``cover`` (largest distance from a triangle point to its
+    nearest proxy).
     """
 
     def __init__(self, vertices, faces):
@@ -255,7 +256,8 @@ class Surface:
         self.face_normals = _mesh.face_normals(v, f)
         self.vertex_normals = _mesh.vertex_normals(v, f)
         used = v[np.unique(f)]
-        self.diagonal = float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
+        self.bounds = (used.min(axis=0), used.max(axis=0))
+        self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         proxies, self._owner, self._radius = _proxies(a, b, c)
         self.cover = float(self._radius.max())
         self._tree = cKDTree(proxies)
@@ -311,6 +313,13 @@ class Surface:
         n[ok] /= length[ok, None]
         n[~ok] = self.face_normals[triangle_ids[~ok]]
         return n
+
+    def box_distances(self, points) -> np.ndarray:
+        """Distance (N,) of each point to the surface's bounding box: a cheap lower bound of its
+        distance to the surface."""
+        p = as_points(points)
+        gap = np.maximum(np.maximum(self.bounds[0] - p, p - self.bounds[1]), 0.0)
+        return np.linalg.norm(gap, axis=1)
 
     def tracker(self) -> "ClosestPointTracker":
         """A closest-point query that remembers candidates for a point set moving step by step."""

@@ -101,6 +101,18 @@ def test_expression_regions_are_discarded():
     assert result.rms < 0.5 * whole.rms
 
 
+def test_coarse_start_reaches_the_same_answer(partial_case):
+    probe, ref, _ = partial_case
+    coarse = partial_icp(probe, ref, p_rate=0.8, coarse_points=300)
+    plain = partial_icp(probe, ref, p_rate=0.8, coarse_points=None)
+    assert coarse.coarse_iterations >= 1 and plain.coarse_iterations == 0
+    assert rigid.rotation_angle_deg(coarse.rotation, plain.rotation) < 1e-4
+    np.testing.assert_allclose(coarse.translation, plain.translation, atol=1e-4)
+    assert (coarse.kept == plain.kept).all()
+    with pytest.raises(ValueError, match="coarse_points"):
+        partial_icp(probe, ref, coarse_points=2)
+
+
 def test_scoring_variants(partial_case):
     probe, ref, _ = partial_case
     single = partial_icp(probe, ref, p_rate=0.8, score_pairs=1)
@@ -127,6 +139,9 @@ def test_no_overlap_is_reported_not_silent(face, surface):
     far = partial_icp(face.vertices + [0.0, 0.0, 1000.0], surface)
     assert not far.converged and not far.overlap and far.status == "no_overlap"
     assert far.iterations == 0
+    # not iterated: distances are the (finite, large) distances to the surface's bounding box
+    assert np.isfinite(far.distances).all() and far.distances.min() > surface.diagonal
+    assert far.rms > surface.diagonal and np.isnan(far.closest).all() and (far.triangle_ids == -1).all()
     # a probe that ends far from the surface under a strict limit is flagged too
     flagged = partial_icp(moved_away(face.vertices) + [0, 0, 3.0], surface, max_iterations=0, max_rms=1.0)
     assert flagged.status == "no_overlap" and not flagged.converged
