@@ -1,0 +1,207 @@
+"""Match Faces: partial ICP of the selected probe mesh onto the active (reference) mesh.
+
+Select the probe, then the reference last (active), and press Match Faces in the sidebar's
+FaceRecon > Match panel. The probe is moved onto the reference (its object matrix, when "Apply
+Transform" is on; undo restores it) and gets these point attributes, all at the matched pose:
+
+- ``fr_distance`` (float, mm): distance of each probe vertex to the reference surface (exact
+  point-to-triangle).
+- ``fr_kept`` (boolean): the pairs partial ICP kept; ``fr_kept_color``: kept grey, discarded red
+  (the paper's Fig. 1b). It becomes the active colour attribute.
+- ``fr_depth_difference`` (float, mm): the deformation image of the paper's Fig. 1a, the signed
+  distance along the reference's (smooth) normal, positive where the probe lies in front of the
+  reference; ``fr_depth_difference_color``: blue-white-red, saturated at the 99th percentile of
+  the absolute values (so a few stray vertices do not wash the image out).
+
+The report gives E, the RMS distance of the kept pairs in mm. Nothing changes when the input is
+wrong or the probe has no overlap with the reference (no iteration brings it within reach).
+"""
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
+
+from . import panel
+
+DEPTH_COLOR_PERCENTILE = 99.0
+
+
+class FaceReconMatchSettings(bpy.types.PropertyGroup):
+    """The Match panel's settings and the last match's figures (``Scene.facerecon_match``)."""
+
+    overlap: EnumProperty(
+        name="Overlap",
+        description="How many point pairs partial ICP keeps in every iteration",
+        items=(
+            ("FIXED", "P-Rate", "Keep the given fraction of the closest pairs"),
+            ("AUTO", "Automatic", "Choose the kept fraction in every iteration (trimmed ICP, 0.4 to 1)"),
+        ),
+        default="FIXED",
+    )
+    p_rate: FloatProperty(
+        name="P-Rate", description="Fraction of the closest point pairs used for the transform and E",
+        default=0.8, min=0.01, max=1.0, subtype="FACTOR",
+    )
+    step: EnumProperty(
+        name="Step",
+        items=(
+            ("POINT_TO_PLANE", "Point to Plane", "Gauss-Newton on point-to-surface distances (fast convergence)"),
+            ("POINT_TO_POINT", "Point to Point", "Least-squares fit onto the closest points (the paper's ICP)"),
+        ),
+        default="POINT_TO_PLANE",
+    )
+    max_iterations: IntProperty(name="Iterations", description="Most ICP iterations", default=50, min=1, max=1000)
+    apply_transform: BoolProperty(
+        name="Apply Transform", description="Move the probe object onto the reference (its object matrix)",
+        default=True,
+    )
+    last_probe: StringProperty(name="Probe", options={"SKIP_SAVE"})
+    last_reference: StringProperty(name="Reference", options={"SKIP_SAVE"})
+    last_e: FloatProperty(name="E", description="RMS distance of the kept pairs (mm)")
+    last_kept: FloatProperty(name="Kept", subtype="FACTOR", min=0.0, max=1.0)
+    last_iterations: IntProperty(name="Iterations")
+    last_converged: BoolProperty(name="Converged")
+    last_depth_limit: FloatProperty(name="Depth colour limit (mm)")
+
+
+def _settings(context):
+    return context.scene.facerecon_match
+
+
+class FACERECON_OT_match_faces(bpy.types.Operator):
+    """Match the selected probe mesh onto the active reference mesh by partial ICP"""
+
+    bl_idname = "facerecon.match_faces"
+    bl_label = "Match Faces"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode to match faces")
+            return False
+        return True
+
+    def _pick(self, context):
+        """(reference, probe) or a message saying what is wrong with the selection."""
+        reference = context.active_object
+        if reference is None or not reference.select_get():
+            return None, "Select the probe, then the reference last (the active object)"
+        others = [o for o in context.selected_objects if o != reference]
+        if len(others) != 1:
+            return None, f"Select exactly two meshes (probe, then reference active); {len(others) + 1} selected"
+        probe = others[0]
+        for role, obj in (("Reference", reference), ("Probe", probe)):
+            if obj.type != "MESH":
+                return None, f"{role} '{obj.name}' is a {obj.type.lower()}, not a mesh"
+        return (reference, probe), None
+
+    def execute(self, context):
+        import numpy as np
+
+        from . import bridge
+        from ..core import colormap, rigid
+        from ..core.icp import partial_icp
+        from ..core.surface import Surface
+
+        pair, problem = self._pick(context)
+        if problem:
+            self.report({"ERROR"}, problem)
+            return {"CANCELLED"}
+        reference, probe = pair
+        settings = _settings(context)
+        try:
+            ref_v, ref_f = bridge.read_mesh(reference)
+            points = bridge.read_positions(probe)
+            if len(points) != len(probe.data.vertices):
+                raise ValueError(f"modifiers change the vertex count of probe '{probe.name}': apply them first")
+            surface = Surface(ref_v, ref_f)
+            result = partial_icp(
+                points,
+                surface,
+                "auto" if settings.overlap == "AUTO" else settings.p_rate,
+                step=settings.step.lower(),
+                max_iterations=settings.max_iterations,
+            )
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        if not result.overlap:
+            self.report(
+                {"ERROR"},
+                f"'{probe.name}' does not overlap '{reference.name}' (E = {result.rms:.1f} mm): "
+                "move it near the reference first",
+            )
+            return {"CANCELLED"}
+
+        matched = result.transform(points)
+        depth = surface.signed_distances(matched)
+        limit = float(np.percentile(np.abs(depth), DEPTH_COLOR_PERCENTILE))
+        bridge.write_attribute(probe, "fr_distance", result.distances)
+        bridge.write_attribute(probe, "fr_depth_difference", depth)
+        bridge.write_color_attribute(probe, "fr_depth_difference_color", colormap.diverging(depth, limit=limit), active=False)
+        bridge.write_attribute(probe, "fr_kept", result.kept)
+        bridge.write_color_attribute(probe, "fr_kept_color", colormap.mask_colors(result.kept))
+        if settings.apply_transform:
+            moved = rigid.to_matrix4(result.rotation, result.translation) @ bridge.world_matrix(probe)
+            bridge.set_world_matrix(probe, moved)
+
+        settings.last_probe, settings.last_reference = probe.name, reference.name
+        settings.last_e = result.rms
+        settings.last_kept = result.p_rate_used
+        settings.last_iterations = result.iterations
+        settings.last_converged = result.converged
+        settings.last_depth_limit = limit
+        message = (
+            f"Matched '{probe.name}' to '{reference.name}': E = {result.rms:.3f} mm on "
+            f"{100 * result.p_rate_used:.0f}% of pairs, {result.iterations} iterations"
+        )
+        if result.converged:
+            self.report({"INFO"}, message)
+        else:
+            self.report({"WARNING"}, message + " (stopped at the iteration limit, not converged)")
+        return {"FINISHED"}
+
+
+class FACERECON_PT_match(bpy.types.Panel):
+    bl_idname = "FACERECON_PT_match"
+    bl_label = "Match"
+    bl_parent_id = panel.PANEL_ID
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = panel.CATEGORY
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = _settings(context)
+        layout.prop(settings, "overlap")
+        row = layout.row()
+        row.enabled = settings.overlap == "FIXED"
+        row.prop(settings, "p_rate")
+        layout.prop(settings, "step")
+        layout.prop(settings, "max_iterations")
+        layout.prop(settings, "apply_transform")
+        active = context.active_object
+        others = [o for o in context.selected_objects if o != active]
+        if active is not None and len(others) == 1:
+            layout.label(text=f"{others[0].name} onto {active.name}", icon="SNAP_ON")
+        layout.operator(FACERECON_OT_match_faces.bl_idname, icon="SNAP_ON")
+        if settings.last_probe:
+            box = layout.box()
+            box.label(text=f"{settings.last_probe} onto {settings.last_reference}")
+            box.label(text=f"E = {settings.last_e:.3f} mm, {100 * settings.last_kept:.0f}% kept")
+            state = "converged" if settings.last_converged else "not converged"
+            box.label(text=f"{settings.last_iterations} iterations, {state}")
+            box.label(text=f"Depth colours: ±{settings.last_depth_limit:.1f} mm")
+
+
+classes = (FaceReconMatchSettings, FACERECON_OT_match_faces, FACERECON_PT_match)
+
+
+def register_properties():
+    bpy.types.Scene.facerecon_match = PointerProperty(type=FaceReconMatchSettings)
+
+
+def unregister_properties():
+    del bpy.types.Scene.facerecon_match
