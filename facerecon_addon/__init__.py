@@ -11,6 +11,7 @@ import importlib
 _MODULE_NAMES = (
     "panel",
     "ops_synthetic",
+    "ops_match",
 )
 
 _modules = []
