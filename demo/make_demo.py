@@ -107,7 +107,39 @@ def step_expression_distance(demo: Demo) -> list[str]:
     return lines
 
 
-STEPS = [step_faces, step_expression_distance]
+def step_match(demo: Demo) -> list[str]:
+    """Person A's smile matched onto their neutral face with Match Faces (partial ICP, p-rate 0.8).
+
+    A copy of the smiling face starts 3-4 degrees and about 7 mm off the neutral face, is moved
+    onto it, then shown below it: grey where partial ICP kept the pair, red where it discarded
+    it (the paper's Fig. 1b), which is where the smile deformed the face.
+    """
+    neutral, smile = demo.obj(("A", "neutral")), demo.obj(("A", "smile"))
+    probe = bpy.data.objects.new("Person A smile matched", smile.data.copy())
+    bridge.facerecon_collection(demo.scene).objects.link(probe)
+    start = rigid.to_matrix4(rigid.euler_xyz(3.0, -4.0, 2.0), [4.0, -3.0, 5.0])
+    bridge.set_world_matrix(probe, bridge.world_matrix(neutral) @ start)
+    for o in demo.scene.objects:
+        o.select_set(o in (probe, neutral))
+    bpy.context.view_layer.objects.active = neutral
+    settings = demo.scene.facerecon_match
+    settings.overlap, settings.p_rate, settings.apply_transform = "FIXED", 0.8, True
+    bpy.ops.facerecon.match_faces()
+    landed = np.linalg.inv(bridge.world_matrix(neutral)) @ bridge.world_matrix(probe)
+    below = bridge.world_matrix(probe)
+    below[2, 3] -= 1.3 * SPACING
+    bridge.set_world_matrix(probe, below)
+    shading.show_attribute(probe, "fr_kept_color")
+    demo.objects[("A", "matched")] = probe.name
+    return [
+        f"match: person A smile onto neutral, p-rate 0.8: E = {settings.last_e:.2f} mm, "
+        f"{settings.last_iterations} iterations; lands {rigid.rotation_angle_deg(landed[:3, :3]):.2f} deg / "
+        f"{np.linalg.norm(landed[:3, 3]):.2f} mm from the neutral pose (started 5.5 deg / 7.1 mm off)",
+        "match colours (below person A): grey = pair kept, red = discarded",
+    ]
+
+
+STEPS = [step_faces, step_expression_distance, step_match]
 
 
 def enable_extension() -> str:
