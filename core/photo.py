@@ -1,0 +1,274 @@
+"""A face photo becomes a coloured 3D point cloud (the pixel-density thesis, made measurable).
+
+Pipeline: load (``photo_image``) -> largest frontal face (``face_detect``, or a box given by
+hand) -> crop the box plus a margin to 320 x 400 pixels (W x H) -> depth per pixel
+(``photo_depth``: ``brightness``, ``smoothed`` or the default ``prior``) -> Linear Pixel
+Shuffling (``pixel_shuffle``) orders the pixels, and cell size c keeps the first W*H/c^2 of
+them, an evenly spread subset -> the face pixels of that subset become points in mm, with the
+photo's colours.
+
+Geometry of the crop: the Haar box of a frontal face spans about mid-forehead to just under the
+mouth and ear to ear; it is taken as ``FACE_BOX_MM`` wide (an adult average, used only to give
+the points a size in mm). The crop is centred under the box centre, 1 + 2 * margin box widths
+wide, with the 320 x 400 aspect. The face region is an ellipse in box units; points and the depth
+map cover that ellipse only. Point coordinates: x to the image's right, y up, z toward the
+viewer, origin at the crop centre on the depth-0 plane; then ``scale``, then the rotation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from . import photo_depth, photo_prior, pixel_shuffle
+from .face_detect import NoFaceFound, largest_face  # noqa: F401  (NoFaceFound re-exported)
+from .photo_image import Photo, load_photo
+from .rigid import euler_xyz
+
+CROP_WIDTH, CROP_HEIGHT = 320, 400
+FACE_BOX_MM = 170.0
+DEFAULT_MARGIN = 0.15
+DEFAULT_STRENGTH = 60.0
+# In face-box units (0..1 across the box, from its top-left corner), from renders of the ICT and
+# procedural faces and from the astronaut photo: the nose tip, the face ellipse and the crop centre.
+NOSE_IN_BOX = (0.5, 0.59)
+FACE_ELLIPSE = (0.5, 0.6, 0.42, 0.48)  # centre x, centre y, semi-axis x, semi-axis y
+CROP_CENTRE_IN_BOX = (0.5, 0.6)
+
+
+@dataclass(frozen=True)
+class CropGeometry:
+    """Where the 320 x 400 crop sits in the photo and where the face is inside it."""
+
+    face_box: tuple[float, float, float, float]  # (x, y, w, h) in photo pixels
+    crop_box: tuple[float, float, float, float]  # (x0, y0, x1, y1) in photo pixels
+    mm_per_pixel: float  # size of one crop pixel on the face
+    margin: float
+
+    @property
+    def crop_pixels_per_photo_pixel(self) -> float:
+        return CROP_WIDTH / (self.crop_box[2] - self.crop_box[0])
+
+    def box_to_crop(self, u: float, v: float) -> tuple[float, float]:
+        """Crop pixel (column, row) of the point at box-relative (u, v)."""
+        x, y, w, h = self.face_box
+        k = self.crop_pixels_per_photo_pixel
+        return (x + u * w - self.crop_box[0]) * k - 0.5, (y + v * h - self.crop_box[1]) * k - 0.5
+
+
+def crop_geometry(face_box, margin: float = DEFAULT_MARGIN) -> CropGeometry:
+    """The crop of a face box (x, y, w, h): centred on the face, (1 + 2 * margin) box widths wide."""
+    box = tuple(float(b) for b in np.asarray(face_box, dtype=np.float64).ravel())
+    if len(box) != 4 or not np.isfinite(box).all() or box[2] <= 0 or box[3] <= 0:
+        raise ValueError(f"face box must be (x, y, width, height) with positive size, got {face_box}")
+    if not 0.0 <= margin <= 3.0:
+        raise ValueError(f"margin must be in [0, 3] box widths, got {margin}")
+    x, y, w, h = box
+    width = w * (1.0 + 2.0 * margin)
+    height = width * CROP_HEIGHT / CROP_WIDTH
+    cx, cy = x + CROP_CENTRE_IN_BOX[0] * w, y + CROP_CENTRE_IN_BOX[1] * h
+    crop = (cx - width / 2, cy - height / 2, cx + width / 2, cy + height / 2)
+    return CropGeometry(face_box=box, crop_box=crop, mm_per_pixel=FACE_BOX_MM / w * width / CROP_WIDTH,
+                        margin=float(margin))
+
+
+def crop_image(photo: Photo, geometry: CropGeometry) -> np.ndarray:
+    """(400, 320, 3) float32 RGB in [0, 1] of the crop; parts outside the photo are black.
+
+    Area averaging when shrinking, bilinear when enlarging; only the crop is ever made float.
+    """
+    import cv2
+
+    px = photo.pixels
+    s = photo.scale  # the crop box is in source pixels; the stored pixels may be reduced
+    x0, y0, x1, y1 = (c * s for c in geometry.crop_box)
+    cx0, cy0 = max(int(np.floor(x0)) - 1, 0), max(int(np.floor(y0)) - 1, 0)
+    cx1, cy1 = min(int(np.ceil(x1)) + 1, px.shape[1]), min(int(np.ceil(y1)) + 1, px.shape[0])
+    if cx1 <= cx0 or cy1 <= cy0:
+        raise ValueError("the face box lies outside the photo")
+    sub = px[cy0:cy1, cx0:cx1]
+    kx, ky = CROP_WIDTH / (x1 - x0), CROP_HEIGHT / (y1 - y0)
+    factor = max(1, int(np.floor(1.0 / kx)))
+    if factor > 1:  # area-average first when shrinking, so the warp below does not alias
+        sub = cv2.resize(sub, (max(1, sub.shape[1] // factor), max(1, sub.shape[0] // factor)),
+                         interpolation=cv2.INTER_AREA)
+    fx, fy = (cx1 - cx0) / sub.shape[1], (cy1 - cy0) / sub.shape[0]
+    # sub pixel p has its centre at photo x = cx0 + (p + 0.5) * fx; crop pixel u at x0 + (u + 0.5) / kx
+    m = np.array([[kx * fx, 0.0, (cx0 - x0) * kx + 0.5 * kx * fx - 0.5],
+                  [0.0, ky * fy, (cy0 - y0) * ky + 0.5 * ky * fy - 0.5]])
+    out = cv2.warpAffine(sub, m, (CROP_WIDTH, CROP_HEIGHT), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    return out.astype(np.float32) * np.float32(1.0 / photo.max_value)
+
+
+@lru_cache(maxsize=8)
+def face_mask(margin: float = DEFAULT_MARGIN) -> np.ndarray:
+    """(400, 320) bool: the face ellipse in crop pixels (the same for every photo at one margin)."""
+    g = crop_geometry((0.0, 0.0, 100.0, 100.0), margin)
+    cu, cv_, au, av = FACE_ELLIPSE
+    cx, cy = g.box_to_crop(cu, cv_)
+    k = g.crop_pixels_per_photo_pixel * 100.0
+    i, j = np.ogrid[:CROP_HEIGHT, :CROP_WIDTH]
+    mask = ((j - cx) / (au * k)) ** 2 + ((i - cy) / (av * k)) ** 2 <= 1.0
+    mask.flags.writeable = False
+    return mask
+
+
+def _unit_geometry(margin: float) -> CropGeometry:
+    """The crop geometry of a 100-pixel face box: crop-grid quantities depend on the margin only."""
+    return crop_geometry((0.0, 0.0, 100.0, 100.0), margin)
+
+
+def prior_model(margin: float = DEFAULT_MARGIN, prior_mesh=None) -> photo_prior.PriorModel:
+    """The shape model of the ``prior`` mode on the crop grid.
+
+    ``prior_mesh`` = (vertices, faces) in the canonical frame (+y to the forehead, +z toward the
+    viewer) and in mm, its nose tip the highest-z vertex; it is placed with that nose tip at the
+    face box's nose position and keeps its size. Default: the procedural face model (built once).
+    """
+    g = _unit_geometry(float(margin))
+    nose = g.box_to_crop(*NOSE_IN_BOX)
+    shape = (CROP_HEIGHT, CROP_WIDTH)
+    if prior_mesh is None:
+        return photo_prior.procedural_model(shape, nose, g.mm_per_pixel)
+    vertices, faces = prior_mesh
+    return photo_prior.mesh_model(vertices, faces, shape, nose, g.mm_per_pixel)
+
+
+@dataclass(frozen=True)
+class PhotoCloud:
+    """The result: points and colours of the kept face pixels, the depth map and where it came from.
+
+    ``pixel_index`` holds each point's row-major index into the 400 x 320 crop, in shuffled order.
+    ``colors`` are the photo's display (sRGB-encoded) values in [0, 1]. ``depth`` is in mm before
+    scale and rotation, NaN outside the face. Crop pixel (row i, column j) covers the photo region
+    around ``(x0 + (j + 0.5) * sx, y0 + (i + 0.5) * sy)`` with ``sx = (x1 - x0) / 320``,
+    ``sy = (y1 - y0) / 400`` and ``crop_box = (x0, y0, x1, y1)`` in source pixels.
+    """
+
+    points: np.ndarray  # (N, 3) float64 mm
+    colors: np.ndarray  # (N, 3) float32
+    pixel_index: np.ndarray  # (N,) int64
+    depth: np.ndarray  # (400, 320) float32
+    face_mask: np.ndarray  # (400, 320) bool
+    crop_rgb: np.ndarray  # (400, 320, 3) float32
+    crop_box: tuple[float, float, float, float]
+    face_box: tuple[float, float, float, float]
+    mm_per_pixel: float
+    mode: str
+
+
+def kept_pixels(cell_size: int, mask: np.ndarray) -> np.ndarray:
+    """Crop pixel indices of the first 320*400 // c^2 pixels in shuffled order that lie on the face."""
+    if isinstance(cell_size, bool) or int(cell_size) != cell_size or cell_size < 1:
+        raise ValueError(f"cell size must be an integer >= 1, got {cell_size!r}")
+    order = pixel_shuffle.shuffle_order(CROP_WIDTH, CROP_HEIGHT)
+    prefix = order[: max(1, (CROP_WIDTH * CROP_HEIGHT) // (int(cell_size) ** 2))]
+    return prefix[mask.ravel()[prefix]]
+
+
+def depth_map(crop_rgb: np.ndarray, geometry: CropGeometry, mode: str = "prior", strength: float = DEFAULT_STRENGTH,
+              normalize: bool = False, prior_mesh=None, fit_shape: bool = True, refine: bool = True,
+              detail: float = 0.0) -> np.ndarray:
+    """(400, 320) float32 depth in mm of a crop, NaN outside the face ellipse.
+
+    ``brightness`` / ``smoothed``: ``strength`` mm per unit brightness (``normalize`` stretches the
+    face's brightness to 0..1 first). ``prior``: the face relief scaled to ``strength`` mm from
+    the lowest to the highest face pixel; ``fit_shape`` fits the model to the shading, ``refine``
+    adds per-pixel shading detail, ``detail`` > 0 adds that many units of high-pass brightness.
+    """
+    if mode not in photo_depth.MODES:
+        raise ValueError(f"mode must be one of {', '.join(photo_depth.MODES)}, got {mode!r}")
+    if not np.isfinite(strength) or strength < 0:
+        raise ValueError(f"depth strength must be a finite number >= 0 mm, got {strength}")
+    mask = face_mask(geometry.margin)
+    lum = photo_depth.luminance(crop_rgb)
+    if normalize:
+        lum = photo_depth.normalise_brightness(lum, mask)
+    if mode == "brightness":
+        depth = photo_depth.brightness_depth(lum, strength)
+    elif mode == "smoothed":
+        depth = photo_depth.smoothed_depth(lum, strength, geometry.mm_per_pixel)
+    else:
+        depth = _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail)
+        depth = strength * photo_depth.relief(depth, mask)
+    return np.where(mask, depth, np.nan).astype(np.float32)
+
+
+def _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail) -> np.ndarray:
+    model = prior_model(geometry.margin, prior_mesh)
+    shading = np.ascontiguousarray(crop_rgb[:, :, 0])  # red: skin's most even channel
+    skin = mask & photo_prior.skin_pixels(crop_rgb)
+    if fit_shape:
+        depth = photo_prior.fit_prior(model, shading, skin).depth
+    else:
+        depth = photo_prior.model_mean(model, mask.shape)
+    if refine:
+        depth = photo_prior.refine_shading(depth, shading, mask, geometry.mm_per_pixel, usable=skin)
+    if detail:
+        depth = depth + detail * photo_depth.DETAIL_MM * photo_depth.high_pass(
+            photo_depth.luminance(crop_rgb), mask, photo_depth.DETAIL_SIGMA_MM / geometry.mm_per_pixel)
+    return depth
+
+
+def transform_points(pixel_index: np.ndarray, depth: np.ndarray, mm_per_pixel: float, scale: float = 1.0,
+                     rotation=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(N, 3) mm points of crop pixels: x right, y up, z = depth; times ``scale``, then rotated
+    by ``rotation`` = (x, y, z) degrees (Blender's XYZ Euler order) about the crop centre."""
+    if not np.isfinite(scale) or scale <= 0:
+        raise ValueError(f"scale must be a finite number > 0, got {scale}")
+    rot = np.asarray(rotation, dtype=np.float64)
+    if rot.shape != (3,) or not np.isfinite(rot).all():
+        raise ValueError(f"rotation must be three finite angles in degrees, got {rotation}")
+    i, j = np.divmod(pixel_index, CROP_WIDTH)
+    pts = np.empty((len(pixel_index), 3))
+    pts[:, 0] = (j - (CROP_WIDTH - 1) / 2) * mm_per_pixel
+    pts[:, 1] = ((CROP_HEIGHT - 1) / 2 - i) * mm_per_pixel
+    pts[:, 2] = depth.ravel()[pixel_index]
+    pts *= scale
+    if rot.any():
+        pts = pts @ euler_xyz(*rot).T
+    return pts
+
+
+def photo_to_points(source, *, mode: str = "prior", cell_size: int = 1, scale: float = 1.0,
+                    rotation=(0.0, 0.0, 0.0), strength: float = DEFAULT_STRENGTH, normalize: bool = False,
+                    margin: float = DEFAULT_MARGIN, face_box=None, prior_mesh=None, fit_shape: bool = True,
+                    refine: bool = True, detail: float = 0.0) -> PhotoCloud:
+    """The whole pipeline on a path, an array (RGB / RGBA / grey) or a loaded :class:`Photo`.
+
+    ``face_box`` = (x, y, w, h) in source pixels skips detection. Raises ValueError for bad input
+    and :class:`NoFaceFound` (a ValueError) when no face is detected.
+    """
+    photo = source if isinstance(source, Photo) else load_photo(source)
+    if face_box is None:
+        box = largest_face(photo.grey8()) / photo.scale
+    else:
+        box = np.asarray(face_box, dtype=np.float64)
+    geometry = crop_geometry(box, margin)
+    return cloud_from_crop(crop_image(photo, geometry), geometry, mode=mode, cell_size=cell_size, scale=scale,
+                           rotation=rotation, strength=strength, normalize=normalize, prior_mesh=prior_mesh,
+                           fit_shape=fit_shape, refine=refine, detail=detail)
+
+
+def cloud_from_crop(crop_rgb: np.ndarray, geometry: CropGeometry, *, mode: str = "prior", cell_size: int = 1,
+                    scale: float = 1.0, rotation=(0.0, 0.0, 0.0), strength: float = DEFAULT_STRENGTH,
+                    normalize: bool = False, prior_mesh=None, fit_shape: bool = True, refine: bool = True,
+                    detail: float = 0.0) -> PhotoCloud:
+    """Everything after detection and cropping: depth, shuffled subset, points and colours."""
+    depth = depth_map(crop_rgb, geometry, mode, strength, normalize, prior_mesh, fit_shape, refine, detail)
+    mask = face_mask(geometry.margin)
+    index = kept_pixels(cell_size, mask)
+    return PhotoCloud(
+        points=transform_points(index, depth, geometry.mm_per_pixel, scale, rotation),
+        colors=crop_rgb.reshape(-1, 3)[index],
+        pixel_index=index,
+        depth=depth,
+        face_mask=mask,
+        crop_rgb=crop_rgb,
+        crop_box=geometry.crop_box,
+        face_box=geometry.face_box,
+        mm_per_pixel=geometry.mm_per_pixel,
+        mode=mode,
+    )

@@ -1,0 +1,306 @@
+"""A face-shape prior for one photo, fitted to the photo's shading.
+
+The prior is a small linear depth model on the 320 x 400 crop grid,
+``depth = sum_k c_k * mode_k``: mode 0 is a mean face (its coefficient scales the depth), then
+shape modes with known spread, then four placement modes (shift and stretch along x and y, the
+first-order change of the mean face when it moves). The default model is built from
+the procedural faces of ``core.synthetic``: one mode per identity parameter and the three
+expressions. A user's mesh gives a model with the placement modes only.
+
+Fitting (``fit_prior``) is Lambertian shape from shading with the model as its unknowns: the
+photo's brightness is ``a + rho * (n . l)``; given the current depth, ``(a, rho * l)`` is a linear
+least-squares fit, then one Gauss-Newton step on the coefficients with a Gaussian prior on each
+(the model's spread), repeated. Pixels that do not fit (brows, eyes, lips, hair, highlights,
+cast shadows) lose weight by a Cauchy rule on the residual, so albedo changes do not bend the
+shape. When the fitted light comes from behind the face plane, the brightness is not shading
+(flat light, strong make-up, hair) and the prior is kept unfitted. ``refine_shading`` then lets every pixel move a little from the fitted shape under a
+smoothness penalty (linearised shape from shading, sparse least squares) to add detail the
+model cannot express.
+
+The red channel is the brightness used: skin reflects red most evenly, so lips and blood-flow
+blotches stand out least there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+MODEL_STEP = 2  # the model is stored at half the crop resolution (smooth, a quarter of the memory)
+FIT_STEP = 4  # fitting and refinement run on a grid of one in 4 x 4 crop pixels
+EXTRAPOLATION_SLOPE = 1.5  # beyond the mesh, depth keeps falling by 1.5 mm per mm (the face turns away)
+
+
+@dataclass(frozen=True)
+class PriorModel:
+    """Depth modes (K, h, w) in mm on the half-resolution crop grid, with the spread of each coefficient."""
+
+    modes: np.ndarray
+    spread: np.ndarray  # (K,), coefficient standard deviations; mode 0 has coefficient 1 a priori
+    names: tuple[str, ...]
+    mm_per_pixel: float  # of the crop grid (full resolution)
+    slopes: tuple[np.ndarray, np.ndarray]  # dz/dx, dz/dy (y up) of each mode on the fitting grid, (cells, K)
+
+
+@dataclass(frozen=True)
+class ShadingFit:
+    """A fitted depth (mm, crop grid), the light ``rho * l`` and ambient term, and the coefficients."""
+
+    depth: np.ndarray
+    light: np.ndarray
+    ambient: float
+    coefficients: np.ndarray
+
+
+def extrapolated(depth: np.ndarray, mm_per_pixel: float, slope: float = EXTRAPOLATION_SLOPE) -> np.ndarray:
+    """NaN cells get the nearest covered cell's depth minus ``slope`` times the distance (mm)."""
+    from scipy import ndimage
+
+    holes = np.isnan(depth)
+    if holes.all():
+        raise ValueError("the prior mesh does not reach the crop (is it in the canonical frame, in mm?)")
+    if not holes.any():
+        return depth
+    dist, (ri, ci) = ndimage.distance_transform_edt(holes, return_indices=True)
+    return depth[ri, ci] - slope * mm_per_pixel * dist
+
+
+def _half(a: np.ndarray) -> np.ndarray:
+    import cv2
+
+    h, w = a.shape
+    return cv2.resize(a.astype(np.float32), (w // MODEL_STEP, h // MODEL_STEP), interpolation=cv2.INTER_AREA)
+
+
+def _placement_modes(mean: np.ndarray, nose_px: tuple[float, float]) -> list[np.ndarray]:
+    """First-order change of ``mean`` (full-res grid) under a 1-pixel shift and a 1 % stretch about the nose."""
+    gy, gx = np.gradient(mean)
+    rows, cols = np.mgrid[: mean.shape[0], : mean.shape[1]]
+    return [-gx, -gy, -0.01 * (cols - nose_px[0]) * gx, -0.01 * (rows - nose_px[1]) * gy]
+
+
+def model_from_meshes(mean_mesh, variations, spreads, names, shape, nose_px, mm_per_pixel) -> PriorModel:
+    """A model from a mean mesh and variation meshes (same frame; each mode = variation - mean).
+
+    The mean's own coefficient (1 a priori, spread 0.3) scales the depth; placement spreads:
+    8 pixels of shift, 8 % of stretch.
+    """
+    from .photo_depth import rasterise_prior
+
+    def depth_of(mesh):
+        return extrapolated(rasterise_prior(mesh[0], mesh[1], shape, nose_px, mm_per_pixel), mm_per_pixel)
+
+    mean = depth_of(mean_mesh)
+    modes = [mean] + [depth_of(m) - mean for m in variations] + _placement_modes(mean, nose_px)
+    spread = [0.3] + list(spreads) + [8.0, 8.0, 8.0, 8.0]
+    labels = ("mean",) + tuple(names) + ("shift_x", "shift_y", "stretch_x", "stretch_y")
+    stack = np.stack([_half(m) for m in modes]).astype(np.float32)
+    stack.flags.writeable = False
+    coarse = np.stack([_coarse(m, FIT_STEP // MODEL_STEP) for m in stack]).astype(np.float64)
+    gx, gy = _gradients(coarse, mm_per_pixel * FIT_STEP)
+    slopes = tuple(np.ascontiguousarray(g.reshape(len(modes), -1).T) for g in (gx, gy))
+    return PriorModel(modes=stack, spread=np.asarray(spread, float), names=labels, mm_per_pixel=mm_per_pixel,
+                      slopes=slopes)
+
+
+@lru_cache(maxsize=4)
+def procedural_model(shape: tuple[int, int], nose_px: tuple[float, float], mm_per_pixel: float) -> PriorModel:
+    """The default model: the average procedural face, one mode per identity parameter (that
+    parameter raised by its spread among random identities) and smile, surprise, sad at 0.5."""
+    import dataclasses
+
+    from .synthetic import FaceExpression, FaceIdentity, random_identity, synthetic_face
+
+    n_vertices = 3000
+    base = FaceIdentity()
+    samples = [random_identity(np.random.default_rng(seed)) for seed in range(200)]
+    variations, names = [], []
+    for f in dataclasses.fields(FaceIdentity):
+        sd = float(np.std([getattr(x, f.name) for x in samples]))
+        if sd <= 0:
+            continue
+        try:
+            face = synthetic_face(dataclasses.replace(base, **{f.name: getattr(base, f.name) + sd}), n_vertices=n_vertices)
+        except ValueError:  # a parameter whose +1 SD leaves the generator's limits
+            continue
+        variations.append((face.vertices, face.faces))
+        names.append(f.name)
+    for e in ("smile", "surprise", "sad"):
+        face = synthetic_face(expression=FaceExpression(**{e: 0.5}), n_vertices=n_vertices)
+        variations.append((face.vertices, face.faces))
+        names.append(e)
+    mean = synthetic_face(n_vertices=n_vertices)
+    return model_from_meshes((mean.vertices, mean.faces), variations, [1.0] * len(variations), names, shape,
+                             nose_px, mm_per_pixel)
+
+
+def mesh_model(vertices, faces, shape, nose_px, mm_per_pixel) -> PriorModel:
+    """A model of one given mesh (canonical frame, mm): the mesh plus placement and depth scale."""
+    return model_from_meshes((vertices, faces), [], [], [], shape, nose_px, mm_per_pixel)
+
+
+def _coarse(a: np.ndarray, step: int) -> np.ndarray:
+    import cv2
+
+    h, w = a.shape[-2:]
+    return cv2.resize(np.ascontiguousarray(a, dtype=np.float32), (w // step, h // step), interpolation=cv2.INTER_AREA)
+
+
+def _gradients(depth: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """dz/dx (x to the right) and dz/dy (y up, i.e. against the row index), in mm per mm."""
+    gy, gx = np.gradient(depth, spacing, axis=(-2, -1))
+    return gx, -gy
+
+
+def _shading(p, q, light, ambient):
+    n = np.sqrt(1.0 + p * p + q * q)
+    dot = -p * light[0] - q * light[1] + light[2]
+    return ambient + dot / n, n, dot
+
+
+def _fit_light(p, q, intensity, weight):
+    """Least-squares (rho * l, a) of ``intensity ~ a + rho * (n . l)`` over weighted pixels."""
+    n = np.sqrt(1.0 + p * p + q * q)
+    a = np.stack([-p / n, -q / n, 1.0 / n, np.ones_like(p)], axis=1) * weight[:, None]
+    coef, *_ = np.linalg.lstsq(a, intensity * weight, rcond=None)
+    return coef[:3], float(coef[3])
+
+
+def skin_pixels(rgb: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels whose chromaticity is skin-like (reddish, neither grey nor saturated).
+
+    A broad box in normalised r-g chromaticity; it keeps skin of any brightness and drops grey
+    or coloured backgrounds, hair that is not skin-coloured, eyes and teeth.
+    """
+    total = rgb.sum(axis=2) + 1e-6
+    r, g = rgb[:, :, 0] / total, rgb[:, :, 1] / total
+    return (r > 0.36) & (r < 0.60) & (g > 0.26) & (g < 0.37) & (total > 0.15)
+
+
+def _lit_from_the_front(light) -> bool:
+    """A usable fit has its light on the camera's side (more than ~6 degrees above the face plane)."""
+    return bool(light[2] > 0.1 * np.linalg.norm(light))
+
+
+def _cauchy_weights(residual, valid, width: float = 2.0):
+    sigma = 1.4826 * np.median(np.abs(residual[valid])) + 1e-6
+    return np.where(valid, 1.0 / (1.0 + (residual / (width * sigma)) ** 2), 0.0), sigma
+
+
+def fit_prior(model: PriorModel, intensity: np.ndarray, mask: np.ndarray, iterations: int = 10,
+              regularisation: float = 3.0) -> ShadingFit:
+    """Fit the model's coefficients to a crop's brightness (H, W) in [0, 1] at the ``mask`` pixels."""
+    k = len(model.modes)
+    gx, gy = model.slopes
+    intensity_c = _coarse(intensity, FIT_STEP).ravel().astype(np.float64)
+    valid = (_coarse(mask.astype(np.float32), FIT_STEP).ravel() > 0.99) & (intensity_c > 0.05) & (intensity_c < 0.99)
+    if valid.sum() < 4 * k:
+        raise ValueError("too few usable face pixels to fit the prior (photo too dark or too bright)")
+    i, ic, wx, wy = np.flatnonzero(valid), intensity_c[valid], gx[valid], gy[valid]
+    c0 = np.zeros(k)
+    c0[0] = 1.0
+    c = c0.copy()
+    weight = np.ones(len(i))
+    for _ in range(iterations):
+        p, q = wx @ c, wy @ c
+        light, ambient = _fit_light(p, q, ic, weight)
+        if not _lit_from_the_front(light):
+            c = c0  # the brightness does not behave like shading: keep the prior as it is
+            break
+        pred, n, dot = _shading(p, q, light, ambient)
+        residual = ic - pred
+        weight, sigma = _cauchy_weights(residual, np.ones(len(i), bool))
+        d_p = -light[0] / n - dot * p / n**3
+        d_q = -light[1] / n - dot * q / n**3
+        jac = d_p[:, None] * wx + d_q[:, None] * wy
+        jw = jac * weight[:, None]
+        hessian = jac.T @ jw / sigma**2 + regularisation * np.diag(1.0 / model.spread**2)
+        gradient = jw.T @ residual / sigma**2 - regularisation * (c - c0) / model.spread**2
+        c = c + np.linalg.solve(hessian, gradient)
+        c = c0 + np.clip(c - c0, -3.0 * model.spread, 3.0 * model.spread)
+    depth = np.tensordot(c, model.modes, axes=1)
+    return ShadingFit(depth=_full(depth, mask.shape), light=light, ambient=ambient, coefficients=c)
+
+
+def _full(a: np.ndarray, shape) -> np.ndarray:
+    import cv2
+
+    return cv2.resize(np.ascontiguousarray(a, dtype=np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+@lru_cache(maxsize=4)
+def _operators(mask_bytes: bytes, shape: tuple[int, int], spacing: float):
+    """Sparse central-difference (x, y-up) and Laplacian operators on the cells of a coarse mask."""
+    import scipy.sparse as sp
+
+    h, w = shape
+    mask = np.frombuffer(mask_bytes, dtype=bool).reshape(h, w)
+    index = np.full((h, w), -1)
+    cells = np.flatnonzero(mask)
+    index.ravel()[cells] = np.arange(len(cells))
+    ii, jj = np.divmod(cells, w)
+
+    def neighbour(di, dj):
+        i2, j2 = np.clip(ii + di, 0, h - 1), np.clip(jj + dj, 0, w - 1)
+        other = index[i2, j2]
+        return np.where(other >= 0, other, np.arange(len(cells)))  # outside the mask: the cell itself
+
+    n = len(cells)
+    rows = np.arange(n)
+
+    def difference(plus, minus):
+        dist = np.where(plus != minus, (plus != rows).astype(float) + (minus != rows), 1.0) * spacing
+        return sp.csr_matrix((np.r_[1.0 / dist, -1.0 / dist], (np.r_[rows, rows], np.r_[plus, minus])), shape=(n, n))
+
+    dx = difference(neighbour(0, 1), neighbour(0, -1))
+    dy = difference(neighbour(-1, 0), neighbour(1, 0))
+    lap = sp.csr_matrix((n, n))
+    for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        lap = lap + sp.csr_matrix((np.ones(n), (rows, neighbour(di, dj))), shape=(n, n)) - sp.identity(n)
+    return cells, dx.tocsr(), dy.tocsr(), (lap.T @ lap).tocsr()
+
+
+def refine_shading(depth: np.ndarray, intensity: np.ndarray, mask: np.ndarray, mm_per_pixel: float,
+                   usable: np.ndarray | None = None, iterations: int = 3, smoothness: float = 1e-3) -> np.ndarray:
+    """Per-pixel shape-from-shading correction of ``depth`` (mm) inside ``mask``: Gauss-Newton on
+    ``|w (I - shade(z))|^2 + smoothness * |L (z - depth)|^2`` on the coarse grid, upsampled.
+    Only ``usable`` pixels (default: all of the mask) enter the shading term."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spl
+
+    z0 = _coarse(depth, FIT_STEP).astype(np.float64)
+    shape = z0.shape
+    m = _coarse(mask.astype(np.float32), FIT_STEP) > 0.99
+    cells, dx, dy, lap2 = _operators(m.tobytes(), shape, mm_per_pixel * FIT_STEP)
+    intensity_c = _coarse(intensity, FIT_STEP).ravel()[cells].astype(np.float64)
+    trusted = np.ones(len(cells), bool) if usable is None else \
+        (_coarse(usable.astype(np.float32), FIT_STEP).ravel()[cells] > 0.99)
+    usable = trusted & (intensity_c > 0.05) & (intensity_c < 0.99)
+    z_prior = z0.ravel()[cells]
+    z = z_prior.copy()
+    weight = usable.astype(float)
+    eye = sp.identity(len(cells), format="csr")
+    for _ in range(iterations):
+        p, q = dx @ z, dy @ z
+        light, ambient = _fit_light(p[usable], q[usable], intensity_c[usable], weight[usable])
+        if not _lit_from_the_front(light):
+            break
+        pred, n, dot = _shading(p, q, light, ambient)
+        residual = intensity_c - pred
+        weight, _ = _cauchy_weights(residual, usable)
+        d_p = -light[0] / n - dot * p / n**3
+        d_q = -light[1] / n - dot * q / n**3
+        jac = sp.diags(d_p * weight) @ dx + sp.diags(d_q * weight) @ dy
+        system = (jac.T @ jac + smoothness * lap2 + 1e-6 * eye).tocsc()
+        rhs = jac.T @ (residual * weight) - smoothness * (lap2 @ (z - z_prior))
+        z = z + spl.spsolve(system, rhs)
+    change = np.zeros(shape, np.float32)
+    change.ravel()[cells] = z - z_prior
+    return depth + _full(change, depth.shape)
+
+
+def model_mean(model: PriorModel, shape) -> np.ndarray:
+    """The model's mean face (coefficients at their prior values) on the full crop grid."""
+    return _full(model.modes[0], shape)
