@@ -12,6 +12,7 @@ _MODULE_NAMES = (
     "panel",
     "ops_synthetic",
     "ops_match",
+    "ops_photo",
 )
 
 _modules = []
