@@ -272,3 +272,25 @@ def cloud_from_crop(crop_rgb: np.ndarray, geometry: CropGeometry, *, mode: str =
         mm_per_pixel=geometry.mm_per_pixel,
         mode=mode,
     )
+
+
+def grid_mesh(cloud: PhotoCloud, cell_size: int = 1, scale: float = 1.0, rotation=(0.0, 0.0, 0.0)):
+    """A triangulated grid over the face: every ``cell_size``-th crop pixel in both directions
+    (the mesh alternative to the shuffled point subset). Returns (vertices (N, 3) mm, faces (M, 3),
+    colours (N, 3)); a cell gives two triangles when its four corners are all on the face."""
+    if isinstance(cell_size, bool) or int(cell_size) != cell_size or cell_size < 1:
+        raise ValueError(f"cell size must be an integer >= 1, got {cell_size!r}")
+    step = int(cell_size)
+    rows, cols = np.arange(0, CROP_HEIGHT, step), np.arange(0, CROP_WIDTH, step)
+    pixel = rows[:, None] * CROP_WIDTH + cols[None, :]
+    on_face = cloud.face_mask.ravel()[pixel]
+    index = np.full(pixel.shape, -1, dtype=np.int64)
+    index[on_face] = np.arange(int(on_face.sum()))
+    a, b, c, d = index[:-1, :-1], index[:-1, 1:], index[1:, :-1], index[1:, 1:]
+    full = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
+    a, b, c, d = a[full], b[full], c[full], d[full]
+    # rows grow downward and x to the right: (a, c, d) and (a, d, b) face +z (toward the viewer)
+    faces = np.concatenate([np.c_[a, c, d], np.c_[a, d, b]])
+    kept = pixel[on_face]
+    vertices = transform_points(kept, cloud.depth, cloud.mm_per_pixel, scale, rotation)
+    return vertices, faces, cloud.crop_rgb.reshape(-1, 3)[kept]

@@ -174,3 +174,45 @@ def _shrink(rgb: np.ndarray, factor: float) -> np.ndarray:
 
     size = (max(1, round(rgb.shape[1] * factor)), max(1, round(rgb.shape[0] * factor)))
     return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+
+
+def srgb_to_linear(values: np.ndarray) -> np.ndarray:
+    """The sRGB transfer function undone (display values in [0, 1] -> linear light), float32."""
+    v = np.clip(np.asarray(values, dtype=np.float32), 0.0, 1.0)
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def linear_to_srgb(values: np.ndarray) -> np.ndarray:
+    """Linear light in [0, 1] -> sRGB display values, float32."""
+    v = np.clip(np.asarray(values, dtype=np.float32), 0.0, 1.0)
+    return np.where(v <= 0.0031308, v * 12.92, 1.055 * v ** (1 / 2.4) - 0.055).astype(np.float32)
+
+
+def capture_frame(camera_index: int = 0, warmup_frames: int = 5) -> np.ndarray:
+    """One RGB uint8 frame from a camera through OpenCV; ValueError when there is no camera.
+
+    The first frames of many webcams are dark while exposure settles, so ``warmup_frames``
+    are read and dropped first.
+    """
+    import cv2
+
+    quiet = hasattr(cv2, "setLogLevel") and hasattr(cv2, "getLogLevel")  # else a warning per backend tried
+    level = cv2.getLogLevel() if quiet else None
+    if quiet:
+        cv2.setLogLevel(0)  # silent
+    capture = cv2.VideoCapture(int(camera_index))
+    try:
+        if not capture.isOpened():
+            raise ValueError(f"no camera found (OpenCV could not open camera {camera_index})")
+        frame = None
+        for _ in range(max(0, warmup_frames) + 1):
+            ok, image = capture.read()
+            if ok and image is not None:
+                frame = image
+        if frame is None:
+            raise ValueError(f"camera {camera_index} opened but gave no picture")
+        return np.ascontiguousarray(frame[:, :, ::-1])
+    finally:
+        capture.release()
+        if quiet:
+            cv2.setLogLevel(level)

@@ -260,3 +260,21 @@ def test_a_10000_pixel_photo_is_decoded_reduced_and_the_box_is_in_source_pixels(
     cloud = photo.photo_to_points(p, mode="brightness")
     expected = (2000 + 177 * 6000 / 512, 2000 + 66 * 6000 / 512, 95 * 6000 / 512, 95 * 6000 / 512)
     assert _iou(cloud.face_box, expected) > 0.6
+
+
+def test_grid_mesh_covers_the_face_with_front_facing_triangles(astronaut):
+    from facerecon.core.mesh import face_normals
+
+    cloud = photo.photo_to_points(astronaut, mode="prior", refine=False)
+    v, f, colours = photo.grid_mesh(cloud, cell_size=5)
+    assert len(v) == cloud.face_mask[::5, ::5].sum() == len(colours)
+    assert len(f) > 1.8 * len(v) * 0.9
+    assert (face_normals(v, f)[:, 2] > 0).mean() > 0.97  # seen from the front, as the photo was
+
+
+def test_srgb_conversions_round_trip():
+    from facerecon.core.photo_image import linear_to_srgb, srgb_to_linear
+
+    x = np.linspace(0, 1, 101, dtype=np.float32)
+    np.testing.assert_allclose(linear_to_srgb(srgb_to_linear(x)), x, atol=1e-5)
+    assert srgb_to_linear(np.float32(0.5)) == pytest.approx(0.2140, abs=1e-4)

@@ -1,0 +1,331 @@
+"""Photo to Point Cloud and Capture from Camera, and the sidebar's FaceRecon > Photo panel.
+
+A face photo (an image file, or an image already in Blender) becomes a coloured point cloud
+(or a triangulated grid mesh) in the "FaceRecon" collection: face detection, the 320 x 400
+crop, depth by the chosen mode, Linear Pixel Shuffling with the cell size, then scale,
+rotation and depth strength (``core.photo``). Each point carries the photo's colour in the
+``fr_color`` attribute (linear, as Blender stores colours) and a ``radius`` that grows with the
+cell size, so sparse clouds still close up; the material "FaceRecon fr_color" shows the
+colours in Material Preview and renders. Running again updates the same object.
+
+Capture from Camera takes one frame from a webcam (OpenCV) into the image "FaceRecon Capture"
+and runs the same pipeline on it.
+"""
+
+import math
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty
+from bpy.props import StringProperty
+
+from . import panel
+
+COLOR_ATTRIBUTE = "fr_color"
+CAPTURE_IMAGE = "FaceRecon Capture"
+RADIUS_PER_CELL = 0.6  # point radius in crop pixels per unit cell size: neighbours overlap a little
+
+
+def _is_mesh(self, obj):
+    return obj.type == "MESH"
+
+
+class FaceReconPhotoSettings(bpy.types.PropertyGroup):
+    """The Photo panel's settings and the last result (``Scene.facerecon_photo``)."""
+
+    source: EnumProperty(
+        name="Source",
+        items=(
+            ("FILE", "File", "An image file on disk"),
+            ("IMAGE", "Image", "An image already loaded in Blender"),
+        ),
+        default="FILE",
+    )
+    filepath: StringProperty(name="Photo", description="Image file with a frontal face", subtype="FILE_PATH")
+    image: PointerProperty(name="Image", type=bpy.types.Image, description="Image with a frontal face")
+    mode: EnumProperty(
+        name="Depth",
+        description="How depth is obtained from the photo",
+        items=(
+            ("prior", "Face Prior", "A face shape fitted to the photo's shading (most accurate)"),
+            ("brightness", "Brightness", "The thesis formula: depth proportional to pixel brightness"),
+            ("smoothed", "Smoothed Brightness", "Brightness after an edge-preserving blur"),
+        ),
+        default="prior",
+    )
+    prior_object: PointerProperty(
+        name="Prior Mesh", type=bpy.types.Object, poll=_is_mesh,
+        description="Optional mesh used as the face prior (canonical frame: +Y to the forehead, +Z toward the "
+                    "viewer, millimetres); empty: the built-in procedural face",
+    )
+    cell_size: IntProperty(
+        name="Cell Size", description="Keep one pixel in cell size squared (evenly spread by Linear Pixel Shuffling)",
+        default=1, min=1, max=32, soft_max=12,
+    )
+    scale: FloatProperty(name="Scale", description="Scale of the cloud", default=1.0, min=1e-3, soft_max=10.0)
+    rotation: FloatVectorProperty(
+        name="Rotation", description="Rotation of the points about X, Y and Z", subtype="EULER", size=3,
+        default=(0.0, 0.0, 0.0),
+    )
+    depth_strength: FloatProperty(
+        name="Depth Strength", description="Depth of the face relief (mm): white in the brightness modes, the "
+                                           "outline-to-nose-tip depth in Face Prior",
+        default=60.0, min=0.0, soft_max=200.0, unit="LENGTH",
+    )
+    normalize: BoolProperty(
+        name="Normalise Brightness", description="Stretch the face's brightness to the full range first", default=False,
+    )
+    output: EnumProperty(
+        name="Output",
+        items=(("POINTS", "Point Cloud", "Coloured points"), ("MESH", "Mesh", "A triangulated grid mesh")),
+        default="POINTS",
+    )
+    camera_index: IntProperty(name="Camera", description="OpenCV camera index", default=0, min=0, max=16)
+    last_object: StringProperty(name="Object", options={"SKIP_SAVE"})
+    last_points: IntProperty(name="Points")
+    last_crop: StringProperty(name="Crop", options={"SKIP_SAVE"})
+
+
+def _settings(context):
+    return context.scene.facerecon_photo
+
+
+def image_pixels(image):
+    """An image datablock's pixels as (H, W, 4) float32, top row first, display (sRGB) values."""
+    import numpy as np
+
+    from ..core.photo_image import linear_to_srgb
+
+    w, h = image.size
+    if w == 0 or h == 0:
+        raise ValueError(f"image '{image.name}' has no pixels (is its file missing?)")
+    buf = np.empty(w * h * image.channels, dtype=np.float32)
+    image.pixels.foreach_get(buf)
+    px = buf.reshape(h, w, image.channels)[::-1]
+    if image.channels == 1:
+        px = np.repeat(px, 3, axis=2)
+    elif image.channels == 2:
+        px = np.dstack([np.repeat(px[:, :, :1], 3, axis=2), px[:, :, 1:]])
+    if image.is_float and image.colorspace_settings.name in ("Linear Rec.709", "Linear", "Non-Color"):
+        px = np.dstack([linear_to_srgb(px[:, :, :3]), px[:, :, 3:]])  # float images store linear light
+    return np.ascontiguousarray(px[:, :, : 4 if px.shape[2] >= 4 else 3])
+
+
+def _source(context, settings, filepath: str):
+    """The photo as a path or an array, and a short name for the result object."""
+    import os
+
+    if filepath:
+        path = bpy.path.abspath(filepath)
+        return path, os.path.splitext(os.path.basename(path))[0]
+    if settings.source == "FILE":
+        if not settings.filepath:
+            raise ValueError("choose a photo file first")
+        path = bpy.path.abspath(settings.filepath)
+        return path, os.path.splitext(os.path.basename(path))[0]
+    if settings.image is None:
+        raise ValueError("choose an image first")
+    return image_pixels(settings.image), settings.image.name
+
+
+def _prior_mesh(context, settings):
+    if settings.mode != "prior" or settings.prior_object is None:
+        return None
+    from . import bridge
+
+    return bridge.read_mesh(settings.prior_object)
+
+
+def _replace_data(context, settings, name: str, new_obj):
+    """Move ``new_obj``'s data into the last result object (same name, place, selection); drop ``new_obj``."""
+    old = bpy.data.objects.get(settings.last_object) if settings.last_object else None
+    if old is None or old.type != new_obj.type:
+        if old is not None:
+            old_data = old.data
+            bpy.data.objects.remove(old)
+            _remove_orphan(old_data)
+        new_obj.name = name
+        return new_obj
+    old_data, old.data = old.data, new_obj.data
+    bpy.data.objects.remove(new_obj)
+    _remove_orphan(old_data)
+    return old
+
+
+def _remove_orphan(data):
+    if data is None or data.users:
+        return
+    for collection in (bpy.data.meshes, bpy.data.pointclouds):
+        if data.name in collection and collection[data.name] == data:
+            collection.remove(data)
+            return
+
+
+def build_result(context, cloud, settings, name: str):
+    """Create or update the result object from a core ``PhotoCloud`` with the panel's settings."""
+    import numpy as np
+
+    from . import bridge, shading
+    from ..core.photo import grid_mesh
+    from ..core.photo_image import srgb_to_linear
+
+    rotation = tuple(math.degrees(a) for a in settings.rotation)
+    if settings.output == "MESH":
+        v, f, colors = grid_mesh(cloud, settings.cell_size, settings.scale, rotation)
+        obj = bridge.new_mesh_object(f"{name} (new)", v, f)
+        bridge.write_color_attribute(obj, COLOR_ATTRIBUTE, srgb_to_linear(colors))
+        obj.data.shade_smooth()
+    else:
+        radius = RADIUS_PER_CELL * settings.cell_size * cloud.mm_per_pixel * settings.scale
+        obj = bridge.new_point_cloud_object(f"{name} (new)", cloud.points, colors=srgb_to_linear(cloud.colors),
+                                            radius=radius)
+    obj = _replace_data(context, settings, name, obj)
+    shading.show_attribute(obj, COLOR_ATTRIBUTE)
+    obj.data.name = obj.name
+    settings.last_object = obj.name
+    settings.last_points = len(obj.data.vertices) if obj.type == "MESH" else len(obj.data.points)
+    x0, y0, x1, y1 = cloud.crop_box
+    settings.last_crop = f"{x0:.0f}, {y0:.0f} - {x1:.0f}, {y1:.0f} px"
+    obj["fr_crop_box"] = [float(c) for c in cloud.crop_box]
+    obj["fr_face_box"] = [float(c) for c in cloud.face_box]
+    obj["fr_mm_per_pixel"] = float(cloud.mm_per_pixel)
+    return obj
+
+
+def run_pipeline(operator, context, source_override: str = ""):
+    """Shared by both operators: photo -> cloud -> object. Returns the operator's result set."""
+    from ..core.photo import photo_to_points
+
+    settings = _settings(context)
+    try:
+        source, name = _source(context, settings, source_override)
+        cloud = photo_to_points(
+            source, mode=settings.mode, cell_size=settings.cell_size, scale=settings.scale,
+            rotation=tuple(math.degrees(a) for a in settings.rotation), strength=settings.depth_strength,
+            normalize=settings.normalize, prior_mesh=_prior_mesh(context, settings),
+        )
+        obj = build_result(context, cloud, settings, f"Photo {name}")
+    except ValueError as exc:
+        operator.report({"ERROR"}, str(exc))
+        return {"CANCELLED"}
+    operator.report({"INFO"}, f"{obj.name}: {settings.last_points} points from the face at {settings.last_crop}")
+    return {"FINISHED"}
+
+
+class FACERECON_OT_photo_to_points(bpy.types.Operator):
+    """Turn the face in a photo into a coloured 3D point cloud (or grid mesh)"""
+
+    bl_idname = "facerecon.photo_to_points"
+    bl_label = "Photo to Point Cloud"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(name="Photo", subtype="FILE_PATH", options={"SKIP_SAVE"},
+                             description="Image file (overrides the panel's source)")
+    filter_image: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"})
+    filter_folder: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"})
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode to make a point cloud")
+            return False
+        return True
+
+    def invoke(self, context, event):
+        settings = _settings(context)
+        ready = settings.filepath if settings.source == "FILE" else settings.image is not None
+        if self.filepath or ready:
+            return self.execute(context)
+        context.window_manager.fileselect_add(self)  # no photo chosen yet: ask for one
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        if self.filepath:
+            settings = _settings(context)
+            settings.source, settings.filepath = "FILE", self.filepath
+        return run_pipeline(self, context, self.filepath)
+
+
+class FACERECON_OT_capture_photo(bpy.types.Operator):
+    """Take one frame from a camera and turn the face in it into a point cloud"""
+
+    bl_idname = "facerecon.capture_photo"
+    bl_label = "Capture from Camera"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode to capture a photo")
+            return False
+        return True
+
+    def execute(self, context):
+        import numpy as np
+
+        from ..core.photo_image import capture_frame
+
+        settings = _settings(context)
+        try:
+            frame = capture_frame(settings.camera_index)
+        except ValueError as exc:
+            self.report({"ERROR"}, f"{exc}; connect a camera or choose a photo file instead")
+            return {"CANCELLED"}
+        h, w = frame.shape[:2]
+        image = bpy.data.images.get(CAPTURE_IMAGE)
+        if image is not None and tuple(image.size) != (w, h):
+            bpy.data.images.remove(image)
+            image = None
+        if image is None:
+            image = bpy.data.images.new(CAPTURE_IMAGE, w, h, alpha=False)
+        rgba = np.concatenate([frame[::-1].astype(np.float32) / 255.0, np.ones((h, w, 1), np.float32)], axis=2)
+        image.pixels.foreach_set(rgba.ravel())
+        image.pack()
+        settings.source, settings.image = "IMAGE", image
+        return run_pipeline(self, context)
+
+
+class FACERECON_PT_photo(bpy.types.Panel):
+    bl_label = "Photo"
+    bl_idname = "FACERECON_PT_photo"
+    bl_parent_id = panel.PANEL_ID
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = panel.CATEGORY
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        settings = _settings(context)
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(settings, "source", expand=True)
+        layout.prop(settings, "filepath" if settings.source == "FILE" else "image")
+        layout.prop(settings, "mode")
+        if settings.mode == "prior":
+            layout.prop(settings, "prior_object")
+        else:
+            layout.prop(settings, "normalize")
+        col = layout.column(align=True)
+        col.prop(settings, "cell_size")
+        col.prop(settings, "scale")
+        col.prop(settings, "depth_strength")
+        layout.prop(settings, "rotation")
+        layout.prop(settings, "output", expand=True)
+        layout.operator(FACERECON_OT_photo_to_points.bl_idname, icon="POINTCLOUD_DATA")
+        row = layout.row(align=True)
+        row.operator(FACERECON_OT_capture_photo.bl_idname, icon="OUTLINER_OB_CAMERA")
+        row.prop(settings, "camera_index", text="")
+        if settings.last_object:
+            box = layout.box()
+            box.label(text=f"{settings.last_object}: {settings.last_points} points")
+            box.label(text=f"Crop {settings.last_crop}")
+
+
+classes = (FaceReconPhotoSettings, FACERECON_OT_photo_to_points, FACERECON_OT_capture_photo, FACERECON_PT_photo)
+
+
+def register_properties():
+    bpy.types.Scene.facerecon_photo = PointerProperty(type=FaceReconPhotoSettings)
+
+
+def unregister_properties():
+    del bpy.types.Scene.facerecon_photo

@@ -1,0 +1,132 @@
+"""Photo to Point Cloud and Capture from Camera in real Blender (the installed extension)."""
+
+import importlib
+import tomllib
+from pathlib import Path
+
+import bpy
+import cv2
+import numpy as np
+import pytest
+
+from helpers import PACKAGE, scene_state
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def astronaut_png(tmp_path_factory):
+    from skimage import data
+
+    path = tmp_path_factory.mktemp("photo") / "astronaut.png"
+    cv2.imwrite(str(path), data.astronaut()[:, :, ::-1])
+    return path
+
+
+@pytest.fixture
+def core_photo(fr):
+    return importlib.import_module(f"{PACKAGE}.core.photo")
+
+
+def _settings():
+    return bpy.context.scene.facerecon_photo
+
+
+def _colors(obj):
+    data = obj.data
+    attr = data.attributes["fr_color"]
+    buf = np.empty(len(attr.data) * 4, np.float32)
+    attr.data.foreach_get("color", buf)
+    return buf.reshape(-1, 4)
+
+
+def _positions(obj):
+    data = obj.data
+    n = len(data.points) if obj.type == "POINTCLOUD" else len(data.vertices)
+    buf = np.empty(n * 3, np.float32)
+    data.attributes["position"].data.foreach_get("vector", buf)
+    return buf.reshape(-1, 3)
+
+
+def test_photo_file_becomes_a_coloured_point_cloud_and_rerunning_updates_it(empty_scene, astronaut_png, core_photo):
+    s = _settings()
+    s.mode, s.cell_size = "brightness", 2
+    assert bpy.ops.facerecon.photo_to_points(filepath=str(astronaut_png)) == {"FINISHED"}
+    obj = bpy.data.objects[s.last_object]
+    assert obj.type == "POINTCLOUD" and obj.name == "Photo astronaut"
+    assert obj.users_collection[0].name == "FaceRecon"
+    expected = core_photo.photo_to_points(str(astronaut_png), mode="brightness", cell_size=2)
+    assert len(obj.data.points) == len(expected.points) == s.last_points
+    np.testing.assert_allclose(_positions(obj), expected.points, atol=1e-3)
+    srgb = importlib.import_module(f"{PACKAGE}.core.photo_image").srgb_to_linear(expected.colors)
+    np.testing.assert_allclose(_colors(obj)[:, :3], srgb, atol=1e-6)
+    radius = np.empty(len(obj.data.points), np.float32)
+    obj.data.attributes["radius"].data.foreach_get("value", radius)
+    assert radius.min() == radius.max() == pytest.approx(0.6 * 2 * expected.mm_per_pixel, rel=1e-5)
+    nodes = obj.data.materials[0].node_tree.nodes
+    assert any(n.bl_idname == "ShaderNodeAttribute" and n.attribute_name == "fr_color" for n in nodes)
+
+    s.cell_size, s.scale = 4, 2.0
+    s.rotation = (0.0, 0.0, np.pi / 2)
+    assert bpy.ops.facerecon.photo_to_points() == {"FINISHED"}
+    assert [o.name for o in bpy.data.objects] == ["Photo astronaut"]  # the same object, updated
+    assert len(bpy.data.pointclouds) == 1
+    turned = core_photo.photo_to_points(str(astronaut_png), mode="brightness", cell_size=4, scale=2.0,
+                                        rotation=(0, 0, 90))
+    np.testing.assert_allclose(_positions(obj), turned.points, atol=2e-3)
+
+
+def test_an_image_in_blender_gives_the_same_cloud_as_its_file(empty_scene, astronaut_png):
+    s = _settings()
+    s.mode, s.cell_size, s.scale, s.rotation = "brightness", 3, 1.0, (0, 0, 0)
+    s.source, s.filepath = "FILE", str(astronaut_png)
+    bpy.ops.facerecon.photo_to_points()
+    from_file = _positions(bpy.data.objects[s.last_object])
+    s.source, s.image = "IMAGE", bpy.data.images.load(str(astronaut_png))
+    s.last_object = ""
+    bpy.ops.facerecon.photo_to_points()
+    from_image = _positions(bpy.data.objects[s.last_object])
+    assert from_image.shape == from_file.shape
+    np.testing.assert_allclose(from_image[:, :2], from_file[:, :2], atol=1e-4)
+    np.testing.assert_allclose(from_image[:, 2], from_file[:, 2], atol=0.25)  # 8-bit rounding apart: 60 mm * 1/255
+
+
+def test_prior_mode_and_mesh_output(empty_scene, astronaut_png):
+    s = _settings()
+    s.mode, s.cell_size, s.output = "prior", 4, "MESH"
+    s.depth_strength = 50.0
+    assert bpy.ops.facerecon.photo_to_points(filepath=str(astronaut_png)) == {"FINISHED"}
+    obj = bpy.data.objects[s.last_object]
+    assert obj.type == "MESH" and len(obj.data.polygons) > 2000
+    z = _positions(obj)[:, 2]
+    assert z.min() == pytest.approx(0.0, abs=2.0) and z.max() == pytest.approx(50.0, abs=2.0)  # a 4-pixel grid
+    assert len(_colors(obj)) == len(obj.data.vertices)
+    s.output = "POINTS"
+    bpy.ops.facerecon.photo_to_points()
+    assert [o.type for o in bpy.data.objects] == ["POINTCLOUD"] and not bpy.data.meshes
+
+
+def test_a_photo_without_a_face_cancels_and_changes_nothing(empty_scene, tmp_path):
+    blank = tmp_path / "wall.png"
+    cv2.imwrite(str(blank), np.full((240, 320, 3), 170, np.uint8))
+    before = scene_state()
+    with pytest.raises(RuntimeError, match="no face found"):
+        bpy.ops.facerecon.photo_to_points(filepath=str(blank))
+    with pytest.raises(RuntimeError, match="not found"):
+        bpy.ops.facerecon.photo_to_points(filepath=str(tmp_path / "missing.jpg"))
+    assert scene_state() == before
+
+
+def test_capture_from_camera_says_clearly_that_there_is_no_camera(empty_scene):
+    if cv2.VideoCapture(0).isOpened():
+        pytest.skip("this machine has a camera")
+    before = scene_state()
+    with pytest.raises(RuntimeError, match="no camera found"):
+        bpy.ops.facerecon.capture_photo()
+    assert scene_state() == before
+
+
+def test_manifest_asks_for_the_camera():
+    manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
+    reason = manifest["permissions"]["camera"]
+    assert 0 < len(reason) <= 64 and not reason.endswith(".")
