@@ -19,6 +19,9 @@ import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(
 
 import argparse
 import time
+
+# Open3D's OpenMP threads otherwise spin after each call and slow whatever runs next
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from pathlib import Path
 
 import numpy as np
@@ -97,7 +100,6 @@ def bench(kind, size, runs, have_open3d, seed=0):
     rng = np.random.default_rng(seed)
     points, surface, p_rate = make_case(kind, size, rng)
     target = open3d_target(surface) if have_open3d else None
-    rows = {}
     poses = []
     for _ in range(runs):
         axis = rng.normal(size=3)
@@ -106,22 +108,28 @@ def bench(kind, size, runs, have_open3d, seed=0):
         t_true = 3.0 * direction / np.linalg.norm(direction)
         r_inv, t_inv = rigid.invert(r_true, t_true)
         poses.append((r_true, t_true, rigid.apply(points, r_inv, t_inv)))
-    for name, run in methods(p_rate, have_open3d).items():
+    runners = methods(p_rate, have_open3d)
+    for run in runners.values():
         run(poses[0][2], surface, target)  # warm-up: first-call costs (imports, allocations)
-        times, rot, trans, its = [], [], [], []
-        for r_true, t_true, probe in poses:
+    samples = {name: {"time": [], "rot": [], "trans": [], "its": []} for name in runners}
+    for r_true, t_true, probe in poses:  # methods interleaved, so load changes hit all alike
+        for name, run in runners.items():
             start = time.perf_counter()
             r, t, n = run(probe, surface, target)
-            times.append(time.perf_counter() - start)
-            rot.append(rigid.rotation_angle_deg(r, r_true))
-            trans.append(float(np.linalg.norm(t - t_true)))
-            its.append(n)
-        rows[name] = {
-            "time_ms": 1000 * float(np.median(times)),
-            "rotation_deg": float(np.median(rot)),
-            "translation_mm": float(np.median(trans)),
-            "iterations": float(np.median(its)),
+            s = samples[name]
+            s["time"].append(time.perf_counter() - start)
+            s["rot"].append(rigid.rotation_angle_deg(r, r_true))
+            s["trans"].append(float(np.linalg.norm(t - t_true)))
+            s["its"].append(n)
+    rows = {
+        name: {
+            "time_ms": 1000 * float(np.median(s["time"])),
+            "rotation_deg": float(np.median(s["rot"])),
+            "translation_mm": float(np.median(s["trans"])),
+            "iterations": float(np.median(s["its"])),
         }
+        for name, s in samples.items()
+    }
     return {"case": kind, "points": len(points), "triangles": surface.triangle_count, "p_rate": p_rate, "methods": rows}
 
 
@@ -158,7 +166,7 @@ def main(argv=None):
     results = []
     for size in args.sizes:
         for kind in args.cases:
-            result = bench(kind, size, args.runs if size <= 5000 else max(1, args.runs // 2), have_open3d)
+            result = bench(kind, size, args.runs if size <= 5000 else max(3, args.runs // 2), have_open3d)
             print_table(result)
             results.append(result)
     args.json.parent.mkdir(parents=True, exist_ok=True)

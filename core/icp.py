@@ -43,6 +43,7 @@ from .surface import Surface
 
 STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
+_COARSE_EXIT = 1.0  # the coarse start ends once a step moves the probe less than this x the cover radius
 
 
 @dataclass(frozen=True)
@@ -86,7 +87,7 @@ def partial_icp(
     initial=None,
     score_rate: float | None = None,
     score_pairs: int | None = None,
-    tolerance: float = 1e-6,
+    tolerance: float = 1e-5,
     step_tolerance: float = 1e-7,
     overlap_range: tuple[float, float] = (0.4, 1.0),
     overlap_lambda: float = 2.0,
@@ -150,7 +151,7 @@ def partial_icp(
             moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
             rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
             coarse_steps += 1
-            if moved <= surface.cover:
+            if moved <= _COARSE_EXIT * surface.cover:
                 break
 
     tracker = surface.tracker()
@@ -298,16 +299,28 @@ def _initial_transform(initial):
 
 def _point_to_plane_step(q, c, d, face_normals):
     """Gauss-Newton step minimising ``sum (n . (R q + t - c))^2`` linearised about the kept
-    points' centroid; ``n = (q - c) / |q - c|`` (face normal where q is on the surface)."""
+    points' centroid; ``n = (q - c) / |q - c|`` (face normal where q is on the surface).
+
+    Solved through the 6 x 6 normal equations with the rotation columns scaled by the points'
+    RMS radius (well conditioned), by eigendecomposition: directions the data do not constrain
+    (points on a plane or a line) get no motion, the least-norm solution. (``lstsq`` on the N x 6
+    system, or LAPACK ``gesv`` through a threaded BLAS, costs milliseconds here; this costs
+    microseconds.)
+    """
     diff = q - c
     ok = d > 1e-12 * max(1.0, float(np.abs(c).max()))
     normals = face_normals.copy()
     normals[ok] = diff[ok] / d[ok, None]
     centre = q.mean(axis=0)
-    jac = np.hstack([np.cross(q - centre, normals), normals])
+    arm = q - centre
+    scale = float(np.sqrt(np.mean(np.einsum("ij,ij->i", arm, arm)))) or 1.0
+    jac = np.hstack([np.cross(arm / scale, normals), normals])
     residual = np.einsum("ij,ij->i", diff, normals)
-    x, *_ = np.linalg.lstsq(jac, -residual, rcond=None)
-    omega, shift = x[:3], x[3:]
+    values, vectors = np.linalg.eigh(np.einsum("ij,ik->jk", jac, jac))
+    projected = np.einsum("ji,j->i", vectors, -np.einsum("ij,i->j", jac, residual))
+    keep = values > 1e-10 * max(values[-1], 1e-300)
+    x = np.einsum("ij,j->i", vectors, np.where(keep, projected / np.where(keep, values, 1.0), 0.0))
+    omega, shift = x[:3] / scale, x[3:]
     angle = float(np.linalg.norm(omega))
     d_rot = rigid.rotation_about_axis(omega, np.degrees(angle)) if angle > 0 else np.eye(3)
     return d_rot, centre - d_rot @ centre + shift

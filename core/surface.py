@@ -21,6 +21,7 @@ no tree query at all.
 
 from __future__ import annotations
 
+import itertools
 import threading
 
 import numpy as np
@@ -406,10 +407,8 @@ class _Query:
         return done
 
     def run(self, rows=None, exact_count=None, searched=False, kth=None):
-        """Exact answers for ``rows`` (all points by default): a first pass, then larger passes for
-        the points it does not certify, sized from the density of proxies and the distance found
-        (a point at height h over a flat patch needs the proxies of a disc of radius
-        sqrt(cover^2 + 2 h cover)), doubling when that estimate falls short.
+        """Exact answers for ``rows`` (all points by default): a first k-nearest pass, then, for the
+        points it does not certify, one pass over every proxy within their best distance + cover.
 
         ``exact_count``: only the points that may be among the ``exact_count`` nearest of all need
         an exact answer; a point whose lower bound exceeds the current ``exact_count``-th smallest
@@ -420,22 +419,38 @@ class _Query:
         rows = np.arange(len(self.p)) if rows is None else rows
         if not searched:
             kth = self.search(rows, s._k_start)
-        k = np.full(len(rows), s._k_start)
-        total = len(s._owner)
-        while len(rows):
-            open_ = ~self.certified(rows, kth, exact_count)
-            rows, k, kth = rows[open_], k[open_], kth[open_]
-            if not len(rows):
-                break
-            h = np.sqrt(self.hits.d2[rows])
-            estimate = 1.5 * np.pi * (s.cover**2 + 2.0 * h * s.cover) * s._density
-            want = np.maximum(2 * k, estimate)
-            # one tree pass per power-of-two size class, so a far point does not enlarge the rest
-            k = np.minimum(s._k_start * 2 ** np.ceil(np.log2(want / s._k_start)), total).astype(np.int64)
-            for size in np.unique(k):
-                group = k == size
-                kth[group] = self.search(rows[group], int(size), examined=kth[group])
+        open_ = ~self.certified(rows, kth, exact_count)
+        if open_.any():
+            rows, kth = rows[open_], kth[open_]
+            # every proxy within (best so far + cover): the exact set that certifies the answer
+            reach = np.sqrt(self.hits.d2[rows]) + s.cover * (1.0 + 1e-9)
+            self.search_ball(rows, reach, examined=kth)
         return self.hits
+
+    def search_ball(self, rows, reach, examined):
+        """Tree pass over ``rows`` with every proxy within ``reach`` (R,): the points are certified
+        afterwards. Proxies nearer than ``examined`` were evaluated before and are skipped. The
+        ragged neighbour lists are padded per power-of-two width (padding: distance inf)."""
+        s = self.s
+        lists = s._tree.query_ball_point(self.p[rows], r=reach, return_sorted=False)
+        counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(rows))
+        flat = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
+        starts = np.cumsum(counts) - counts
+        widths = 2 ** np.ceil(np.log2(np.maximum(counts, 1))).astype(np.int64)
+        for width in np.unique(widths):
+            group = np.flatnonzero(widths == width)
+            n_g = counts[group]
+            local = np.repeat(np.arange(len(group)), n_g)
+            col = np.arange(int(n_g.sum())) - np.repeat(np.cumsum(n_g) - n_g, n_g)
+            idx = np.zeros((len(group), int(width)), dtype=np.int64)
+            idx[local, col] = flat[np.repeat(starts[group], n_g) + col]
+            r = rows[group]
+            dist = np.full(idx.shape, np.inf)
+            dist[local, col] = np.linalg.norm(self.p[r][local] - s._tree.data[idx[local, col]], axis=1)
+            lower = dist - s._radius[idx]
+            lower[dist < examined[group, None]] = np.inf
+            self.consider_near(r, idx, lower)
+            self.passes.append((r, idx, dist, reach[group]))
 
     def last_passes(self, n):
         """The passes restricted to each point's last one (the one that certified it): a list of
