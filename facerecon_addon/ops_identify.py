@@ -1,0 +1,281 @@
+"""Identify: rank the meshes of a gallery collection by how well the active mesh (the probe) matches them.
+
+Pick the gallery collection in the sidebar's FaceRecon > Identify panel, make the probe the active
+object and press Identify. Each gallery mesh is matched by partial ICP (probe points onto the gallery
+surface, the panel's p-rate or automatic overlap) and ranked by the final E (mm, lower = better);
+the ranking fills the panel's list (``Scene.facerecon_identify.results``) and the best match is
+selected beside the probe, which stays active. A probe that belongs to the gallery collection is
+left out of its own gallery. Meshes are read in world space, so gallery and probe should already
+be in one frame (run Align Face on all of them first; partial ICP refines only small offsets).
+
+In the UI the operator runs modally, one gallery face per timer step, with a progress bar and Esc
+to cancel (nothing changes when cancelled); ``execute()`` (background mode, scripts) does the whole
+job at once.
+"""
+
+import time
+
+import bpy
+from bpy.props import (
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+from . import panel
+
+_STEP_SECONDS = 0.05  # work per modal timer event, so the UI stays responsive
+
+
+class FaceReconIdentifyMatch(bpy.types.PropertyGroup):
+    """One ranked gallery face: the object's ``name`` and its score."""
+
+    score: FloatProperty(name="E", description="Final partial-ICP registration error (mm), lower = better")
+    rank: IntProperty(name="Rank")
+
+
+class FaceReconIdentifySettings(bpy.types.PropertyGroup):
+    """The Identify panel's settings and the last ranking (``Scene.facerecon_identify``)."""
+
+    gallery: PointerProperty(
+        name="Gallery", type=bpy.types.Collection,
+        description="Collection whose meshes (children included) are the enrolled faces",
+    )
+    overlap: EnumProperty(
+        name="Overlap",
+        description="How many point pairs partial ICP keeps in every iteration",
+        items=(
+            ("FIXED", "P-Rate", "Keep the given fraction of the closest pairs"),
+            ("AUTO", "Automatic", "Choose the kept fraction in every iteration (trimmed ICP, 0.4 to 1)"),
+        ),
+        default="FIXED",
+    )
+    p_rate: FloatProperty(
+        name="P-Rate", description="Fraction of the closest point pairs used for the transform and E",
+        default=0.5, min=0.01, max=1.0, subtype="FACTOR",
+    )
+    step: EnumProperty(
+        name="Step",
+        items=(
+            ("POINT_TO_PLANE", "Point to Plane", "Gauss-Newton on point-to-surface distances (fast convergence)"),
+            ("POINT_TO_POINT", "Point to Point", "Least-squares fit onto the closest points (the paper's ICP)"),
+        ),
+        default="POINT_TO_PLANE",
+    )
+    max_iterations: IntProperty(name="Iterations", description="Most ICP iterations per gallery face",
+                                default=50, min=1, max=1000)
+    results: CollectionProperty(type=FaceReconIdentifyMatch)
+    results_index: IntProperty(name="Selected Result", default=0)
+    last_probe: StringProperty(name="Probe", options={"SKIP_SAVE"})
+    last_seconds: FloatProperty(name="Seconds")
+
+
+def _settings(context):
+    return context.scene.facerecon_identify
+
+
+class FACERECON_UL_identify_results(bpy.types.UIList):
+    """The ranking: rank, gallery object, E."""
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
+        row = layout.row(align=True)
+        row.label(text=f"{item.rank}.")
+        row.label(text=item.name, icon="OBJECT_DATA" if item.name in bpy.data.objects else "ERROR")
+        row.label(text=f"E = {item.score:.3f} mm")
+
+
+class FACERECON_OT_identify(bpy.types.Operator):
+    """Rank the gallery collection's meshes by partial-ICP error against the active mesh"""
+
+    bl_idname = "facerecon.identify"
+    bl_label = "Identify"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode to identify a face")
+            return False
+        return True
+
+    # ---- the job, as a generator both execute() and modal() drive
+
+    def _prepare(self, context):
+        """(probe name, probe points, gallery names, matcher, scoring) or a ValueError."""
+        from . import bridge
+        from ..core.recognition import Gallery, Matcher, Scoring, as_probe
+
+        settings = _settings(context)
+        probe = context.active_object
+        if probe is None:
+            raise ValueError("No probe: make the face to identify the active object")
+        if probe.type != "MESH":
+            raise ValueError(f"Probe '{probe.name}' is a {probe.type.lower()}, not a mesh")
+        collection = settings.gallery
+        if collection is None:
+            raise ValueError("No gallery: choose the gallery collection in the Identify panel")
+        members = [o for o in collection.all_objects if o.type == "MESH" and o != probe]
+        if not members:
+            raise ValueError(f"The gallery collection '{collection.name}' holds no mesh (besides the probe)")
+        points = as_probe(bridge.read_positions(probe), f"Probe '{probe.name}'")
+        meshes = []
+        for obj in members:
+            try:
+                meshes.append(bridge.read_mesh(obj))
+            except ValueError as exc:
+                raise ValueError(f"Gallery mesh '{obj.name}': {exc}") from None
+        names = [o.name for o in members]
+        scoring = Scoring("auto" if settings.overlap == "AUTO" else round(settings.p_rate, 6))
+        matcher = Matcher(Gallery(meshes, names=names), icp_options={
+            "step": settings.step.lower(), "max_iterations": settings.max_iterations})
+        return probe.name, points, names, matcher, scoring
+
+    def _steps(self, job):
+        """Yield the fraction done after each gallery face; the scores end up in ``self._scores``."""
+        import numpy as np
+
+        _, points, names, matcher, scoring = job
+        self._scores = np.full(len(names), np.nan)
+        for done, (_, sl, block) in enumerate(matcher.iter_blocks([points], [scoring], chunk=1), start=1):
+            self._scores[sl] = block[0]
+            yield done / len(names)
+
+    def _finish(self, context, job, seconds):
+        """Write the ranking, select the best match; the report."""
+        import numpy as np
+
+        probe_name, _, names, _, _ = job
+        settings = _settings(context)
+        order = np.argsort(self._scores, kind="stable")
+        settings.results.clear()
+        for rank, j in enumerate(order, start=1):
+            item = settings.results.add()
+            item.name, item.score, item.rank = names[j], float(self._scores[j]), rank
+        settings.results_index = 0
+        settings.last_probe, settings.last_seconds = probe_name, seconds
+        best = bpy.data.objects.get(names[order[0]])
+        probe = bpy.data.objects.get(probe_name)
+        for o in context.view_layer.objects:
+            o.select_set(False)
+        for o in (best, probe):
+            if o is not None and o.name in context.view_layer.objects:
+                o.select_set(True)
+        if probe is not None:
+            context.view_layer.objects.active = probe
+        self.report({"INFO"}, f"'{probe_name}' is closest to '{names[order[0]]}' "
+                              f"(E = {self._scores[order[0]]:.3f} mm, {len(names)} gallery faces, {seconds:.1f} s)")
+
+    def _start(self, context):
+        try:
+            return self._prepare(context)
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return None
+
+    def execute(self, context):
+        job = self._start(context)
+        if job is None:
+            return {"CANCELLED"}
+        start = time.perf_counter()
+        try:
+            for _ in self._steps(job):
+                pass
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self._finish(context, job, time.perf_counter() - start)
+        return {"FINISHED"}
+
+    # ---- modal run in the UI
+
+    def invoke(self, context, event):
+        if context.window is None:  # no UI to step in (background): do it all now
+            return self.execute(context)
+        self._job = self._start(context)
+        if self._job is None:
+            return {"CANCELLED"}
+        self._gen = self._steps(self._job)
+        self._t0 = time.perf_counter()
+        wm = context.window_manager
+        wm.progress_begin(0, 1000)
+        self._timer = wm.event_timer_add(0.01, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _end(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        self._gen.close()
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._end(context)
+            self.report({"WARNING"}, "Identify cancelled; nothing changed")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        until = time.perf_counter() + _STEP_SECONDS
+        try:
+            while time.perf_counter() < until:
+                fraction = next(self._gen)
+                context.window_manager.progress_update(int(1000 * fraction))
+        except StopIteration:
+            self._end(context)
+            self._finish(context, self._job, time.perf_counter() - self._t0)
+            return {"FINISHED"}
+        except ValueError as exc:
+            self._end(context)
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        return {"RUNNING_MODAL"}
+
+
+class FACERECON_PT_identify(bpy.types.Panel):
+    bl_idname = "FACERECON_PT_identify"
+    bl_label = "Identify"
+    bl_parent_id = panel.PANEL_ID
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = panel.CATEGORY
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = _settings(context)
+        layout.prop(settings, "gallery")
+        layout.prop(settings, "overlap")
+        row = layout.row()
+        row.enabled = settings.overlap == "FIXED"
+        row.prop(settings, "p_rate")
+        layout.prop(settings, "step")
+        layout.prop(settings, "max_iterations")
+        active = context.active_object
+        if active is not None:
+            layout.label(text=f"Probe: {active.name}", icon="VIEWZOOM")
+        layout.operator(FACERECON_OT_identify.bl_idname, icon="VIEWZOOM")
+        if len(settings.results):
+            layout.label(text=f"Ranking for {settings.last_probe} ({settings.last_seconds:.1f} s)")
+            layout.template_list("FACERECON_UL_identify_results", "", settings, "results", settings,
+                                 "results_index", rows=5)
+
+
+classes = (
+    FaceReconIdentifyMatch,
+    FaceReconIdentifySettings,
+    FACERECON_UL_identify_results,
+    FACERECON_OT_identify,
+    FACERECON_PT_identify,
+)
+
+
+def register_properties():
+    bpy.types.Scene.facerecon_identify = PointerProperty(type=FaceReconIdentifySettings)
+
+
+def unregister_properties():
+    del bpy.types.Scene.facerecon_identify
