@@ -13,6 +13,7 @@ _MODULE_NAMES = (
     "ops_synthetic",
     "ops_match",
     "ops_photo",
+    "ops_identify",
 )
 
 _modules = []
