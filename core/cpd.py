@@ -1,0 +1,395 @@
+"""Coherent point drift (Myronenko and Song 2010) and the scaled-rigid + nonrigid model of Cai and Da.
+
+The reference ``Y`` (M points) are the centroids of a Gaussian mixture, the scan ``X`` (N points)
+its observations, plus a uniform outlier component of weight ``w``. EM alternates the posterior
+``P`` (E-step) with a closed-form update of the transform and of the isotropic variance
+``sigma2`` (M-step). Three transforms ``T(y)``:
+
+- ``rigid_cpd``:     ``s R y + t`` (``with_scale=False`` keeps ``s = 1``).
+- ``nonrigid_cpd``:  ``y + v`` with ``v = G W``, ``G_ij = exp(-|y_i - y_j|^2 / (2 beta^2))``
+  (Myronenko's GRBF model; regulariser ``lambda/2 tr(W^T G W)``).
+- ``similarity_nonrigid_cpd``: ``s R (y + G W) + t``, the paper's ``X_L = sR(Y_L + GW) + t``,
+  with all of ``s, R, t, W`` estimated in the same EM.
+
+M-step of the combined model. The expected negative log-likelihood (the paper's Eq. 4) is
+``Q = 1/(2 sigma2) sum_mn P_mn |x_n - s R z_m - t|^2 + lambda/2 s^2 tr(W^T G W) + Np D/2 log sigma2``
+with ``z_m = y_m + (GW)_m``. It is minimised by conditional steps (an ECM algorithm: each step
+cannot increase ``Q``, so the likelihood still rises monotonically):
+
+1. ``s, R, t`` given ``W``: a weighted Procrustes problem between ``Z`` and ``X``. With
+   ``mu_x = X^T P^T 1 / Np``, ``mu_z = Z^T P 1 / Np`` and ``A = sum P_mn (x_n - mu_x)(z_m - mu_z)^T
+   = U S V^T``: ``R = U diag(1, 1, det(U V^T)) V^T``;
+   ``s = tr(A^T R) / (sum_m P1_m |z_m - mu_z|^2 + lambda sigma2 tr(W^T G W))`` (the second term is
+   the derivative of the regulariser, which carries ``s^2``); ``t = mu_x - s R mu_z``.
+2. ``W`` given ``s, R, t``: ``|x_n - s R z_m - t|^2 = s^2 |x~_n - z_m|^2`` with
+   ``x~_n = R^T (x_n - t) / s``, so ``Q`` is Myronenko's nonrigid objective for the data ``X~``
+   with variance ``sigma2 / s^2`` (the ``s^2`` of the regulariser cancels): solve
+   ``(d(P1) G + lambda sigma2/s^2 I) W = P X~ - d(P1) Y``.
+3. ``sigma2 = sum_mn P_mn |x_n - T(y_m)|^2 / (Np D)`` with the new transform.
+
+Interpretations where the paper is garbled: its regulariser "tr(s^2 R^T W^T G W R)" equals
+``s^2 tr(W^T G W)`` (the deformation is penalised in the reference's units, which step 2 shows is
+what makes ``lambda`` scale-free); ``v`` is in the reference's units, as in ``X = sR(Y + v) + t``.
+
+Both sets are normalised (zero mean, unit RMS radius) before registration, as in Myronenko's code,
+so ``beta``, ``lambda`` and the tolerance are unit-free (``beta`` is a fraction of the reference's
+RMS radius) and millimetres against metres only changes ``s``. Results are in the input units.
+
+Memory: the E-step walks the scan in column blocks of ``P`` (``memory_mb`` per block), never an
+M x N x D array; ``G`` is stored (M x M) only for the exact solve, and as ``rank`` eigenpairs
+(Myronenko's fast low-rank version, found by randomised subspace iteration over kernel blocks
+that are never stored whole) otherwise, so 20,000 points fit in about 1 GB.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .mesh import as_points
+
+# Above this many reference points the exact M x M kernel is replaced by its low-rank eigen-
+# decomposition unless ``rank=0`` forces the exact solve.
+AUTO_RANK_ABOVE = 1000
+AUTO_RANK = 150
+_MIN_SIGMA2 = 1e-10  # normalised units: below this the sets coincide, stop
+
+
+@dataclass(frozen=True)
+class CpdResult:
+    """A registration of the reference ``Y`` onto the scan ``X``: ``T(y) = s R (y + v) + t``.
+
+    ``displacement`` (M, 3) is ``v`` in the reference's units (zeros for rigid CPD);
+    ``transformed`` (M, 3) is ``T(Y)`` in the scan's units; ``correspondence`` (M,) the scan
+    index with the largest posterior for each reference point (``argmax_n P_mn``) and
+    ``correspondence_probability`` that posterior; ``sigma2`` in scan units squared.
+    """
+
+    scale: float
+    rotation: np.ndarray
+    translation: np.ndarray
+    displacement: np.ndarray
+    transformed: np.ndarray
+    correspondence: np.ndarray
+    correspondence_probability: np.ndarray
+    sigma2: float
+    iterations: int
+    converged: bool
+    objective: float
+
+
+@dataclass(frozen=True)
+class _Posterior:
+    P1: np.ndarray  # (M,) sum_n P_mn
+    Pt1: np.ndarray  # (N,) sum_m P_mn
+    PX: np.ndarray  # (M, D) P @ X
+    best: np.ndarray  # (M,) argmax_n P_mn
+    best_p: np.ndarray  # (M,) max_n P_mn
+    nll: float  # -sum_n log(sum_m exp(..) + c) + N D/2 log sigma2
+
+    @property
+    def Np(self) -> float:
+        return float(self.P1.sum())
+
+
+def e_step(X, TY, sigma2: float, w: float, memory_mb: float = 128.0, correspondence: bool = True) -> _Posterior:
+    """Posterior sums of the GMM with centroids ``TY`` and uniform weight ``w`` for data ``X``.
+
+    ``P_mn = exp(-|x_n - ty_m|^2 / 2 sigma2) / (sum_k exp(-|x_n - ty_k|^2 / 2 sigma2) + c)``,
+    ``c = (2 pi sigma2)^(D/2) w / (1 - w) M / N``. Processes ``X`` in blocks so that one
+    M x block array of ``memory_mb`` megabytes is the only large temporary. ``correspondence``:
+    also find ``argmax_n P_mn`` per reference point (else ``best`` is all -1).
+    """
+    N, D = X.shape
+    M = TY.shape[0]
+    c = (2.0 * np.pi * sigma2) ** (D / 2.0) * w / (1.0 - w) * M / N
+    block = max(1, int(memory_mb * 1e6 / (8.0 * M)))
+    inv = 1.0 / sigma2
+    half_xx = 0.5 * inv * np.einsum("ij,ij->i", X, X)
+    half_yy = (0.5 * inv * np.einsum("ij,ij->i", TY, TY))[:, None]
+    TYs = TY * inv
+    P1 = np.zeros(M)
+    Pt1 = np.empty(N)
+    PX = np.zeros((M, D))
+    best = np.full(M, -1, dtype=np.int64)
+    best_p = np.full(M, -1.0)
+    log_den = 0.0
+    rows = np.arange(M)
+    for start in range(0, N, block):
+        stop = min(N, start + block)
+        Xb = X[start:stop]
+        K = TYs @ Xb.T  # (M, b): becomes -|x - y|^2 / (2 sigma2), then the posterior block
+        K -= half_yy
+        K -= half_xx[None, start:stop]
+        np.minimum(K, 0.0, out=K)  # rounding can make a squared distance slightly negative
+        np.exp(K, out=K)
+        den = K.sum(axis=0)
+        den += c
+        np.maximum(den, 1e-300, out=den)
+        K *= 1.0 / den
+        Pt1[start:stop] = 1.0 - c / den
+        P1 += K.sum(axis=1)
+        PX += K @ Xb
+        if correspondence:
+            arg = K.argmax(axis=1)
+            val = K[rows, arg]
+            better = val > best_p
+            best[better] = arg[better] + start
+            best_p[better] = val[better]
+        log_den += float(np.log(den).sum())
+    nll = -log_den + N * D / 2.0 * np.log(sigma2)
+    return _Posterior(P1, Pt1, PX, best, best_p, nll)
+
+
+def _kernel_blocks(A, B, beta: float, memory_mb: float):
+    """Yield ``(start, stop, G[start:stop])`` row blocks of ``exp(-|a_i - b_j|^2 / 2 beta^2)``."""
+    block = max(1, int(memory_mb * 1e6 / (8.0 * len(B))))
+    bb = np.einsum("ij,ij->i", B, B)
+    for start in range(0, len(A), block):
+        stop = min(len(A), start + block)
+        Ab = A[start:stop]
+        K = Ab @ B.T
+        K *= 2.0
+        K -= np.einsum("ij,ij->i", Ab, Ab)[:, None]
+        K -= bb[None, :]
+        np.minimum(K, 0.0, out=K)
+        K *= 1.0 / (2.0 * beta * beta)
+        np.exp(K, out=K)
+        yield start, stop, K
+
+
+def gaussian_kernel(Y, beta: float) -> np.ndarray:
+    """The full (M, M) Gaussian kernel ``G`` of a point set (for the exact M-step)."""
+    G = np.empty((len(Y), len(Y)))
+    for start, stop, K in _kernel_blocks(Y, Y, beta, memory_mb=64.0):
+        G[start:stop] = K
+    return G
+
+
+def kernel_eigs(Y, beta: float, rank: int, memory_mb: float = 128.0, rng=None):
+    """``(Q (M, k), lam (k,))`` with ``G ~ Q diag(lam) Q^T``: the ``rank`` largest eigenpairs.
+
+    Randomised subspace iteration (Halko, Martinsson, Tropp 2011) with kernel blocks computed on
+    the fly, so ``G`` is never stored; the Gaussian kernel's spectrum decays fast, so two power
+    iterations give the leading eigenpairs to a few digits.
+    """
+    M = len(Y)
+    rank = min(int(rank), M)
+    rng = np.random.default_rng(0) if rng is None else rng
+
+    def apply(V):
+        out = np.empty((M, V.shape[1]))
+        for start, stop, K in _kernel_blocks(Y, Y, beta, memory_mb):
+            out[start:stop] = K @ V
+        return out
+
+    basis = rng.standard_normal((M, min(M, rank + 10)))
+    for _ in range(3):
+        basis, _ = np.linalg.qr(apply(basis))
+    small = basis.T @ apply(basis)
+    lam, U = np.linalg.eigh(0.5 * (small + small.T))
+    order = np.argsort(lam)[::-1][:rank]
+    return basis @ U[:, order], np.clip(lam[order], 0.0, None)
+
+
+class _Deformation:
+    """``v = G W`` and the M-step solve for ``W``, exact or through ``G ~ Q diag(lam) Q^T``."""
+
+    def __init__(self, Y, beta, lam, rank, memory_mb):
+        M = len(Y)
+        if rank is None:
+            rank = AUTO_RANK if M > AUTO_RANK_ABOVE else 0
+        self.Y, self.lam = Y, lam
+        self.low_rank = 0 < rank < M
+        if self.low_rank:
+            self.Q, self.eig = kernel_eigs(Y, beta, rank, memory_mb)
+        else:
+            self.G = gaussian_kernel(Y, beta)
+        self.W = np.zeros_like(Y)
+        self.GW = np.zeros_like(Y)
+
+    def solve(self, P1, PXt, sigma2_tilde):
+        """New ``W`` from ``(d(P1) G + lambda sigma2~ I) W = PX~ - d(P1) Y``."""
+        B = PXt - P1[:, None] * self.Y
+        a = self.lam * sigma2_tilde
+        if self.low_rank:
+            # Woodbury: W = (B - d(P1) Q (a diag(1/eig) + Q^T d(P1) Q)^-1 Q^T B) / a
+            Q, eig = self.Q, np.maximum(self.eig, 1e-12 * self.eig.max())
+            inner = a * np.diag(1.0 / eig) + Q.T @ (P1[:, None] * Q)
+            W = (B - P1[:, None] * (Q @ scipy.linalg.solve(inner, Q.T @ B, assume_a="pos"))) / a
+            self.GW = Q @ (eig[:, None] * (Q.T @ W))
+        else:
+            # symmetric form: with d = sqrt(P1), W = d Z and (d G d + a I) Z = B / d
+            d = np.sqrt(P1)
+            rhs = np.divide(B, d[:, None], out=np.zeros_like(B), where=d[:, None] > 0)
+            A = self.G * d[:, None] * d[None, :]
+            A[np.diag_indices_from(A)] += a
+            Z = scipy.linalg.cho_solve(scipy.linalg.cho_factor(A, lower=True, check_finite=False), rhs,
+                                       check_finite=False)
+            W = d[:, None] * Z
+            self.GW = self.G @ W
+        self.W = W
+
+    def energy(self) -> float:
+        """``tr(W^T G W)``."""
+        return float(np.sum(self.W * self.GW))
+
+
+def _normalise(P):
+    centre = P.mean(axis=0)
+    radius = float(np.sqrt(np.mean(np.sum((P - centre) ** 2, axis=1))))
+    if radius <= 0:
+        raise ValueError("all points coincide: a point set needs some extent to register")
+    return (P - centre) / radius, centre, radius
+
+
+def _check(X, Y, w, max_iterations):
+    X = as_points(X, "scan points", min_count=3)
+    Y = as_points(Y, "reference points", min_count=3)
+    if not 0.0 <= w < 1.0:
+        raise ValueError(f"outlier weight w must be in [0, 1), got {w}")
+    if max_iterations < 1:
+        raise ValueError(f"max_iterations must be at least 1, got {max_iterations}")
+    return X, Y
+
+
+def _register(X, Y, *, rigid, with_scale, nonrigid, w, beta, lam, rank, max_iterations, tolerance,
+              memory_mb, callback, initial=None, min_sigma=0.0):
+    X, Y = _check(X, Y, w, max_iterations)
+    if nonrigid and (beta <= 0 or lam <= 0):
+        raise ValueError(f"beta and lambda must be positive, got beta={beta}, lambda={lam}")
+    Xn, cx, rx = _normalise(X)
+    Yn, cy, ry = _normalise(Y)
+    N, D = Xn.shape
+    M = len(Yn)
+    s, R, t = 1.0, np.eye(D), np.zeros(D)
+    if initial is not None:  # (scale, R, t) in input units -> normalised units
+        s0, R, t0 = initial
+        s = float(s0) * ry / rx
+        t = (float(s0) * R @ cy + np.asarray(t0) - cx) / rx
+    deform = _Deformation(Yn, beta, lam, rank, memory_mb) if nonrigid else None
+    TY = s * Yn @ R.T + t
+    sigma2 = float(
+        (M * np.sum(Xn * Xn) + N * np.sum(TY * TY) - 2.0 * Xn.sum(0) @ TY.sum(0)) / (D * M * N)
+    )
+    xx = np.einsum("ij,ij->i", Xn, Xn)
+    floor = max(_MIN_SIGMA2, (float(min_sigma) / rx) ** 2)
+    objective, converged, it = np.inf, False, 0
+    for it in range(1, max_iterations + 1):
+        post = e_step(Xn, TY, sigma2, w, memory_mb, correspondence=False)
+        Np = post.Np
+        if Np <= 1e-12:
+            raise ValueError("CPD lost every correspondence (all scan points became outliers); "
+                             "are reference and scan roughly overlapping after normalisation?")
+        energy = deform.energy() if nonrigid else 0.0
+        new_objective = post.nll + (0.5 * lam * s * s * energy if nonrigid else 0.0)
+        if rigid:
+            Z = Yn + deform.GW if nonrigid else Yn
+            mu_x = post.PX.sum(axis=0) / Np
+            mu_z = post.P1 @ Z / Np
+            A = post.PX.T @ Z - Np * np.outer(mu_x, mu_z)
+            U, S, Vt = np.linalg.svd(A)
+            C = np.ones(D)
+            C[-1] = np.sign(np.linalg.det(U @ Vt)) or 1.0
+            R = (U * C) @ Vt
+            if with_scale:
+                zz = float(post.P1 @ np.einsum("ij,ij->i", Z, Z) - Np * mu_z @ mu_z)
+                s = float((S * C).sum() / (zz + (lam * sigma2 * energy if nonrigid else 0.0)))
+            t = mu_x - s * R @ mu_z
+        if nonrigid:
+            PXt = (post.PX - post.P1[:, None] * t) @ R / s
+            deform.solve(post.P1, PXt, sigma2 / (s * s))
+            TY = s * (Yn + deform.GW) @ R.T + t
+        else:
+            TY = s * Yn @ R.T + t
+        resid = (post.Pt1 @ xx - 2.0 * np.sum(post.PX * TY) + post.P1 @ np.einsum("ij,ij->i", TY, TY))
+        sigma2 = max(float(resid / (Np * D)), 0.0)
+        if callback is not None:
+            callback(it, sigma2)
+        change = abs(new_objective - objective)
+        if change <= tolerance * abs(new_objective) or sigma2 < _MIN_SIGMA2:
+            converged = True
+        objective = new_objective
+        sigma2 = max(sigma2, floor)
+        if converged:
+            break
+    final = e_step(Xn, TY, sigma2, w, memory_mb)
+    # back to input units: X = rx Xn + cx, Yn = (Y - cy) / ry
+    scale = s * rx / ry
+    v = ry * deform.GW if nonrigid else np.zeros_like(Y)
+    translation = rx * t + cx - scale * R @ cy
+    if rigid and nonrigid:
+        scale, R, translation, v = separate_similarity(Y, v, scale, R, translation)
+    return CpdResult(
+        scale=float(scale), rotation=R, translation=translation, displacement=v,
+        transformed=rx * TY + cx, correspondence=final.best, correspondence_probability=final.best_p,
+        sigma2=float(sigma2 * rx * rx), iterations=it, converged=converged, objective=float(objective),
+    )
+
+
+def separate_similarity(Y, v, scale, rotation, translation):
+    """The same motion ``s R (y + v) + t`` re-split so that ``v`` holds no similarity motion.
+
+    ``s R (Y + v) + t`` is unchanged, but the best (least-squares, uniform weights) similarity
+    mapping ``Y`` onto ``Y + v`` moves from ``v`` into ``(s, R, t)``. A smooth field can imitate a
+    small rotation or scaling at almost no regularisation cost, so without this the split of a
+    registration into "rigid" and "deformation" would be arbitrary; with it the deformation is the
+    part of the motion that no similarity transform explains. Returns ``(s, R, t, v)``.
+    """
+    from .rigid import kabsch
+
+    Y = np.asarray(Y, dtype=np.float64)
+    moved = Y + v
+    r2, t2, s2 = kabsch(Y, moved, with_scale=True)
+    v_new = (moved - t2) @ r2 / s2 - Y
+    return float(scale * s2), rotation @ r2, scale * rotation @ t2 + translation, v_new
+
+
+def rigid_cpd(X, Y, *, with_scale: bool = True, w: float = 0.1, max_iterations: int = 150,
+              tolerance: float = 1e-5, min_sigma: float = 0.0, memory_mb: float = 128.0,
+              callback=None) -> CpdResult:
+    """Rigid (``with_scale``: similarity) CPD of reference ``Y`` onto scan ``X``.
+
+    ``min_sigma`` (scan units): a floor on the mixture's standard deviation (0: none).
+    ``callback(iteration, sigma2)`` runs after every EM iteration.
+    """
+    return _register(X, Y, rigid=True, with_scale=with_scale, nonrigid=False, w=w, beta=1.0, lam=1.0,
+                     rank=0, max_iterations=max_iterations, tolerance=tolerance, memory_mb=memory_mb,
+                     callback=callback, min_sigma=min_sigma)
+
+
+def nonrigid_cpd(X, Y, *, beta: float = 2.0, lam: float = 2.0, w: float = 0.1, rank: int | None = None,
+                 max_iterations: int = 150, tolerance: float = 1e-5, min_sigma: float = 0.0,
+                 memory_mb: float = 128.0, callback=None) -> CpdResult:
+    """Myronenko's nonrigid CPD ``T(y) = y + G W`` (in normalised coordinates, as his code).
+
+    ``rank``: number of kernel eigenpairs (``None``: exact up to ``AUTO_RANK_ABOVE`` points,
+    ``AUTO_RANK`` above; ``0``: always exact).
+    """
+    return _register(X, Y, rigid=False, with_scale=False, nonrigid=True, w=w, beta=beta, lam=lam,
+                     rank=rank, max_iterations=max_iterations, tolerance=tolerance, memory_mb=memory_mb,
+                     callback=callback, min_sigma=min_sigma)
+
+
+def similarity_nonrigid_cpd(X, Y, *, beta: float = 0.5, lam: float = 10.0, w: float = 0.1,
+                            rank: int | None = None, max_iterations: int = 150, tolerance: float = 1e-5,
+                            min_sigma: float = 0.0, memory_mb: float = 128.0, callback=None,
+                            initial=None) -> CpdResult:
+    """The combined model ``T(y) = s R (y + G W) + t`` with ``s, R, t, W`` in one EM (module doc).
+
+    ``initial``: ``(s, R, t)`` to start from; by default a similarity CPD finds it first. Started
+    at the identity, the early, wide-variance iterations let the smooth field take up part of a
+    large rotation, which the later ones cannot give back (the likelihood hardly depends on the
+    split); the result is re-split by ``separate_similarity``. ``min_sigma``: see ``rigid_cpd``;
+    on two differently sampled surfaces a floor near the sampling spacing stops the field from
+    snapping each reference point onto a single scan point.
+    """
+    if initial is None:
+        r0 = rigid_cpd(X, Y, with_scale=True, w=w, max_iterations=max_iterations, tolerance=tolerance,
+                       min_sigma=min_sigma, memory_mb=memory_mb)
+        initial = (r0.scale, r0.rotation, r0.translation)
+    return _register(X, Y, rigid=True, with_scale=True, nonrigid=True, w=w, beta=beta, lam=lam,
+                     rank=rank, max_iterations=max_iterations, tolerance=tolerance, memory_mb=memory_mb,
+                     callback=callback, initial=initial, min_sigma=min_sigma)
