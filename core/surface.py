@@ -42,20 +42,22 @@ def closest_on_triangles(points, a, b, c):
     """
     p, a, b, c = (np.asarray(x, dtype=np.float64) for x in (points, a, b, c))
     data = _triangle_data(a, b, c)
-    d2, v, w = _evaluate(p.T, data, _degenerate(data))
+    every = np.arange(len(p))
+    d2, v, w = _evaluate(p, every, data, _degenerate(data), every)
     return a + v[:, None] * (b - a) + w[:, None] * (c - a), d2
 
 
 def _triangle_data(a, b, c):
-    """Per-triangle constants of the region test, field-major (12, M): a, ab, ac (x, y, z each),
-    |ab|^2, |ac|^2, ab.ac. Field-major so that a gather gives contiguous arrays per field."""
+    """Per-triangle constants of the region test, one row (96 bytes) per triangle (M, 12):
+    a, ab, ac (x, y, z each), |ab|^2, |ac|^2, ab.ac. Row-major so that gathering a triangle reads
+    neighbouring memory."""
     ab, ac = b - a, c - a
     dots = [np.einsum("ij,ij->i", x, y) for x, y in ((ab, ab), (ac, ac), (ab, ac))]
-    return np.ascontiguousarray(np.column_stack([a, ab, ac] + dots).T)
+    return np.ascontiguousarray(np.column_stack([a, ab, ac] + dots))
 
 
 def _degenerate(data):
-    aa, cc, bc = data[9], data[10], data[11]
+    aa, cc, bc = data[:, 9], data[:, 10], data[:, 11]
     return aa * cc - bc * bc <= _DEGENERATE_SIN2 * aa * cc
 
 
@@ -72,14 +74,18 @@ def _buffers():
     return ws
 
 
-def _evaluate(p, data, degenerate):
-    """Squared distance and barycentric ``(v, w)`` of points ``p`` (3, K) on triangles ``data``
-    (12, K), in chunks. Returns new arrays ``(d2, v, w)``, each (K,)."""
-    n = p.shape[1]
+def _evaluate(points, rows, data, degenerate, tri):
+    """Squared distance and barycentric ``(v, w)`` of ``points[rows]`` (points (N, 3)) on
+    triangles ``tri`` (rows of ``data`` (M, 12)), in chunks gathered one at a time so that
+    nothing larger than a chunk leaves the cache. Returns new arrays ``(d2, v, w)``, each (K,)."""
+    n = len(tri)
     d2, v, w = np.empty(n), np.empty(n), np.empty(n)
     for lo in range(0, n, _CHUNK):
         hi = min(lo + _CHUNK, n)
-        d2[lo:hi], v[lo:hi], w[lo:hi] = _closest(p[:, lo:hi], data[:, lo:hi], degenerate[lo:hi])
+        ids = tri[lo:hi]
+        d2[lo:hi], v[lo:hi], w[lo:hi] = _closest(
+            points[rows[lo:hi]].T, np.ascontiguousarray(np.take(data, ids, axis=0).T), degenerate[ids]
+        )
     return d2, v, w
 
 
@@ -275,7 +281,7 @@ class Surface:
 
     def _point_at(self, triangle_ids, v, w):
         """Points at barycentric ``(v, w)`` of triangles: ``a + v ab + w ac`` (K, 3)."""
-        d = self._data[:, triangle_ids]
+        d = self._data[triangle_ids].T
         return (d[0:3] + v * d[3:6] + w * d[6:9]).T
 
     def closest_points(self, points):
@@ -355,8 +361,8 @@ class _Query:
         n = len(rr)
         if n == 0:
             return
-        ids, pts = tri[rr, jj], self.p[rows[rr]].T
-        d2, v, w = _evaluate(pts, np.take(s._data, ids, axis=1), s._degenerate[ids])
+        ids = tri[rr, jj]
+        d2, v, w = _evaluate(self.p, rows[rr], s._data, s._degenerate, ids)
         full = np.full(tri.shape, np.inf)
         full[rr, jj] = d2
         pair = np.zeros(tri.shape, dtype=np.int64)
