@@ -1,8 +1,9 @@
 """Frontal face detection with OpenCV's bundled Haar cascade (offline: the XML ships with cv2).
 
 The cascade runs on a copy of the luminance shrunk to at most ``DETECT_SIDE`` pixels on a side
-(detection cost grows with the pixel count and a face is found just as well at that size) and
-histogram-equalised (dark and washed-out photos are then found too). The largest detection
+and histogram-equalised (dark and washed-out photos are then found too). OpenCV's detector
+needs about 57 bytes of buffers per pixel (23 MB at 640 x 640) and time in proportion; faces
+down to 24 pixels at that size, 4 % of the photo's side, are still found. The largest detection
 wins; its box is mapped back to the photo's pixels.
 """
 
@@ -12,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-DETECT_SIDE = 800
+DETECT_SIDE = 640
 CASCADE = "haarcascade_frontalface_default.xml"
 
 

@@ -105,10 +105,55 @@ def model_from_meshes(mean_mesh, variations, spreads, names, shape, nose_px, mm_
                       slopes=slopes)
 
 
+CACHE_DIR = None  # a folder for the built default model (set by the add-on and the scripts); None: memory only
+_MODEL_SOURCES = ("synthetic.py", "photo_prior.py", "photo_depth.py", "depth_image.py")
+
+
 @lru_cache(maxsize=4)
 def procedural_model(shape: tuple[int, int], nose_px: tuple[float, float], mm_per_pixel: float) -> PriorModel:
     """The default model: the average procedural face, one mode per identity parameter (that
-    parameter raised by its spread among random identities) and smile, surprise, sad at 0.5."""
+    parameter raised by its spread among random identities) and smile, surprise, sad at 0.5.
+
+    Building it takes about 1.5 s and 35 MB of transient memory; with ``CACHE_DIR`` set, the
+    model is saved there once (named by a hash of the code that builds it) and loaded later.
+    """
+    import hashlib
+    import os
+    from pathlib import Path
+
+    path = None
+    if CACHE_DIR is not None:
+        digest = hashlib.sha1(repr((shape, nose_px, mm_per_pixel)).encode())
+        for name in _MODEL_SOURCES:
+            digest.update((Path(__file__).parent / name).read_bytes())
+        path = Path(CACHE_DIR) / f"photo_prior_{digest.hexdigest()[:16]}.npz"
+        if path.exists():
+            try:
+                with np.load(path, allow_pickle=False) as data:
+                    return _model_from_arrays(data)
+            except (OSError, ValueError, KeyError):
+                pass  # unreadable cache: build again
+    model = _build_procedural_model(shape, nose_px, mm_per_pixel)
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+            np.savez(tmp, modes=model.modes, spread=model.spread, names=np.array(model.names),
+                     mm_per_pixel=model.mm_per_pixel, slope_x=model.slopes[0], slope_y=model.slopes[1])
+            os.replace(tmp, path)
+        except OSError:
+            pass  # a read-only cache folder only costs the rebuild next time
+    return model
+
+
+def _model_from_arrays(data) -> PriorModel:
+    modes = data["modes"].astype(np.float32)
+    modes.flags.writeable = False
+    return PriorModel(modes=modes, spread=data["spread"].astype(float), names=tuple(str(n) for n in data["names"]),
+                      mm_per_pixel=float(data["mm_per_pixel"]), slopes=(data["slope_x"], data["slope_y"]))
+
+
+def _build_procedural_model(shape, nose_px, mm_per_pixel) -> PriorModel:
     import dataclasses
 
     from .synthetic import FaceExpression, FaceIdentity, random_identity, synthetic_face

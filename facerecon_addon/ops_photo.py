@@ -191,10 +191,23 @@ def build_result(context, cloud, settings, name: str):
     return obj
 
 
+def _use_model_cache() -> None:
+    """Keep the built face-prior model in the extension's user folder (saves 1.5 s per session)."""
+    from ..core import photo_prior
+
+    if photo_prior.CACHE_DIR is None:
+        try:
+            photo_prior.CACHE_DIR = bpy.utils.extension_path_user(__package__.rpartition(".")[0], path="cache",
+                                                                  create=True)
+        except (ValueError, RuntimeError, OSError):
+            pass  # not installed as an extension (e.g. run from the source tree): memory only
+
+
 def run_pipeline(operator, context, source_override: str = ""):
     """Shared by both operators: photo -> cloud -> object. Returns the operator's result set."""
     from ..core.photo import photo_to_points
 
+    _use_model_cache()
     settings = _settings(context)
     try:
         source, name = _source(context, settings, source_override)

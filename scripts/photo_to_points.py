@@ -1,0 +1,138 @@
+"""Turn the face in a photo into a coloured point cloud (binary PLY), headless.
+
+    python scripts/photo_to_points.py IMAGE --out OUT.ply [--mode brightness|smoothed|prior]
+        [--cell-size C] [--scale S] [--rotate X Y Z] [--strength MM] [--normalize]
+        [--box X Y W H] [--prior-mesh MESH] [--depth-map OUT.npy] [--json OUT.json]
+
+The same pipeline as the Photo to Point Cloud operator (``core.photo``). The PLY is written by
+numpy (``core.point_ply``: x y z float32 in mm, red green blue uchar), so a run needs neither
+bpy nor its memory; only ``--prior-mesh`` imports bpy, to read the mesh with Blender's
+importers. The JSON report holds the face and crop boxes (source pixels), the point count,
+the time of each step (ms) and the process's peak memory (MB): the peak resident size and what
+the pipeline added to the resident size after the imports (numpy, OpenCV, and scipy for the
+prior mode). The prior mode's shape model is built once and kept in $FACERECON_CACHE (default
+~/.cache/facerecon).
+"""
+
+import sys, os; sys.path.insert(0, os.path.dirname(os.path.abspath(__file__))); import _bootstrap  # noqa
+
+import resource
+import time
+
+import _cli
+
+from facerecon.core import photo
+from facerecon.core.photo_depth import MODES
+from facerecon.core.photo_image import load_photo
+from facerecon.core.point_ply import write_point_ply
+
+
+def _rss_mb() -> float:
+    """Current resident set size in MB (Linux /proc; elsewhere the peak so far)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return _peak_mb()
+
+
+def _peak_mb() -> float:
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2**20 if sys.platform == "darwin" else peak / 1024
+
+
+def parse_args(argv):
+    p = _cli.ArgumentParser(description="Photo of a face -> coloured 3D point cloud (PLY).")
+    p.add_argument("image", help="photo with a frontal face (PNG, JPEG, TIFF, ...)")
+    p.add_argument("--out", required=True, help="output point cloud, .ply")
+    p.add_argument("--mode", choices=MODES, default="prior", help="depth mode (default: prior)")
+    p.add_argument("--cell-size", type=int, default=1, help="keep one pixel in C*C (default 1: all)")
+    p.add_argument("--scale", type=float, default=1.0)
+    p.add_argument("--rotate", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
+                   help="rotation in degrees about x, y, z")
+    p.add_argument("--strength", type=float, default=photo.DEFAULT_STRENGTH, help="depth strength in mm")
+    p.add_argument("--normalize", action="store_true", help="stretch the face's brightness to 0..1 first")
+    p.add_argument("--box", type=float, nargs=4, metavar=("X", "Y", "W", "H"),
+                   help="face box in pixels (skips face detection)")
+    p.add_argument("--prior-mesh", help="mesh (.ply/.obj/.stl, canonical frame, mm) used as the face prior")
+    p.add_argument("--depth-map", help="also save the 400 x 320 depth map (mm, NaN off the face) as .npy")
+    p.add_argument("--json", help="write a report here")
+    args = p.parse_args(argv)
+    if not args.out.lower().endswith(".ply"):
+        p.error("--out must be a .ply file")
+    if args.depth_map and not args.depth_map.lower().endswith(".npy"):
+        p.error("--depth-map must be a .npy file")
+    return args
+
+
+def _cache_dir() -> str:
+    """Where the built face-prior model is kept between runs: $FACERECON_CACHE or the user cache."""
+    if os.environ.get("FACERECON_CACHE"):
+        return os.environ["FACERECON_CACHE"]
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "facerecon")
+
+
+def main(argv):
+    import cv2  # noqa: F401  (the libraries count as the baseline, not as the pipeline's memory)
+    import numpy as np
+
+    from facerecon.core import photo_prior
+
+    args = parse_args(argv)
+    if args.mode == "prior":
+        import scipy.ndimage  # noqa: F401
+        import scipy.sparse.linalg  # noqa: F401
+
+        photo_prior.CACHE_DIR = _cache_dir()
+    baseline = _rss_mb()
+    times = {}
+    t0 = time.perf_counter()
+    loaded = load_photo(args.image)
+    times["load_ms"] = (time.perf_counter() - t0) * 1000
+    t = time.perf_counter()
+    if args.box is None:
+        box = photo.largest_face(loaded.grey8()) / loaded.scale
+    else:
+        box = np.asarray(args.box, dtype=float)
+    times["detect_ms"] = (time.perf_counter() - t) * 1000
+    prior = None
+    if args.prior_mesh:
+        from facerecon.facerecon_addon.mesh_io import load_mesh
+
+        prior = load_mesh(args.prior_mesh)
+    t = time.perf_counter()
+    geometry = photo.crop_geometry(box)
+    cloud = photo.cloud_from_crop(photo.crop_image(loaded, geometry), geometry, mode=args.mode,
+                                  cell_size=args.cell_size, scale=args.scale, rotation=tuple(args.rotate),
+                                  strength=args.strength, normalize=args.normalize, prior_mesh=prior)
+    times["crop_depth_points_ms"] = (time.perf_counter() - t) * 1000
+    t = time.perf_counter()
+    write_point_ply(args.out, cloud.points, cloud.colors)
+    if args.depth_map:
+        np.save(args.depth_map, cloud.depth)
+    times["write_ms"] = (time.perf_counter() - t) * 1000
+    times["total_ms"] = (time.perf_counter() - t0) * 1000
+    peak = _peak_mb()
+    report = {
+        "image": os.path.abspath(args.image),
+        "out": os.path.abspath(args.out),
+        "mode": args.mode,
+        "cell_size": args.cell_size,
+        "source_size": loaded.source_size,
+        "face_box": cloud.face_box,
+        "face_detected": args.box is None,
+        "crop_box": cloud.crop_box,
+        "mm_per_pixel": cloud.mm_per_pixel,
+        "points": len(cloud.points),
+        "timing": times,
+        "memory_mb": {"peak_rss": peak, "rss_after_imports": baseline, "added": peak - baseline},
+    }
+    if args.json:
+        _cli.write_json(args.json, report)
+    print(f"{len(cloud.points)} points -> {args.out} ({times['total_ms']:.0f} ms, peak {peak:.0f} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    _cli.run(main)

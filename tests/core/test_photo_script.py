@@ -1,0 +1,85 @@
+"""scripts/photo_to_points.py as a user runs it: PLY and JSON out, exit 2 with one line on bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from facerecon.core.point_ply import read_point_ply, write_point_ply
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "photo_to_points.py"
+
+
+def _run(*args, env_cache):
+    return subprocess.run([sys.executable, str(SCRIPT), *map(str, args)], capture_output=True, text=True,
+                          env={"FACERECON_CACHE": str(env_cache), "PATH": "/usr/bin:/bin"})
+
+
+@pytest.fixture(scope="module")
+def photo_png(tmp_path_factory):
+    from skimage import data
+
+    path = tmp_path_factory.mktemp("script") / "astronaut.png"
+    cv2.imwrite(str(path), data.astronaut()[:, :, ::-1])
+    return path
+
+
+def test_script_writes_the_cloud_the_depth_map_and_a_report(photo_png, tmp_path):
+    out, report, depth = tmp_path / "face.ply", tmp_path / "face.json", tmp_path / "depth.npy"
+    res = _run(photo_png, "--out", out, "--mode", "brightness", "--cell-size", "2", "--rotate", "0", "0", "30",
+               "--depth-map", depth, "--json", report, env_cache=tmp_path)
+    assert res.returncode == 0, res.stderr
+    info = json.loads(report.read_text())
+    points, colours = read_point_ply(out)
+    assert len(points) == info["points"] > 5000
+    d = np.load(depth)
+    assert d.shape == (400, 320) and np.isnan(d).any() and np.isfinite(d).sum() > 4 * len(points) * 0.9
+    assert info["face_detected"] and info["source_size"] == [512, 512]
+    x0, y0, x1, y1 = info["crop_box"]
+    assert 150 < x0 < 180 and 280 < x1 < 300  # around the astronaut's face
+    assert info["timing"]["total_ms"] > 0 and info["memory_mb"]["peak_rss"] > info["memory_mb"]["added"] > 0
+    assert colours.mean(axis=0)[0] > colours.mean(axis=0)[2]  # skin: more red than blue
+
+
+def test_prior_mode_and_a_given_box(photo_png, tmp_path):
+    out = tmp_path / "prior.ply"
+    res = _run(photo_png, "--out", out, "--box", "177", "66", "95", "95", "--cell-size", "4", "--json",
+               tmp_path / "r.json", env_cache=tmp_path)
+    assert res.returncode == 0, res.stderr
+    info = json.loads((tmp_path / "r.json").read_text())
+    assert not info["face_detected"] and info["face_box"] == [177, 66, 95, 95]
+    assert list(tmp_path.glob("photo_prior_*.npz"))  # the face model was kept for the next run
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda d: d / "missing.png", "not found"),
+    (lambda d: (d / "fake.png").write_text("not an image") and d / "fake.png", "cannot decode"),
+    (lambda d: cv2.imwrite(str(d / "dot.png"), np.zeros((1, 1, 3), np.uint8)) and d / "dot.png", "1 x 1"),
+    (lambda d: cv2.imwrite(str(d / "wall.png"), np.full((200, 200, 3), 128, np.uint8)) and d / "wall.png",
+     "no face found"),
+])
+def test_bad_input_exits_2_with_one_line(tmp_path, make, message):
+    res = _run(make(tmp_path), "--out", tmp_path / "x.ply", env_cache=tmp_path)
+    assert res.returncode == 2
+    assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_bad_arguments_exit_2(photo_png, tmp_path):
+    assert _run(photo_png, "--out", tmp_path / "x.obj", env_cache=tmp_path).returncode == 2
+    assert _run(photo_png, "--out", tmp_path / "x.ply", "--mode", "magic", env_cache=tmp_path).returncode == 2
+    res = _run(photo_png, "--out", tmp_path / "x.ply", "--cell-size", "0", env_cache=tmp_path)
+    assert res.returncode == 2 and "cell size" in res.stderr
+
+
+def test_ply_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    p, c = rng.normal(size=(100, 3)) * 50, rng.random((100, 3))
+    write_point_ply(tmp_path / "p.ply", p, c)
+    q, c8 = read_point_ply(tmp_path / "p.ply")
+    np.testing.assert_allclose(q, p, rtol=1e-6, atol=1e-4)
+    np.testing.assert_array_equal(c8, np.rint(c * 255).astype(np.uint8))
+    assert (tmp_path / "p.ply").read_bytes().startswith(b"ply\nformat binary_little_endian 1.0\n")
