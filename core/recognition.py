@@ -305,3 +305,28 @@ class Matcher:
                 scores[sl] = block[0]
         order = np.lexsort((scores, ~refined))
         return Ranking(scores=scores, order=order, refined=refined, seconds=time.perf_counter() - start)
+
+
+PREPARE_MODES = ("none", "align", "align+crop")
+
+
+def prepare_face(vertices, faces, mode: str = "align+crop") -> tuple[np.ndarray, np.ndarray]:
+    """A face mesh made ready for matching, as the paper prepares its data.
+
+    ``"none"``: as given (already in the canonical frame); ``"align"``: moved to the canonical
+    frame by ``core.align.align_face``; ``"align+crop"``: then cut to the elliptical cylinder by
+    ``core.crop.crop_face``. ValueError when no face is found.
+    """
+    if mode not in PREPARE_MODES:
+        raise ValueError(f"prepare mode must be one of {PREPARE_MODES}, got {mode!r}")
+    if mode == "none":
+        return np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    from . import rigid
+    from .align import align_face
+    from .crop import crop_face
+
+    alignment = align_face(vertices, faces)
+    if mode == "align":
+        return rigid.apply(vertices, alignment.rotation, alignment.translation), np.asarray(faces, dtype=np.int64)
+    crop = crop_face(vertices, faces, alignment)
+    return crop.vertices, crop.faces

@@ -1,0 +1,28 @@
+"""Folders of mesh files for the recognition scripts: every .ply/.obj/.stl, sorted by name.
+
+Files are read through Blender's importers (``facerecon_addon.mesh_io``, file coordinates kept).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def mesh_files(folder, what: str = "folder") -> list[Path]:
+    """The mesh files directly inside ``folder``, sorted; OSError / ValueError when there are none."""
+    from facerecon.facerecon_addon.mesh_io import FORMATS
+
+    path = Path(folder)
+    if not path.is_dir():
+        raise FileNotFoundError(f"{what} {folder}: no such folder")
+    files = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in FORMATS)
+    if not files:
+        raise ValueError(f"{what} {folder} holds no mesh files ({', '.join(FORMATS)})")
+    return files
+
+
+def read_meshes(files) -> list:
+    """``[(vertices, faces), ...]`` of ``files``; a ValueError names the file that failed."""
+    from facerecon.facerecon_addon.mesh_io import load_mesh
+
+    return [load_mesh(f) for f in files]

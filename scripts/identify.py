@@ -1,0 +1,151 @@
+"""Identify every probe mesh against a gallery of mesh files, headless.
+
+    python scripts/identify.py --gallery DIR --probes DIR [--method partial-icp|icp|pca]
+        [--p-rate P|auto] [--prepare none|align|align+crop] [--workers N] [--prune]
+        [--step point_to_plane|point_to_point] [--max-iterations N] --json OUT.json [--csv SCORES.csv]
+
+Each mesh file (.ply/.obj/.stl, millimetres) of ``--gallery`` is enrolled, and each of ``--probes``
+is ranked against all of them. Methods: ``partial-icp`` (E of partial ICP with ``--p-rate``, the
+probe's points matched onto the gallery surface), ``icp`` (the same with every pair, p = 1) and
+``pca`` (the paper's depth-image PCA baseline; its 40 components are fitted on gallery and probe
+faces together, which uses no labels). ``--prepare`` brings raw scans into the canonical frame
+(``align``) and cuts the face out (``align+crop``) first; with ``none`` the files must already be
+aligned and cropped. ``--prune`` ranks in two stages (coarse match against all, full match against
+the best few), for large galleries.
+
+The JSON holds, per probe file, the gallery files ranked best first with their scores, and the
+time of each step; ``--csv`` writes the probe x gallery score matrix.
+"""
+
+import sys, os; sys.path.insert(0, os.path.dirname(os.path.abspath(__file__))); import _bootstrap  # noqa
+
+import csv
+import time
+
+import numpy as np
+
+import _cli
+import _meshdir
+
+from facerecon.core.recognition import PREPARE_MODES, Pruning, Scoring, check_p_rate, prepare_face
+
+METHODS = ("partial-icp", "icp", "pca")
+
+
+def parse_args(argv):
+    p = _cli.ArgumentParser(description="Rank a gallery of face meshes for every probe mesh.")
+    p.add_argument("--gallery", required=True, help="folder of enrolled face meshes")
+    p.add_argument("--probes", required=True, help="folder of probe face meshes")
+    p.add_argument("--method", choices=METHODS, default="partial-icp")
+    p.add_argument("--p-rate", default="0.5", help="kept fraction of pairs in (0, 1], or 'auto' (default 0.5)")
+    p.add_argument("--prepare", choices=PREPARE_MODES, default="none",
+                   help="align (and crop) every mesh first (default: none, the meshes are prepared)")
+    p.add_argument("--workers", type=int, default=1, help="processes for matching (default 1)")
+    p.add_argument("--prune", action="store_true", help="two-stage ranking for large galleries")
+    p.add_argument("--step", choices=("point_to_plane", "point_to_point"), default="point_to_plane")
+    p.add_argument("--max-iterations", type=int, default=50)
+    p.add_argument("--json", required=True, help="write the rankings here")
+    p.add_argument("--csv", help="also write the probe x gallery score matrix here")
+    args = p.parse_args(argv)
+    try:
+        args.p_rate = 1.0 if args.method == "icp" else check_p_rate(args.p_rate, "--p-rate")
+    except ValueError as exc:
+        p.error(str(exc))
+    if args.workers < 1:
+        p.error(f"--workers must be >= 1, got {args.workers}")
+    if args.max_iterations < 1:
+        p.error(f"--max-iterations must be >= 1, got {args.max_iterations}")
+    return args
+
+
+def _load(folder, what, prepare):
+    files = _meshdir.mesh_files(folder, what)
+    meshes = []
+    for path, (v, f) in zip(files, _meshdir.read_meshes(files)):
+        try:
+            meshes.append(prepare_face(v, f, prepare))
+        except ValueError as exc:
+            raise ValueError(f"{path.name}: {exc}") from None
+    return files, meshes
+
+
+def _pca_scores(gallery, probes):
+    from facerecon.core.pca_baseline import depth_features, fit_pca, pca_scores
+
+    features = depth_features(gallery + probes)
+    pca = fit_pca(features.vectors)
+    g = len(gallery)
+    return pca_scores(pca, features.vectors[g:], features.vectors[:g]), {
+        "components": int(pca.components.shape[0]), "energy": pca.energy,
+        "coverage_min": float(features.coverage.min())}
+
+
+def _icp_rankings(args, gallery, probes):
+    from facerecon.core.recognition import Gallery, Matcher
+
+    scoring = Scoring(args.p_rate)
+    pruning = Pruning() if args.prune else None
+    options = {"step": args.step, "max_iterations": args.max_iterations}
+    with Matcher(Gallery(gallery), workers=args.workers, icp_options=options) as matcher:
+        return [matcher.rank(p[0], scoring, pruning) for p in probes]
+
+
+def main(argv):
+    args = parse_args(argv)
+    t0 = time.perf_counter()
+    gallery_files, gallery = _load(args.gallery, "gallery", args.prepare)
+    probe_files, probes = _load(args.probes, "probes", args.prepare)
+    t_read = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    extra = {}
+    if args.method == "pca":
+        scores, extra = _pca_scores(gallery, probes)
+        per_probe = [None] * len(probes)
+        refined = [np.ones(len(gallery), dtype=bool)] * len(probes)
+    else:
+        rankings = _icp_rankings(args, gallery, probes)
+        scores = np.array([r.scores for r in rankings])
+        per_probe = [r.seconds for r in rankings]
+        refined = [r.refined for r in rankings]
+    t_match = time.perf_counter() - t0
+
+    names = [f.name for f in gallery_files]
+    results = []
+    for i, path in enumerate(probe_files):
+        order = np.lexsort((scores[i], ~refined[i]))
+        entry = {
+            "probe": path.name,
+            "best": names[order[0]],
+            "ranking": [{"gallery": names[j], "score": float(scores[i, j]), "refined": bool(refined[i][j])}
+                        for j in order],
+        }
+        if per_probe[i] is not None:
+            entry["seconds"] = per_probe[i]
+        results.append(entry)
+        print(f"{path.name}: {names[order[0]]} ({scores[i, order[0]]:.4f})")
+    report = {
+        "method": args.method,
+        "p_rate": None if args.method == "pca" else args.p_rate,
+        "prepare": args.prepare,
+        "workers": args.workers,
+        "pruned": bool(args.prune),
+        "score": "PCA distance" if args.method == "pca" else "partial-ICP E (RMS mm), lower is better",
+        "gallery": names,
+        "probes": results,
+        "timing_seconds": {"read_and_prepare": t_read, "match": t_match,
+                           "per_probe_median": float(np.median(per_probe)) if per_probe[0] is not None else None},
+        **({"pca": extra} if extra else {}),
+    }
+    _cli.write_json(args.json, report)
+    if args.csv:
+        with open(args.csv, "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(["probe"] + names)
+            for path, row in zip(probe_files, scores):
+                writer.writerow([path.name] + [f"{x:.6g}" for x in row])
+    return 0
+
+
+if __name__ == "__main__":
+    _cli.run(main)

@@ -1,0 +1,91 @@
+"""scripts/identify.py end to end: mesh folders in, rankings (JSON) and scores (CSV) out, exit codes."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "scripts"))
+import _bootstrap  # noqa: E402,F401
+
+from facerecon.core import rigid  # noqa: E402
+from facerecon.core.scanner import range_scan  # noqa: E402
+from facerecon.core.synthetic import FaceExpression, random_identity, synthetic_face  # noqa: E402
+
+
+def write_obj(path, v, f):
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in v] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    """gallery/: 3 procedural people; probes/: person 1 smiling and person 2 neutral, re-scanned
+    and moved by up to 2 deg / 2 mm."""
+    root = tmp_path_factory.mktemp("identify")
+    rng = np.random.default_rng(8)
+    people = [random_identity(rng) for _ in range(3)]
+    (root / "gallery").mkdir()
+    (root / "probes").mkdir()
+    for i, person in enumerate(people):
+        face = synthetic_face(person, n_vertices=1200)
+        write_obj(root / "gallery" / f"person{i}.obj", face.vertices, face.faces)
+    for name, i, expression in (("a_smile.obj", 1, FaceExpression(smile=0.8)), ("b_neutral.obj", 2, None)):
+        face = synthetic_face(people[i], expression, n_vertices=2000)
+        moved = rigid.apply(face.vertices, rigid.random_rotation(rng, 2.0), rng.uniform(-2, 2, 3))
+        write_obj(root / "probes" / name, *range_scan(moved, face.faces, spacing=4.0, noise=0.1, rng=rng))
+    return root
+
+
+def run(*args):
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "identify.py"), *map(str, args)],
+                          capture_output=True, text=True)
+
+
+def test_partial_icp_ranks_each_probe_and_writes_json_and_csv(folders, tmp_path):
+    out = run("--gallery", folders / "gallery", "--probes", folders / "probes", "--p-rate", "0.4",
+              "--max-iterations", "30", "--json", tmp_path / "r.json", "--csv", tmp_path / "s.csv")
+    assert out.returncode == 0, out.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["method"] == "partial-icp" and report["p_rate"] == 0.4
+    best = {p["probe"]: p["best"] for p in report["probes"]}
+    assert best == {"a_smile.obj": "person1.obj", "b_neutral.obj": "person2.obj"}
+    for p in report["probes"]:
+        scores = [r["score"] for r in p["ranking"]]
+        assert len(scores) == 3 and scores == sorted(scores) and p["seconds"] > 0
+    assert report["timing_seconds"]["match"] > 0
+    rows = list(csv.reader((tmp_path / "s.csv").open()))
+    assert rows[0] == ["probe", "person0.obj", "person1.obj", "person2.obj"]
+    assert [r[0] for r in rows[1:]] == ["a_smile.obj", "b_neutral.obj"]
+    matrix = np.array([[float(x) for x in r[1:]] for r in rows[1:]])
+    assert matrix.argmin(axis=1).tolist() == [1, 2]
+
+
+def test_pca_method_runs_on_the_same_folders(folders, tmp_path):
+    out = run("--gallery", folders / "gallery", "--probes", folders / "probes", "--method", "pca",
+              "--json", tmp_path / "r.json")
+    assert out.returncode == 0, out.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["pca"]["components"] == 4  # 5 faces -> at most 4 components
+    assert all(len(p["ranking"]) == 3 for p in report["probes"])
+
+
+def test_bad_arguments_and_folders_exit_2_with_one_line(folders, tmp_path):
+    out = run("--gallery", folders / "gallery", "--probes", folders / "probes", "--p-rate", "1.5",
+              "--json", tmp_path / "r.json")
+    assert out.returncode == 2 and "(0, 1]" in out.stderr and out.stderr.count("\n") == 1
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "face.obj").write_text("v 0 0 0\nv 1 0 0\n")
+    out = run("--gallery", tmp_path / "notes", "--probes", folders / "probes", "--json", tmp_path / "r.json")
+    assert out.returncode == 2 and "face.obj" in out.stderr and out.stderr.count("\n") == 1
+    (tmp_path / "empty").mkdir()
+    out = run("--gallery", tmp_path / "empty", "--probes", folders / "probes", "--json", tmp_path / "r.json")
+    assert out.returncode == 2 and "holds no mesh files" in out.stderr and out.stderr.count("\n") == 1
+    out = run("--gallery", tmp_path / "nowhere", "--probes", folders / "probes", "--json", tmp_path / "r.json")
+    assert out.returncode == 2 and "no such folder" in out.stderr
+    assert not (tmp_path / "r.json").exists()
