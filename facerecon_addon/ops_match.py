@@ -18,38 +18,17 @@ wrong or the probe has no overlap with the reference (no iteration brings it wit
 """
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
+from bpy.props import BoolProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import panel
+from . import icp_settings, panel
+from .icp_settings import IcpSettings
 
 DEPTH_COLOR_PERCENTILE = 99.0
 
 
-class FaceReconMatchSettings(bpy.types.PropertyGroup):
+class FaceReconMatchSettings(IcpSettings, bpy.types.PropertyGroup):
     """The Match panel's settings and the last match's figures (``Scene.facerecon_match``)."""
 
-    overlap: EnumProperty(
-        name="Overlap",
-        description="How many point pairs partial ICP keeps in every iteration",
-        items=(
-            ("FIXED", "P-Rate", "Keep the given fraction of the closest pairs"),
-            ("AUTO", "Automatic", "Choose the kept fraction in every iteration (trimmed ICP, 0.4 to 1)"),
-        ),
-        default="FIXED",
-    )
-    p_rate: FloatProperty(
-        name="P-Rate", description="Fraction of the closest point pairs used for the transform and E",
-        default=0.8, min=0.01, max=1.0, subtype="FACTOR",
-    )
-    step: EnumProperty(
-        name="Step",
-        items=(
-            ("POINT_TO_PLANE", "Point to Plane", "Gauss-Newton on point-to-surface distances (fast convergence)"),
-            ("POINT_TO_POINT", "Point to Point", "Least-squares fit onto the closest points (the paper's ICP)"),
-        ),
-        default="POINT_TO_PLANE",
-    )
-    max_iterations: IntProperty(name="Iterations", description="Most ICP iterations", default=50, min=1, max=1000)
     apply_transform: BoolProperty(
         name="Apply Transform", description="Move the probe object onto the reference (its object matrix)",
         default=True,
@@ -115,13 +94,7 @@ class FACERECON_OT_match_faces(bpy.types.Operator):
             if len(points) != len(probe.data.vertices):
                 raise ValueError(f"modifiers change the vertex count of probe '{probe.name}': apply them first")
             surface = Surface(ref_v, ref_f)
-            result = partial_icp(
-                points,
-                surface,
-                "auto" if settings.overlap == "AUTO" else settings.p_rate,
-                step=settings.step.lower(),
-                max_iterations=settings.max_iterations,
-            )
+            result = partial_icp(points, surface, icp_settings.p_rate(settings), **icp_settings.options(settings))
         except ValueError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
@@ -175,12 +148,7 @@ class FACERECON_PT_match(bpy.types.Panel):
         layout.use_property_split = True
         layout.use_property_decorate = False
         settings = _settings(context)
-        layout.prop(settings, "overlap")
-        row = layout.row()
-        row.enabled = settings.overlap == "FIXED"
-        row.prop(settings, "p_rate")
-        layout.prop(settings, "step")
-        layout.prop(settings, "max_iterations")
+        icp_settings.draw(layout, settings)
         layout.prop(settings, "apply_transform")
         active = context.active_object
         others = [o for o in context.selected_objects if o != active]

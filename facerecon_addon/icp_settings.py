@@ -1,0 +1,52 @@
+"""Partial-ICP settings shared by the panels that run it (Match, Identify): the properties as a
+PropertyGroup mixin, their panel rows, and their translation into ``core.icp.partial_icp``
+arguments. Not registered by itself (no classes of its own)."""
+
+from bpy.props import EnumProperty, FloatProperty, IntProperty
+
+
+class IcpSettings:
+    """Mixin for a PropertyGroup: kept fraction (fixed p-rate or automatic), step type, iterations."""
+
+    overlap: EnumProperty(
+        name="Overlap",
+        description="How many point pairs partial ICP keeps in every iteration",
+        items=(
+            ("FIXED", "P-Rate", "Keep the given fraction of the closest pairs"),
+            ("AUTO", "Automatic", "Choose the kept fraction in every iteration (trimmed ICP, 0.4 to 1)"),
+        ),
+        default="FIXED",
+    )
+    p_rate: FloatProperty(
+        name="P-Rate", description="Fraction of the closest point pairs used for the transform and E",
+        default=0.8, min=0.01, max=1.0, subtype="FACTOR",
+    )
+    step: EnumProperty(
+        name="Step",
+        items=(
+            ("POINT_TO_PLANE", "Point to Plane", "Gauss-Newton on point-to-surface distances (fast convergence)"),
+            ("POINT_TO_POINT", "Point to Point", "Least-squares fit onto the closest points (the paper's ICP)"),
+        ),
+        default="POINT_TO_PLANE",
+    )
+    max_iterations: IntProperty(name="Iterations", description="Most ICP iterations", default=50, min=1, max=1000)
+
+
+def draw(layout, settings) -> None:
+    """The settings' rows (the p-rate row greyed out while the overlap is automatic)."""
+    layout.prop(settings, "overlap")
+    row = layout.row()
+    row.enabled = settings.overlap == "FIXED"
+    row.prop(settings, "p_rate")
+    layout.prop(settings, "step")
+    layout.prop(settings, "max_iterations")
+
+
+def p_rate(settings):
+    """The ``p_rate`` argument: the fraction, or ``"auto"``."""
+    return "auto" if settings.overlap == "AUTO" else float(settings.p_rate)
+
+
+def options(settings) -> dict:
+    """The other ``partial_icp`` keyword arguments the settings hold."""
+    return {"step": settings.step.lower(), "max_iterations": int(settings.max_iterations)}
