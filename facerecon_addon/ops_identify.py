@@ -16,16 +16,9 @@ job at once.
 import time
 
 import bpy
-from bpy.props import (
-    CollectionProperty,
-    EnumProperty,
-    FloatProperty,
-    IntProperty,
-    PointerProperty,
-    StringProperty,
-)
+from bpy.props import CollectionProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import panel
+from . import icp_settings, panel
 
 _STEP_SECONDS = 0.05  # work per modal timer event, so the UI stays responsive
 
@@ -37,36 +30,13 @@ class FaceReconIdentifyMatch(bpy.types.PropertyGroup):
     rank: IntProperty(name="Rank")
 
 
-class FaceReconIdentifySettings(bpy.types.PropertyGroup):
+class FaceReconIdentifySettings(icp_settings.IcpSettings, bpy.types.PropertyGroup):
     """The Identify panel's settings and the last ranking (``Scene.facerecon_identify``)."""
 
     gallery: PointerProperty(
         name="Gallery", type=bpy.types.Collection,
         description="Collection whose meshes (children included) are the enrolled faces",
     )
-    overlap: EnumProperty(
-        name="Overlap",
-        description="How many point pairs partial ICP keeps in every iteration",
-        items=(
-            ("FIXED", "P-Rate", "Keep the given fraction of the closest pairs"),
-            ("AUTO", "Automatic", "Choose the kept fraction in every iteration (trimmed ICP, 0.4 to 1)"),
-        ),
-        default="FIXED",
-    )
-    p_rate: FloatProperty(
-        name="P-Rate", description="Fraction of the closest point pairs used for the transform and E",
-        default=0.5, min=0.01, max=1.0, subtype="FACTOR",
-    )
-    step: EnumProperty(
-        name="Step",
-        items=(
-            ("POINT_TO_PLANE", "Point to Plane", "Gauss-Newton on point-to-surface distances (fast convergence)"),
-            ("POINT_TO_POINT", "Point to Point", "Least-squares fit onto the closest points (the paper's ICP)"),
-        ),
-        default="POINT_TO_PLANE",
-    )
-    max_iterations: IntProperty(name="Iterations", description="Most ICP iterations per gallery face",
-                                default=50, min=1, max=1000)
     results: CollectionProperty(type=FaceReconIdentifyMatch)
     results_index: IntProperty(name="Selected Result", default=0)
     last_probe: StringProperty(name="Probe", options={"SKIP_SAVE"})
@@ -128,9 +98,9 @@ class FACERECON_OT_identify(bpy.types.Operator):
             except ValueError as exc:
                 raise ValueError(f"Gallery mesh '{obj.name}': {exc}") from None
         names = [o.name for o in members]
-        scoring = Scoring("auto" if settings.overlap == "AUTO" else round(settings.p_rate, 6))
-        matcher = Matcher(Gallery(meshes, names=names), icp_options={
-            "step": settings.step.lower(), "max_iterations": settings.max_iterations})
+        p_rate = icp_settings.p_rate(settings)
+        scoring = Scoring(p_rate if p_rate == "auto" else round(p_rate, 6))
+        matcher = Matcher(Gallery(meshes, names=names), icp_options=icp_settings.options(settings))
         return probe.name, points, names, matcher, scoring
 
     def _steps(self, job):
@@ -248,12 +218,7 @@ class FACERECON_PT_identify(bpy.types.Panel):
         layout.use_property_decorate = False
         settings = _settings(context)
         layout.prop(settings, "gallery")
-        layout.prop(settings, "overlap")
-        row = layout.row()
-        row.enabled = settings.overlap == "FIXED"
-        row.prop(settings, "p_rate")
-        layout.prop(settings, "step")
-        layout.prop(settings, "max_iterations")
+        icp_settings.draw(layout, settings)
         active = context.active_object
         if active is not None:
             layout.label(text=f"Probe: {active.name}", icon="VIEWZOOM")
