@@ -1,9 +1,10 @@
 """Frontal face detection with OpenCV's bundled Haar cascade (offline: the XML ships with cv2).
 
 The cascade runs on a copy of the luminance shrunk to at most ``DETECT_SIDE`` pixels on a side
-and histogram-equalised (dark and washed-out photos are then found too). OpenCV's detector
-needs about 57 bytes of buffers per pixel (23 MB at 640 x 640) and time in proportion; faces
-down to 24 pixels at that size, 4 % of the photo's side, are still found. The largest detection
+and histogram-equalised (dark and washed-out photos are then found too). Faces smaller than
+1/12 of the photo's longer side are not searched for: OpenCV's detector keeps buffers for its
+whole image pyramid (about 57 bytes per pixel when it starts at full size, 18 MB for 512 x 512),
+and starting at the scale of the smallest face wanted cuts that and the time several-fold. The largest detection
 wins; its box is mapped back to the photo's pixels.
 """
 
@@ -14,6 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 DETECT_SIDE = 640
+MIN_FACE_SHARE = 1 / 12  # smallest face searched, as a share of the photo's longer side
 CASCADE = "haarcascade_frontalface_default.xml"
 
 
@@ -44,7 +46,8 @@ def detect_faces(grey: np.ndarray, min_neighbors: int = 5) -> np.ndarray:
         grey, (max(1, round(grey.shape[1] * factor)), max(1, round(grey.shape[0] * factor))),
         interpolation=cv2.INTER_AREA)
     small = cv2.equalizeHist(small)
-    found = _cascade().detectMultiScale(small, scaleFactor=1.1, minNeighbors=min_neighbors, minSize=(24, 24))
+    side = max(24, int(round(MIN_FACE_SHARE * max(small.shape))))
+    found = _cascade().detectMultiScale(small, scaleFactor=1.1, minNeighbors=min_neighbors, minSize=(side, side))
     boxes = np.asarray(found, dtype=np.float64).reshape(-1, 4) / factor
     return boxes[np.argsort(-boxes[:, 2] * boxes[:, 3], kind="stable")]
 
@@ -55,6 +58,6 @@ def largest_face(grey: np.ndarray) -> np.ndarray:
     if len(boxes) == 0:
         raise NoFaceFound(
             "no face found in the photo (OpenCV's frontal-face detector needs an upright, frontal face "
-            "at least 24 pixels wide); give the face box by hand to skip detection"
+            "at least 1/12 of the photo's longer side); give the face box by hand to skip detection"
         )
     return boxes[0]

@@ -37,6 +37,15 @@ def _rss_mb() -> float:
 
 
 def _peak_mb() -> float:
+    """Peak resident size in MB: Linux's VmHWM of this program (ru_maxrss can carry the peak of
+    the process that started it across exec), else ru_maxrss."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except (OSError, ValueError):
+        pass
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak / 2**20 if sys.platform == "darwin" else peak / 1024
 
