@@ -44,6 +44,7 @@ from .surface import Surface
 STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
 _COARSE_EXIT = 1.0  # the coarse start ends once a step moves the probe less than this x the cover radius
+_COARSE_KEPT = 50  # the coarse subsample keeps at least this many pairs
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,7 @@ def partial_icp(
     overlap_range: tuple[float, float] = (0.4, 1.0),
     overlap_lambda: float = 2.0,
     max_rms: float | None = None,
-    coarse_points: int | None = 500,
+    coarse_points: int | None = 150,
 ) -> IcpResult:
     """Match ``points`` (N, 3) onto ``surface`` by partial ICP; see the module docstring.
 
@@ -103,8 +104,9 @@ def partial_icp(
     changes by at most ``tolerance`` (relative), or when a step moves no probe point by more than
     ``step_tolerance`` x the surface's diagonal.
 
-    ``coarse_points``: a probe of more than twice this many points starts with iterations on an
-    evenly drawn subsample of that size (same p-rate, same step), until a step moves the probe by
+    ``coarse_points``: a probe of more than twice this many points starts with iterations on a
+    fixed random subsample of that size (larger for small p-rates, so that at least 50 pairs are
+    kept; same p-rate, same step), until a step moves the probe by
     less than the surface's proxy cover radius (about one triangle); the rest of the iterations,
     the stopping tests, E and every reported array use all points. Far-off early poses are the
     expensive ones for exact closest points, and a subsample finds those first steps as well.
@@ -139,7 +141,7 @@ def partial_icp(
 
     # coarse start: while steps are longer than a triangle, a subsample is enough to find them
     coarse_steps = 0
-    subset = _coarse_subset(n, coarse_points)
+    subset = _coarse_subset(n, coarse_points, p_rate)
     if subset is not None:
         sub = p[subset]
         select_sub, needed_sub = _selector(p_rate, len(sub), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
@@ -205,15 +207,18 @@ def _result(rotation, translation, dist, kept, score_count, iterations, coarse, 
     )
 
 
-def _coarse_subset(n, coarse_points):
-    """Sorted indices of a fixed pseudo-random subsample, or None when it would not pay."""
+def _coarse_subset(n, coarse_points, p_rate):
+    """Sorted indices of a fixed pseudo-random subsample, or None when it would not pay. It is
+    enlarged so that its kept pairs number at least ``_COARSE_KEPT`` (small p-rates)."""
     if coarse_points is None:
         return None
     if isinstance(coarse_points, bool) or not isinstance(coarse_points, (int, np.integer)) or coarse_points < 3:
         raise ValueError(f"coarse_points must be an integer >= 3 or None, got {coarse_points!r}")
-    if n <= 2 * coarse_points:
+    fraction = 0.4 if isinstance(p_rate, str) else float(p_rate)  # "auto" keeps at least 40 %
+    size = max(int(coarse_points), int(np.ceil(_COARSE_KEPT / fraction)))
+    if n <= 2 * size:
         return None
-    return np.sort(np.random.default_rng(0).choice(n, int(coarse_points), replace=False))
+    return np.sort(np.random.default_rng(0).choice(n, size, replace=False))
 
 
 def _rms(d) -> float:
