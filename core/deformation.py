@@ -1,0 +1,311 @@
+"""Nonrigid-deformation recovery on a reference face (Cai and Da 2012, Fig. 4) and its metrics.
+
+The scan ``X`` is modelled as the reference ``Y`` deformed by ``v`` and moved by a similarity:
+``X = s R (Y + v) + t``. Methods (``method=``):
+
+- ``"cpd-mm"`` (multiscale): both meshes are split by manifold harmonics with ``bases`` (S)
+  frequencies, ``X = X_L + X_H`` and ``Y = Y_L + Y_H``; the combined CPD registers
+  ``X_L = s R (Y_L + G W) + t`` giving ``s, R, t`` and ``v_L = G W``; the detail is added back
+  through the correspondences ``c(m)`` found on the low-frequency parts,
+  ``v_H[m] = R^T X_H[c(m)] / s - Y_H[m]`` (Eq. 2, ``X_H = s R (Y_H + v_H)``), and ``v = v_L + v_H``.
+- ``"cpd"`` (single scale): the same combined CPD on the full ``X`` and ``Y``; ``v = G W``.
+- ``"icp"`` (baseline): rigid point-to-plane ICP of the reference onto the scan surface
+  (``core.icp``), then each reference vertex takes its closest scan vertex ``c(m)``;
+  ``v[m] = R^T (x_c(m) - t) - y_m`` (ICP has no scale: ``s = 1``).
+
+Interpretations of the garbled text:
+
+- ``X`` and ``Y`` have different vertex counts, so ``X_H`` is brought to the reference through the
+  registration: ``X_H[c(m)]`` is read at the point of the scan's low-frequency surface ``X_L``
+  closest to the registered ``T(Y_L)[m]`` (barycentric interpolation, which avoids the sliding
+  error of up to half a vertex spacing that snapping to a scan vertex would add). The
+  reconstructed face in the scan frame is ``T(Y_L)[m] + X_H[c(m)]``: the registered smooth shape
+  plus the scan's own detail. The discrete correspondence ``c(m)`` reported (and counted by the
+  repetition rate) is ``argmax_n P_mn``, the scan vertex with the largest posterior in the final
+  E-step; ICP's is the closest scan vertex, and its field uses the closest surface point.
+- Repetition rate: the share of the scan vertices chosen as a correspondence by more than one
+  reference vertex, among the scan vertices chosen at all (1 - rate is the share chosen once).
+- Distance error (reconstructed minus scan, per reference vertex), split into the part along the
+  scan's surface normal and the part along the surface. Against the true scan positions of the
+  reference vertices when they are known (synthetic data; the tangential part measures sliding);
+  otherwise against the closest scan surface point, where only the normal part is observable.
+- The deformation is reported with its best-fit similarity moved into ``s, R, t``
+  (``core.cpd.separate_similarity``): a smooth field can imitate a small rotation or scaling,
+  so only the part no similarity explains is a well-defined deformation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import cpd, harmonics, rigid
+from .mesh import remove_unreferenced, validate_mesh
+
+METHODS = ("cpd-mm", "cpd", "icp")
+DEFAULT_BASES = 30
+# scan pieces with fewer vertices than this share are dropped as clutter before filtering
+MIN_PIECE_FRACTION = 0.02
+
+
+@dataclass(frozen=True)
+class DeformationResult:
+    """Deformation of a reference onto a scan: ``scan ~ s R (reference + deformation) + t``.
+
+    Per reference vertex (M,): ``deformation``, ``low_frequency`` and ``high_frequency`` (M, 3) in
+    reference units (``deformation = low + high``; ``high`` is zero for "cpd" and "icp");
+    ``reconstructed`` = reference + deformation (reference frame) and ``reconstructed_scan`` the same
+    moved into the scan frame; ``correspondence`` the chosen scan vertex (index into the scan given).
+    """
+
+    method: str
+    weight: str
+    bases: int
+    scale: float
+    rotation: np.ndarray
+    translation: np.ndarray
+    deformation: np.ndarray
+    low_frequency: np.ndarray
+    high_frequency: np.ndarray
+    reconstructed: np.ndarray
+    reconstructed_scan: np.ndarray
+    correspondence: np.ndarray
+    repetition_rate: float
+    iterations: int
+    converged: bool
+
+    @property
+    def magnitude(self) -> np.ndarray:
+        """|deformation| per reference vertex (M,)."""
+        return np.linalg.norm(self.deformation, axis=1)
+
+
+@dataclass(frozen=True)
+class DistanceError:
+    """Reconstructed-minus-scan error per reference vertex: ``vectors`` (M, 3), ``normal`` (M,)
+    signed part along the scan normal, ``tangential`` (M,) length of the part along the surface."""
+
+    vectors: np.ndarray
+    normal: np.ndarray
+    tangential: np.ndarray
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(np.linalg.norm(self.vectors, axis=1)))
+
+    @property
+    def mean_normal(self) -> float:
+        return float(np.mean(np.abs(self.normal)))
+
+    @property
+    def mean_tangential(self) -> float:
+        return float(np.mean(self.tangential))
+
+    @property
+    def rms(self) -> float:
+        return float(np.sqrt(np.mean(np.sum(self.vectors**2, axis=1))))
+
+
+def repetition_rate(correspondence, scan_count: int) -> float:
+    """Share of the chosen scan vertices that more than one reference vertex chose."""
+    c = np.asarray(correspondence, dtype=np.int64)
+    if c.size == 0:
+        raise ValueError("no correspondences given")
+    if c.min() < 0 or c.max() >= scan_count:
+        raise ValueError(f"correspondences index 0..{int(c.max())}, but the scan has {scan_count} vertices")
+    counts = np.bincount(c, minlength=scan_count)
+    chosen = counts > 0
+    return float((counts > 1).sum() / chosen.sum())
+
+
+def distance_error(reconstructed_scan, scan_vertices, scan_faces, truth=None) -> DistanceError:
+    """Error of reconstructed points (in the scan frame) against the scan (module doc).
+
+    ``truth`` (M, 3): the true scan-frame positions of the reference vertices; without it each point
+    is compared with its closest point on the scan surface.
+    """
+    from .surface import Surface
+
+    p = np.asarray(reconstructed_scan, dtype=np.float64)
+    surface = Surface(scan_vertices, scan_faces)
+    if truth is None:
+        target, _, _, normals = surface.closest_points_and_normals(p)
+    else:
+        target = np.asarray(truth, dtype=np.float64)
+        if target.shape != p.shape:
+            raise ValueError(f"truth has shape {target.shape}, reconstructed points {p.shape}")
+        _, _, _, normals = surface.closest_points_and_normals(target)
+    e = p - target
+    along = np.einsum("ij,ij->i", e, normals)
+    tangential = np.linalg.norm(e - along[:, None] * normals, axis=1)
+    return DistanceError(vectors=e, normal=along, tangential=tangential)
+
+
+def field_distance(field_a, field_b, weights=None) -> float:
+    """RMS difference of two deformation fields on the same reference (optionally weighted, e.g.
+    by vertex areas so dense regions do not dominate): the dissimilarity of two scans."""
+    a = np.asarray(field_a, dtype=np.float64)
+    b = np.asarray(field_b, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"fields on different references: shapes {a.shape} and {b.shape}")
+    d2 = np.sum((a - b) ** 2, axis=-1)
+    w = np.ones(len(d2)) if weights is None else np.asarray(weights, dtype=np.float64)
+    return float(np.sqrt(np.sum(w * d2) / np.sum(w)))
+
+
+def field_scores(probe_fields, gallery_fields, weights=None) -> np.ndarray:
+    """(P, G) matrix of ``field_distance`` between probe and gallery fields (lower = more alike),
+    ready for ``core.metrics`` (``cmc``, ``roc``)."""
+    p = np.asarray(probe_fields, dtype=np.float64)
+    g = np.asarray(gallery_fields, dtype=np.float64)
+    if p.ndim != 3 or g.ndim != 3 or p.shape[1:] != g.shape[1:]:
+        raise ValueError(f"fields must be (K, M, 3) on one reference, got {p.shape} and {g.shape}")
+    w = np.ones(p.shape[1]) if weights is None else np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    pf = p.reshape(len(p), -1) * np.repeat(np.sqrt(w), 3)
+    gf = g.reshape(len(g), -1) * np.repeat(np.sqrt(w), 3)
+    d2 = (pf**2).sum(1)[:, None] + (gf**2).sum(1)[None, :] - 2.0 * pf @ gf.T
+    return np.sqrt(np.maximum(d2, 0.0))
+
+
+def _clean_scan(vertices, faces):
+    """Scan without unused vertices and small loose pieces; returns ``(V, F, kept_indices)``."""
+    v, f, kept = remove_unreferenced(vertices, faces)
+    count, labels = harmonics.connected_components(f, len(v))
+    if count > 1:
+        sizes = np.bincount(labels)
+        big = sizes >= max(3, MIN_PIECE_FRACTION * len(v))
+        if not big.any():
+            big = sizes == sizes.max()
+        v, f, kept2 = remove_unreferenced(v, f[big[labels[f[:, 0]]]])
+        kept = kept[kept2]
+    return v, f, kept
+
+
+def _check_scale(Y, X, method):
+    size_y = float(np.sqrt(np.mean(np.sum((Y - Y.mean(0)) ** 2, axis=1))))
+    size_x = float(np.sqrt(np.mean(np.sum((X - X.mean(0)) ** 2, axis=1))))
+    if method == "icp" and not 0.5 < size_x / size_y < 2.0:
+        raise ValueError(
+            f"scan is {size_x / size_y:.3g} times the size of the reference: ICP has no scale, so the "
+            "two must share units (use cpd-mm or cpd, which estimate the scale)"
+        )
+
+
+def recover_deformation(
+    reference_vertices, reference_faces, scan_vertices, scan_faces, *, method: str = "cpd-mm",
+    bases: int = DEFAULT_BASES, weight: str = "symmetric", beta: float = 0.5, lam: float = 10.0,
+    w: float = 0.1, rank: int | None = None, max_iterations: int = 150, tolerance: float = 1e-5,
+    min_sigma: float = 0.0, callback=None,
+) -> DeformationResult:
+    """The deformation field that maps the reference onto the scan (module doc).
+
+    ``bases``/``weight``: the manifold-harmonic low-pass of "cpd-mm"; ``beta``, ``lam``, ``w``,
+    ``rank``, ``min_sigma``: the CPD parameters (``core.cpd``); ``callback(iteration, sigma2)`` after every EM
+    iteration. Raises ValueError for bad meshes, an unknown method or weight, more bases than the
+    smaller mesh has vertices, a reference in more pieces than ``bases``, or (ICP) very different
+    sizes.
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if weight not in harmonics.WEIGHTS:
+        raise ValueError(f"unknown Laplacian weight {weight!r}; choose one of {', '.join(harmonics.WEIGHTS)}")
+    Y, Fy = validate_mesh(reference_vertices, reference_faces, "reference")
+    X0, Fx0 = validate_mesh(scan_vertices, scan_faces, "scan")
+    X, Fx, kept = _clean_scan(X0, Fx0)
+    _check_scale(Y, X, method)
+    M = len(Y)
+    zeros = np.zeros_like(Y)
+    cpd_args = dict(beta=beta, lam=lam, w=w, rank=rank, max_iterations=max_iterations,
+                    tolerance=tolerance, min_sigma=min_sigma, callback=callback)
+    if method == "cpd-mm":
+        hy = harmonics.manifold_harmonics(Y, Fy, _check_bases(bases, Y, "reference"), weight)
+        hx = harmonics.manifold_harmonics(X, Fx, _check_bases(bases, X, "scan"), weight)
+        Y_L, Y_H = hy.split(Y)
+        X_L, X_H = hx.split(X)
+        reg = cpd.similarity_nonrigid_cpd(X_L, Y_L, **cpd_args)
+        s, R, t = reg.scale, reg.rotation, reg.translation
+        corr = reg.correspondence
+        v_low = reg.displacement
+        v_high = _sample(X_L, Fx, X_H, reg.transformed) @ R / s - Y_H
+        iterations, converged = reg.iterations, reg.converged
+    elif method == "cpd":
+        reg = cpd.similarity_nonrigid_cpd(X, Y, **cpd_args)
+        s, R, t = reg.scale, reg.rotation, reg.translation
+        corr, v_low, v_high = reg.correspondence, reg.displacement, zeros
+        iterations, converged = reg.iterations, reg.converged
+    else:
+        s, R, t, closest, corr, iterations, converged = _icp(Y, X, Fx, max_iterations)
+        v_low, v_high = (closest - t) @ R - Y, zeros
+    v = v_low + v_high
+    recon = Y + v
+    return DeformationResult(
+        method=method, weight=weight, bases=int(bases) if method == "cpd-mm" else 0,
+        scale=float(s), rotation=R, translation=np.asarray(t, dtype=np.float64), deformation=v,
+        low_frequency=v_low, high_frequency=v_high, reconstructed=recon,
+        reconstructed_scan=rigid.apply(recon, R, t, s), correspondence=kept[corr],
+        repetition_rate=repetition_rate(corr, len(X)), iterations=int(iterations), converged=bool(converged),
+    )
+
+
+def _check_bases(bases, points, name):
+    b = int(bases)
+    if b < 1:
+        raise ValueError(f"the number of bases must be at least 1, got {b}")
+    if b > len(points):
+        raise ValueError(f"{b} bases requested, but the {name} has only {len(points)} vertices")
+    return b
+
+
+def _icp(Y, X, Fx, max_iterations):
+    """Rigid ICP of the reference onto the scan surface from a centroid-aligned start, then
+    closest-vertex correspondences."""
+    from .icp import partial_icp
+    from .surface import Surface
+
+    start = (np.eye(3), X.mean(axis=0) - Y.mean(axis=0))
+    fit = partial_icp(Y, Surface(X, Fx), 1.0, max_iterations=max_iterations, initial=start)
+    moved = rigid.apply(Y, fit.rotation, fit.translation)
+    _, corr = cKDTree(X).query(moved)
+    return 1.0, fit.rotation, fit.translation, fit.closest, corr, fit.iterations, fit.converged
+
+
+def _sample(vertices, faces, values, points) -> np.ndarray:
+    """Per-vertex ``values`` interpolated at the closest surface point of each of ``points``."""
+    from .surface import Surface
+
+    closest, _, tri = Surface(vertices, faces).closest_points(points)
+    f = faces[tri]
+    bary = _barycentric(closest, vertices[f[:, 0]], vertices[f[:, 1]], vertices[f[:, 2]])
+    return np.einsum("ij,ijk->ik", bary, values[f])
+
+
+def transfer_points(points, source_vertices, faces, target_vertices) -> np.ndarray:
+    """Points lying on the mesh ``(source_vertices, faces)`` carried to the same barycentric
+    position on ``(target_vertices, faces)``, a mesh of the same topology (e.g. the same face
+    model with another expression): the true correspondences for evaluating a registration."""
+    from .surface import Surface
+
+    src = np.asarray(source_vertices, dtype=np.float64)
+    tgt = np.asarray(target_vertices, dtype=np.float64)
+    if src.shape != tgt.shape:
+        raise ValueError(f"source and target meshes differ in size: {src.shape} and {tgt.shape}")
+    return _sample(src, np.asarray(faces), tgt, points)
+
+
+def _barycentric(p, a, b, c) -> np.ndarray:
+    """(N, 3) barycentric coordinates of points ``p`` in triangles ``(a, b, c)`` (least squares,
+    so points slightly off the plane are projected; degenerate triangles give their first corner)."""
+    v0, v1, v2 = b - a, c - a, p - a
+    d00 = np.einsum("ij,ij->i", v0, v0)
+    d01 = np.einsum("ij,ij->i", v0, v1)
+    d11 = np.einsum("ij,ij->i", v1, v1)
+    d20 = np.einsum("ij,ij->i", v2, v0)
+    d21 = np.einsum("ij,ij->i", v2, v1)
+    den = d00 * d11 - d01 * d01
+    ok = den > 1e-300
+    v = np.where(ok, (d11 * d20 - d01 * d21) / np.where(ok, den, 1.0), 0.0)
+    w = np.where(ok, (d00 * d21 - d01 * d20) / np.where(ok, den, 1.0), 0.0)
+    return np.stack([1.0 - v - w, v, w], axis=1)
