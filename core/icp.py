@@ -29,6 +29,13 @@ in). A probe whose every point starts farther from the surface's bounding box th
 diagonal is not iterated at all: it comes back the same way, with the box distances (lower
 bounds of the true ones, so rms and score are large and finite, safe to rank) as ``distances``,
 NaN ``closest`` and ``triangle_ids`` of -1.
+
+Cost: closest points are exact (point to triangle), which costs more the farther a point is from
+the surface. So the first, far-off steps run on a small fixed subsample of the probe (see
+``coarse_points``), and while iterating with a fixed ``p_rate`` only the pairs that can be kept
+get exact distances (``ClosestPointTracker`` with ``exact_count``): the others are certainly
+farther, which is all the trimming needs. The iterates are the same as with every distance
+exact; the distances of the final pose are all exact.
 """
 
 from __future__ import annotations
@@ -43,7 +50,6 @@ from .surface import Surface
 
 STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
-_COARSE_EXIT = 1.0  # the coarse start ends once a step moves the probe less than this x the cover radius
 _COARSE_KEPT = 50  # the coarse subsample keeps at least this many pairs
 
 
@@ -106,11 +112,9 @@ def partial_icp(
 
     ``coarse_points``: a probe of more than twice this many points starts with iterations on a
     fixed random subsample of that size (larger for small p-rates, so that at least 50 pairs are
-    kept; same p-rate, same step), until a step moves the probe by
-    less than the surface's proxy cover radius (about one triangle); the rest of the iterations,
-    the stopping tests, E and every reported array use all points. Far-off early poses are the
-    expensive ones for exact closest points, and a subsample finds those first steps as well.
-    ``None`` disables it.
+    kept; same p-rate, same step), until a step moves the probe by less than the surface's proxy
+    cover radius (about one triangle); the rest of the iterations, the stopping tests, E and every
+    reported array use all points. ``None`` disables it.
     """
     p = as_points(points, "probe points", min_count=3)
     if not isinstance(surface, Surface):
@@ -153,7 +157,7 @@ def partial_icp(
             moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
             rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
             coarse_steps += 1
-            if moved <= _COARSE_EXIT * surface.cover:
+            if moved <= surface.cover:  # less than about one triangle
                 break
 
     tracker = surface.tracker()
