@@ -5,18 +5,22 @@ the surface's triangles (the paper computes "the nearest distance from point to 
 nearest distance between vertices"). The index is built once per surface and reused by every
 query, so a gallery face is indexed once and matched against every probe.
 
-Why a query is exact: every triangle is represented in a scipy cKDTree by proxy points (its
-centroid; large triangles are split into ``s x s`` similar sub-triangles and contribute each
-sub-centroid), such that every point of the triangle lies within ``cover`` of one of its proxies.
-A point's ``k`` nearest proxies give candidate triangles, whose exact distances are computed;
-any triangle not among them is at least ``d_k - cover`` away (``d_k`` = k-th proxy distance). When
-the best exact distance is within that bound the answer is certified; otherwise ``k`` doubles for
-the uncertified points only, until certified or every triangle has been examined.
+Why a query is exact: every triangle is represented in a scipy cKDTree by proxy points (the
+centre of its smallest enclosing ball; a triangle much larger than the median is split into
+``s x s`` similar sub-triangles and contributes each one's centre), such that every point of the
+triangle lies within its proxy's radius, at most ``cover``, of a proxy. A point's ``k`` nearest
+proxies give candidate triangles; a candidate is evaluated exactly (Ericson's region method)
+unless its bound ``proxy distance - radius`` already exceeds the best distance found. Any triangle
+without a proxy among them is at least ``d_k - cover`` away (``d_k`` = k-th proxy distance). When
+the best exact distance is within that bound the answer is certified; otherwise one more tree
+pass takes every proxy within ``best + cover`` of the point, which certifies it. Degenerate
+(zero-area) triangles are evaluated as their three edges.
 
 ``ClosestPointTracker`` keeps each point's candidates between calls for a point set that moves a
 little at a time (ICP): a point that moved by ``delta`` since its candidates were found is still
 certified while its best distance is within ``d_k - delta - cover``, so most ICP iterations need
-no tree query at all.
+no tree query at all. With ``exact_count`` it refines only the points that may be among the
+``exact_count`` nearest (what trimmed ICP keeps), from lower bounds of the others' distances.
 """
 
 from __future__ import annotations
