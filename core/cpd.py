@@ -255,8 +255,9 @@ def _check(X, Y, w, max_iterations):
     return X, Y
 
 
-def _register(X, Y, *, rigid, with_scale, nonrigid, w, beta, lam, rank, max_iterations, tolerance,
-              memory_mb, callback, initial=None, min_sigma=0.0):
+def _iterate(X, Y, *, rigid, with_scale, nonrigid, w, beta, lam, rank, max_iterations, tolerance,
+             memory_mb, initial=None, min_sigma=0.0):
+    """The EM as a generator: yields ``(iteration, sigma2)`` after each iteration, returns the result."""
     X, Y = _check(X, Y, w, max_iterations)
     if nonrigid and (beta <= 0 or lam <= 0):
         raise ValueError(f"beta and lambda must be positive, got beta={beta}, lambda={lam}")
@@ -306,8 +307,7 @@ def _register(X, Y, *, rigid, with_scale, nonrigid, w, beta, lam, rank, max_iter
             TY = s * Yn @ R.T + t
         resid = (post.Pt1 @ xx - 2.0 * np.sum(post.PX * TY) + post.P1 @ np.einsum("ij,ij->i", TY, TY))
         sigma2 = max(float(resid / (Np * D)), 0.0)
-        if callback is not None:
-            callback(it, sigma2)
+        yield it, sigma2
         change = abs(new_objective - objective)
         if change <= tolerance * abs(new_objective) or sigma2 < _MIN_SIGMA2:
             converged = True
@@ -347,49 +347,85 @@ def separate_similarity(Y, v, scale, rotation, translation):
     return float(scale * s2), rotation @ r2, scale * rotation @ t2 + translation, v_new
 
 
-def rigid_cpd(X, Y, *, with_scale: bool = True, w: float = 0.1, max_iterations: int = 150,
-              tolerance: float = 1e-5, min_sigma: float = 0.0, memory_mb: float = 128.0,
-              callback=None) -> CpdResult:
+def _drain(steps):
+    """Run an EM generator to the end; its result."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as stop:
+            return stop.value
+
+
+def iter_rigid_cpd(X, Y, *, with_scale: bool = True, w: float = 0.1, max_iterations: int = 150,
+                   tolerance: float = 1e-5, min_sigma: float = 0.0, memory_mb: float = 128.0):
+    """``rigid_cpd`` as a generator of ``(iteration, sigma2)`` that returns the ``CpdResult``."""
+    return (yield from _iterate(X, Y, rigid=True, with_scale=with_scale, nonrigid=False, w=w, beta=1.0,
+                                lam=1.0, rank=0, max_iterations=max_iterations, tolerance=tolerance,
+                                memory_mb=memory_mb, min_sigma=min_sigma))
+
+
+def rigid_cpd(X, Y, **options) -> CpdResult:
     """Rigid (``with_scale``: similarity) CPD of reference ``Y`` onto scan ``X``.
 
-    ``min_sigma`` (scan units): a floor on the mixture's standard deviation (0: none).
-    ``callback(iteration, sigma2)`` runs after every EM iteration.
+    Options: ``with_scale=True``, ``w=0.1`` (outlier weight), ``max_iterations=150``,
+    ``tolerance=1e-5`` (relative change of the objective), ``min_sigma=0`` (scan units: a floor on
+    the mixture's standard deviation), ``memory_mb=128`` (E-step block size).
     """
-    return _register(X, Y, rigid=True, with_scale=with_scale, nonrigid=False, w=w, beta=1.0, lam=1.0,
-                     rank=0, max_iterations=max_iterations, tolerance=tolerance, memory_mb=memory_mb,
-                     callback=callback, min_sigma=min_sigma)
+    return _drain(iter_rigid_cpd(X, Y, **options))
 
 
 def nonrigid_cpd(X, Y, *, beta: float = 2.0, lam: float = 2.0, w: float = 0.1, rank: int | None = None,
                  max_iterations: int = 150, tolerance: float = 1e-5, min_sigma: float = 0.0,
-                 memory_mb: float = 128.0, callback=None) -> CpdResult:
-    """Myronenko's nonrigid CPD ``T(y) = y + G W`` (in normalised coordinates, as his code).
+                 memory_mb: float = 128.0) -> CpdResult:
+    """Myronenko's nonrigid CPD ``T(y) = y + G W`` (in normalised coordinates, as his code, so the
+    reported ``scale`` and ``translation`` are the ratio and offset of the two normalisations).
 
     ``rank``: number of kernel eigenpairs (``None``: exact up to ``AUTO_RANK_ABOVE`` points,
     ``AUTO_RANK`` above; ``0``: always exact).
     """
-    return _register(X, Y, rigid=False, with_scale=False, nonrigid=True, w=w, beta=beta, lam=lam,
-                     rank=rank, max_iterations=max_iterations, tolerance=tolerance, memory_mb=memory_mb,
-                     callback=callback, min_sigma=min_sigma)
+    return _drain(_iterate(X, Y, rigid=False, with_scale=False, nonrigid=True, w=w, beta=beta, lam=lam,
+                           rank=rank, max_iterations=max_iterations, tolerance=tolerance,
+                           memory_mb=memory_mb, min_sigma=min_sigma))
 
 
-def similarity_nonrigid_cpd(X, Y, *, beta: float = 0.5, lam: float = 10.0, w: float = 0.1,
-                            rank: int | None = None, max_iterations: int = 150, tolerance: float = 1e-5,
-                            min_sigma: float = 0.0, memory_mb: float = 128.0, callback=None,
-                            initial=None) -> CpdResult:
+def iter_similarity_nonrigid_cpd(X, Y, *, beta: float = 0.5, lam: float = 10.0, w: float = 0.1,
+                                 rank: int | None = None, max_iterations: int = 150,
+                                 tolerance: float = 1e-5, min_sigma: float = 0.0, memory_mb: float = 128.0,
+                                 initial=None):
+    """``similarity_nonrigid_cpd`` as a generator: yields ``(stage, iteration, sigma2)`` with stage
+    ``"rigid"`` (the similarity start) then ``"combined"``; returns the ``CpdResult``."""
+    common = dict(w=w, max_iterations=max_iterations, tolerance=tolerance, memory_mb=memory_mb,
+                  min_sigma=min_sigma)
+    if initial is None:
+        start = iter_rigid_cpd(X, Y, with_scale=True, **common)
+        while True:
+            try:
+                it, sigma2 = next(start)
+            except StopIteration as stop:
+                r0 = stop.value
+                break
+            yield "rigid", it, sigma2
+        initial = (r0.scale, r0.rotation, r0.translation)
+    steps = _iterate(X, Y, rigid=True, with_scale=True, nonrigid=True, beta=beta, lam=lam, rank=rank,
+                     initial=initial, **common)
+    while True:
+        try:
+            it, sigma2 = next(steps)
+        except StopIteration as stop:
+            return stop.value
+        yield "combined", it, sigma2
+
+
+def similarity_nonrigid_cpd(X, Y, **options) -> CpdResult:
     """The combined model ``T(y) = s R (y + G W) + t`` with ``s, R, t, W`` in one EM (module doc).
 
-    ``initial``: ``(s, R, t)`` to start from; by default a similarity CPD finds it first. Started
-    at the identity, the early, wide-variance iterations let the smooth field take up part of a
-    large rotation, which the later ones cannot give back (the likelihood hardly depends on the
-    split); the result is re-split by ``separate_similarity``. ``min_sigma``: see ``rigid_cpd``;
-    on two differently sampled surfaces a floor near the sampling spacing stops the field from
-    snapping each reference point onto a single scan point.
+    Options: those of ``rigid_cpd`` plus ``beta=0.5`` (kernel width, a fraction of the reference's
+    RMS radius), ``lam=10`` (regularisation), ``rank`` (see ``nonrigid_cpd``) and ``initial``:
+    ``(s, R, t)`` to start from; by default a similarity CPD finds it first. Started at the
+    identity, the early, wide-variance iterations let the smooth field take up part of a large
+    rotation, which the later ones cannot give back (the likelihood hardly depends on the split);
+    the result is re-split by ``separate_similarity``. A ``min_sigma`` near the sampling spacing
+    keeps the field from snapping reference points onto single scan points of a differently
+    sampled scan, at the price of a smoothing bias (0 by default).
     """
-    if initial is None:
-        r0 = rigid_cpd(X, Y, with_scale=True, w=w, max_iterations=max_iterations, tolerance=tolerance,
-                       min_sigma=min_sigma, memory_mb=memory_mb)
-        initial = (r0.scale, r0.rotation, r0.translation)
-    return _register(X, Y, rigid=True, with_scale=True, nonrigid=True, w=w, beta=beta, lam=lam,
-                     rank=rank, max_iterations=max_iterations, tolerance=tolerance, memory_mb=memory_mb,
-                     callback=callback, initial=initial, min_sigma=min_sigma)
+    return _drain(iter_similarity_nonrigid_cpd(X, Y, **options))

@@ -194,17 +194,30 @@ def _check_scale(Y, X, method):
         )
 
 
-def recover_deformation(
+def recover_deformation(reference_vertices, reference_faces, scan_vertices, scan_faces,
+                        **options) -> DeformationResult:
+    """The deformation field that maps the reference onto the scan (module doc); the options are
+    those of ``iter_recover_deformation``."""
+    steps = iter_recover_deformation(reference_vertices, reference_faces, scan_vertices, scan_faces, **options)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as stop:
+            return stop.value
+
+
+def iter_recover_deformation(
     reference_vertices, reference_faces, scan_vertices, scan_faces, *, method: str = "cpd-mm",
     bases: int = DEFAULT_BASES, weight: str = "symmetric", beta: float = 0.5, lam: float = 10.0,
     w: float = 0.1, rank: int | None = None, max_iterations: int = 150, tolerance: float = 1e-5,
-    min_sigma: float = 0.0, callback=None,
-) -> DeformationResult:
-    """The deformation field that maps the reference onto the scan (module doc).
+    min_sigma: float = 0.0,
+):
+    """``recover_deformation`` as a generator: yields the estimated fraction done (0..1) between
+    steps (an EM converges early, so the fraction can jump), returns the ``DeformationResult``.
 
     ``bases``/``weight``: the manifold-harmonic low-pass of "cpd-mm"; ``beta``, ``lam``, ``w``,
-    ``rank``, ``min_sigma``: the CPD parameters (``core.cpd``); ``callback(iteration, sigma2)`` after every EM
-    iteration. Raises ValueError for bad meshes, an unknown method or weight, more bases than the
+    ``rank``, ``min_sigma``, ``max_iterations``, ``tolerance``: the CPD parameters (``core.cpd``).
+    Raises ValueError for bad meshes, an unknown method or weight, more bases than the
     smaller mesh has vertices, a reference in more pieces than ``bases``, or (ICP) very different
     sizes.
     """
@@ -219,20 +232,23 @@ def recover_deformation(
     M = len(Y)
     zeros = np.zeros_like(Y)
     cpd_args = dict(beta=beta, lam=lam, w=w, rank=rank, max_iterations=max_iterations,
-                    tolerance=tolerance, min_sigma=min_sigma, callback=callback)
+                    tolerance=tolerance, min_sigma=min_sigma)
+    yield 0.0
     if method == "cpd-mm":
         hy = harmonics.manifold_harmonics(Y, Fy, _check_bases(bases, Y, "reference"), weight)
+        yield 0.05
         hx = harmonics.manifold_harmonics(X, Fx, _check_bases(bases, X, "scan"), weight)
+        yield 0.1
         Y_L, Y_H = hy.split(Y)
         X_L, X_H = hx.split(X)
-        reg = cpd.similarity_nonrigid_cpd(X_L, Y_L, **cpd_args)
+        reg = yield from _registration(X_L, Y_L, cpd_args, 0.1)
         s, R, t = reg.scale, reg.rotation, reg.translation
         corr = reg.correspondence
         v_low = reg.displacement
         v_high = _sample(X_L, Fx, X_H, reg.transformed) @ R / s - Y_H
         iterations, converged = reg.iterations, reg.converged
     elif method == "cpd":
-        reg = cpd.similarity_nonrigid_cpd(X, Y, **cpd_args)
+        reg = yield from _registration(X, Y, cpd_args, 0.0)
         s, R, t = reg.scale, reg.rotation, reg.translation
         corr, v_low, v_high = reg.correspondence, reg.displacement, zeros
         iterations, converged = reg.iterations, reg.converged
@@ -248,6 +264,19 @@ def recover_deformation(
         reconstructed_scan=rigid.apply(recon, R, t, s), correspondence=kept[corr],
         repetition_rate=repetition_rate(corr, len(X)), iterations=int(iterations), converged=bool(converged),
     )
+
+
+def _registration(X, Y, cpd_args, done):
+    """The combined CPD, yielding the fraction done from ``done`` to 1 (rigid start: 30 % of it)."""
+    steps = cpd.iter_similarity_nonrigid_cpd(X, Y, **cpd_args)
+    total = cpd_args["max_iterations"]
+    while True:
+        try:
+            stage, it, _ = next(steps)
+        except StopIteration as stop:
+            return stop.value
+        share = 0.3 * it / total if stage == "rigid" else 0.3 + 0.7 * it / total
+        yield done + (1.0 - done) * min(share, 1.0)
 
 
 def _check_bases(bases, points, name):
