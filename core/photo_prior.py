@@ -147,7 +147,7 @@ def procedural_model(shape: tuple[int, int], nose_px: tuple[float, float], mm_pe
 
 
 def _model_from_arrays(data) -> PriorModel:
-    modes = data["modes"].astype(np.float32)
+    modes = data["modes"].astype(np.float32, copy=False)
     modes.flags.writeable = False
     return PriorModel(modes=modes, spread=data["spread"].astype(float), names=tuple(str(n) for n in data["names"]),
                       mm_per_pixel=float(data["mm_per_pixel"]), slopes=(data["slope_x"], data["slope_y"]))
@@ -216,12 +216,15 @@ def _fit_light(p, q, intensity, weight):
 def skin_pixels(rgb: np.ndarray) -> np.ndarray:
     """(H, W) bool: pixels whose chromaticity is skin-like (reddish, neither grey nor saturated).
 
-    A broad box in normalised r-g chromaticity; it keeps skin of any brightness and drops grey
-    or coloured backgrounds, hair that is not skin-coloured, eyes and teeth.
+    A broad box in normalised r-g chromaticity, and at least 45 % of the median brightness of
+    such pixels: it drops grey or coloured backgrounds, hair, brows, eyes and teeth.
     """
     total = rgb.sum(axis=2) + 1e-6
     r, g = rgb[:, :, 0] / total, rgb[:, :, 1] / total
-    return (r > 0.36) & (r < 0.60) & (g > 0.26) & (g < 0.37) & (total > 0.15)
+    skin = (r > 0.36) & (r < 0.60) & (g > 0.26) & (g < 0.37) & (total > 0.15)
+    if skin.any():  # brows, beard stubble and dark make-up have skin-like chroma but far less light
+        skin &= total > 0.45 * np.median(total[skin])
+    return skin
 
 
 def _lit_from_the_front(light) -> bool:

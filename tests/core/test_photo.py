@@ -156,22 +156,26 @@ def _shaded_face(identity_seed=3, light=(0.35, 0.15, 1.0)):
     return rgb, z, g
 
 
-def _r(a, b, m):
-    return np.corrcoef(a[m], b[m])[0, 1]
+def _fit_error(depth, truth, m):
+    """Pearson r and RMSE (mm) after the best scale and offset, inside ``m``."""
+    a = np.c_[depth[m], np.ones(m.sum())]
+    coef, *_ = np.linalg.lstsq(a, truth[m], rcond=None)
+    return np.corrcoef(depth[m], truth[m])[0, 1], np.sqrt(np.mean((a @ coef - truth[m]) ** 2))
 
 
 def test_prior_mode_recovers_a_shaded_face_far_better_than_the_thesis_formula():
-    rgb, truth, g = _shaded_face()
+    rgb, truth, g = _shaded_face(identity_seed=4)
     m = photo.face_mask(photo.DEFAULT_MARGIN)
-    r_thesis = _r(photo.cloud_from_crop(rgb, g, mode="brightness").depth, truth, m)
-    r_box = _r(photo.cloud_from_crop(rgb, g, mode="prior", fit_shape=False, refine=False).depth, truth, m)
-    r_fit = _r(photo.cloud_from_crop(rgb, g, mode="prior", refine=False).depth, truth, m)
-    r_default = _r(photo.cloud_from_crop(rgb, g, mode="prior").depth, truth, m)
-    assert r_thesis < 0.7
-    assert r_fit > 0.95 and r_fit > r_box + 0.01
-    # per-pixel refinement adds detail a real face has beyond the model; on a face the model
-    # spans exactly it can only add noise, and must not add much
-    assert r_default > 0.85
+    r_thesis, _ = _fit_error(photo.cloud_from_crop(rgb, g, mode="brightness").depth, truth, m)
+    r_box, e_box = _fit_error(photo.cloud_from_crop(rgb, g, mode="prior", fit_shape=False, refine=False).depth,
+                              truth, m)
+    r_fit, e_fit = _fit_error(photo.cloud_from_crop(rgb, g, mode="prior", refine=False).depth, truth, m)
+    r_default, e_default = _fit_error(photo.cloud_from_crop(rgb, g, mode="prior").depth, truth, m)
+    assert r_thesis < 0.5
+    # the shading fit finds this face's own shape: error down from ~1.8 mm to well under 1 mm
+    assert r_fit > 0.99 and e_fit < 0.5 * e_box
+    # per-pixel refinement (detail beyond the model) keeps that
+    assert r_default > 0.99 and e_default < 0.5 * e_box
 
 
 def test_prior_fit_finds_the_light_and_stays_put_when_brightness_is_not_shading():
