@@ -1,0 +1,339 @@
+"""Deformation: multiscale nonrigid-deformation recovery and manifold harmonics (Cai and Da 2012).
+
+Recover Deformation: select the scan, then the reference last (active). The deformation that
+maps the reference onto the scan (``core.deformation``) is written on the reference:
+
+- ``fr_deformation`` (FLOAT_VECTOR, mm): the field ``v`` per reference vertex, in the
+  reference's object axes (``scan ~ s R (reference + v) + t``).
+- ``fr_deformation_mm`` (FLOAT): its length; ``fr_deformation_color``: the length on the
+  sequential colour map (the paper's Fig. 6), saturated at the 99th percentile unless a limit is set.
+- optionally a new object "<reference> reconstructed" in the FaceRecon collection: the reference
+  plus the field, placed on the scan (the paper's reconstructed face).
+
+In the UI the operator runs modally with a progress bar; Esc cancels and leaves the scene as it
+was. ``execute()`` (scripts, background mode) does it all at once.
+
+Manifold Harmonics: on the active mesh, writes the k-th eigenfunction ``fr_harmonic`` (FLOAT)
+with ``fr_harmonic_color`` (blue-white-red, the paper's Fig. 2) and adds "<mesh> low-pass S", the
+shape rebuilt from its S lowest frequencies (Fig. 3).
+"""
+
+import time
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
+
+from . import panel
+
+_STEP_SECONDS = 0.05  # work per modal timer event, so the UI stays responsive
+COLOR_PERCENTILE = 99.0
+
+_WEIGHTS = (
+    ("symmetric", "Symmetric", "Vallet-Lévy symmetric cotangent weight with Voronoi areas (manifold harmonics)"),
+    ("cotangent", "Cotangent", "Cotangent weight, plain graph eigenproblem"),
+    ("uniform", "Uniform", "Uniform (graph) weight"),
+    ("distance", "Distance", "Inverse edge length weight"),
+)
+_METHODS = (
+    ("cpd-mm", "CPD-MM", "Multiscale: CPD on the low-pass shapes, the detail added back (the paper's method)"),
+    ("cpd", "CPD", "Single-scale CPD with scale, rotation, translation and a smooth field"),
+    ("icp", "ICP", "Rigid ICP, then closest points (baseline)"),
+)
+
+
+class FaceReconDeformationSettings(bpy.types.PropertyGroup):
+    """The Deformation panel's settings and the last result (``Scene.facerecon_deformation``)."""
+
+    method: EnumProperty(name="Method", items=_METHODS, default="cpd-mm")
+    bases: IntProperty(name="Bases", description="Low-frequency bases S of the multiscale split",
+                       default=30, min=1, soft_max=300)
+    weight: EnumProperty(name="Weight", items=_WEIGHTS, default="symmetric")
+    beta: FloatProperty(name="Beta", description="Kernel width of the smooth field, as a fraction of the "
+                        "reference's RMS radius", default=0.5, min=0.01, soft_max=3.0)
+    lam: FloatProperty(name="Lambda", description="Smoothness regularisation of the field", default=10.0,
+                       min=1e-3, soft_max=100.0)
+    outliers: FloatProperty(name="Outliers", description="Weight w of the uniform outlier component",
+                            default=0.1, min=0.0, max=0.9, subtype="FACTOR")
+    max_iterations: IntProperty(name="Iterations", description="EM iteration limit", default=150, min=1,
+                                soft_max=500)
+    reconstruct: BoolProperty(name="Reconstructed Face", default=True,
+                              description="Add the reference plus the field, placed on the scan, as a new object")
+    color_limit: FloatProperty(name="Colour Limit", default=0.0, min=0.0, unit="LENGTH",
+                               description="Deformation (mm) shown saturated; 0: the 99th percentile")
+    harmonic: IntProperty(name="Eigenfunction", description="Index k of the eigenfunction to show (0 = constant)",
+                          default=5, min=0)
+    filter_bases: IntProperty(name="Low-pass Bases", description="S for the low-pass filtered shape",
+                              default=100, min=1)
+    last_reference: StringProperty(options={"SKIP_SAVE"})
+    last_scan: StringProperty(options={"SKIP_SAVE"})
+    last_scale: FloatProperty()
+    last_rotation: FloatProperty()
+    last_rms: FloatProperty()
+    last_max: FloatProperty()
+    last_repetition: FloatProperty()
+    last_iterations: IntProperty()
+    last_seconds: FloatProperty()
+
+
+def _settings(context):
+    return context.scene.facerecon_deformation
+
+
+def _object_mode(cls, context):
+    if context.mode != "OBJECT":
+        cls.poll_message_set("Switch to Object Mode")
+        return False
+    return True
+
+
+class FACERECON_OT_recover_deformation(bpy.types.Operator):
+    """Recover the deformation that maps the active reference mesh onto the selected scan mesh"""
+
+    bl_idname = "facerecon.recover_deformation"
+    bl_label = "Recover Deformation"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _object_mode(cls, context)
+
+    # ---- the job: prepare, a generator of progress, finish
+
+    def _prepare(self, context):
+        """(reference name, scan name, progress generator) or a ValueError."""
+        from . import bridge
+        from ..core import deformation
+
+        reference = context.active_object
+        if reference is None or not reference.select_get():
+            raise ValueError("Select the scan, then the reference last (the active object)")
+        others = [o for o in context.selected_objects if o != reference]
+        if len(others) != 1:
+            raise ValueError(f"Select exactly two meshes (scan, then reference active); {len(others) + 1} selected")
+        scan = others[0]
+        for role, obj in (("Reference", reference), ("Scan", scan)):
+            if obj.type != "MESH":
+                raise ValueError(f"{role} '{obj.name}' is a {obj.type.lower()}, not a mesh")
+        ref_v, ref_f = bridge.read_mesh(reference)
+        if len(ref_v) != len(reference.data.vertices):
+            raise ValueError(f"modifiers change the vertex count of reference '{reference.name}': apply them first")
+        scan_v, scan_f = bridge.read_mesh(scan)
+        s = _settings(context)
+        steps = deformation.iter_recover_deformation(
+            ref_v, ref_f, scan_v, scan_f, method=s.method, bases=s.bases, weight=s.weight, beta=s.beta,
+            lam=s.lam, w=s.outliers, max_iterations=s.max_iterations)
+        return reference.name, scan.name, steps
+
+    def _steps(self, job):
+        """Yield the fraction done; the result ends up in ``self._result``."""
+        steps = job[2]
+        while True:
+            try:
+                fraction = next(steps)
+            except StopIteration as stop:
+                self._result = stop.value
+                return
+            yield fraction
+
+    def _finish(self, context, job, seconds):
+        import numpy as np
+
+        from . import bridge
+        from ..core import colormap, rigid
+
+        ref_name, scan_name, _ = job
+        res = self._result
+        s = _settings(context)
+        reference = bpy.data.objects[ref_name]
+        # world-space field -> the reference's object axes, lengths kept in mm (object scale ignored)
+        basis = bridge.world_matrix(reference)[:3, :3]
+        local = res.deformation @ (basis / np.linalg.norm(basis, axis=0))
+        magnitude = res.magnitude
+        limit = s.color_limit or float(np.percentile(magnitude, COLOR_PERCENTILE)) or 1.0
+        bridge.write_attribute(reference, "fr_deformation", local)
+        bridge.write_attribute(reference, "fr_deformation_mm", magnitude)
+        bridge.write_color_attribute(reference, "fr_deformation_color",
+                                     colormap.sequential(magnitude, vmin=0.0, vmax=limit))
+        if s.reconstruct:
+            bridge.new_mesh_object(f"{ref_name} reconstructed", res.reconstructed_scan,
+                                   bridge.read_mesh(reference)[1], collection=bridge.facerecon_collection(context))
+        s.last_reference, s.last_scan = ref_name, scan_name
+        s.last_scale = res.scale
+        s.last_rotation = rigid.rotation_angle_deg(res.rotation)
+        s.last_rms = float(np.sqrt(np.mean(magnitude**2)))
+        s.last_max = float(magnitude.max())
+        s.last_repetition = res.repetition_rate
+        s.last_iterations = res.iterations
+        s.last_seconds = seconds
+        message = (f"Deformation of '{ref_name}' onto '{scan_name}': RMS {s.last_rms:.2f} mm, max "
+                   f"{s.last_max:.2f} mm; scale {res.scale:.4f}, rotation {s.last_rotation:.2f} deg, "
+                   f"repetition rate {res.repetition_rate:.3f} ({seconds:.1f} s)")
+        self.report({"INFO"} if res.converged else {"WARNING"},
+                    message if res.converged else message + " (EM stopped at the iteration limit)")
+
+    def _start(self, context):
+        try:
+            return self._prepare(context)
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return None
+
+    def execute(self, context):
+        job = self._start(context)
+        if job is None:
+            return {"CANCELLED"}
+        start = time.perf_counter()
+        try:
+            for _ in self._steps(job):
+                pass
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self._finish(context, job, time.perf_counter() - start)
+        return {"FINISHED"}
+
+    # ---- modal run in the UI
+
+    def invoke(self, context, event):
+        if context.window is None:  # no UI to step in (background): do it all now
+            return self.execute(context)
+        self._job = self._start(context)
+        if self._job is None:
+            return {"CANCELLED"}
+        self._gen = self._steps(self._job)
+        self._t0 = time.perf_counter()
+        wm = context.window_manager
+        wm.progress_begin(0, 1000)
+        self._timer = wm.event_timer_add(0.01, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _end(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        self._gen.close()
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._end(context)
+            self.report({"WARNING"}, "Recover Deformation cancelled; nothing changed")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        until = time.perf_counter() + _STEP_SECONDS
+        try:
+            while time.perf_counter() < until:
+                context.window_manager.progress_update(int(1000 * next(self._gen)))
+        except StopIteration:
+            self._end(context)
+            self._finish(context, self._job, time.perf_counter() - self._t0)
+            return {"FINISHED"}
+        except ValueError as exc:
+            self._end(context)
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        return {"RUNNING_MODAL"}
+
+
+class FACERECON_OT_manifold_harmonics(bpy.types.Operator):
+    """Show the k-th manifold harmonic of the active mesh and add its low-pass filtered shape"""
+
+    bl_idname = "facerecon.manifold_harmonics"
+    bl_label = "Manifold Harmonics"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _object_mode(cls, context)
+
+    def execute(self, context):
+        import numpy as np
+
+        from . import bridge
+        from ..core import colormap, harmonics
+
+        obj = context.active_object
+        s = _settings(context)
+        try:
+            if obj is None:
+                raise ValueError("No active mesh: make the mesh to analyse the active object")
+            if obj.type != "MESH":
+                raise ValueError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh")
+            v, f = bridge.read_mesh(obj)
+            if len(v) != len(obj.data.vertices):
+                raise ValueError(f"modifiers change the vertex count of '{obj.name}': apply them first")
+            count = max(s.harmonic + 1, s.filter_bases)
+            mh = harmonics.manifold_harmonics(v, f, count, s.weight)
+            low = mh.low_pass(v, s.filter_bases)
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        h = mh.bases[:, s.harmonic]
+        bridge.write_attribute(obj, "fr_harmonic", h)
+        bridge.write_color_attribute(obj, "fr_harmonic_color", colormap.diverging(h))
+        # the filtered shape in the object's own frame, same object matrix
+        inv = np.linalg.inv(bridge.world_matrix(obj))
+        local = low @ inv[:3, :3].T + inv[:3, 3]
+        new = bridge.new_mesh_object(f"{obj.name} low-pass {s.filter_bases}", local, f,
+                                     collection=bridge.facerecon_collection(context))
+        new.matrix_world = obj.matrix_world.copy()
+        self.report({"INFO"}, f"'{obj.name}': eigenfunction {s.harmonic} (eigenvalue "
+                              f"{mh.eigenvalues[s.harmonic]:.3g}), low-pass shape from {s.filter_bases} bases")
+        return {"FINISHED"}
+
+
+class FACERECON_PT_deformation(bpy.types.Panel):
+    bl_idname = "FACERECON_PT_deformation"
+    bl_label = "Deformation"
+    bl_parent_id = panel.PANEL_ID
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = panel.CATEGORY
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        s = _settings(context)
+        layout.prop(s, "method")
+        col = layout.column()
+        col.enabled = s.method == "cpd-mm"
+        col.prop(s, "bases")
+        layout.prop(s, "weight")
+        col = layout.column()
+        col.enabled = s.method != "icp"
+        col.prop(s, "beta")
+        col.prop(s, "lam")
+        col.prop(s, "outliers")
+        layout.prop(s, "max_iterations")
+        layout.prop(s, "reconstruct")
+        layout.prop(s, "color_limit")
+        active = context.active_object
+        others = [o for o in context.selected_objects if o != active]
+        if active is not None and len(others) == 1:
+            layout.label(text=f"{active.name} onto {others[0].name}", icon="MOD_SIMPLEDEFORM")
+        layout.operator(FACERECON_OT_recover_deformation.bl_idname, icon="MOD_SIMPLEDEFORM")
+        if s.last_reference:
+            box = layout.box()
+            box.label(text=f"{s.last_reference} onto {s.last_scan}")
+            box.label(text=f"RMS {s.last_rms:.2f} mm, max {s.last_max:.2f} mm")
+            box.label(text=f"scale {s.last_scale:.4f}, rotation {s.last_rotation:.2f}°")
+            box.label(text=f"repetition {s.last_repetition:.3f}, {s.last_iterations} it, {s.last_seconds:.1f} s")
+        layout.separator()
+        layout.prop(s, "harmonic")
+        layout.prop(s, "filter_bases")
+        layout.operator(FACERECON_OT_manifold_harmonics.bl_idname, icon="FORCE_HARMONIC")
+
+
+classes = (FaceReconDeformationSettings, FACERECON_OT_recover_deformation, FACERECON_OT_manifold_harmonics,
+           FACERECON_PT_deformation)
+
+
+def register_properties():
+    bpy.types.Scene.facerecon_deformation = PointerProperty(type=FaceReconDeformationSettings)
+
+
+def unregister_properties():
+    del bpy.types.Scene.facerecon_deformation

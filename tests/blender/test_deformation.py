@@ -1,0 +1,105 @@
+"""Recover Deformation and Manifold Harmonics in real Blender: a scan that is the reference deformed
+by a known field and moved by a known similarity gives that field back as attributes; the low-pass
+shape and the eigenfunction are written; bad selections leave the scene as it was."""
+
+import importlib
+
+import bpy
+import numpy as np
+import pytest
+
+from helpers import PACKAGE, scene_state
+
+
+@pytest.fixture
+def core(fr):
+    return {n: importlib.import_module(f"{PACKAGE}.core.{n}")
+            for n in ("rigid", "synthetic", "crop", "cpd", "mesh", "harmonics")}
+
+
+def _select(scan, reference):
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    scan.select_set(True)
+    reference.select_set(True)
+    bpy.context.view_layer.objects.active = reference
+
+
+@pytest.fixture
+def pair(empty_scene, bridge, core):
+    """Reference face at the origin; scan = the face with both cheeks puffed 3 mm, scaled, rotated,
+    moved (object matrix), vertex order reversed."""
+    face = core["synthetic"].synthetic_face(n_vertices=1500)
+    c = core["crop"].crop_face(face.vertices, face.faces)
+    V, F = c.vertices, c.faces
+    g = lambda cx: np.exp(-np.sum((V[:, :2] - [cx, -15.0]) ** 2, 1) / (2 * 14.0**2))  # noqa: E731
+    field = (3 * g(35.0) + 3 * g(-35.0))[:, None] * core["mesh"].vertex_normals(V, F)
+    s, R, t = 1.05, core["rigid"].euler_xyz(6, -8, 4), np.array([20.0, -5.0, 3.0])
+    order = np.arange(len(V))[::-1]
+    inv = np.argsort(order)
+    reference = bridge.new_mesh_object("Reference", V, F)
+    scan = bridge.new_mesh_object("Scan", (s * (V + field))[order], inv[F])
+    bridge.set_world_matrix(scan, R, t)
+    _select(scan, reference)
+    truth = core["cpd"].separate_similarity(V, field, s, R, t)
+    return reference, scan, truth
+
+
+def test_recover_deformation_writes_the_known_field(pair, bridge):
+    reference, scan, (s, R, t, field) = pair
+    settings = bpy.context.scene.facerecon_deformation
+    settings.bases = 30
+    assert bpy.ops.facerecon.recover_deformation() == {"FINISHED"}
+    v = bridge.read_attribute(reference, "fr_deformation")
+    mm = bridge.read_attribute(reference, "fr_deformation_mm")
+    assert v.shape == field.shape
+    assert np.sqrt(np.mean(np.sum((v - field) ** 2, 1))) < 0.5
+    np.testing.assert_allclose(mm, np.linalg.norm(v, axis=1), rtol=1e-5, atol=1e-5)
+    assert "fr_deformation_color" in reference.data.color_attributes
+    assert settings.last_scale == pytest.approx(s, rel=0.01)
+    recon = bpy.data.objects["Reference reconstructed"]
+    assert recon.name in bridge.facerecon_collection(bpy.context).objects
+    rv, _ = bridge.read_mesh(recon)
+    sv, _ = bridge.read_mesh(scan)
+    # the reconstruction lies on the scan (vertex order reversed back)
+    assert np.sqrt(np.mean(np.sum((rv - sv[::-1]) ** 2, 1))) < 0.5
+
+
+def test_bad_selection_leaves_the_scene_unchanged(pair):
+    reference, scan, _ = pair
+    scan.select_set(False)
+    before = scene_state()
+    with pytest.raises(RuntimeError, match="Select exactly two meshes"):
+        bpy.ops.facerecon.recover_deformation()
+    assert scene_state() == before
+    settings = bpy.context.scene.facerecon_deformation
+    _select(scan, reference)
+    settings.method, settings.bases = "cpd-mm", 100000
+    with pytest.raises(RuntimeError, match="100000 bases requested"):
+        bpy.ops.facerecon.recover_deformation()
+    assert scene_state() == before
+
+
+def test_manifold_harmonics_eigenfunction_and_low_pass(empty_scene, bridge, core):
+    face = core["synthetic"].synthetic_face(n_vertices=800)
+    obj = bridge.new_mesh_object("Face", face.vertices, face.faces)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    settings = bpy.context.scene.facerecon_deformation
+    settings.harmonic, settings.filter_bases, settings.weight = 5, len(face.vertices), "symmetric"
+    assert bpy.ops.facerecon.manifold_harmonics() == {"FINISHED"}
+    h = bridge.read_attribute(obj, "fr_harmonic")
+    mh = core["harmonics"].manifold_harmonics(face.vertices, face.faces, 6)
+    assert abs(np.dot(h * mh.mass, mh.bases[:, 5])) == pytest.approx(1.0, abs=1e-3)
+    low = bpy.data.objects[f"Face low-pass {len(face.vertices)}"]
+    lv, _ = bridge.read_mesh(low)
+    np.testing.assert_allclose(lv, face.vertices, atol=1e-3)  # all bases: the input back
+    settings.filter_bases = 20
+    assert bpy.ops.facerecon.manifold_harmonics() == {"FINISHED"}
+    smooth, _ = bridge.read_mesh(bpy.data.objects["Face low-pass 20"])
+    assert 0.2 < np.sqrt(np.mean(np.sum((smooth - face.vertices) ** 2, 1))) < 20.0
+    settings.filter_bases = len(face.vertices) + 1
+    before = scene_state()
+    with pytest.raises(RuntimeError, match="bases requested"):
+        bpy.ops.facerecon.manifold_harmonics()
+    assert scene_state() == before
