@@ -14,6 +14,7 @@ _MODULE_NAMES = (
     "ops_match",
     "ops_photo",
     "ops_identify",
+    "ops_deformation",
 )
 
 _modules = []
