@@ -103,3 +103,54 @@ def test_manifold_harmonics_eigenfunction_and_low_pass(empty_scene, bridge, core
     with pytest.raises(RuntimeError, match="bases requested"):
         bpy.ops.facerecon.manifold_harmonics()
     assert scene_state() == before
+
+
+# ---- scripts/recover_deformation.py end to end (a subprocess on the bpy module)
+
+def _write_obj(path, v, f):
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in v] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _run_script(*args):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "scripts" / "recover_deformation.py"
+    return subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True, text=True)
+
+
+def test_script_writes_field_files_and_json(tmp_path, core):
+    import json
+
+    face = core["synthetic"].synthetic_face(n_vertices=900)
+    c = core["crop"].crop_face(face.vertices, face.faces)
+    V, F = c.vertices, c.faces
+    R, t = core["rigid"].euler_xyz(4, -6, 3), np.array([5.0, 2.0, -4.0])
+    _write_obj(tmp_path / "ref.obj", V, F)
+    _write_obj(tmp_path / "scan1.obj", core["rigid"].apply(V, R, t)[::-1], (len(V) - 1 - F))
+    out = tmp_path / "out"
+    run = _run_script("--reference", tmp_path / "ref.obj", "--scan", tmp_path / "scan1.obj", "--out", out,
+                      "--json", tmp_path / "r.json", "--bases", 20)
+    assert run.returncode == 0, run.stderr
+    data = json.loads((tmp_path / "r.json").read_text())
+    entry = data["scans"][0]
+    assert entry["scale"] == pytest.approx(1.0, abs=0.005)
+    assert entry["rotation_deg"] == pytest.approx(core["rigid"].rotation_angle_deg(R), abs=0.1)
+    assert entry["deformation_rms_mm"] < 0.3  # a rigid move: no deformation
+    field = np.load(out / "scan1_deformation.npy")
+    assert field.shape == (len(V), 3)
+    assert (out / "scan1_deformation.ply").stat().st_size > 0
+    text = (out / "scan1_deformation.ply").read_bytes()
+    assert b"fr_deformation_x" in text and b"fr_deformation_mm" in text
+
+
+def test_script_bad_input_exits_2(tmp_path):
+    run = _run_script("--reference", tmp_path / "missing.obj", "--scan", tmp_path / "x.obj", "--out", tmp_path,
+                      "--json", tmp_path / "r.json")
+    assert run.returncode == 2
+    assert "missing.obj" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    run = _run_script("--reference", "a.obj", "--scan", "b.obj", "--out", tmp_path, "--json", "r.json",
+                      "--weight", "heat")
+    assert run.returncode == 2

@@ -1,0 +1,106 @@
+"""Recover the deformation from a reference face to each scan, headless.
+
+    python scripts/recover_deformation.py --reference REF --scan SCAN [SCAN ...] --out DIR --json OUT.json
+        [--bases S] [--weight symmetric|cotangent|uniform|distance] [--method cpd-mm|cpd|icp]
+        [--beta B] [--lambda L] [--outliers W] [--max-iterations N]
+
+Mesh files: .ply/.obj/.stl (read through Blender's importers, file coordinates kept; millimetres
+for the reference). Per scan, written to ``--out``:
+
+- ``<scan>_deformation.ply``: the reference mesh with the point attributes ``fr_deformation``
+  (vector ``_x/_y/_z``, mm) and ``fr_deformation_mm`` (its length);
+- ``<scan>_deformation.npy``: the (M, 3) field, float64;
+- ``<scan>_reconstructed.ply``: the reference plus the field, placed on the scan.
+
+The JSON holds per scan the similarity (scale, rotation matrix and angle, translation), the
+metrics (repetition rate, distance error to the scan surface along the normal), the field's RMS
+and maximum, the EM iterations and the time. The distance error here has no ground truth, so only
+its part along the scan normal is observable (``core.deformation``).
+"""
+
+import sys, os; sys.path.insert(0, os.path.dirname(os.path.abspath(__file__))); import _bootstrap  # noqa
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+import _cli
+
+from facerecon.core import deformation, rigid
+from facerecon.core.harmonics import WEIGHTS
+
+
+def parse_args(argv):
+    p = _cli.ArgumentParser(description="Recover the nonrigid deformation from a reference face to scans.")
+    p.add_argument("--reference", required=True, help="reference face mesh (.ply/.obj/.stl)")
+    p.add_argument("--scan", required=True, nargs="+", help="scan mesh file(s)")
+    p.add_argument("--out", required=True, help="folder for the per-scan PLY and .npy files")
+    p.add_argument("--json", required=True, help="write the parameters, metrics and timing here")
+    p.add_argument("--bases", type=int, default=deformation.DEFAULT_BASES,
+                   help=f"low-frequency bases S of cpd-mm (default {deformation.DEFAULT_BASES})")
+    p.add_argument("--weight", choices=WEIGHTS, default="symmetric", help="Laplacian weight (default symmetric)")
+    p.add_argument("--method", choices=deformation.METHODS, default="cpd-mm")
+    p.add_argument("--beta", type=float, default=0.5, help="field kernel width, fraction of the reference size")
+    p.add_argument("--lambda", dest="lam", type=float, default=10.0, help="field regularisation (default 10)")
+    p.add_argument("--outliers", type=float, default=0.1, help="uniform outlier weight w (default 0.1)")
+    p.add_argument("--max-iterations", type=int, default=150)
+    args = p.parse_args(argv)
+    if args.bases < 1:
+        p.error(f"--bases must be >= 1, got {args.bases}")
+    if args.max_iterations < 1:
+        p.error(f"--max-iterations must be >= 1, got {args.max_iterations}")
+    if not 0 <= args.outliers < 1:
+        p.error(f"--outliers must be in [0, 1), got {args.outliers}")
+    if args.beta <= 0 or args.lam <= 0:
+        p.error("--beta and --lambda must be > 0")
+    return args
+
+
+def main(argv):
+    args = parse_args(argv)
+    from facerecon.facerecon_addon.mesh_io import load_mesh, save_mesh
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ref_v, ref_f = load_mesh(args.reference)
+    scans = [(Path(s), load_mesh(s)) for s in args.scan]  # read all first: a bad file fails before any work
+    results = []
+    for path, (scan_v, scan_f) in scans:
+        t0 = time.perf_counter()
+        try:
+            res = deformation.recover_deformation(
+                ref_v, ref_f, scan_v, scan_f, method=args.method, bases=args.bases, weight=args.weight,
+                beta=args.beta, lam=args.lam, w=args.outliers, max_iterations=args.max_iterations)
+        except ValueError as exc:
+            raise ValueError(f"{path.name}: {exc}") from None
+        seconds = time.perf_counter() - t0
+        err = deformation.distance_error(res.reconstructed_scan, scan_v, scan_f)
+        stem = path.stem
+        save_mesh(out / f"{stem}_deformation.ply", ref_v, ref_f,
+                  {"fr_deformation": res.deformation, "fr_deformation_mm": res.magnitude})
+        np.save(out / f"{stem}_deformation.npy", res.deformation)
+        save_mesh(out / f"{stem}_reconstructed.ply", res.reconstructed_scan, ref_f)
+        results.append({
+            "scan": str(path), "vertices": len(scan_v),
+            "scale": res.scale, "rotation": res.rotation, "rotation_deg": rigid.rotation_angle_deg(res.rotation),
+            "translation": res.translation,
+            "repetition_rate": res.repetition_rate,
+            "distance_error_normal_mm": err.mean_normal,
+            "deformation_rms_mm": float(np.sqrt(np.mean(res.magnitude**2))),
+            "deformation_max_mm": float(res.magnitude.max()),
+            "iterations": res.iterations, "converged": res.converged, "seconds": seconds,
+            "files": {"ply": str(out / f"{stem}_deformation.ply"), "npy": str(out / f"{stem}_deformation.npy"),
+                      "reconstructed": str(out / f"{stem}_reconstructed.ply")},
+        })
+        print(f"{path.name}: deformation RMS {results[-1]['deformation_rms_mm']:.2f} mm, scale {res.scale:.4f}, "
+              f"repetition {res.repetition_rate:.3f}, {res.iterations} iterations, {seconds:.1f} s")
+    _cli.write_json(args.json, {
+        "reference": args.reference, "reference_vertices": len(ref_v), "method": args.method,
+        "bases": args.bases if args.method == "cpd-mm" else None, "weight": args.weight,
+        "beta": args.beta, "lambda": args.lam, "outliers": args.outliers, "scans": results})
+    return 0
+
+
+if __name__ == "__main__":
+    _cli.run(main)
