@@ -139,7 +139,35 @@ def step_match(demo: Demo) -> list[str]:
     ]
 
 
-STEPS = [step_faces, step_expression_distance, step_match]
+def step_photo(demo: Demo) -> list[str]:
+    """A real photo (scikit-image's astronaut) through Photo to Point Cloud, right of the faces.
+
+    Face prior fitted to the photo's shading, cell size 2 (a quarter of the face pixels, spread
+    evenly by Linear Pixel Shuffling); upright like the faces and turned 35 degrees about the vertical.
+    """
+    try:
+        from skimage import data
+    except ImportError:
+        return ["photo: skipped (scikit-image, which ships the test photo, is not installed)"]
+    import cv2
+
+    OUT.mkdir(parents=True, exist_ok=True)
+    path = OUT / "astronaut.png"
+    cv2.imwrite(str(path), data.astronaut()[:, :, ::-1])
+    settings = demo.scene.facerecon_photo
+    settings.mode, settings.cell_size, settings.depth_strength = "prior", 2, 60.0
+    bpy.ops.facerecon.photo_to_points(filepath=str(path))
+    obj = bpy.data.objects[settings.last_object]
+    x = SPACING * (len(PEOPLE) * len(EXPRESSIONS) + 1) / 2
+    obj.location = (x, settings.depth_strength, 0.0)
+    obj.rotation_euler = (UPRIGHT[0], UPRIGHT[1], math.radians(-35.0))  # turned, so the relief shows
+    bpy.context.view_layer.update()  # matrix_world, which the framing reads
+    demo.objects[("photo",)] = obj.name
+    return [f"photo: astronaut -> {settings.last_points} coloured points (face prior, cell size 2), "
+            f"crop {settings.last_crop}"]
+
+
+STEPS = [step_faces, step_expression_distance, step_match, step_photo]
 
 
 def enable_extension() -> str:
