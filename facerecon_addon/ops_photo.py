@@ -128,11 +128,18 @@ def _source(context, settings, filepath: str):
 
 
 def _prior_mesh(context, settings):
+    """The prior object's mesh in its own (local) frame: a face modelled in the canonical frame
+    stays usable however the object is placed in the scene."""
     if settings.mode != "prior" or settings.prior_object is None:
         return None
+    import numpy as np
+
     from . import bridge
 
-    return bridge.read_mesh(settings.prior_object)
+    obj = settings.prior_object
+    vertices, faces = bridge.read_mesh(obj)
+    m = bridge.world_matrix(obj)
+    return (vertices - m[:3, 3]) @ np.linalg.inv(m[:3, :3]).T, faces
 
 
 def _replace_data(context, settings, name: str, new_obj):

@@ -130,3 +130,17 @@ def test_manifest_asks_for_the_camera():
     manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
     reason = manifest["permissions"]["camera"]
     assert 0 < len(reason) <= 64 and not reason.endswith(".")
+
+
+def test_a_selected_mesh_serves_as_the_prior_in_its_own_frame(empty_scene, astronaut_png, core_photo):
+    bpy.ops.facerecon.face_add(n_vertices=3000, rotation=(np.pi / 2, 0.0, 0.4), location=(300.0, 20.0, -5.0))
+    face = bpy.context.active_object
+    s = _settings()
+    s.mode, s.prior_object, s.cell_size, s.output, s.depth_strength = "prior", face, 1, "POINTS", 50.0
+    assert bpy.ops.facerecon.photo_to_points(filepath=str(astronaut_png)) == {"FINISHED"}
+    got = _positions(bpy.data.objects[s.last_object])[:, 2]
+    synthetic = importlib.import_module(f"{PACKAGE}.core.synthetic")
+    local = synthetic.synthetic_face(n_vertices=3000)
+    expected = core_photo.photo_to_points(str(astronaut_png), mode="prior", strength=50.0,
+                                          prior_mesh=(local.vertices, local.faces))
+    np.testing.assert_allclose(got, expected.points[:, 2], atol=0.05)  # the object's placement does not matter
