@@ -219,31 +219,39 @@ def _render(v, f, albedo, png, light_degrees, width, height, mm_per_pixel, centr
     bsdf.inputs["Roughness"].default_value = 0.55
     mesh.materials.append(mat)
 
+    render_orthographic(scene, png, camera_location=(centre_xy[0], centre_xy[1], 1000.0), camera_rotation=(0, 0, 0),
+                        ortho_scale=width * mm_per_pixel, sun_rotation=(0.0, np.radians(light_degrees), 0.0),
+                        sun_energy=2.2, background=0.03, samples=samples, size=(width, height))
+
+
+def render_orthographic(scene, png, camera_location, camera_rotation, ortho_scale, sun_rotation, sun_energy,
+                        background, samples, size):
+    """Add an orthographic camera (``ortho_scale`` mm wide), one sun and a grey world to ``scene``
+    and render it with Cycles on the CPU (Standard view transform) to ``png``."""
+    bpy = bpy_module()
     cam = bpy.data.cameras.new("camera")
     cam.type, cam.sensor_fit = "ORTHO", "HORIZONTAL"
-    cam.ortho_scale, cam.clip_end = width * mm_per_pixel, 5000.0
+    cam.ortho_scale, cam.clip_end = ortho_scale, 5000.0
     cam_obj = bpy.data.objects.new("camera", cam)
-    cam_obj.location = (centre_xy[0], centre_xy[1], 1000.0)
+    cam_obj.location, cam_obj.rotation_euler = camera_location, camera_rotation
     scene.collection.objects.link(cam_obj)
     scene.camera = cam_obj
-
     sun = bpy.data.lights.new("sun", "SUN")
-    sun.energy = 2.2
+    sun.energy = sun_energy
     sun_obj = bpy.data.objects.new("sun", sun)
-    sun_obj.rotation_euler = (0.0, np.radians(light_degrees), 0.0)
+    sun_obj.rotation_euler = sun_rotation
     scene.collection.objects.link(sun_obj)
     world = bpy.data.worlds.new("world")
     scene.world = world
     if world.node_tree is None:
         world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.03, 0.03, 0.03, 1.0)
-
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (background, background, background, 1.0)
     render = scene.render
     render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.samples = samples
     scene.view_settings.view_transform = "Standard"
-    render.resolution_x, render.resolution_y, render.resolution_percentage = width, height, 100
+    render.resolution_x, render.resolution_y, render.resolution_percentage = size[0], size[1], 100
     render.image_settings.file_format = "PNG"
     render.filepath = str(png)
     render.threads_mode, render.threads = "FIXED", 2

@@ -124,30 +124,11 @@ def cell_size_figure(clouds, path: Path):
         obj = bridge.new_point_cloud_object("cloud", cloud.points, colors=srgb_to_linear(cloud.colors),
                                             radius=radius, collection=scene.collection)
         shading.show_attribute(obj, "fr_color")
-        cam = bpy.data.cameras.new("cam")
-        cam.type, cam.ortho_scale = "ORTHO", 190.0
-        cam_obj = bpy.data.objects.new("cam", cam)
         angle = math.radians(35)
-        cam_obj.location = (400 * math.sin(angle), 0.0, 400 * math.cos(angle) + 30)
-        cam_obj.rotation_euler = (0.0, angle, 0.0)
-        scene.collection.objects.link(cam_obj)
-        scene.camera = cam_obj
-        sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
-        sun.data.energy = 3.0
-        sun.rotation_euler = (0.3, 0.4, 0.0)
-        scene.collection.objects.link(sun)
-        world = bpy.data.worlds.new("w")
-        scene.world = world
-        if world.node_tree is None:
-            world.use_nodes = True
-        world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.25, 0.25, 0.25, 1.0)
-        scene.render.engine, scene.cycles.device, scene.cycles.samples = "CYCLES", "CPU", 8
-        scene.view_settings.view_transform = "Standard"
-        scene.render.resolution_x, scene.render.resolution_y = 220, 260
-        scene.render.threads_mode, scene.render.threads = "FIXED", 2
         out = Path(tempfile.mkdtemp()) / f"c{c}.png"
-        scene.render.filepath = str(out)
-        bpy.ops.render.render(write_still=True)
+        fr.render_orthographic(scene, out, camera_location=(400 * math.sin(angle), 0.0, 400 * math.cos(angle) + 30),
+                               camera_rotation=(0.0, angle, 0.0), ortho_scale=190.0, sun_rotation=(0.3, 0.4, 0.0),
+                               sun_energy=3.0, background=0.25, samples=8, size=(220, 260))
         tile = cv2.imread(str(out))
         cv2.putText(tile, f"cell size {c}: {len(cloud.points)} pts", (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                     (255, 255, 255), 1, cv2.LINE_AA)

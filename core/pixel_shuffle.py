@@ -75,11 +75,14 @@ def _cached_order(width: int, height: int) -> np.ndarray:
     params = shuffle_parameters(width, height)
     side = params.side
     (m00, m01), (m10, m11) = params.matrix
-    x, y = np.divmod(np.arange(side * side, dtype=np.int64), side)  # x is the pass, the outer loop
+    # |M_ab| < N and x, y < N, so every sum stays below 2 N^2: int32 is exact up to N = 32,000
+    # (an image 32,000 pixels a side) and halves the memory of these N^2 temporaries
+    dtype = np.int32 if side < 32_000 else np.int64
+    x, y = np.divmod(np.arange(side * side, dtype=dtype), dtype(side))  # x is the pass, the outer loop
     i = (m00 * x + m01 * y) % side
     j = (m10 * x + m11 * y) % side
     inside = (i < height) & (j < width)
-    order = i[inside] * width + j[inside]
+    order = i[inside].astype(np.int64) * width + j[inside]
     order.flags.writeable = False
     return order
 
