@@ -167,7 +167,35 @@ def step_photo(demo: Demo) -> list[str]:
             f"crop {settings.last_crop}"]
 
 
-STEPS = [step_faces, step_expression_distance, step_match, step_photo]
+def step_deformation(demo: Demo) -> list[str]:
+    """Person B's smile as a deformation of their neutral face (Recover Deformation, CPD-MM, S = 30).
+
+    The reference is person B's neutral face at 1,500 vertices, shown below it; the scan is the
+    smiling face. The field's length is coloured on the reference (the paper's Fig. 6).
+    """
+    neutral, smile = demo.obj(("B", "neutral")), demo.obj(("B", "smile"))
+    identity = synthetic.random_identity(np.random.default_rng(PEOPLE["B"]))  # as in step_faces
+    face = synthetic.synthetic_face(identity, n_vertices=1500)
+    reference = bridge.new_mesh_object("Person B deformation", face.vertices, face.faces,
+                                       collection=bridge.facerecon_collection(demo.scene))
+    below = bridge.world_matrix(neutral)
+    below[2, 3] -= 1.3 * SPACING
+    bridge.set_world_matrix(reference, below)
+    bpy.context.view_layer.update()
+    for o in demo.scene.objects:
+        o.select_set(o in (reference, smile))
+    bpy.context.view_layer.objects.active = reference
+    settings = demo.scene.facerecon_deformation
+    settings.method, settings.bases, settings.reconstruct = "cpd-mm", 30, False
+    bpy.ops.facerecon.recover_deformation()
+    shading.show_attribute(reference, "fr_deformation_color")
+    demo.objects[("B", "deformation")] = reference.name
+    return [f"deformation: person B smile from the neutral face (CPD-MM, S = 30): RMS {settings.last_rms:.2f} mm, "
+            f"max {settings.last_max:.2f} mm, {settings.last_iterations} EM iterations, {settings.last_seconds:.0f} s",
+            "deformation colours (below person B neutral): viridis, |field| in mm"]
+
+
+STEPS = [step_faces, step_expression_distance, step_match, step_photo, step_deformation]
 
 
 def enable_extension() -> str:
