@@ -127,3 +127,19 @@ def mean_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Mean length of the unique edges: the mesh's resolution in its units."""
     e = edges(faces)
     return float(np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1).mean())
+
+
+def vertex_components(faces: np.ndarray, vertex_count: int) -> tuple[int, np.ndarray]:
+    """Connected pieces of the mesh (vertices joined by triangle edges).
+
+    Returns ``(count, labels)`` with ``labels`` (N,) the piece of every vertex; a vertex no triangle
+    uses is a piece of its own. Scans split into pieces at holes' rims, floating outliers and cuts.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(faces)
+    rows = np.concatenate([f[:, 0], f[:, 1]])
+    cols = np.concatenate([f[:, 1], f[:, 2]])
+    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(vertex_count, vertex_count))
+    return connected_components(graph, directed=False)

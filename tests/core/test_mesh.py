@@ -41,3 +41,13 @@ def test_submesh_drops_unreferenced_vertices_and_maps_back():
     assert sorted(kept.tolist()) == [0, 1, 4, 5]
     np.testing.assert_array_equal(v2[f2], v[f[keep]])
     assert len(mesh.boundary_edges(f2)) == 4
+
+
+def test_vertex_components_separates_pieces_and_loose_vertices():
+    v, f = _grid(3)
+    v2 = np.vstack([v, v + 10.0, [[50.0, 0, 0]]])
+    f2 = np.vstack([f, f + len(v)])
+    count, labels = mesh.vertex_components(f2, len(v2))
+    assert count == 3
+    assert len(set(labels[: len(v)])) == 1 and len(set(labels[len(v) : 2 * len(v)])) == 1
+    assert labels[0] != labels[len(v)] != labels[-1] != labels[0]
