@@ -71,6 +71,10 @@ class FaceReconPhotoSettings(bpy.types.PropertyGroup):
                                            "outline-to-nose-tip depth in Face Prior",
         default=60.0, min=0.0, soft_max=200.0, unit="LENGTH",
     )
+    margin: FloatProperty(
+        name="Margin", description="Crop margin around the detected face box, in box widths per side",
+        default=0.15, min=0.0, max=1.0, subtype="FACTOR",
+    )
     normalize: BoolProperty(
         name="Normalise Brightness", description="Stretch the face's brightness to the full range first", default=False,
     )
@@ -221,7 +225,7 @@ def run_pipeline(operator, context, source_override: str = ""):
         cloud = photo_to_points(
             source, mode=settings.mode, cell_size=settings.cell_size, scale=settings.scale,
             rotation=tuple(math.degrees(a) for a in settings.rotation), strength=settings.depth_strength,
-            normalize=settings.normalize, prior_mesh=_prior_mesh(context, settings),
+            normalize=settings.normalize, margin=settings.margin, prior_mesh=_prior_mesh(context, settings),
         )
         obj = build_result(context, cloud, settings, f"Photo {name}")
     except ValueError as exc:
@@ -325,6 +329,7 @@ class FACERECON_PT_photo(bpy.types.Panel):
         else:
             layout.prop(settings, "normalize")
         col = layout.column(align=True)
+        col.prop(settings, "margin")
         col.prop(settings, "cell_size")
         col.prop(settings, "scale")
         col.prop(settings, "depth_strength")

@@ -2,7 +2,7 @@
 
     python scripts/photo_to_points.py IMAGE --out OUT.ply [--mode brightness|smoothed|prior]
         [--cell-size C] [--scale S] [--rotate X Y Z] [--strength MM] [--normalize]
-        [--box X Y W H] [--prior-mesh MESH] [--depth-map OUT.npy] [--json OUT.json]
+        [--margin M] [--box X Y W H] [--prior-mesh MESH] [--depth-map OUT.npy] [--json OUT.json]
 
 The same pipeline as the Photo to Point Cloud operator (``core.photo``). The PLY is written by
 numpy (``core.point_ply``: x y z float32 in mm, red green blue uchar), so a run needs neither
@@ -61,6 +61,8 @@ def parse_args(argv):
                    help="rotation in degrees about x, y, z")
     p.add_argument("--strength", type=float, default=photo.DEFAULT_STRENGTH, help="depth strength in mm")
     p.add_argument("--normalize", action="store_true", help="stretch the face's brightness to 0..1 first")
+    p.add_argument("--margin", type=float, default=photo.DEFAULT_MARGIN,
+                   help=f"crop margin around the face box, in box widths per side (default {photo.DEFAULT_MARGIN})")
     p.add_argument("--box", type=float, nargs=4, metavar=("X", "Y", "W", "H"),
                    help="face box in pixels (skips face detection)")
     p.add_argument("--prior-mesh", help="mesh (.ply/.obj/.stl, canonical frame, mm) used as the face prior")
@@ -111,7 +113,7 @@ def main(argv):
 
         prior = load_mesh(args.prior_mesh)
     t = time.perf_counter()
-    geometry = photo.crop_geometry(box)
+    geometry = photo.crop_geometry(box, args.margin)
     cloud = photo.cloud_from_crop(photo.crop_image(loaded, geometry), geometry, mode=args.mode,
                                   cell_size=args.cell_size, scale=args.scale, rotation=tuple(args.rotate),
                                   strength=args.strength, normalize=args.normalize, prior_mesh=prior)
