@@ -18,14 +18,11 @@ with ``fr_harmonic_color`` (blue-white-red, the paper's Fig. 2) and adds "<mesh>
 shape rebuilt from its S lowest frequencies (Fig. 3).
 """
 
-import time
-
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
 from . import panel
-
-_STEP_SECONDS = 0.05  # work per modal timer event, so the UI stays responsive
+from .modal_job import ModalJob
 COLOR_PERCENTILE = 99.0
 
 _WEIGHTS = (
@@ -86,18 +83,19 @@ def _object_mode(cls, context):
     return True
 
 
-class FACERECON_OT_recover_deformation(bpy.types.Operator):
+class FACERECON_OT_recover_deformation(ModalJob, bpy.types.Operator):
     """Recover the deformation that maps the active reference mesh onto the selected scan mesh"""
 
     bl_idname = "facerecon.recover_deformation"
     bl_label = "Recover Deformation"
     bl_options = {"REGISTER", "UNDO"}
+    job_label = "Recover Deformation"
 
     @classmethod
     def poll(cls, context):
         return _object_mode(cls, context)
 
-    # ---- the job: prepare, a generator of progress, finish
+    # ---- the job (``ModalJob``): prepare, a generator of progress, finish
 
     def _prepare(self, context):
         """(reference name, scan name, progress generator) or a ValueError."""
@@ -170,70 +168,6 @@ class FACERECON_OT_recover_deformation(bpy.types.Operator):
                    f"repetition rate {res.repetition_rate:.3f} ({seconds:.1f} s)")
         self.report({"INFO"} if res.converged else {"WARNING"},
                     message if res.converged else message + " (EM stopped at the iteration limit)")
-
-    def _start(self, context):
-        try:
-            return self._prepare(context)
-        except ValueError as exc:
-            self.report({"ERROR"}, str(exc))
-            return None
-
-    def execute(self, context):
-        job = self._start(context)
-        if job is None:
-            return {"CANCELLED"}
-        start = time.perf_counter()
-        try:
-            for _ in self._steps(job):
-                pass
-        except ValueError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        self._finish(context, job, time.perf_counter() - start)
-        return {"FINISHED"}
-
-    # ---- modal run in the UI
-
-    def invoke(self, context, event):
-        if context.window is None:  # no UI to step in (background): do it all now
-            return self.execute(context)
-        self._job = self._start(context)
-        if self._job is None:
-            return {"CANCELLED"}
-        self._gen = self._steps(self._job)
-        self._t0 = time.perf_counter()
-        wm = context.window_manager
-        wm.progress_begin(0, 1000)
-        self._timer = wm.event_timer_add(0.01, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def _end(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        self._gen.close()
-
-    def modal(self, context, event):
-        if event.type == "ESC":
-            self._end(context)
-            self.report({"WARNING"}, "Recover Deformation cancelled; nothing changed")
-            return {"CANCELLED"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        until = time.perf_counter() + _STEP_SECONDS
-        try:
-            while time.perf_counter() < until:
-                context.window_manager.progress_update(int(1000 * next(self._gen)))
-        except StopIteration:
-            self._end(context)
-            self._finish(context, self._job, time.perf_counter() - self._t0)
-            return {"FINISHED"}
-        except ValueError as exc:
-            self._end(context)
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        return {"RUNNING_MODAL"}
 
 
 class FACERECON_OT_manifold_harmonics(bpy.types.Operator):

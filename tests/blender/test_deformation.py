@@ -154,3 +154,94 @@ def test_script_bad_input_exits_2(tmp_path):
     run = _run_script("--reference", "a.obj", "--scan", "b.obj", "--out", tmp_path, "--json", "r.json",
                       "--weight", "heat")
     assert run.returncode == 2
+
+
+# ---- the modal stepping (the UI path, which background mode never takes), with stand-in objects
+
+class _WindowManager:
+    def __init__(self):
+        self.progress = []
+        self.ended = False
+
+    def progress_begin(self, a, b):
+        pass
+
+    def progress_update(self, value):
+        self.progress.append(value)
+
+    def progress_end(self):
+        self.ended = True
+
+    def event_timer_add(self, step, window=None):
+        return "timer"
+
+    def event_timer_remove(self, timer):
+        pass
+
+    def modal_handler_add(self, op):
+        pass
+
+
+class _Context:
+    def __init__(self):
+        self.window = "window"
+        self.window_manager = _WindowManager()
+
+
+class _Event:
+    def __init__(self, kind):
+        self.type = kind
+
+
+def _job_operator(fr, fail_at=None):
+    modal_job = importlib.import_module(f"{PACKAGE}.facerecon_addon.modal_job")
+
+    class Op(modal_job.ModalJob):
+        job_label = "Test job"
+
+        def __init__(self):
+            self.reports, self.finished = [], None
+
+        def report(self, kind, message):
+            self.reports.append((kind, message))
+
+        def _prepare(self, context):
+            return 4
+
+        def _steps(self, job):
+            for i in range(job):
+                if i == fail_at:
+                    raise ValueError("bad step")
+                yield (i + 1) / job
+
+        def _finish(self, context, job, seconds):
+            self.finished = job
+
+    return Op()
+
+
+def test_modal_job_steps_reports_progress_and_finishes(fr):
+    op, ctx = _job_operator(fr), _Context()
+    assert op.invoke(ctx, _Event("NONE")) == {"RUNNING_MODAL"}
+    assert op.modal(ctx, _Event("MOUSEMOVE")) == {"PASS_THROUGH"}
+    state = {"RUNNING_MODAL"}
+    while state == {"RUNNING_MODAL"}:
+        state = op.modal(ctx, _Event("TIMER"))
+    assert state == {"FINISHED"} and op.finished == 4
+    assert ctx.window_manager.progress[-1] == 1000 and ctx.window_manager.ended
+
+
+def test_modal_job_escape_cancels_before_finishing(fr):
+    op, ctx = _job_operator(fr), _Context()
+    op.invoke(ctx, _Event("NONE"))
+    assert op.modal(ctx, _Event("ESC")) == {"CANCELLED"}
+    assert op.finished is None and ctx.window_manager.ended
+    assert "cancelled" in op.reports[-1][1]
+    failing, ctx = _job_operator(fr, fail_at=2), _Context()
+    failing.invoke(ctx, _Event("NONE"))
+    state = {"RUNNING_MODAL"}
+    while state == {"RUNNING_MODAL"}:
+        state = failing.modal(ctx, _Event("TIMER"))
+    assert state == {"CANCELLED"} and failing.reports[-1] == ({"ERROR"}, "bad step")
+    assert failing.execute(_Context()) == {"CANCELLED"}
+    assert _job_operator(fr).execute(_Context()) == {"FINISHED"}
