@@ -107,3 +107,27 @@ def fill_holes(image: np.ndarray) -> np.ndarray:
         return img.copy()
     _, (ri, ci) = ndimage.distance_transform_edt(holes, return_indices=True)
     return img[ri, ci]
+
+
+def sample_depth(images: np.ndarray, grid: DepthGrid, points) -> np.ndarray:
+    """Depth of each image (K, H, W) under each point's (x, y): (K, N), bilinear between the four
+    surrounding cell centres; NaN where the point lies off the grid or next to a hole.
+
+    ``points[:, 2] - sample_depth(...)`` is then each point's height above every surface along z:
+    a point-to-surface distance that needs no search, accurate where the surface is not steep.
+    """
+    img = np.asarray(images)
+    if img.ndim != 3 or img.shape[1:] != grid.shape:
+        raise ValueError(f"images must have shape (K, {grid.shape[0]}, {grid.shape[1]}), got {img.shape}")
+    p = np.asarray(points, dtype=np.float64)
+    h, w = grid.shape
+    u = (p[:, 0] - grid.x_min) / grid.spacing
+    v = (p[:, 1] - grid.y_min) / grid.spacing
+    off = (u < 0) | (v < 0) | (u > w - 1) | (v > h - 1)
+    j = np.clip(np.floor(u), 0, w - 2).astype(np.int64)
+    i = np.clip(np.floor(v), 0, h - 2).astype(np.int64)
+    fu, fv = np.clip(u - j, 0.0, 1.0), np.clip(v - i, 0.0, 1.0)
+    out = (img[:, i, j] * ((1 - fu) * (1 - fv)) + img[:, i, j + 1] * (fu * (1 - fv))
+           + img[:, i + 1, j] * ((1 - fu) * fv) + img[:, i + 1, j + 1] * (fu * fv))
+    out[:, off] = np.nan
+    return out

@@ -31,10 +31,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .depth_image import DepthGrid, depth_image, sample_depth
 from .icp import partial_icp
 from .mesh import as_points
 from .surface import Surface
 
+DEPTH_GRID = DepthGrid(-80.0, 80.0, -80.0, 120.0, 2.0)  # covers the crop ellipse with room for offsets
 PAPER_P_RATES = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0)
 SINGLE_PAIR = "single"  # score_rate: E from the single best pair
 
@@ -119,9 +121,30 @@ class Gallery:
         if len(self.names) != len(meshes) or len(self.labels) != len(meshes):
             raise ValueError(f"{len(meshes)} gallery meshes but {len(self.names)} names / {len(self.labels)} labels")
         self.surfaces = tuple(Surface(v, f) for v, f in meshes)
+        self._depth = None
 
     def __len__(self) -> int:
         return len(self.surfaces)
+
+    @property
+    def depth_images(self) -> np.ndarray:
+        """(G, H, W) float32 depth images of the faces on ``DEPTH_GRID`` (NaN off the face),
+        made on first use: the pruning prefilter reads them."""
+        if self._depth is None:
+            self._depth = np.stack([depth_image(s.vertices, s.faces, DEPTH_GRID) for s in self.surfaces]
+                                   ).astype(np.float32)
+        return self._depth
+
+    def prefilter_scores(self, probe, p_rate) -> np.ndarray:
+        """(G,) trimmed RMS height of the probe points above each face's depth image (no
+        registration; points off a face count as infinitely far). ``"auto"`` trims at 0.5."""
+        p = as_probe(probe)
+        heights = np.abs(p[:, 2] - sample_depth(self.depth_images, DEPTH_GRID, p))
+        heights[np.isnan(heights)] = np.inf
+        k = max(1, int(round((0.5 if p_rate == "auto" else float(p_rate)) * len(p))))
+        part = np.partition(heights, k - 1, axis=1)[:, :k] if k < len(p) else heights
+        with np.errstate(invalid="ignore"):
+            return np.sqrt(np.mean(np.square(part), axis=1))
 
 
 def match_scores(probe: np.ndarray, surfaces, scorings, icp_options=None, warm_start: bool = False) -> np.ndarray:
@@ -173,34 +196,53 @@ def pool_context():
 class Ranking:
     """One probe's gallery ranking.
 
-    ``scores`` (G,) in gallery order (lower = better); ``order`` (G,) gallery indices best first;
-    ``refined`` (G,) bool - False for entries that kept their coarse score when pruning (they are
-    ranked after every refined entry); ``seconds`` wall time.
+    ``scores`` (G,) in gallery order (lower = better); ``stage`` (G,) which stage of a pruned
+    ranking scored each entry (``FULL`` for all without pruning); ``order`` (G,) gallery indices
+    best first: fully matched entries by score, then the coarse ones, then the prefiltered ones;
+    ``seconds`` wall time.
     """
 
     scores: np.ndarray
+    stage: np.ndarray
     order: np.ndarray
-    refined: np.ndarray
     seconds: float
 
     @property
     def best(self) -> int:
         return int(self.order[0])
 
+    @property
+    def refined(self) -> np.ndarray:
+        """(G,) bool: entries scored by the full match."""
+        return self.stage == FULL
+
+
+PREFILTER, COARSE, FULL = 0, 1, 2
+
 
 @dataclass(frozen=True)
 class Pruning:
-    """Two-stage identification: a coarse partial ICP with ``points`` probe points (a fixed random
-    subset) and ``iterations`` iterations against every gallery face, then the full match against
-    the ``candidates`` best (at least ``min_candidates``, or ``fraction`` of the gallery)."""
+    """Three-stage ranking for large galleries; the final scores are those of the exhaustive ranking.
 
+    1. Prefilter, every gallery face: the trimmed RMS (best p-rate fraction, 0.5 with "auto") of
+       the probe points' heights above the face's depth image at the canonical pose - no search,
+       no registration (``core.depth_image.sample_depth``).
+    2. Coarse, the ``shortlist`` best: partial ICP of ``points`` probe points (a fixed random
+       subset), at most ``iterations`` steps.
+    3. Full, the ``candidates`` best of those: the same partial ICP as without pruning.
+    Each count is ``max(minimum, ceil(fraction * G))``.
+    """
+
+    shortlist: tuple = (40, 0.04)  # (minimum, fraction of the gallery)
+    candidates: tuple = (4, 0.004)
     points: int = 200
-    iterations: int = 8
-    fraction: float = 0.02
-    min_candidates: int = 10
+    iterations: int = 15
 
-    def candidate_count(self, gallery_size: int) -> int:
-        return min(gallery_size, max(self.min_candidates, math.ceil(self.fraction * gallery_size)))
+    def counts(self, gallery_size: int) -> tuple[int, int]:
+        def n(spec):
+            return min(gallery_size, max(int(spec[0]), math.ceil(float(spec[1]) * gallery_size)))
+
+        return n(self.shortlist), min(n(self.candidates), n(self.shortlist))
 
 
 @dataclass
@@ -286,25 +328,30 @@ class Matcher:
         return out
 
     def rank(self, probe, scoring: Scoring = Scoring(), pruning: Pruning | None = None) -> Ranking:
-        """Rank the gallery for one probe, exhaustively or with ``pruning``."""
+        """Rank the gallery for one probe, exhaustively or with ``pruning`` (see ``Pruning``)."""
         start = time.perf_counter()
         probe = as_probe(probe)
         g = len(self.gallery)
-        if pruning is None or pruning.candidate_count(g) >= g:
+        stage = np.full(g, FULL, dtype=np.int8)
+        shortlist, candidates = pruning.counts(g) if pruning is not None else (g, g)
+        if candidates >= g:
             scores = self.scores([probe], [scoring])[0, 0]
-            refined = np.ones(g, dtype=bool)
         else:
+            scores = self.gallery.prefilter_scores(probe, scoring.p_rate)
+            stage[:] = PREFILTER
+            short = np.argsort(scores, kind="stable")[:shortlist]
             rng = np.random.default_rng(0)
-            coarse_probe = probe[rng.permutation(len(probe))[: max(3, pruning.points)]]
-            coarse_options = {"max_iterations": pruning.iterations}
-            scores = self.scores([coarse_probe], [scoring], icp_options=coarse_options)[0, 0]
-            candidates = np.argsort(scores, kind="stable")[: pruning.candidate_count(g)]
-            refined = np.zeros(g, dtype=bool)
-            refined[candidates] = True
-            for _, sl, block in self.iter_blocks([probe], [scoring], indices=candidates):
+            subset = probe[rng.permutation(len(probe))[: max(3, pruning.points)]]
+            coarse_options = {"max_iterations": pruning.iterations, "tolerance": 1e-3, "coarse_points": None}
+            for _, sl, block in self.iter_blocks([subset], [scoring], indices=short, icp_options=coarse_options):
                 scores[sl] = block[0]
-        order = np.lexsort((scores, ~refined))
-        return Ranking(scores=scores, order=order, refined=refined, seconds=time.perf_counter() - start)
+            stage[short] = COARSE
+            best = short[np.argsort(scores[short], kind="stable")[:candidates]]
+            for _, sl, block in self.iter_blocks([probe], [scoring], indices=best):
+                scores[sl] = block[0]
+            stage[best] = FULL
+        order = np.lexsort((scores, -stage))
+        return Ranking(scores=scores, stage=stage, order=order, seconds=time.perf_counter() - start)
 
 
 PREPARE_MODES = ("none", "align", "align+crop")

@@ -10,8 +10,9 @@ probe's points matched onto the gallery surface), ``icp`` (the same with every p
 ``pca`` (the paper's depth-image PCA baseline; its 40 components are fitted on gallery and probe
 faces together, which uses no labels). ``--prepare`` brings raw scans into the canonical frame
 (``align``) and cuts the face out (``align+crop``) first; with ``none`` the files must already be
-aligned and cropped. ``--prune`` ranks in two stages (coarse match against all, full match against
-the best few), for large galleries.
+aligned and cropped. ``--prune`` ranks in three stages for large galleries (a depth-image prefilter
+on all, a coarse match on the best 4 %, the full match on the best few; ``core.recognition.Pruning``):
+each ranking entry then says which stage scored it.
 
 The JSON holds, per probe file, the gallery files ranked best first with their scores, and the
 time of each step; ``--csv`` writes the probe x gallery score matrix.
@@ -30,6 +31,7 @@ import _meshdir
 from facerecon.core.recognition import PREPARE_MODES, Pruning, Scoring, check_p_rate, prepare_face
 
 METHODS = ("partial-icp", "icp", "pca")
+STAGE_NAMES = ("prefilter", "coarse", "full")  # core.recognition PREFILTER, COARSE, FULL
 
 
 def parse_args(argv):
@@ -41,7 +43,7 @@ def parse_args(argv):
     p.add_argument("--prepare", choices=PREPARE_MODES, default="none",
                    help="align (and crop) every mesh first (default: none, the meshes are prepared)")
     p.add_argument("--workers", type=int, default=1, help="processes for matching (default 1)")
-    p.add_argument("--prune", action="store_true", help="two-stage ranking for large galleries")
+    p.add_argument("--prune", action="store_true", help="three-stage ranking for large galleries (prefilter, coarse, full)")
     p.add_argument("--step", choices=("point_to_plane", "point_to_point"), default="point_to_plane")
     p.add_argument("--max-iterations", type=int, default=50)
     p.add_argument("--json", required=True, help="write the rankings here")
@@ -102,24 +104,25 @@ def main(argv):
     if args.method == "pca":
         scores, extra = _pca_scores(gallery, probes)
         per_probe = [None] * len(probes)
-        refined = [np.ones(len(gallery), dtype=bool)] * len(probes)
+        orders = [np.argsort(row, kind="stable") for row in scores]
+        stages = [None] * len(probes)
     else:
         rankings = _icp_rankings(args, gallery, probes)
         scores = np.array([r.scores for r in rankings])
         per_probe = [r.seconds for r in rankings]
-        refined = [r.refined for r in rankings]
+        orders = [r.order for r in rankings]
+        stages = [r.stage if args.prune else None for r in rankings]
     t_match = time.perf_counter() - t0
 
     names = [f.name for f in gallery_files]
     results = []
     for i, path in enumerate(probe_files):
-        order = np.lexsort((scores[i], ~refined[i]))
-        entry = {
-            "probe": path.name,
-            "best": names[order[0]],
-            "ranking": [{"gallery": names[j], "score": float(scores[i, j]), "refined": bool(refined[i][j])}
-                        for j in order],
-        }
+        order = orders[i]
+        ranking = [{"gallery": names[j], "score": float(scores[i, j])} for j in order]
+        if stages[i] is not None:  # pruned: which stage scored each entry
+            for item, j in zip(ranking, order):
+                item["stage"] = STAGE_NAMES[int(stages[i][j])]
+        entry = {"probe": path.name, "best": names[order[0]], "ranking": ranking}
         if per_probe[i] is not None:
             entry["seconds"] = per_probe[i]
         results.append(entry)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from facerecon.core.depth_image import DepthGrid, depth_image, fill_holes
+from facerecon.core.depth_image import DepthGrid, depth_image, fill_holes, sample_depth
 from facerecon.core.metrics import rank_k_rate
 from facerecon.core.pca_baseline import depth_features, fit_pca, pca_scores
 
@@ -56,6 +56,21 @@ def test_a_curved_surface_matches_its_height_function_to_interpolation_error():
     # linear interpolation of a quadratic with |f''| = 0.008 errs by at most f'' * d^2 / 8 on a
     # triangle whose longest edge is d = 2.5 * sqrt(2): 0.0125 mm
     assert np.nanmax(np.abs(img - dome(x, y))) <= 0.0125 + 1e-9
+
+
+def test_sampling_depth_images_under_points_interpolates_planes_exactly():
+    planes = [lambda x, y: 0.3 * x - 0.2 * y + 5.0, lambda x, y: -0.1 * x + 0.4 * y]  # noqa: E731
+    grid = DepthGrid()
+    images = np.stack([depth_image(*height_field_mesh(fn), grid) for fn in planes])
+    images[1, 40, 30] = np.nan  # a hole near (0, 20)
+    rng = np.random.default_rng(4)
+    pts = np.column_stack([rng.uniform(-59, 59, 200), rng.uniform(-59, 99, 200), rng.normal(size=200)])
+    pts[:2, :2] = [[0.5, 20.5], [500.0, 0.0]]  # beside the hole; off the grid
+    z = sample_depth(images, grid, pts)
+    assert z.shape == (2, 200)
+    np.testing.assert_allclose(z[0, 2:], planes[0](pts[2:, 0], pts[2:, 1]), atol=1e-9)
+    assert np.isnan(z[1, 0]) and np.isnan(z[:, 1]).all() and not np.isnan(z[0, 0])
+    np.testing.assert_allclose(z[1, 2:], planes[1](pts[2:, 0], pts[2:, 1]), atol=1e-9)
 
 
 def test_holes_are_filled_from_the_nearest_covered_cell():

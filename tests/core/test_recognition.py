@@ -100,16 +100,30 @@ def test_the_paper_sweep_runs_one_icp_per_p_rate_and_reads_score_rates_from_it(g
     assert scores[0] < scores[11]  # the best 5 % fit far closer than all pairs
 
 
-def test_pruned_ranking_has_the_exhaustive_rank_1(gallery, faces):
-    pruning = Pruning(points=150, iterations=4, min_candidates=2, fraction=0.0)
+def test_pruned_ranking_has_the_exhaustive_rank_1_and_scores(gallery, faces):
+    pruning = Pruning(shortlist=(3, 0.0), candidates=(2, 0.0), points=150, iterations=4)
+    assert pruning.counts(5) == (3, 2) and Pruning().counts(1000) == (40, 4)
     with Matcher(gallery) as m:
         for probe in faces[2][:3]:
-            full = m.rank(probe, Scoring(0.6))
-            pruned = m.rank(probe, Scoring(0.6), pruning)
+            full = m.rank(probe, Scoring(0.4))
+            pruned = m.rank(probe, Scoring(0.4), pruning)
             assert pruned.best == full.best
-            assert pruned.refined.sum() == 2 and pruned.refined[pruned.order[:2]].all()
-            assert pruned.scores[pruned.best] == full.scores[full.best]
+            assert np.bincount(pruned.stage, minlength=3).tolist() == [2, 1, 2]
+            assert pruned.refined[pruned.order[:2]].all() and (pruned.stage[pruned.order] == [2, 2, 1, 0, 0]).all()
+            # fully matched entries carry exactly the exhaustive scores
+            np.testing.assert_array_equal(pruned.scores[pruned.refined], full.scores[pruned.refined])
             assert full.refined.all() and np.all(np.diff(full.scores[full.order]) >= 0)
+
+
+def test_the_depth_prefilter_measures_heights_above_each_face(gallery, faces):
+    for i, (v, _) in enumerate(faces[0]):
+        scores = gallery.prefilter_scores(v + [0.0, 0.0, 0.5], 0.5)  # the face itself, 0.5 mm in front
+        assert scores.shape == (N_IDENTITIES,) and int(np.argmin(scores)) == i
+        assert scores[i] == pytest.approx(0.5, abs=0.05)
+    far = faces[1][0] + [0.0, 0.0, 500.0]  # hovering far in front of every face: very far, not wrong
+    assert np.all(gallery.prefilter_scores(far, 0.5) > 400)
+    off = faces[1][0] + [1000.0, 0.0, 0.0]  # beside every face: no depth under it at all
+    assert np.isinf(gallery.prefilter_scores(off, 0.5)).all()
 
 
 def test_bad_input_is_a_clear_error(gallery):
