@@ -8,19 +8,15 @@ selected beside the probe, which stays active. A probe that belongs to the galle
 left out of its own gallery. Meshes are read in world space, so gallery and probe should already
 be in one frame (run Align Face on all of them first; partial ICP refines only small offsets).
 
-In the UI the operator runs modally, one gallery face per timer step, with a progress bar and Esc
-to cancel (nothing changes when cancelled); ``execute()`` (background mode, scripts) does the whole
-job at once.
+In the UI the operator runs modally (``modal_job.ModalJob``), one gallery face per step, with a
+progress bar and Esc to cancel (nothing changes when cancelled); ``execute()`` (background mode,
+scripts) does the whole job at once.
 """
-
-import time
 
 import bpy
 from bpy.props import CollectionProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import icp_settings, panel
-
-_STEP_SECONDS = 0.05  # work per modal timer event, so the UI stays responsive
+from . import icp_settings, modal_job, panel
 
 
 class FaceReconIdentifyMatch(bpy.types.PropertyGroup):
@@ -57,12 +53,13 @@ class FACERECON_UL_identify_results(bpy.types.UIList):
         row.label(text=f"E = {item.score:.3f} mm")
 
 
-class FACERECON_OT_identify(bpy.types.Operator):
+class FACERECON_OT_identify(modal_job.ModalJob, bpy.types.Operator):
     """Rank the gallery collection's meshes by partial-ICP error against the active mesh"""
 
     bl_idname = "facerecon.identify"
     bl_label = "Identify"
     bl_options = {"REGISTER", "UNDO"}
+    job_label = "Identify"
 
     @classmethod
     def poll(cls, context):
@@ -71,7 +68,7 @@ class FACERECON_OT_identify(bpy.types.Operator):
             return False
         return True
 
-    # ---- the job, as a generator both execute() and modal() drive
+    # ---- the job, as a generator both execute() and modal() drive (modal_job.ModalJob)
 
     def _prepare(self, context):
         """(probe name, probe points, gallery names, matcher, scoring) or a ValueError."""
@@ -137,71 +134,6 @@ class FACERECON_OT_identify(bpy.types.Operator):
             context.view_layer.objects.active = probe
         self.report({"INFO"}, f"'{probe_name}' is closest to '{names[order[0]]}' "
                               f"(E = {self._scores[order[0]]:.3f} mm, {len(names)} gallery faces, {seconds:.1f} s)")
-
-    def _start(self, context):
-        try:
-            return self._prepare(context)
-        except ValueError as exc:
-            self.report({"ERROR"}, str(exc))
-            return None
-
-    def execute(self, context):
-        job = self._start(context)
-        if job is None:
-            return {"CANCELLED"}
-        start = time.perf_counter()
-        try:
-            for _ in self._steps(job):
-                pass
-        except ValueError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        self._finish(context, job, time.perf_counter() - start)
-        return {"FINISHED"}
-
-    # ---- modal run in the UI
-
-    def invoke(self, context, event):
-        if context.window is None:  # no UI to step in (background): do it all now
-            return self.execute(context)
-        self._job = self._start(context)
-        if self._job is None:
-            return {"CANCELLED"}
-        self._gen = self._steps(self._job)
-        self._t0 = time.perf_counter()
-        wm = context.window_manager
-        wm.progress_begin(0, 1000)
-        self._timer = wm.event_timer_add(0.01, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def _end(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        self._gen.close()
-
-    def modal(self, context, event):
-        if event.type == "ESC":
-            self._end(context)
-            self.report({"WARNING"}, "Identify cancelled; nothing changed")
-            return {"CANCELLED"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        until = time.perf_counter() + _STEP_SECONDS
-        try:
-            while time.perf_counter() < until:
-                fraction = next(self._gen)
-                context.window_manager.progress_update(int(1000 * fraction))
-        except StopIteration:
-            self._end(context)
-            self._finish(context, self._job, time.perf_counter() - self._t0)
-            return {"FINISHED"}
-        except ValueError as exc:
-            self._end(context)
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        return {"RUNNING_MODAL"}
 
 
 class FACERECON_PT_identify(bpy.types.Panel):
