@@ -2,7 +2,8 @@
 (the four Laplacian weights) on faces of a shared statistical model.
 
     .venv/bin/python benchmarks/deformation_comparison.py [--model ict|surrey] [--sizes 500 1000 2000 3000]
-        [--scans 2] [--bases 3 30] [--weights-size 1500] [--json benchmarks/out/deformation_comparison.json]
+        [--scans 2] [--bases 3 30] [--weights-size 1500] [--recognition K]
+        [--json benchmarks/out/deformation_comparison.json]
 
 Data: the reference is the model's mean face, the scans are random identities with an expression
 (smile, surprise, sad; strength 0.6-1.0) under a small random pose. Both are re-meshed by the
@@ -12,6 +13,7 @@ The true scan position of every reference vertex is known (same model topology: 
 transfer), so the distance error is measured against the truth and split into its parts along
 the scan normal and along the surface; "surf" is the paper-style error to the scan surface (no
 truth needed, normal part only). Repetition rate: share of chosen scan points chosen more than once.
+``--recognition K``: rank-1 / CMC / ROC of K people from their fields (neutral gallery, expression probes).
 """
 
 import os
@@ -27,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from facerecon.core import crop, deformation, harmonics, rigid, scanner
+from facerecon.core import crop, deformation, harmonics, metrics, rigid, scanner
 from facerecon.core.face_model import load_face_model
 
 SHARED = _bootstrap.SHARED_DATA
@@ -81,6 +83,37 @@ def table(title, rows, keys):
             print(f"{key:22s}" + "".join(f"{np.mean([v[c] for v in vals]):11.3f}" for c in cols))
 
 
+def identify(model, people, bases, rng, points=1500):
+    """Rank-1, CMC and ROC from deformation fields: each person's neutral scan is the gallery,
+    an expression scan the probe; the score is the RMS difference of the two fields on the mean
+    face (``core.deformation.field_scores``, ``core.metrics``)."""
+    mean_v, mean_f = model.face(region="face")
+    ref = scanned(mean_v, mean_f, points, rng)
+    scans = []
+    for person in range(people):
+        coeffs = model.random_identity(rng, n_modes=min(20, model.n_identity))
+        for expression in (None, {EXPRESSIONS[person % 3]: float(rng.uniform(0.6, 1.0))}):
+            V, F = scanned(*model.face(coeffs, expression, region="face"), points, rng)
+            scans.append((rigid.apply(V, rigid.random_rotation(rng, 5.0), rng.uniform(-5, 5, 3)), F))
+    labels = np.arange(people)
+    out = {}
+    print(f"\n## Recognition from deformation fields: {people} people, neutral gallery, expression probes, "
+          f"reference {len(ref[0])} points")
+    print(f"{'method':16s} {'rank-1':>7s} {'rank-3':>7s} {'EER':>7s} {'VR@FAR0.1':>10s}")
+    for name, kw in (("icp", {"method": "icp"}), ("cpd", {"method": "cpd"}),
+                     (f"cpd-mm S={bases}", {"method": "cpd-mm", "bases": bases})):
+        fields = np.array([deformation.recover_deformation(*ref, *scans[i], **kw).deformation
+                           for i in range(len(scans))])
+        scores = deformation.field_scores(fields[1::2], fields[0::2])
+        curve = metrics.roc(scores, metrics.same_identity_mask(labels, labels))
+        cmc = metrics.cmc(scores, labels, labels)
+        out[name] = {"cmc": cmc.tolist(), "eer": metrics.equal_error_rate(curve),
+                     "vr_far_0.1": metrics.verification_rate_at_far(curve, 0.1)}
+        print(f"{name:16s} {cmc[0]:7.3f} {cmc[min(2, len(cmc) - 1)]:7.3f} {out[name]['eer']:7.3f} "
+              f"{out[name]['vr_far_0.1']:10.3f}", flush=True)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", choices=tuple(MODELS), default="ict")
@@ -88,6 +121,8 @@ def main():
     ap.add_argument("--scans", type=int, default=2, help="scans per size (expressions cycle)")
     ap.add_argument("--bases", type=int, nargs="+", default=[3, 30], help="S for CPD-MM")
     ap.add_argument("--weights-size", type=int, default=1500)
+    ap.add_argument("--recognition", type=int, default=0, metavar="K",
+                    help="also identify K people: neutral gallery, expression probes, fields as features")
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "out" / "deformation_comparison.json")
     args = ap.parse_args()
     if not MODELS[args.model].exists():
@@ -127,8 +162,10 @@ def main():
                       f"surf {row['surface']:.3f}", flush=True)
     table(f"Fig. 8: CPD-MM with the four weights, {args.weights_size} points, mean over {args.scans} scans",
           fig8, [f"S={s} {w}" for s in args.bases for w in harmonics.WEIGHTS])
+    recognition = identify(model, args.recognition, args.bases[-1], rng) if args.recognition else {}
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"fig7": fig7, "fig8": fig8, "model": args.model}, indent=1))
+    args.json.write_text(json.dumps({"fig7": fig7, "fig8": fig8, "recognition": recognition,
+                                     "model": args.model}, indent=1))
     print(f"\nwrote {args.json}")
 
 
