@@ -14,7 +14,7 @@ from helpers import PACKAGE, scene_state
 @pytest.fixture
 def core(fr):
     return {n: importlib.import_module(f"{PACKAGE}.core.{n}")
-            for n in ("rigid", "synthetic", "crop", "cpd", "mesh", "harmonics")}
+            for n in ("rigid", "synthetic", "cpd", "mesh", "harmonics")}
 
 
 def _select(scan, reference):
@@ -29,9 +29,8 @@ def _select(scan, reference):
 def pair(empty_scene, bridge, core):
     """Reference face at the origin; scan = the face with both cheeks puffed 3 mm, scaled, rotated,
     moved (object matrix), vertex order reversed."""
-    face = core["synthetic"].synthetic_face(n_vertices=1500)
-    c = core["crop"].crop_face(face.vertices, face.faces)
-    V, F = c.vertices, c.faces
+    face = core["synthetic"].synthetic_face(n_vertices=1000)
+    V, F = face.vertices, face.faces
     g = lambda cx: np.exp(-np.sum((V[:, :2] - [cx, -15.0]) ** 2, 1) / (2 * 14.0**2))  # noqa: E731
     field = (3 * g(35.0) + 3 * g(-35.0))[:, None] * core["mesh"].vertex_normals(V, F)
     s, R, t = 1.05, core["rigid"].euler_xyz(6, -8, 4), np.array([20.0, -5.0, 3.0])
@@ -124,9 +123,8 @@ def _run_script(*args):
 def test_script_writes_field_files_and_json(tmp_path, core):
     import json
 
-    face = core["synthetic"].synthetic_face(n_vertices=900)
-    c = core["crop"].crop_face(face.vertices, face.faces)
-    V, F = c.vertices, c.faces
+    face = core["synthetic"].synthetic_face(n_vertices=700)
+    V, F = face.vertices, face.faces
     R, t = core["rigid"].euler_xyz(4, -6, 3), np.array([5.0, 2.0, -4.0])
     _write_obj(tmp_path / "ref.obj", V, F)
     _write_obj(tmp_path / "scan1.obj", core["rigid"].apply(V, R, t)[::-1], (len(V) - 1 - F))

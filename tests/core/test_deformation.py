@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from facerecon.core import cpd, crop, deformation, metrics, rigid, synthetic
+from facerecon.core import cpd, deformation, metrics, rigid, synthetic
 from facerecon.core.mesh import vertex_normals
 
 SIMILARITY = (1.08, rigid.euler_xyz(8, -12, 5), np.array([3.0, -2.0, 10.0]))
@@ -11,10 +11,9 @@ SIMILARITY = (1.08, rigid.euler_xyz(8, -12, 5), np.array([3.0, -2.0, 10.0]))
 
 @pytest.fixture(scope="module")
 def face():
-    """A cropped synthetic face (about 950 vertices, mm, canonical frame)."""
-    f = synthetic.synthetic_face(n_vertices=1500)
-    c = crop.crop_face(f.vertices, f.faces)
-    return c.vertices, c.faces
+    """A synthetic face (about 1000 vertices, mm, canonical frame)."""
+    f = synthetic.synthetic_face(n_vertices=1000)
+    return f.vertices, f.faces
 
 
 def cheek_field(V, F):
