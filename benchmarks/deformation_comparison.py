@@ -117,10 +117,11 @@ def identify(model, people, bases, rng, points=1500):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", choices=tuple(MODELS), default="ict")
-    ap.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000, 3000])
+    ap.add_argument("--sizes", type=int, nargs="*", default=[500, 1000, 2000, 3000],
+                    help="point counts for Fig. 7 (none: skip it)")
     ap.add_argument("--scans", type=int, default=2, help="scans per size (expressions cycle)")
     ap.add_argument("--bases", type=int, nargs="+", default=[3, 30], help="S for CPD-MM")
-    ap.add_argument("--weights-size", type=int, default=1500)
+    ap.add_argument("--weights-size", type=int, default=1500, help="point count for Fig. 8 (0: skip it)")
     ap.add_argument("--recognition", type=int, default=0, metavar="K",
                     help="also identify K people: neutral gallery, expression probes, fields as features")
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "out" / "deformation_comparison.json")
@@ -146,12 +147,13 @@ def main():
                 print(f"   {name:14s} rep {row['repetition_rate']:.3f}  err {row['error']:.3f} "
                       f"(normal {row['normal']:.3f}, along {row['tangential']:.3f})  surf {row['surface']:.3f}  "
                       f"{row['iterations']} it {row['seconds']:.1f} s", flush=True)
-    table("Fig. 7: mean over scans per size (errors in mm)", fig7,
-          [f"{p} {m}" for p in args.sizes for m, _ in methods])
-    table("Fig. 7: mean over all sizes", [dict(r, key=r["method"]) for r in fig7], [m for m, _ in methods])
+    if fig7:
+        table("Fig. 7: mean over scans per size (errors in mm)", fig7,
+              [f"{p} {m}" for p in args.sizes for m, _ in methods])
+        table("Fig. 7: mean over all sizes", [dict(r, key=r["method"]) for r in fig7], [m for m, _ in methods])
 
     fig8 = []
-    for k in range(args.scans):
+    for k in range(args.scans if args.weights_size else 0):
         ref, scan, truth, _ = make_case(model, args.weights_size, k, rng)
         for s in args.bases:
             for weight in harmonics.WEIGHTS:
@@ -160,8 +162,9 @@ def main():
                 fig8.append(row)
                 print(f"   S={s} {weight:10s} rep {row['repetition_rate']:.3f}  err {row['error']:.3f}  "
                       f"surf {row['surface']:.3f}", flush=True)
-    table(f"Fig. 8: CPD-MM with the four weights, {args.weights_size} points, mean over {args.scans} scans",
-          fig8, [f"S={s} {w}" for s in args.bases for w in harmonics.WEIGHTS])
+    if fig8:
+        table(f"Fig. 8: CPD-MM with the four weights, {args.weights_size} points, mean over {args.scans} scans",
+              fig8, [f"S={s} {w}" for s in args.bases for w in harmonics.WEIGHTS])
     recognition = identify(model, args.recognition, args.bases[-1], rng) if args.recognition else {}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"fig7": fig7, "fig8": fig8, "recognition": recognition,
