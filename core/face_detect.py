@@ -48,12 +48,25 @@ def _detection_image(grey: np.ndarray) -> tuple[np.ndarray, float]:
     return cv2.equalizeHist(small), factor
 
 
-def _detect(small: np.ndarray, factor: float, cascade: str, min_neighbors: int) -> np.ndarray:
-    side = max(24, int(round(MIN_FACE_SHARE * max(small.shape))))
+def _detect(small: np.ndarray, factor: float, cascade: str, min_neighbors: int, sizes=None) -> np.ndarray:
+    if sizes is None:
+        side = max(24, int(round(MIN_FACE_SHARE * max(small.shape))))
+        sizes = ((side, side), (0, 0))  # (0, 0): no upper limit
     found = _cascade(cascade).detectMultiScale(small, scaleFactor=1.1, minNeighbors=min_neighbors,
-                                               minSize=(side, side))
+                                               minSize=sizes[0], maxSize=sizes[1])
     boxes = np.asarray(found, dtype=np.float64).reshape(-1, 4) / factor
     return boxes[np.argsort(-boxes[:, 2] * boxes[:, 3], kind="stable")]
+
+
+def _near(small: np.ndarray, factor: float, cascade: str, box: np.ndarray) -> np.ndarray:
+    """Faces a cascade finds around ``box`` (photo pixels): searched only in the box grown by half
+    its size on each side and at 0.6 to 1.6 times its size, so it costs a fraction of a full pass."""
+    x, y, w, h = box * factor
+    x0, y0 = max(int(x - 0.5 * w), 0), max(int(y - 0.5 * h), 0)
+    x1, y1 = min(int(x + 1.5 * w) + 1, small.shape[1]), min(int(y + 1.5 * h) + 1, small.shape[0])
+    lo, hi = max(24, int(0.6 * w)), int(1.6 * w) + 1
+    found = _detect(np.ascontiguousarray(small[y0:y1, x0:x1]), 1.0, cascade, 3, ((lo, lo), (hi, hi)))
+    return (found + [x0, y0, 0, 0]) / factor
 
 
 def detect_faces(grey: np.ndarray, min_neighbors: int = 5, cascade: str = CASCADES[0]) -> np.ndarray:
@@ -87,8 +100,7 @@ def largest_face(grey: np.ndarray) -> np.ndarray:
     main = boxes[0]
     votes = [main]
     for name in CASCADES[1:]:
-        others = _detect(small, factor, name, 3)
-        near = [b for b in others if _overlap(b, main) > 0.3]
+        near = [b for b in _near(small, factor, name, main) if _overlap(b, main) > 0.3]
         if near:
             votes.append(near[0])
     v = np.array(votes)

@@ -9,8 +9,8 @@ photo's colours.
 
 Geometry of the crop: the Haar box of a frontal face spans about mid-forehead to just under the
 mouth and ear to ear; it is taken as ``FACE_BOX_MM`` wide (an adult average, used only to give
-the points a size in mm). The crop is centred under the box centre, 1 + 2 * margin box widths
-wide, with the 320 x 400 aspect. The face region is an ellipse in box units; points and the depth
+the points a size in mm). The crop is centred a tenth of the box below the box centre (the chin
+lies below the box), 1 + 2 * margin box widths wide, with the 320 x 400 aspect. The face region is an ellipse in box units; points and the depth
 map cover that ellipse only. Point coordinates: x to the image's right, y up, z toward the
 viewer, origin at the crop centre on the depth-0 plane; then ``scale``, then the rotation.
 """
