@@ -29,7 +29,8 @@ from functools import lru_cache
 import numpy as np
 
 MODEL_STEP = 2  # the model is stored at half the crop resolution (smooth, a quarter of the memory)
-FIT_STEP = 4  # fitting and refinement run on a grid of one in 4 x 4 crop pixels
+FIT_STEP = 4  # the shading fit runs on a grid of one in 4 x 4 crop pixels
+REFINE_STEP = 4  # the per-pixel refinement's grid, likewise
 EXTRAPOLATION_SLOPE = 1.5  # beyond the mesh, depth keeps falling by 1.5 mm per mm (the face turns away)
 
 
@@ -314,17 +315,19 @@ def refine_shading(depth: np.ndarray, intensity: np.ndarray, mask: np.ndarray, m
                    usable: np.ndarray | None = None, iterations: int = 3, smoothness: float = 1e-3) -> np.ndarray:
     """Per-pixel shape-from-shading correction of ``depth`` (mm) inside ``mask``: Gauss-Newton on
     ``|w (I - shade(z))|^2 + smoothness * |L (z - depth)|^2`` on the coarse grid, upsampled.
-    Only ``usable`` pixels (default: all of the mask) enter the shading term."""
+    Only ``usable`` pixels (default: all of the mask) enter the shading term. Each iteration
+    factorises a sparse system of one unknown per grid cell (about 6,000; ~16 ms).
+    """
     import scipy.sparse as sp
     import scipy.sparse.linalg as spl
 
-    z0 = _coarse(depth, FIT_STEP).astype(np.float64)
+    z0 = _coarse(depth, REFINE_STEP).astype(np.float64)
     shape = z0.shape
-    m = _coarse(mask.astype(np.float32), FIT_STEP) > 0.99
-    cells, dx, dy, lap2 = _operators(m.tobytes(), shape, mm_per_pixel * FIT_STEP)
-    intensity_c = _coarse(intensity, FIT_STEP).ravel()[cells].astype(np.float64)
+    m = _coarse(mask.astype(np.float32), REFINE_STEP) > 0.99
+    cells, dx, dy, lap2 = _operators(m.tobytes(), shape, mm_per_pixel * REFINE_STEP)
+    intensity_c = _coarse(intensity, REFINE_STEP).ravel()[cells].astype(np.float64)
     trusted = np.ones(len(cells), bool) if usable is None else \
-        (_coarse(usable.astype(np.float32), FIT_STEP).ravel()[cells] > 0.99)
+        (_coarse(usable.astype(np.float32), REFINE_STEP).ravel()[cells] > 0.99)
     usable = trusted & (intensity_c > 0.05) & (intensity_c < 0.99)
     z_prior = z0.ravel()[cells]
     z = z_prior.copy()

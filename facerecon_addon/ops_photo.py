@@ -57,6 +57,10 @@ class FaceReconPhotoSettings(bpy.types.PropertyGroup):
         description="Optional mesh used as the face prior (canonical frame: +Y to the forehead, +Z toward the "
                     "viewer, millimetres); empty: the built-in procedural face",
     )
+    refine: BoolProperty(
+        name="Shading Detail", default=True,
+        description="Refine the fitted face pixel by pixel from the shading (more accurate, about 50 ms more)",
+    )
     cell_size: IntProperty(
         name="Cell Size", description="Keep one pixel in cell size squared (evenly spread by Linear Pixel Shuffling)",
         default=1, min=1, max=32, soft_max=12,
@@ -226,6 +230,7 @@ def run_pipeline(operator, context, source_override: str = ""):
             source, mode=settings.mode, cell_size=settings.cell_size, scale=settings.scale,
             rotation=tuple(math.degrees(a) for a in settings.rotation), strength=settings.depth_strength,
             normalize=settings.normalize, margin=settings.margin, prior_mesh=_prior_mesh(context, settings),
+            refine=settings.refine,
         )
         obj = build_result(context, cloud, settings, f"Photo {name}")
     except ValueError as exc:
@@ -326,6 +331,7 @@ class FACERECON_PT_photo(bpy.types.Panel):
         layout.prop(settings, "mode")
         if settings.mode == "prior":
             layout.prop(settings, "prior_object")
+            layout.prop(settings, "refine")
         else:
             layout.prop(settings, "normalize")
         col = layout.column(align=True)

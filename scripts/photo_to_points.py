@@ -1,7 +1,7 @@
 """Turn the face in a photo into a coloured point cloud (binary PLY), headless.
 
     python scripts/photo_to_points.py IMAGE --out OUT.ply [--mode brightness|smoothed|prior]
-        [--cell-size C] [--scale S] [--rotate X Y Z] [--strength MM] [--normalize]
+        [--cell-size C] [--scale S] [--rotate X Y Z] [--strength MM] [--normalize] [--no-refine]
         [--margin M] [--box X Y W H] [--prior-mesh MESH] [--depth-map OUT.npy] [--json OUT.json]
 
 The same pipeline as the Photo to Point Cloud operator (``core.photo``). The PLY is written by
@@ -61,6 +61,8 @@ def parse_args(argv):
                    help="rotation in degrees about x, y, z")
     p.add_argument("--strength", type=float, default=photo.DEFAULT_STRENGTH, help="depth strength in mm")
     p.add_argument("--normalize", action="store_true", help="stretch the face's brightness to 0..1 first")
+    p.add_argument("--no-refine", action="store_true",
+                   help="prior mode: skip the per-pixel shading refinement (about 4x faster, a little less accurate)")
     p.add_argument("--margin", type=float, default=photo.DEFAULT_MARGIN,
                    help=f"crop margin around the face box, in box widths per side (default {photo.DEFAULT_MARGIN})")
     p.add_argument("--box", type=float, nargs=4, metavar=("X", "Y", "W", "H"),
@@ -116,7 +118,8 @@ def main(argv):
     geometry = photo.crop_geometry(box, args.margin)
     cloud = photo.cloud_from_crop(photo.crop_image(loaded, geometry), geometry, mode=args.mode,
                                   cell_size=args.cell_size, scale=args.scale, rotation=tuple(args.rotate),
-                                  strength=args.strength, normalize=args.normalize, prior_mesh=prior)
+                                  strength=args.strength, normalize=args.normalize, prior_mesh=prior,
+                                  refine=not args.no_refine)
     times["crop_depth_points_ms"] = (time.perf_counter() - t) * 1000
     t = time.perf_counter()
     write_point_ply(args.out, cloud.points, cloud.colors)
@@ -130,6 +133,7 @@ def main(argv):
         "out": os.path.abspath(args.out),
         "mode": args.mode,
         "cell_size": args.cell_size,
+        "refine": args.mode == "prior" and not args.no_refine,
         "source_size": loaded.source_size,
         "face_box": cloud.face_box,
         "face_detected": args.box is None,
