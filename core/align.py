@@ -1,0 +1,232 @@
+"""Canonical alignment of a face scan in any pose (paper 000, section 3.1), fully automatic.
+
+1. Clean: drop small floating pieces, repair spikes (``core.segment``).
+2. Segment: nose-tip candidates by local prominence (``core.segment.nose_candidates``); the sphere of
+   ``SEGMENT_RADIUS_MM`` around the best one is the face region, so the symmetry search does not
+   see shoulders, hair or the back of the head.
+3. Symmetry plane by mirror registration (``core.symmetry``), searched among the planes through
+   the candidate that contain the way the nose points.
+4. Central profile, nose tip and nose base (``core.profile``), canonical frame (``core.frame``:
+   origin at the nose tip, +x the subject's left, +y toward the forehead, +z out of the face, turned
+   by ``tilt_deg`` about x).
+5. Twice: re-cut the region around the face with the crop cylinder enlarged by ``_RECROP_SCALE``
+   (and at most ``_RECROP_DEPTH_MM`` behind the tip), refine the plane from the current one, and
+   find the landmarks again, so the result does not depend on where the scan happens to end.
+6. Nose tip: the paper's eq. 3 point (farthest from the line through the profile's ends) depends
+   on where the profile ends. The paper's profiles end where its crop does, so the tip is found
+   again by eq. 3 on the part of the profile inside the crop cylinder's y range (chin to forehead:
+   the line through its ends is close to the face's vertical, and the farthest point is the
+   pronasale, the face data's nose tip). Samples bridging a hole are not candidates.
+7. Checks, else ValueError("could not find a face: ..."): the mirror image overlaps the surface on
+   at least ``MIN_OVERLAP`` of the points; the symmetry residual is at most ``max_residual``
+   (default ``MAX_RESIDUAL_MM``); the nose stands at least ``MIN_NOSE_MM`` out of the nose base's
+   line; the cheeks beside the nose tip lie at least ``MIN_NOSE_MM`` behind it (spheres, planes,
+   boxes and bumps have no such narrow nose). If a candidate fails, the next ones are tried.
+
+The signs of the frame come from the face's shape only (the nose's side is +z, the long straight
+nose ridge is +y, x = y cross z), so a face arriving upside down, turned away or mirrored comes
+out the same. Residual threshold: aligned procedural, ICT and Surrey scans (noise up to 0.4 mm,
+expressions, 45-degree turns) have symmetry residuals of 0.3-1.3 mm; 2 mm leaves room for noisier
+scanners while a surface that is not mirror-symmetric fails the overlap check or exceeds it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import rigid
+from .crop import DEFAULT_ELLIPSE, inside_ellipse
+from .mesh import submesh, validate_mesh
+from .frame import DEFAULT_TILT_DEG, canonical_frame
+from .profile import central_profile, nose_landmarks
+from .segment import clean_pieces, despike, nose_candidates, piece_nearest, sphere_region
+from .surface import Surface
+from .symmetry import symmetry_plane
+
+MAX_RESIDUAL_MM = 2.0  # symmetry residual above which the surface is not taken for a face
+WARN_RESIDUAL_MM = 1.5  # above this the result stands but deserves a look (bad scan?)
+MIN_OVERLAP = 0.45  # share of mirrored points that must land on the surface
+MIN_NOSE_MM = 8.0  # how far the nose must stand out
+SEGMENT_RADIUS_MM = 100.0
+_RECROP_SCALE = 1.25  # the re-cut cylinder is the crop ellipse enlarged by this factor
+_RECROP_DEPTH_MM = 100.0  # ... and keeps what lies at most this far behind the nose tip
+_RECROP_ROUNDS = 2
+_FIRST_ROUNDS = 0  # plane refinements before the first re-cut
+_X1, _Y1, _A, _B = DEFAULT_ELLIPSE["x1"], DEFAULT_ELLIPSE["y1"], DEFAULT_ELLIPSE["a"], DEFAULT_ELLIPSE["b"]
+_MAX_CANDIDATES = 5
+_CHEEK_X_MM = (25.0, 45.0)  # where the nose-narrowness check looks, beside the tip
+_CHEEK_Y_MM = 10.0
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """Where a face is and how to bring it into the canonical frame (see the module docstring).
+
+    ``rotation``/``translation`` map input coordinates to canonical ones: ``c = x @ R.T + t``.
+    Landmarks, plane and profile are in the input's coordinates. ``symmetry_residual`` (mm) and
+    ``symmetry_overlap`` come from ``core.symmetry``; ``nose_prominence`` (mm) from
+    ``core.profile``.
+    """
+
+    rotation: np.ndarray
+    translation: np.ndarray
+    nose_tip: np.ndarray
+    nose_base: np.ndarray
+    plane_point: np.ndarray
+    plane_normal: np.ndarray
+    profile: np.ndarray = field(repr=False)
+    symmetry_residual: float
+    symmetry_overlap: float
+    nose_prominence: float
+    tilt_deg: float
+
+    @property
+    def matrix4(self) -> np.ndarray:
+        """Input -> canonical as a 4x4 matrix (column vectors, Blender's convention)."""
+        return rigid.to_matrix4(self.rotation, self.translation)
+
+    @property
+    def high_residual(self) -> bool:
+        """True when the symmetry residual is above ``WARN_RESIDUAL_MM`` (a look is advised)."""
+        return self.symmetry_residual > WARN_RESIDUAL_MM
+
+    def to_canonical(self, points) -> np.ndarray:
+        return rigid.apply(points, self.rotation, self.translation)
+
+    def to_input(self, points) -> np.ndarray:
+        r, t = rigid.invert(self.rotation, self.translation)
+        return rigid.apply(points, r, t)
+
+
+def align_face(
+    vertices,
+    faces,
+    *,
+    tilt_deg: float = DEFAULT_TILT_DEG,
+    segment: bool = True,
+    max_residual: float = MAX_RESIDUAL_MM,
+) -> Alignment:
+    """Align a face scan (any pose, raw or cropped) to the canonical frame; see the module doc.
+
+    ``segment=False`` skips the nose-candidate segmentation (the whole mesh is the face region to
+    start from; use it for meshes that are known to be a face only). Raises ValueError naming what is
+    wrong ("could not find a face: ...") rather than return a frame it cannot vouch for.
+    """
+    if not np.isfinite(tilt_deg):
+        raise ValueError(f"tilt_deg must be finite, got {tilt_deg}")
+    v, f = validate_mesh(vertices, faces, "face")
+    f = f[clean_pieces(v, f)]
+    v = despike(v, f)
+    if segment:
+        cands = nose_candidates(v, f, max_candidates=_MAX_CANDIDATES)
+        starts = list(zip(cands.points, cands.outward))
+    else:
+        starts = [None]
+    errors = []
+    for start in starts:
+        try:
+            return _align_from(v, f, start, float(tilt_deg), float(max_residual))
+        except ValueError as exc:
+            errors.append(str(exc))
+    tried = f" (nose candidates tried: {len(errors)})" if len(errors) > 1 else ""
+    raise ValueError(errors[0] + tried)
+
+
+def _align_from(v, f, start, tilt_deg, max_residual) -> Alignment:
+    if start is None:
+        mask = np.ones(len(f), dtype=bool)
+        anchor = None
+    else:
+        anchor = start[0]
+        mask = sphere_region(v, f, anchor, SEGMENT_RADIUS_MM)
+    if mask.sum() < 50:
+        raise ValueError("could not find a face: too little surface around the nose candidate")
+    rv, rf, _ = submesh(v, f, mask)
+    surface = Surface(rv, rf)
+    plane = symmetry_plane(rv, rf, surface, through=start, rounds=_FIRST_ROUNDS)
+    lm = nose_landmarks(central_profile(rv, rf, plane.point, plane.normal, anchor=anchor))
+    frame = canonical_frame(lm.tip, lm.base, plane.normal, lm.outward, tilt_deg)
+    _check_face(plane, lm, rigid.apply(rv, *frame), max_residual)  # fail fast on a wrong candidate
+    for _ in range(_RECROP_ROUNDS):
+        rv, rf = _recrop(v, f, frame)
+        surface = Surface(rv, rf)
+        plane = symmetry_plane(rv, rf, surface, initial=(plane.point, plane.normal), rounds=1)
+        up = frame[0].T @ np.array([0.0, 1.0, 0.0])  # the way up found on the whole segment
+        lm = nose_landmarks(central_profile(rv, rf, plane.point, plane.normal, anchor=lm.tip), forehead=up)
+        frame = canonical_frame(lm.tip, lm.base, plane.normal, lm.outward, tilt_deg)
+    tip = _refined_tip(lm, frame)
+    frame = canonical_frame(tip, lm.base, plane.normal, lm.outward, tilt_deg)
+    _check_face(plane, lm, rigid.apply(rv, *frame), max_residual)
+    r, t = frame
+    return Alignment(
+        rotation=r,
+        translation=t,
+        nose_tip=tip,
+        nose_base=lm.base,
+        plane_point=tip - ((tip - plane.point) @ plane.normal) * plane.normal,
+        plane_normal=r[0].copy(),
+        profile=lm.profile,
+        symmetry_residual=plane.residual,
+        symmetry_overlap=plane.overlap,
+        nose_prominence=lm.prominence,
+        tilt_deg=tilt_deg,
+    )
+
+
+def _recrop(v, f, frame):
+    """The face region around a frame: the crop cylinder enlarged, cut at a depth behind the tip."""
+    canon = rigid.apply(v, *frame)
+    s = _RECROP_SCALE
+    inside = inside_ellipse(canon, _X1, _Y1, _A * s, _B * s) & (canon[:, 2] > -_RECROP_DEPTH_MM)
+    mask = inside[f].all(axis=1)
+    mask &= piece_nearest(canon, f, mask, np.zeros(3))
+    if mask.sum() < 50:
+        raise ValueError("could not find a face: too little surface around the nose")
+    rv, rf, _ = submesh(v, f, mask)
+    return rv, rf
+
+
+def _refined_tip(lm, frame) -> np.ndarray:
+    """Eq. 3 again, on the part of the profile inside the crop cylinder's y range: the measured
+    profile sample farthest from the line through that part's two ends."""
+    canon = rigid.apply(lm.profile, *frame)
+    lo, hi = _Y1 - _B, _Y1 + _B
+    inside = np.flatnonzero((canon[:, 1] >= lo) & (canon[:, 1] <= hi))
+    if len(inside) < 20:
+        return lm.tip.copy()
+    i0, i1 = inside.min(), inside.max()
+    part = canon[i0 : i1 + 1, 1:]
+    axis = part[-1] - part[0]
+    axis /= max(np.linalg.norm(axis), 1e-300)
+    rel = part - part[0]
+    dist = np.abs(rel[:, 0] * axis[1] - rel[:, 1] * axis[0])
+    dist[~lm.measured[i0 : i1 + 1]] = -1.0
+    return lm.profile[i0 + int(np.argmax(dist))].copy()
+
+
+def _check_face(plane, lm, canon_region: np.ndarray, max_residual: float) -> None:
+    if plane.overlap < MIN_OVERLAP:
+        raise ValueError(
+            f"could not find a face: the surface is not mirror-symmetric (only {plane.overlap:.0%} of it "
+            f"has a mirror counterpart, need {MIN_OVERLAP:.0%})"
+        )
+    if plane.residual > max_residual:
+        raise ValueError(
+            f"could not find a face: symmetry residual {plane.residual:.2f} mm exceeds {max_residual:.2f} mm"
+        )
+    if lm.prominence < MIN_NOSE_MM:
+        raise ValueError(
+            f"could not find a face: the nose stands only {lm.prominence:.1f} mm out (need {MIN_NOSE_MM:.0f} mm)"
+        )
+    x, y, z = canon_region.T
+    beside = (np.abs(x) >= _CHEEK_X_MM[0]) & (np.abs(x) <= _CHEEK_X_MM[1]) & (np.abs(y) <= _CHEEK_Y_MM)
+    if beside.sum() < 4:
+        raise ValueError("could not find a face: no cheeks beside the nose tip")
+    depth = -float(np.median(z[beside]))
+    if depth < MIN_NOSE_MM:
+        raise ValueError(
+            f"could not find a face: the surface beside the nose tip is only {depth:.1f} mm behind it "
+            f"(a nose stands at least {MIN_NOSE_MM:.0f} mm out of the cheeks)"
+        )

@@ -1,0 +1,231 @@
+"""The mirror-symmetry plane of a face by mirror registration (paper 000, section 3.1, eq. 2).
+
+Mirror the surface's points about a candidate plane, register the mirror image back onto the
+surface with partial ICP (``core.icp``), and the midpoints ``(p_i + p_i')/2`` of each point and its
+registered mirror image lie on the true symmetry plane, whatever the candidate was: the registered
+mirror is the reflection about the true plane. The plane is fitted to the midpoints by least
+squares, then the mirror-and-register step is repeated about the fitted plane to refine it.
+
+Candidates: given a point on the plane and an axis lying in it (a nose tip and the way the nose
+points), the planes through that axis every 30 degrees; otherwise planes through the centroid
+normal to each principal axis of the points and of their normals (a face's width axis is one of
+them, roughly). Each candidate gets a short registration of a small sample, the two most symmetric
+(smallest RMS of the best half of the mirror-to-surface distances) a longer one; the better of
+these is refined with more points. The axis family matters for scans turned 45 degrees: half of the far cheek is hidden
+and the principal axes of what is left are far from the face's.
+
+Symmetry residual: after refinement, the RMS distance from the registered mirror image to the
+surface over the points that have a counterpart (within ``OVERLAP_MM``), and ``overlap``, the share
+of points that have one. A face scan is symmetric to about 1 mm plus noise; a face with one side
+missing has little overlap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .icp import partial_icp
+from .mesh import face_areas, validate_mesh, vertex_normals
+from .simplify import simplify
+from .surface import Surface
+
+OVERLAP_MM = 3.0  # a mirrored point this close to the surface has a counterpart
+_CANDIDATE_POINTS = 200
+_COARSE_VERTICES = 800  # the candidate search's copy of the surface
+_SCREEN_ITERATIONS = 2
+_FINALISTS = 4
+_CANDIDATE_ITERATIONS = 4
+_REFINE_POINTS = 500
+_REFINE_ITERATIONS = 15
+_REFINE_ROUNDS = 1
+_CANDIDATE_P_RATE = 0.7
+_REFINE_P_RATE = 0.8  # at most; less when the mirror image overlaps less (see _refine_rate)
+_AXIS_LEAN_DEG = 30.0
+_SCORE_RATE = 0.5
+_DUPLICATE_COS = np.cos(np.radians(10.0))
+
+
+@dataclass(frozen=True)
+class SymmetryPlane:
+    """A symmetry plane: ``point`` (3,) on it, unit ``normal`` (3,) (sign arbitrary), ``residual``
+    (RMS mm of the mirror-to-surface distances of the points with a counterpart), ``overlap`` (share
+    of points with a counterpart), ``candidates`` (how many starting planes were tried)."""
+
+    point: np.ndarray
+    normal: np.ndarray
+    residual: float
+    overlap: float
+    candidates: int
+
+    def mirror(self, points) -> np.ndarray:
+        """``points`` reflected about the plane."""
+        p = np.asarray(points, dtype=np.float64)
+        return p - 2.0 * np.outer((p - self.point) @ self.normal, self.normal)
+
+
+def sample_points(vertices: np.ndarray, faces: np.ndarray, count: int) -> np.ndarray:
+    """About ``count`` vertices spread evenly over the surface (one per voxel of a grid sized from
+    the surface area), in a deterministic order."""
+    used = np.unique(faces)
+    area = float(face_areas(vertices, faces).sum())
+    if len(used) <= count or area <= 0:
+        return used
+    cell = np.sqrt(area / count)
+    for _ in range(8):
+        keys = np.floor(vertices[used] / cell).astype(np.int64)
+        _, first = np.unique(keys, axis=0, return_index=True)
+        if len(first) <= 1.3 * count:
+            break
+        cell *= np.sqrt(len(first) / count)
+    return used[np.sort(first)]
+
+
+def _mirror(points, point, normal):
+    return points - 2.0 * np.outer((points - point) @ normal, normal)
+
+
+def _candidate_normals(points: np.ndarray, normals: np.ndarray) -> list[np.ndarray]:
+    centred = points - points.mean(axis=0)
+    axes = [np.linalg.eigh(centred.T @ centred)[1][:, k] for k in range(3)]
+    axes += [np.linalg.eigh(normals.T @ normals)[1][:, k] for k in range(3)]
+    out: list[np.ndarray] = []
+    for a in axes:
+        if all(abs(a @ b) < _DUPLICATE_COS for b in out):
+            out.append(a)
+    return out
+
+
+def _register_mirror(points, surface, point, normal, p_rate, iterations):
+    """Mirror ``points`` about the plane and register them onto ``surface``: (result, mirrored)."""
+    mirrored = _mirror(points, point, normal)
+    result = partial_icp(mirrored, surface, p_rate, max_iterations=iterations, score_rate=_SCORE_RATE)
+    return result, mirrored
+
+
+def _fit_plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    centre = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
+    return centre, vt[2]
+
+
+def _axis_family(axis) -> list[np.ndarray]:
+    """Unit normals perpendicular to ``axis`` every 30 degrees (planes containing the axis), and
+    each also leaning +-``_AXIS_LEAN_DEG`` toward the axis (for an axis that is itself that far off
+    the plane: the way a nose points is only known roughly)."""
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    helper = np.eye(3)[int(np.argmin(np.abs(a)))]
+    e1 = np.cross(a, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    out = []
+    for lean in np.radians([0.0, _AXIS_LEAN_DEG, -_AXIS_LEAN_DEG]):
+        for t in np.radians(np.arange(0.0, 180.0, 30.0)):
+            out.append(np.cos(lean) * (np.cos(t) * e1 + np.sin(t) * e2) + np.sin(lean) * a)
+    return out
+
+
+def symmetry_plane(
+    vertices,
+    faces,
+    surface: Surface | None = None,
+    initial=None,
+    rounds: int = _REFINE_ROUNDS,
+    through=None,
+) -> SymmetryPlane:
+    """The mirror-symmetry plane of a surface, see the module docstring.
+
+    ``surface``: a ``Surface`` of the same mesh, to reuse its index. ``initial``: ``(point, normal)``
+    of a plane already close to the answer; it skips the candidate search. ``through``:
+    ``(point, axis)`` known to lie in the plane (see the module docstring). ``rounds``: how often
+    the plane is re-fitted to the midpoints.
+    """
+    v, f = validate_mesh(vertices, faces, "surface")
+    surface = Surface(v, f) if surface is None else surface
+    if initial is None:
+        # the search runs on a coarse copy: its mirror images start far off the surface, where
+        # closest-point queries on the full mesh are slow, and it only needs to find the basin
+        coarse = simplify(v, f, _COARSE_VERTICES)
+        cv, cf = coarse.vertices, coarse.faces
+        search = Surface(cv, cf)
+        idx = sample_points(cv, cf, _CANDIDATE_POINTS)
+        pts = cv[idx]
+        if through is None:
+            centre = pts.mean(axis=0)
+            cands = _candidate_normals(pts, vertex_normals(cv, cf)[idx])
+        else:
+            centre = np.asarray(through[0], dtype=np.float64)
+            cands = _axis_family(through[1])
+        # successive halving: a few steps for every candidate, more for the best two
+        trials = []
+        for n in cands:
+            result, mirrored = _register_mirror(pts, search, centre, n, _CANDIDATE_P_RATE, _SCREEN_ITERATIONS)
+            trials.append((_symmetry_score(result.distances), n, result, mirrored))
+        trials.sort(key=lambda trial: trial[0])
+        finals = []
+        for _, n, first, mirrored in trials[:_FINALISTS]:
+            result = partial_icp(
+                mirrored, search, _CANDIDATE_P_RATE, max_iterations=_CANDIDATE_ITERATIONS,
+                score_rate=_SCORE_RATE, initial=(first.rotation, first.translation),
+            )
+            finals.append((_symmetry_score(result.distances), n, result, mirrored))
+        _, normal, result, mirrored = min(finals, key=lambda trial: trial[0])
+        point, normal = _midplane(pts, result, mirrored, normal)
+        n_candidates = len(cands)
+    else:
+        point, normal = (np.asarray(x, dtype=np.float64) for x in initial)
+        normal = normal / np.linalg.norm(normal)
+        n_candidates = 0
+    pts = v[sample_points(v, f, _REFINE_POINTS)]
+    for _ in range(rounds):
+        _, d, _ = surface.closest_points(_mirror(pts, point, normal))
+        rate = _refine_rate(d)
+        result, mirrored = _register_mirror(pts, surface, point, normal, rate, _REFINE_ITERATIONS)
+        point, normal = _midplane(pts, result, mirrored, normal)
+    _, d, _ = surface.closest_points(_mirror(pts, point, normal))
+    good = d <= OVERLAP_MM
+    residual = float(np.sqrt(np.mean(d[good] ** 2))) if good.any() else float("inf")
+    return SymmetryPlane(
+        point=point, normal=normal, residual=residual, overlap=float(good.mean()), candidates=n_candidates
+    )
+
+
+def _symmetry_score(distances: np.ndarray, lam: float = 2.0) -> float:
+    """How well a mirror image fits, allowing for partial overlap: the smallest
+    ``sqrt(e(xi) / xi^(1 + lam))`` over kept shares xi in [0.3, 1], with e(xi) the mean squared
+    distance of the best xi of the points (the trimmed-ICP criterion of Chetverikov et al. 2005).
+    A fixed share would favour a wrong plane whenever occlusion leaves the right one less overlap."""
+    d2 = np.sort(np.square(distances))
+    n = len(d2)
+    k = np.arange(1, n + 1)
+    first = max(1, int(np.ceil(0.3 * n)))
+    mse = np.cumsum(d2)[first - 1 :] / k[first - 1 :]
+    return float(np.sqrt(np.min(mse / (k[first - 1 :] / n) ** (1.0 + lam))))
+
+
+def _refine_rate(distances: np.ndarray) -> float:
+    """p-rate for refining a plane: 90% of the share of mirrored points that have a counterpart
+    now, within [0.4, ``_REFINE_P_RATE``]. A face turned 45 degrees hides part of one cheek; pairs
+    landing in that shadow must not pull the mirror image off."""
+    return float(np.clip(0.9 * np.mean(distances <= OVERLAP_MM), 0.4, _REFINE_P_RATE))
+
+
+def _midplane(pts, result, mirrored, previous_normal):
+    """The plane fitted to the midpoints of the points and their registered mirror images (eq. 2),
+    over the pairs that ended within ``OVERLAP_MM`` (the kept pairs when too few did)."""
+    moved = result.transform(mirrored)
+    good = result.distances <= OVERLAP_MM
+    use = good if good.sum() >= 10 else result.kept
+    point, normal = _fit_plane(0.5 * (pts[use] + moved[use]))
+    return point, (-normal if normal @ previous_normal < 0 else normal)
+
+
+def plane_angle_deg(normal_a, normal_b) -> float:
+    """Angle (degrees, 0-90) between two plane normals, ignoring their signs."""
+    a = np.asarray(normal_a, dtype=np.float64)
+    b = np.asarray(normal_b, dtype=np.float64)
+    c = abs(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b))
+    return float(np.degrees(np.arccos(np.clip(c, 0.0, 1.0))))
+
