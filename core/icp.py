@@ -314,21 +314,27 @@ def _point_to_plane_step(q, c, d, face_normals):
     RMS radius (well conditioned), by eigendecomposition: directions the data do not constrain
     (points on a plane or a line) get no motion, the least-norm solution. (``lstsq`` on the N x 6
     system, or LAPACK ``gesv`` through a threaded BLAS, costs milliseconds here; this costs
-    microseconds.)
+    microseconds.) The Jacobian is filled column by column and reduced by one matrix product:
+    ``np.cross`` and ``einsum`` reductions cost several times more at these sizes.
     """
-    diff = q - c
+    q, diff = q.T.copy(), (q - c).T  # (3, K) rows: contiguous operands for every operation below
     ok = d > 1e-12 * max(1.0, float(np.abs(c).max()))
-    normals = face_normals.copy()
-    normals[ok] = diff[ok] / d[ok, None]
-    centre = q.mean(axis=0)
-    arm = q - centre
-    scale = float(np.sqrt(np.mean(np.einsum("ij,ij->i", arm, arm)))) or 1.0
-    jac = np.hstack([np.cross(arm / scale, normals), normals])
-    residual = np.einsum("ij,ij->i", diff, normals)
-    values, vectors = np.linalg.eigh(np.einsum("ij,ik->jk", jac, jac))
-    projected = np.einsum("ji,j->i", vectors, -np.einsum("ij,i->j", jac, residual))
+    normals = np.where(ok, diff / np.where(ok, d, 1.0), face_normals.T)
+    centre = q.sum(axis=1) / len(d)
+    arm = q - centre[:, None]
+    scale = float(np.sqrt(np.einsum("ij,ij->", arm, arm) / len(d))) or 1.0
+    arm /= scale
+    jac = np.empty((7, len(d)))
+    for row, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):  # arm x normal
+        np.multiply(arm[i], normals[j], out=jac[row])
+        jac[row] -= arm[j] * normals[i]
+    jac[3:6] = normals
+    np.einsum("ij,ij->j", diff, normals, out=jac[6])  # residuals, so one product gives J^T r too
+    normal_matrix = jac @ jac[:6].T
+    values, vectors = np.linalg.eigh(normal_matrix[:6])
+    projected = vectors.T @ -normal_matrix[6]
     keep = values > 1e-10 * max(values[-1], 1e-300)
-    x = np.einsum("ij,j->i", vectors, np.where(keep, projected / np.where(keep, values, 1.0), 0.0))
+    x = vectors @ np.where(keep, projected / np.where(keep, values, 1.0), 0.0)
     omega, shift = x[:3] / scale, x[3:]
     angle = float(np.linalg.norm(omega))
     d_rot = rigid.rotation_about_axis(omega, np.degrees(angle)) if angle > 0 else np.eye(3)
