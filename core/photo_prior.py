@@ -13,9 +13,10 @@ least-squares fit, then one Gauss-Newton step on the coefficients with a Gaussia
 (the model's spread), repeated. Pixels that do not fit (brows, eyes, lips, hair, highlights,
 cast shadows) lose weight by a Cauchy rule on the residual, so albedo changes do not bend the
 shape. When the fitted light comes from behind the face plane, the brightness is not shading
-(flat light, strong make-up, hair) and the prior is kept unfitted. ``refine_shading`` then lets every pixel move a little from the fitted shape under a
-smoothness penalty (linearised shape from shading, sparse least squares) to add detail the
-model cannot express.
+(flat light, strong make-up, hair) and the prior is kept unfitted. ``refine_shading`` then lets
+every pixel move a little from the fitted shape under a smoothness penalty, to add detail the
+model cannot express: per-pixel gradient corrections from the shading, integrated into a surface
+by a DCT-diagonal Poisson-type solve, a few times over (no sparse factorisation, so no scipy).
 
 The red channel is the brightness used: skin reflects red most evenly, so lips and blood-flow
 blotches stand out least there.
@@ -30,7 +31,7 @@ import numpy as np
 
 MODEL_STEP = 2  # the model is stored at half the crop resolution (smooth, a quarter of the memory)
 FIT_STEP = 4  # the shading fit runs on a grid of one in 4 x 4 crop pixels
-REFINE_STEP = 4  # the per-pixel refinement's grid, likewise
+REFINE_STEP = 4  # the per-pixel refinement's grid, likewise (finer grids measured no better)
 EXTRAPOLATION_SLOPE = 1.5  # beyond the mesh, depth keeps falling by 1.5 mm per mm (the face turns away)
 
 
@@ -207,10 +208,14 @@ def _shading(p, q, light, ambient):
 
 
 def _fit_light(p, q, intensity, weight):
-    """Least-squares (rho * l, a) of ``intensity ~ a + rho * (n . l)`` over weighted pixels."""
-    n = np.sqrt(1.0 + p * p + q * q)
-    a = np.stack([-p / n, -q / n, 1.0 / n, np.ones_like(p)], axis=1) * weight[:, None]
-    coef, *_ = np.linalg.lstsq(a, intensity * weight, rcond=None)
+    """Weighted least-squares (rho * l, a) of ``intensity ~ a + rho * (n . l)`` (normal equations:
+    four unknowns, so the 4 x 4 system is cheaper and as exact as a QR of the pixels)."""
+    inv_n = 1.0 / np.sqrt(1.0 + p * p + q * q)
+    a = np.stack([-p * inv_n, -q * inv_n, inv_n, np.ones_like(p)])
+    aw = a * (weight * weight)
+    normal = aw @ a.T
+    normal[np.diag_indices(4)] += 1e-12 * np.trace(normal) + 1e-300
+    coef = np.linalg.solve(normal, aw @ intensity)
     return coef[:3], float(coef[3])
 
 
@@ -233,9 +238,11 @@ def _lit_from_the_front(light) -> bool:
     return bool(light[2] > 0.1 * np.linalg.norm(light))
 
 
-def _cauchy_weights(residual, valid, width: float = 2.0):
-    sigma = 1.4826 * np.median(np.abs(residual[valid])) + 1e-6
-    return np.where(valid, 1.0 / (1.0 + (residual / (width * sigma)) ** 2), 0.0), sigma
+def _cauchy_weights(residual, valid=None, width: float = 2.0):
+    """Cauchy weights of residuals (scale: their median absolute value); 0 where not ``valid``."""
+    sigma = 1.4826 * np.median(np.abs(residual if valid is None else residual[valid])) + 1e-6
+    weight = 1.0 / (1.0 + (residual / (width * sigma)) ** 2)
+    return (weight if valid is None else np.where(valid, weight, 0.0)), sigma
 
 
 def fit_prior(model: PriorModel, intensity: np.ndarray, mask: np.ndarray, iterations: int = 10,
@@ -260,7 +267,7 @@ def fit_prior(model: PriorModel, intensity: np.ndarray, mask: np.ndarray, iterat
             break
         pred, n, dot = _shading(p, q, light, ambient)
         residual = ic - pred
-        weight, sigma = _cauchy_weights(residual, np.ones(len(i), bool))
+        weight, sigma = _cauchy_weights(residual)
         d_p = -light[0] / n - dot * p / n**3
         d_q = -light[1] / n - dot * q / n**3
         jac = d_p[:, None] * wx + d_q[:, None] * wy
@@ -279,76 +286,127 @@ def _full(a: np.ndarray, shape) -> np.ndarray:
     return cv2.resize(np.ascontiguousarray(a, dtype=np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
 
 
-@lru_cache(maxsize=4)
-def _operators(mask_bytes: bytes, shape: tuple[int, int], spacing: float):
-    """Sparse central-difference (x, y-up) and Laplacian operators on the cells of a coarse mask."""
-    import scipy.sparse as sp
+REFINE_ITERATIONS = 10  # more overfits: at 40 the worst rendered face drops from r 0.86 to 0.84
+REFINE_COUPLING = 0.003  # weight of the gradient-matching term (also sets how far one iteration moves)
+REFINE_SMOOTHNESS = 3e-4  # weight of the squared Laplacian of the change (mm) against the coupling
+_BOX_PAD = 4  # grid cells of free border around the face for the integration
 
-    h, w = shape
-    mask = np.frombuffer(mask_bytes, dtype=bool).reshape(h, w)
-    index = np.full((h, w), -1)
-    cells = np.flatnonzero(mask)
-    index.ravel()[cells] = np.arange(len(cells))
-    ii, jj = np.divmod(cells, w)
 
-    def neighbour(di, dj):
-        i2, j2 = np.clip(ii + di, 0, h - 1), np.clip(jj + dj, 0, w - 1)
-        other = index[i2, j2]
-        return np.where(other >= 0, other, np.arange(len(cells)))  # outside the mask: the cell itself
+def _dct_size(n: int) -> int:
+    """The smallest even size >= n whose DCT OpenCV computes fast (half of it a 2^a 3^b 5^c)."""
+    import cv2
 
-    n = len(cells)
-    rows = np.arange(n)
+    return 2 * cv2.getOptimalDFTSize((n + 1) // 2)
 
-    def difference(plus, minus):
-        dist = np.where(plus != minus, (plus != rows).astype(float) + (minus != rows), 1.0) * spacing
-        return sp.csr_matrix((np.r_[1.0 / dist, -1.0 / dist], (np.r_[rows, rows], np.r_[plus, minus])), shape=(n, n))
 
-    dx = difference(neighbour(0, 1), neighbour(0, -1))
-    dy = difference(neighbour(-1, 0), neighbour(1, 0))
-    lap = sp.csr_matrix((n, n))
-    for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-        lap = lap + sp.csr_matrix((np.ones(n), (rows, neighbour(di, dj))), shape=(n, n)) - sp.identity(n)
-    return cells, dx.tocsr(), dy.tocsr(), (lap.T @ lap).tocsr()
+@lru_cache(maxsize=8)
+def _integration_grid(grid_shape: tuple[int, int], extent: tuple[int, int, int, int], spacing: float,
+                      coupling: float, smoothness: float):
+    """The integration box around a face (``extent`` = first and last grid row and column) and
+    the DCT-domain inverse of ``coupling * (-Lap) / spacing^2 + smoothness * Lap^2`` on it
+    (5-point Laplacian, reflecting borders; 0 for the constant, which the relief ignores).
+
+    The box is the face plus ``_BOX_PAD`` cells, grown to a size OpenCV's DCT handles fast.
+    """
+    slices = []
+    for (first, last), n in zip((extent[:2], extent[2:]), grid_shape):
+        size = min(_dct_size(last - first + 1 + 2 * _BOX_PAD), n - n % 2)
+        lo = min(max((first + last + 1 - size) // 2, 0), n - size)
+        slices.append(slice(lo, lo + size))
+    bh, bw = slices[0].stop - slices[0].start, slices[1].stop - slices[1].start
+    lap = (2 * np.cos(np.pi * np.arange(bh) / bh) - 2)[:, None] + (2 * np.cos(np.pi * np.arange(bw) / bw) - 2)
+    symbol = coupling * -lap / spacing**2 + smoothness * lap**2
+    symbol[0, 0] = 1.0
+    inverse = 1.0 / symbol
+    inverse[0, 0] = 0.0
+    inverse.flags.writeable = False
+    return tuple(slices), inverse
+
+
+def _central(z: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Central-difference dz/dx and dz/dy (y up) inside the grid, 0 on its border cells."""
+    gx, gy = np.zeros_like(z), np.zeros_like(z)
+    k = 0.5 / spacing
+    np.subtract(z[:, 2:], z[:, :-2], out=gx[:, 1:-1])
+    np.subtract(z[:-2], z[2:], out=gy[1:-1])
+    gx *= k
+    gy *= k
+    return gx, gy
+
+
+def _central_adjoint(gx: np.ndarray, gy: np.ndarray, spacing: float) -> np.ndarray:
+    """The transpose of :func:`_central` applied to a gradient field (minus its divergence)."""
+    out = np.zeros_like(gx)
+    k = 0.5 / spacing
+    ax, ay = gx[:, 1:-1] * k, gy[1:-1] * k
+    out[:, 2:] += ax
+    out[:, :-2] -= ax
+    out[:-2] += ay
+    out[2:] -= ay
+    return out
 
 
 def refine_shading(depth: np.ndarray, intensity: np.ndarray, mask: np.ndarray, mm_per_pixel: float,
-                   usable: np.ndarray | None = None, iterations: int = 3, smoothness: float = 1e-3) -> np.ndarray:
-    """Per-pixel shape-from-shading correction of ``depth`` (mm) inside ``mask``: Gauss-Newton on
-    ``|w (I - shade(z))|^2 + smoothness * |L (z - depth)|^2`` on the coarse grid, upsampled.
-    Only ``usable`` pixels (default: all of the mask) enter the shading term. Each iteration
-    factorises a sparse system of one unknown per grid cell (about 6,000; ~16 ms).
-    """
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spl
+                   usable: np.ndarray | None = None, iterations: int = REFINE_ITERATIONS,
+                   coupling: float = REFINE_COUPLING, smoothness: float = REFINE_SMOOTHNESS) -> np.ndarray:
+    """Per-pixel shape-from-shading correction of ``depth`` (mm) inside ``mask``, on the coarse grid.
 
-    z0 = _coarse(depth, REFINE_STEP).astype(np.float64)
-    shape = z0.shape
-    m = _coarse(mask.astype(np.float32), REFINE_STEP) > 0.99
-    cells, dx, dy, lap2 = _operators(m.tobytes(), shape, mm_per_pixel * REFINE_STEP)
-    intensity_c = _coarse(intensity, REFINE_STEP).ravel()[cells].astype(np.float64)
-    trusted = np.ones(len(cells), bool) if usable is None else \
-        (_coarse(usable.astype(np.float32), REFINE_STEP).ravel()[cells] > 0.99)
-    usable = trusted & (intensity_c > 0.05) & (intensity_c < 0.99)
-    z_prior = z0.ravel()[cells]
-    z = z_prior.copy()
-    weight = usable.astype(float)
-    eye = sp.identity(len(cells), format="csr")
+    Each iteration relinearises the Lambertian shading at the current surface, refits the light
+    and the Cauchy weights ``w``, corrects every usable pixel's gradient by the least change that
+    explains its brightness residual ``r`` along the shading's gradient ``a`` (``t = w^2 r a /
+    (coupling + w^2 |a|^2)``), and integrates the corrected gradient field ``g`` in one exact solve
+    of ``(coupling * (-Lap) + smoothness * Lap^2) dz = -coupling * div g`` for the change ``dz``
+    from ``depth`` (Lap: 5-point Laplacian with reflecting borders, which the DCT diagonalises).
+    That is half-quadratic splitting of ``|w (I - shade(z))|^2 + coupling |grad z - g|^2 +
+    smoothness |Lap (z - depth)|^2``, its integration step the Poisson solve of Frankot &
+    Chellappa in the DCT form of Simchony, Chellappa & Shao (1990). Started from ``depth`` and
+    stopped after a fixed number of iterations, before it fits noise. Only ``usable`` pixels
+    (default: all of the mask) enter the shading term. numpy and OpenCV only, no factorisation:
+    about 0.3 ms per iteration on the face's 72 x 60 cells.
+    """
+    import cv2
+
+    step = REFINE_STEP
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return depth
+    grid_shape = (depth.shape[0] // step, depth.shape[1] // step)
+    extent = (rows[0] // step, rows[-1] // step, cols[0] // step, cols[-1] // step)
+    spacing = mm_per_pixel * step
+    box, inverse = _integration_grid(grid_shape, tuple(int(e) for e in extent), float(spacing), float(coupling),
+                                     float(smoothness))
+    full = tuple(slice(s.start * step, s.stop * step) for s in box)
+    z0 = _coarse(depth[full], step).astype(np.float64)
+    shade_c = _coarse(intensity[full], step)
+    trusted = _coarse((mask if usable is None else usable)[full].astype(np.float32), step) > 0.99
+    use = trusted & (shade_c > 0.05) & (shade_c < 0.99)
+    if use.sum() < 8:
+        return depth
+    shade_u = shade_c[use].astype(np.float64)
+    p0, q0 = _central(z0, spacing)
+    delta = np.zeros_like(z0)
+    weight = np.ones(len(shade_u))
     for _ in range(iterations):
-        p, q = dx @ z, dy @ z
-        light, ambient = _fit_light(p[usable], q[usable], intensity_c[usable], weight[usable])
+        p, q = _central(z0 + delta, spacing)
+        pu, qu = p[use], q[use]
+        light, ambient = _fit_light(pu, qu, shade_u, weight)
         if not _lit_from_the_front(light):
             break
-        pred, n, dot = _shading(p, q, light, ambient)
-        residual = intensity_c - pred
-        weight, _ = _cauchy_weights(residual, usable)
-        d_p = -light[0] / n - dot * p / n**3
-        d_q = -light[1] / n - dot * q / n**3
-        jac = sp.diags(d_p * weight) @ dx + sp.diags(d_q * weight) @ dy
-        system = (jac.T @ jac + smoothness * lap2 + 1e-6 * eye).tocsc()
-        rhs = jac.T @ (residual * weight) - smoothness * (lap2 @ (z - z_prior))
-        z = z + spl.spsolve(system, rhs)
-    change = np.zeros(shape, np.float32)
-    change.ravel()[cells] = z - z_prior
+        pred, n, dot = _shading(pu, qu, light, ambient)
+        residual = shade_u - pred
+        weight, _ = _cauchy_weights(residual)
+        n3 = n * n * n
+        d_p = -light[0] / n - dot * pu / n3
+        d_q = -light[1] / n - dot * qu / n3
+        w2 = weight * weight
+        t = w2 * residual / (coupling + w2 * (d_p * d_p + d_q * d_q))
+        p -= p0
+        q -= q0
+        p[use] += t * d_p
+        q[use] += t * d_q
+        delta = cv2.idct(cv2.dct(coupling * _central_adjoint(p, q, spacing)) * inverse)
+    change = np.zeros(grid_shape, np.float32)
+    change[box] = delta
     return depth + _full(change, depth.shape)
 
 
