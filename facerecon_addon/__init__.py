@@ -15,6 +15,7 @@ _MODULE_NAMES = (
     "ops_photo",
     "ops_identify",
     "ops_deformation",
+    "ops_align",
 )
 
 _modules = []
