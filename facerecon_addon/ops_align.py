@@ -1,0 +1,437 @@
+"""Align Face and Crop Face: the canonical frame and the paper's face crop, in the sidebar's
+FaceRecon > Align & Crop panel.
+
+Align Face, on every selected mesh: finds the symmetry plane, nose tip and nose base
+(``core.align``) and sets the object's matrix so the face sits in the canonical frame in world
+space (origin at the nose tip, +x the subject's left, +y toward the forehead, +z out of the face);
+the mesh data is untouched unless "Apply to Mesh" is on. It adds, parented to the face and in the
+FaceRecon collection, the empties "<name> nose tip" / "<name> nose base" and optionally the
+symmetry plane and the central profile as objects. The object keeps the frame as the custom
+property ``fr_canonical_matrix`` (mesh coordinates -> canonical, 16 numbers, row by row) and the
+symmetry residual as ``fr_symmetry_residual``; a high residual is reported as a warning.
+
+Crop Face, on every selected mesh: keeps the triangles inside the elliptical cylinder
+(x - x1)^2/a^2 + (y - y1)^2/b^2 <= 1 of the canonical frame (the stored one, or a fresh alignment)
+as a new object "<name>_face" (mesh data in canonical coordinates, placed over its source), or,
+when asked, in place. Optionally Blender's Decimate modifier brings it to about N vertices.
+"Preview Cylinder" shows the cylinder around the active face and follows the panel's values.
+
+Bad input (not a mesh, not a face) cancels with the reason and leaves the scene unchanged.
+"""
+
+import bpy
+from bpy.props import BoolProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
+
+from . import panel
+
+CANONICAL_MATRIX = "fr_canonical_matrix"
+RESIDUAL = "fr_symmetry_residual"
+ROLE = "fr_role"  # marks the helper objects this module creates (replaced on a new alignment)
+PREVIEW_NAME = "FaceRecon Crop Cylinder"
+_CYLINDER_DEPTH = (-120.0, 40.0)  # z range of the preview, canonical mm
+_PLANE_HALF = (90.0, 120.0)  # half extent of the symmetry-plane object along canonical y and z
+
+
+def _update_preview(self, context):
+    if self.show_cylinder:
+        show_cylinder(context)
+
+
+class FaceReconAlignSettings(bpy.types.PropertyGroup):
+    """Align & Crop settings and the last alignment's figures (``Scene.facerecon_align``)."""
+
+    segment: BoolProperty(
+        name="Raw Scan", default=True,
+        description="Find the face in a scan with hair, neck and shoulders first (off: the mesh is a face only)",
+    )
+    tilt: FloatProperty(name="Tilt", default=20.0, min=-60.0, max=60.0,
+                        description="Turn about x after alignment, degrees (the paper's 20: the face stands upright)")
+    apply_to_mesh: BoolProperty(name="Apply to Mesh", default=False,
+                                description="Write the canonical coordinates into the mesh data instead of the object matrix")
+    add_plane: BoolProperty(name="Symmetry Plane", default=True, description="Add the symmetry plane as an object")
+    add_profile: BoolProperty(name="Central Profile", default=True, description="Add the central profile as an object")
+    x1: FloatProperty(name="x1", default=0.0, unit="LENGTH", update=_update_preview, description="Cylinder centre x (mm)")
+    y1: FloatProperty(name="y1", default=20.0, unit="LENGTH", update=_update_preview, description="Cylinder centre y (mm)")
+    a: FloatProperty(name="a", default=60.0, min=1.0, unit="LENGTH", update=_update_preview, description="Half-width (mm)")
+    b: FloatProperty(name="b", default=80.0, min=1.0, unit="LENGTH", update=_update_preview, description="Half-height (mm)")
+    decimate: BoolProperty(name="Decimate", default=False, description="Simplify the crop with the Decimate modifier")
+    target_vertices: IntProperty(name="Vertices", default=2000, min=50, description="Vertex count after decimation")
+    in_place: BoolProperty(name="In Place", default=False, description="Crop the selected mesh itself instead of a copy")
+    show_cylinder: BoolProperty(name="Preview Cylinder", default=False, update=lambda s, c: toggle_cylinder(s, c),
+                                description="Show the crop cylinder around the active face (follows the values above)")
+    last_object: StringProperty(name="Object", options={"SKIP_SAVE"})
+    last_residual: FloatProperty(name="Symmetry residual (mm)")
+    last_overlap: FloatProperty(name="Overlap", subtype="FACTOR", min=0.0, max=1.0)
+    last_high: BoolProperty(name="High residual")
+
+
+def _settings(context):
+    return context.scene.facerecon_align
+
+
+def _selected_meshes(context):
+    """The selected mesh objects, or (None, reason)."""
+    objects = [o for o in context.selected_objects if o.get(ROLE) is None]
+    if not objects:
+        return None, "Select one or more face meshes"
+    for obj in objects:
+        if obj.type != "MESH":
+            return None, f"'{obj.name}' is a {obj.type.lower()}, not a mesh"
+    return objects, None
+
+
+def _local_mesh(obj):
+    """Vertices in the object's own (mesh) coordinates and triangles, after modifiers."""
+    import numpy as np
+
+    from . import bridge
+
+    v, f = bridge.read_mesh(obj)
+    inverse = np.linalg.inv(bridge.world_matrix(obj))
+    return v @ inverse[:3, :3].T + inverse[:3, 3], f
+
+
+def canonical_matrix(obj):
+    """The stored mesh -> canonical matrix (4, 4) of an aligned object, or None."""
+    import numpy as np
+
+    values = obj.get(CANONICAL_MATRIX)
+    if values is None or len(values) != 16:
+        return None
+    return np.array(list(values), dtype=np.float64).reshape(4, 4)
+
+
+def _remove_helpers(obj, roles):
+    for child in list(obj.children):
+        if child.get(ROLE) in roles:
+            data = child.data
+            bpy.data.objects.remove(child)
+            if data is not None and data.users == 0:
+                bpy.data.meshes.remove(data)
+
+
+def _child(name, data, parent, local_matrix, role, collection):
+    from mathutils import Matrix
+
+    obj = bpy.data.objects.new(name, data)
+    collection.objects.link(obj)
+    obj.parent = parent
+    obj.matrix_parent_inverse = Matrix.Identity(4)
+    obj.matrix_basis = Matrix(local_matrix.tolist())
+    obj[ROLE] = role
+    return obj
+
+
+def _polyline_mesh(name, points, closed=False):
+    import numpy as np
+
+    n = len(points)
+    edges = [(i, i + 1) for i in range(n - 1)] + ([(n - 1, 0)] if closed else [])
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(np.asarray(points, dtype=np.float64).tolist(), edges, [])
+    return mesh
+
+
+def _add_helpers(obj, alignment, local_to_canonical, settings, collection):
+    """Empties at the landmarks, and the plane / profile objects, all in the face's mesh space."""
+    import numpy as np
+
+    from ..core import rigid
+
+    canonical_to_local = np.linalg.inv(local_to_canonical)
+    tip, base = rigid.apply(np.stack([alignment.nose_tip, alignment.nose_base]), *alignment_world_to_local(obj))
+    for role, label, where in (("nose_tip", "nose tip", tip), ("nose_base", "nose base", base)):
+        m = np.eye(4)
+        m[:3, 3] = where
+        empty = _child(f"{obj.name} {label}", None, obj, m, role, collection)
+        empty.empty_display_type = "SPHERE" if role == "nose_tip" else "PLAIN_AXES"
+        empty.empty_display_size = 3.0
+    if settings.add_plane:
+        hy, hz = _PLANE_HALF
+        corners = [(0.0, y, z) for y, z in ((-hy, -hz), (hy, -hz), (hy, hz), (-hy, hz))]
+        mesh = bpy.data.meshes.new(f"{obj.name} symmetry plane")
+        mesh.from_pydata(corners, [], [(0, 1, 2, 3)])
+        plane = _child(f"{obj.name} symmetry plane", mesh, obj, canonical_to_local, "symmetry_plane", collection)
+        plane.display_type = "WIRE"
+    if settings.add_profile:
+        points = rigid.apply(alignment.profile, *alignment_world_to_local(obj))
+        _child(f"{obj.name} central profile", _polyline_mesh(f"{obj.name} central profile", points),
+               obj, np.eye(4), "central_profile", collection)
+
+
+def alignment_world_to_local(obj):
+    """``(R, t)`` from world coordinates (as the alignment saw them) to the object's mesh space."""
+    import numpy as np
+
+    from . import bridge
+    from ..core import rigid
+
+    return rigid.from_matrix4(np.linalg.inv(bridge.world_matrix(obj)))
+
+
+class FACERECON_OT_align_face(bpy.types.Operator):
+    """Bring each selected face mesh into the canonical frame (nose tip at the origin, +y up, +z out)"""
+
+    bl_idname = "facerecon.align_face"
+    bl_label = "Align Face"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode to align faces")
+            return False
+        return True
+
+    def execute(self, context):
+        import numpy as np
+
+        from . import bridge
+        from ..core import rigid
+        from ..core.align import align_face
+
+        objects, problem = _selected_meshes(context)
+        if problem:
+            self.report({"ERROR"}, problem)
+            return {"CANCELLED"}
+        settings = _settings(context)
+        results = []
+        for obj in objects:  # everything is computed before anything changes
+            try:
+                v, f = bridge.read_mesh(obj)
+                alignment = align_face(v, f, tilt_deg=settings.tilt, segment=settings.segment)
+            except ValueError as exc:
+                self.report({"ERROR"}, f"'{obj.name}': {exc}")
+                return {"CANCELLED"}
+            results.append((obj, alignment))
+        collection = bridge.facerecon_collection(context)
+        warnings = []
+        for obj, alignment in results:
+            world_to_canonical = rigid.to_matrix4(alignment.rotation, alignment.translation)
+            local_to_canonical = world_to_canonical @ bridge.world_matrix(obj)
+            _remove_helpers(obj, ("nose_tip", "nose_base", "symmetry_plane", "central_profile"))
+            _add_helpers(obj, alignment, local_to_canonical, settings, collection)
+            if settings.apply_to_mesh:
+                base = rigid.apply(bridge.read_positions(obj, evaluated=False), *alignment_world_to_local(obj))
+                for child in obj.children:  # helpers were placed in the old mesh space
+                    child.matrix_basis = _matrix(local_to_canonical) @ child.matrix_basis
+                bridge.set_world_matrix(obj, np.eye(4))
+                bridge.write_positions(obj, base @ local_to_canonical[:3, :3].T + local_to_canonical[:3, 3])
+                local_to_canonical = np.eye(4)
+            else:
+                bridge.set_world_matrix(obj, local_to_canonical)
+            obj[CANONICAL_MATRIX] = local_to_canonical.ravel().tolist()
+            obj[RESIDUAL] = float(alignment.symmetry_residual)
+            if alignment.high_residual:
+                warnings.append(obj.name)
+        last = results[-1][1]
+        settings.last_object = results[-1][0].name
+        settings.last_residual = last.symmetry_residual
+        settings.last_overlap = last.symmetry_overlap
+        settings.last_high = last.high_residual
+        residuals = ", ".join(f"{o.name} {a.symmetry_residual:.2f} mm" for o, a in results)
+        if warnings:
+            self.report({"WARNING"}, f"Aligned; symmetry residual {residuals}: high for {', '.join(warnings)} "
+                                     "(a bad scan, or not a face?)")
+        else:
+            self.report({"INFO"}, f"Aligned {len(results)} face(s); symmetry residual {residuals}")
+        if settings.show_cylinder:
+            show_cylinder(context)
+        return {"FINISHED"}
+
+
+def _matrix(m):
+    from mathutils import Matrix
+
+    return Matrix(m.tolist())
+
+
+def _decimate(obj, target_vertices):
+    """Apply Blender's Decimate modifier (collapse) so ``obj`` has about ``target_vertices``."""
+    count = len(obj.data.vertices)
+    if count <= target_vertices:
+        return
+    mod = obj.modifiers.new("FaceRecon Decimate", "DECIMATE")
+    mod.decimate_type = "COLLAPSE"
+    mod.ratio = target_vertices / count
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = bpy.data.meshes.new_from_object(evaluated)
+    obj.modifiers.remove(mod)
+    old = obj.data
+    obj.data = mesh
+    mesh.name = old.name
+    if old.users == 0:
+        bpy.data.meshes.remove(old)
+
+
+class FACERECON_OT_crop_face(bpy.types.Operator):
+    """Keep the face inside the crop cylinder of the canonical frame, as a new object or in place"""
+
+    bl_idname = "facerecon.crop_face"
+    bl_label = "Crop Face"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode to crop faces")
+            return False
+        return True
+
+    def execute(self, context):
+        import numpy as np
+
+        from . import bridge
+        from ..core import rigid
+        from ..core.align import align_face
+        from ..core.crop import crop_face
+
+        objects, problem = _selected_meshes(context)
+        if problem:
+            self.report({"ERROR"}, problem)
+            return {"CANCELLED"}
+        settings = _settings(context)
+        plans = []
+        for obj in objects:  # everything is computed before anything changes
+            try:
+                local, f = _local_mesh(obj)
+                m = canonical_matrix(obj)
+                if m is None:
+                    world = local @ bridge.world_matrix(obj)[:3, :3].T + bridge.world_matrix(obj)[:3, 3]
+                    a = align_face(world, f, tilt_deg=settings.tilt, segment=settings.segment)
+                    m = rigid.to_matrix4(a.rotation, a.translation) @ bridge.world_matrix(obj)
+                canon = local @ m[:3, :3].T + m[:3, 3]
+                crop = crop_face(canon, f, x1=settings.x1, y1=settings.y1, a=settings.a, b=settings.b)
+            except ValueError as exc:
+                self.report({"ERROR"}, f"'{obj.name}': {exc}")
+                return {"CANCELLED"}
+            plans.append((obj, m, crop, local))
+        collection = bridge.facerecon_collection(context)
+        made = []
+        for obj, m, crop, local in plans:
+            if settings.in_place:
+                old = obj.data
+                obj.data = bridge.new_mesh(old.name, local[crop.kept], crop.faces)
+                if old.users == 0:
+                    bpy.data.meshes.remove(old)
+                target = obj
+                target[CANONICAL_MATRIX] = m.ravel().tolist()
+            else:
+                target = bridge.new_mesh_object(f"{obj.name}_face", crop.vertices, crop.faces, collection)
+                bridge.set_world_matrix(target, bridge.world_matrix(obj) @ np.linalg.inv(m))  # over the source
+                target[CANONICAL_MATRIX] = np.eye(4).ravel().tolist()
+            if settings.decimate:
+                _decimate(target, settings.target_vertices)
+            made.append(f"{target.name} ({len(target.data.vertices)} vertices)")
+        self.report({"INFO"}, "Cropped: " + ", ".join(made))
+        return {"FINISHED"}
+
+
+def _cylinder_mesh(settings, segments=64):
+    """The crop cylinder as a wireframe mesh in canonical coordinates."""
+    import numpy as np
+
+    t = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    x = settings.x1 + settings.a * np.cos(t)
+    y = settings.y1 + settings.b * np.sin(t)
+    lo, hi = _CYLINDER_DEPTH
+    verts = np.r_[np.c_[x, y, np.full(segments, lo)], np.c_[x, y, np.full(segments, hi)]]
+    ring = [(i, (i + 1) % segments) for i in range(segments)]
+    edges = ring + [(i + segments, j + segments) for i, j in ring] + [(i, i + segments) for i in range(0, segments, 8)]
+    mesh = bpy.data.meshes.new(PREVIEW_NAME)
+    mesh.from_pydata(verts.tolist(), edges, [])
+    return mesh
+
+
+def show_cylinder(context):
+    """Create or refresh the preview cylinder, in the canonical frame of the active aligned face
+    (parented to it), or around the world origin when the active object is not aligned."""
+    import numpy as np
+
+    from . import bridge
+
+    settings = _settings(context)
+    mesh = _cylinder_mesh(settings)
+    preview = bpy.data.objects.get(PREVIEW_NAME)
+    if preview is None:
+        preview = bpy.data.objects.new(PREVIEW_NAME, mesh)
+        bridge.facerecon_collection(context).objects.link(preview)
+        preview[ROLE] = "crop_cylinder"
+        preview.display_type = "WIRE"
+        preview.hide_select = True
+    else:
+        old = preview.data
+        preview.data = mesh
+        if old.users == 0:
+            bpy.data.meshes.remove(old)
+    active = context.active_object
+    m = canonical_matrix(active) if active is not None and active != preview else None
+    preview.parent = active if m is not None else None
+    from mathutils import Matrix
+
+    preview.matrix_parent_inverse = Matrix.Identity(4)
+    preview.matrix_basis = _matrix(np.linalg.inv(m) if m is not None else np.eye(4))
+    return preview
+
+
+def toggle_cylinder(settings, context):
+    if settings.show_cylinder:
+        show_cylinder(context)
+        return
+    preview = bpy.data.objects.get(PREVIEW_NAME)
+    if preview is not None:
+        mesh = preview.data
+        bpy.data.objects.remove(preview)
+        if mesh.users == 0:
+            bpy.data.meshes.remove(mesh)
+
+
+class FACERECON_PT_align(bpy.types.Panel):
+    bl_idname = "FACERECON_PT_align"
+    bl_label = "Align & Crop"
+    bl_parent_id = panel.PANEL_ID
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = panel.CATEGORY
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = _settings(context)
+        col = layout.column(heading="Align")
+        col.prop(settings, "segment")
+        col.prop(settings, "tilt")
+        col.prop(settings, "apply_to_mesh")
+        col.prop(settings, "add_plane")
+        col.prop(settings, "add_profile")
+        layout.operator(FACERECON_OT_align_face.bl_idname, icon="ORIENTATION_GIMBAL")
+        if settings.last_object:
+            box = layout.box()
+            box.label(text=settings.last_object)
+            box.label(text=f"Symmetry residual {settings.last_residual:.2f} mm, overlap {100 * settings.last_overlap:.0f}%",
+                      icon="ERROR" if settings.last_high else "CHECKMARK")
+        col = layout.column(heading="Crop")
+        col.prop(settings, "x1")
+        col.prop(settings, "y1")
+        col.prop(settings, "a")
+        col.prop(settings, "b")
+        col.prop(settings, "show_cylinder")
+        col.prop(settings, "decimate")
+        row = col.row()
+        row.enabled = settings.decimate
+        row.prop(settings, "target_vertices")
+        col.prop(settings, "in_place")
+        layout.operator(FACERECON_OT_crop_face.bl_idname, icon="MOD_BOOLEAN")
+
+
+classes = (FaceReconAlignSettings, FACERECON_OT_align_face, FACERECON_OT_crop_face, FACERECON_PT_align)
+
+
+def register_properties():
+    bpy.types.Scene.facerecon_align = PointerProperty(type=FaceReconAlignSettings)
+
+
+def unregister_properties():
+    del bpy.types.Scene.facerecon_align
