@@ -32,10 +32,14 @@ NaN ``closest`` and ``triangle_ids`` of -1.
 
 Cost: closest points are exact (point to triangle), which costs more the farther a point is from
 the surface. So the first, far-off steps run on a small fixed subsample of the probe (see
-``coarse_points``), and while iterating with a fixed ``p_rate`` only the pairs that can be kept
-get exact distances (``ClosestPointTracker`` with ``exact_count``): the others are certainly
-farther, which is all the trimming needs. The iterates are the same as with every distance
-exact; the distances of the final pose are all exact.
+``coarse_points``) with approximate closest points: each point's closest point on the triangle
+of its nearest tree proxy (``Surface.approximate_closest_points``, one tree query; an upper bound
+of the distance, exact for most points within a triangle of the surface). Those steps only move
+the start pose. Every step after them, the stopping tests, E, the kept pairs and every reported
+distance use exact closest points of all points; while iterating with a fixed ``p_rate`` only
+the pairs that can be kept get exact distances (``ClosestPointTracker`` with ``exact_count``):
+the others are certainly farther, which is all the trimming needs. The iterates are the same as
+with every distance exact; the distances of the final pose are all exact.
 """
 
 from __future__ import annotations
@@ -51,6 +55,7 @@ from .surface import Surface
 STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
 _COARSE_KEPT = 50  # the coarse subsample keeps at least this many pairs
+_APPROXIMATE_GAIN = 1e-3  # approximate steps stop when E drops by less than this fraction
 
 
 @dataclass(frozen=True)
@@ -112,9 +117,10 @@ def partial_icp(
 
     ``coarse_points``: a probe of more than twice this many points starts with iterations on a
     fixed random subsample of that size (larger for small p-rates, so that at least 50 pairs are
-    kept; same p-rate, same step), until a step moves the probe by less than the surface's proxy
-    cover radius (about one triangle); the rest of the iterations, the stopping tests, E and every
-    reported array use all points. ``None`` disables it.
+    kept; same p-rate, same step) and approximate closest points, until a step moves the probe by
+    less than the surface's proxy cover radius (about one triangle) or stops lowering E; the rest
+    of the iterations, the stopping tests, E and every reported array use all points and exact
+    closest points. ``None`` disables it.
     """
     p = as_points(points, "probe points", min_count=3)
     if not isinstance(surface, Surface):
@@ -143,22 +149,16 @@ def partial_icp(
             return _point_to_plane_step(q[kept], closest[kept], dist[kept], surface.face_normals[tri[kept]])
         return rigid.kabsch(q[kept], closest[kept])
 
-    # coarse start: while steps are longer than a triangle, a subsample is enough to find them
+    # coarse start: while steps are longer than a triangle, a subsample and approximate closest
+    # points are enough to find them
     coarse_steps = 0
     subset = _coarse_subset(n, coarse_points, p_rate)
     if subset is not None:
-        sub = p[subset]
-        select_sub, needed_sub = _selector(p_rate, len(sub), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
-        sub_tracker = surface.tracker()
-        while coarse_steps < max_iterations:
-            q = rigid.apply(sub, rotation, translation)
-            closest, dist, tri = sub_tracker.closest_points(q, exact_count=needed_sub)
-            d_rot, d_trans = step_from(q, closest, dist, tri, select_sub(dist))
-            moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
-            rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
-            coarse_steps += 1
-            if moved <= surface.cover:  # less than about one triangle
-                break
+        select_sub, _ = _selector(p_rate, len(subset), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
+        rotation, translation, taken = _approximate_steps(
+            p[subset], surface, rotation, translation, select_sub, step_from, max_iterations, surface.cover
+        )
+        coarse_steps += taken
 
     tracker = surface.tracker()
     history = []
@@ -209,6 +209,27 @@ def _result(rotation, translation, dist, kept, score_count, iterations, coarse, 
         closest=closest,
         triangle_ids=tri,
     )
+
+
+def _approximate_steps(points, surface, rotation, translation, select, step_from, budget, stop):
+    """At most ``budget`` steps from approximate closest points (``Surface.approximate_closest_points``),
+    until a step moves no point by more than ``stop`` or stops lowering the approximate E.
+    Returns ``(rotation, translation, steps taken)``."""
+    centre = points.mean(axis=0)
+    radius = float(np.linalg.norm(points - centre, axis=1).max())
+    previous = np.inf
+    for taken in range(1, budget + 1):
+        q = rigid.apply(points, rotation, translation)
+        closest, dist, tri = surface.approximate_closest_points(q)
+        kept = select(dist)
+        d_rot, d_trans = step_from(q, closest, dist, tri, kept)
+        moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
+        rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
+        e = _rms(dist[kept])
+        if moved <= stop or e >= previous * (1.0 - _APPROXIMATE_GAIN):
+            return rotation, translation, taken
+        previous = e
+    return rotation, translation, max(budget, 0)
 
 
 def _coarse_subset(n, coarse_points, p_rate):
