@@ -150,7 +150,7 @@ class PhotoCloud:
 
     points: np.ndarray  # (N, 3) float64 mm
     colors: np.ndarray  # (N, 3) float32
-    pixel_index: np.ndarray  # (N,) int64
+    pixel_index: np.ndarray  # (N,) int64, read-only (shared by every cloud of that cell size and margin)
     depth: np.ndarray  # (400, 320) float32
     face_mask: np.ndarray  # (400, 320) bool
     crop_rgb: np.ndarray  # (400, 320, 3) float32
@@ -169,6 +169,14 @@ def kept_pixels(cell_size: int, mask: np.ndarray) -> np.ndarray:
     return prefix[mask.ravel()[prefix]]
 
 
+@lru_cache(maxsize=16)
+def _face_pixels(cell_size: int, margin: float) -> np.ndarray:
+    """:func:`kept_pixels` of the face ellipse at one margin, read-only: the same for every photo."""
+    index = kept_pixels(cell_size, face_mask(margin))
+    index.flags.writeable = False
+    return index
+
+
 def depth_map(crop_rgb: np.ndarray, geometry: CropGeometry, mode: str = "prior", strength: float = DEFAULT_STRENGTH,
               normalize: bool = False, prior_mesh=None, fit_shape: bool = True, refine: bool = True,
               detail: float = 0.0) -> np.ndarray:
@@ -184,17 +192,18 @@ def depth_map(crop_rgb: np.ndarray, geometry: CropGeometry, mode: str = "prior",
     if not np.isfinite(strength) or strength < 0:
         raise ValueError(f"depth strength must be a finite number >= 0 mm, got {strength}")
     mask = face_mask(geometry.margin)
-    lum = photo_depth.luminance(crop_rgb)
-    if normalize:
-        lum = photo_depth.normalise_brightness(lum, mask)
-    if mode == "brightness":
-        depth = photo_depth.brightness_depth(lum, strength)
-    elif mode == "smoothed":
-        depth = photo_depth.smoothed_depth(lum, strength, geometry.mm_per_pixel)
-    else:
+    if mode == "prior":
         depth = _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail)
         depth = strength * photo_depth.relief(depth, mask)
-    return np.where(mask, depth, np.nan).astype(np.float32)
+    else:
+        lum = photo_depth.luminance(crop_rgb)
+        if normalize:
+            lum = photo_depth.normalise_brightness(lum, mask)
+        if mode == "brightness":
+            depth = photo_depth.brightness_depth(lum, strength)
+        else:
+            depth = photo_depth.smoothed_depth(lum, strength, geometry.mm_per_pixel)
+    return np.where(mask, depth, np.float32(np.nan)).astype(np.float32, copy=False)
 
 
 def _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail) -> np.ndarray:
@@ -259,8 +268,10 @@ def cloud_from_crop(crop_rgb: np.ndarray, geometry: CropGeometry, *, mode: str =
                     detail: float = 0.0) -> PhotoCloud:
     """Everything after detection and cropping: depth, shuffled subset, points and colours."""
     depth = depth_map(crop_rgb, geometry, mode, strength, normalize, prior_mesh, fit_shape, refine, detail)
+    if isinstance(cell_size, bool) or int(cell_size) != cell_size or cell_size < 1:
+        raise ValueError(f"cell size must be an integer >= 1, got {cell_size!r}")
     mask = face_mask(geometry.margin)
-    index = kept_pixels(cell_size, mask)
+    index = _face_pixels(int(cell_size), geometry.margin)
     return PhotoCloud(
         points=transform_points(index, depth, geometry.mm_per_pixel, scale, rotation),
         colors=crop_rgb.reshape(-1, 3)[index],

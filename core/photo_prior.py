@@ -223,11 +223,16 @@ def skin_pixels(rgb: np.ndarray) -> np.ndarray:
     """(H, W) bool: pixels whose chromaticity is skin-like (reddish, neither grey nor saturated).
 
     A broad box in normalised r-g chromaticity, and at least 45 % of the median brightness of
-    such pixels: it drops grey or coloured backgrounds, hair, brows, eyes and teeth.
+    such pixels: it drops grey or coloured backgrounds, hair, brows, eyes and teeth. The
+    chromaticity bounds are compared as ``R > 0.36 * (R + G + B)`` etc.: no division, float32.
     """
-    total = rgb.sum(axis=2) + 1e-6
-    r, g = rgb[:, :, 0] / total, rgb[:, :, 1] / total
-    skin = (r > 0.36) & (r < 0.60) & (g > 0.26) & (g < 0.37) & (total > 0.15)
+    import cv2
+
+    red, green, blue = cv2.split(np.ascontiguousarray(rgb, dtype=np.float32))
+    total = red + green + blue
+    total += np.float32(1e-6)
+    skin = (red > 0.36 * total) & (red < 0.60 * total) & (green > 0.26 * total) & (green < 0.37 * total)
+    skin &= total > 0.15
     if skin.any():  # brows, beard stubble and dark make-up have skin-like chroma but far less light
         skin &= total > 0.45 * np.median(total[skin])
     return skin
@@ -245,20 +250,25 @@ def _cauchy_weights(residual, valid=None, width: float = 2.0):
     return (weight if valid is None else np.where(valid, weight, 0.0)), sigma
 
 
-def fit_prior(model: PriorModel, intensity: np.ndarray, mask: np.ndarray, iterations: int = 10,
+FIT_ITERATIONS = 6  # Gauss-Newton steps; measured on the rendered faces, 10 or 15 are no better
+
+
+def fit_prior(model: PriorModel, intensity: np.ndarray, mask: np.ndarray, iterations: int = FIT_ITERATIONS,
               regularisation: float = 3.0) -> ShadingFit:
     """Fit the model's coefficients to a crop's brightness (H, W) in [0, 1] at the ``mask`` pixels."""
     k = len(model.modes)
-    gx, gy = model.slopes
-    intensity_c = _coarse(intensity, FIT_STEP).ravel().astype(np.float64)
+    intensity_c = _coarse(intensity, FIT_STEP).ravel()
     valid = (_coarse(mask.astype(np.float32), FIT_STEP).ravel() > 0.99) & (intensity_c > 0.05) & (intensity_c < 0.99)
     if valid.sum() < 4 * k:
         raise ValueError("too few usable face pixels to fit the prior (photo too dark or too bright)")
-    i, ic, wx, wy = np.flatnonzero(valid), intensity_c[valid], gx[valid], gy[valid]
+    ic = intensity_c[valid].astype(np.float64)
+    wx, wy = (s[valid].astype(np.float64) for s in model.slopes)
+    precision = regularisation / model.spread**2
+    bound = 3.0 * model.spread
     c0 = np.zeros(k)
     c0[0] = 1.0
     c = c0.copy()
-    weight = np.ones(len(i))
+    weight = np.ones(len(ic))
     for _ in range(iterations):
         p, q = wx @ c, wy @ c
         light, ambient = _fit_light(p, q, ic, weight)
@@ -268,15 +278,15 @@ def fit_prior(model: PriorModel, intensity: np.ndarray, mask: np.ndarray, iterat
         pred, n, dot = _shading(p, q, light, ambient)
         residual = ic - pred
         weight, sigma = _cauchy_weights(residual)
-        d_p = -light[0] / n - dot * p / n**3
-        d_q = -light[1] / n - dot * q / n**3
-        jac = d_p[:, None] * wx + d_q[:, None] * wy
-        jw = jac * weight[:, None]
-        hessian = jac.T @ jw / sigma**2 + regularisation * np.diag(1.0 / model.spread**2)
-        gradient = jw.T @ residual / sigma**2 - regularisation * (c - c0) / model.spread**2
-        c = c + np.linalg.solve(hessian, gradient)
-        c = c0 + np.clip(c - c0, -3.0 * model.spread, 3.0 * model.spread)
-    depth = np.tensordot(c, model.modes, axes=1)
+        n3 = n * n * n
+        jac = (-light[0] / n - dot * p / n3)[:, None] * wx
+        jac += (-light[1] / n - dot * q / n3)[:, None] * wy
+        jw = jac * (weight / sigma**2)[:, None]
+        hessian = jw.T @ jac
+        hessian[np.diag_indices(k)] += precision
+        gradient = jw.T @ residual - precision * (c - c0)
+        c = c0 + np.clip(c + np.linalg.solve(hessian, gradient) - c0, -bound, bound)
+    depth = (c.astype(np.float32) @ model.modes.reshape(k, -1)).reshape(model.modes.shape[1:])
     return ShadingFit(depth=_full(depth, mask.shape), light=light, ambient=ambient, coefficients=c)
 
 
