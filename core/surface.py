@@ -19,8 +19,14 @@ pass takes every proxy within ``best + cover`` of the point, which certifies it.
 ``ClosestPointTracker`` keeps each point's candidates between calls for a point set that moves a
 little at a time (ICP): a point that moved by ``delta`` since its candidates were found is still
 certified while its best distance is within ``d_k - delta - cover``, so most ICP iterations need
-no tree query at all. With ``exact_count`` it refines only the points that may be among the
-``exact_count`` nearest (what trimmed ICP keeps), from lower bounds of the others' distances.
+no tree query at all; its ball passes reach a little further than needed (twice the last move)
+so that far points stay certified too. With ``exact_count`` it refines only the points that may
+be among the ``exact_count`` nearest (what trimmed ICP keeps), from lower bounds of the others'
+distances; a later call at the very same positions completes only the points left open.
+
+Candidates are handled as flat (point, proxy) pairs throughout (tree pass, ragged ball lists, the
+tracker's cache): one lower-bound filter, one batched triangle evaluation and a per-point
+minimum per pass, whatever the number of candidates of each point.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from .mesh import as_points, validate_mesh
 
 _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle has (near) zero area
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
+_BALL_SLACK = 1.0  # tracker ball passes reach this x cover further (the k-pass reaches about as far)
 _MAX_SPLIT = 32  # at most 32 x 32 proxies per triangle (exactness holds beyond; only speed drops)
 
 
@@ -294,7 +301,7 @@ class Surface:
         Returns ``(closest (N, 3), distances (N,), triangle_ids (N,))``.
         """
         hit = _Query(self, as_points(points)).run()
-        return hit.closest, np.sqrt(hit.d2), hit.tri
+        return hit.closest(self), np.sqrt(hit.d2), hit.tri
 
     def approximate_closest_points(self, points):
         """Cheap stand-in for ``closest_points``: each point's closest point on the triangle of its
@@ -311,7 +318,7 @@ class Surface:
         """``closest_points`` plus the smooth normal at each closest point (N, 3): the vertex
         normals interpolated with the closest point's barycentric coordinates."""
         hit = _Query(self, as_points(points)).run()
-        return hit.closest, np.sqrt(hit.d2), hit.tri, self.normals_at(hit.tri, hit.v, hit.w)
+        return hit.closest(self), np.sqrt(hit.d2), hit.tri, self.normals_at(hit.tri, hit.v, hit.w)
 
     def signed_distances(self, points) -> np.ndarray:
         """Point-to-surface distance (N,), positive on the side the normals point to.
@@ -349,79 +356,83 @@ class Surface:
 
 
 class _Hits:
-    """Best closest point found so far for each of ``n`` query points."""
+    """Best closest point found so far for each of ``n`` query points: squared distance, triangle
+    and barycentric ``(v, w)`` (the point is ``closest``, computed once at the end)."""
 
     def __init__(self, n):
         self.d2 = np.full(n, np.inf)
         self.tri = np.zeros(n, dtype=np.int64)
         self.v = np.zeros(n)
         self.w = np.zeros(n)
-        self.closest = np.zeros((n, 3))
+
+    def closest(self, surface):
+        return surface._point_at(self.tri, self.v, self.w)
 
 
 class _Query:
-    """One exact closest-point query of ``points``; the tracker seeds it with cached candidates."""
+    """One exact closest-point query of ``points``; the tracker seeds it with cached candidates.
 
-    def __init__(self, surface: Surface, points: np.ndarray):
+    Candidates are flat (point row, proxy) pairs, so that a tree pass, a ball pass of ragged
+    neighbour lists and the tracker's cache are all evaluated the same way: a filter on the
+    pairs' lower bounds, one batched triangle evaluation, a per-point minimum.
+    """
+
+    def __init__(self, surface: Surface, points: np.ndarray, slack=None):
         self.s = surface
         self.p = points
-        self.hits = _Hits(len(points))
-        self.passes = []  # (rows, proxy ids (R, k), their distances (R, k), k-th distance (R,))
+        n = len(points)
+        self.hits = _Hits(n)
+        self.exact = np.zeros(n, dtype=bool)  # the point's answer is certified
+        self.slack = np.zeros(n) if slack is None else slack  # (N,) extra ball reach (see run)
+        # (rows (R,), reach (R,), entry rows (E,), proxy ids (E,), proxy distances (E,)): every
+        # proxy nearer to point ``rows[i]`` than ``reach[i]`` is among its entries
+        self.passes = []
 
-    def consider(self, rows, tri, active=None):
-        """Evaluate triangles ``tri`` (R, k) for points ``rows`` (R,) where ``active`` (R, k);
-        keep improvements."""
-        s, h = self.s, self.hits
-        rr, jj = np.nonzero(np.ones(tri.shape, dtype=bool) if active is None else active)
-        n = len(rr)
-        if n == 0:
+    def consider(self, rows, tri):
+        """Evaluate the pairs (point ``rows[i]``, triangle ``tri[i]``) and keep each point's
+        improvement (rows may repeat)."""
+        if len(rows) == 0:
             return
-        ids = tri[rr, jj]
-        d2, v, w = _evaluate(self.p, rows[rr], s._data, s._degenerate, ids)
-        full = np.full(tri.shape, np.inf)
-        full[rr, jj] = d2
-        pair = np.zeros(tri.shape, dtype=np.int64)
-        pair[rr, jj] = np.arange(n)
-        j = np.argmin(full, axis=1)
-        local = np.arange(len(rows))
-        best = full[local, j]
-        better = best < h.d2[rows]
-        pick = pair[local[better], j[better]]
-        r = rows[better]
-        h.d2[r] = best[better]
-        h.tri[r] = ids[pick]
-        h.v[r], h.w[r] = v[pick], w[pick]
-        h.closest[r] = self.s._point_at(h.tri[r], h.v[r], h.w[r])
+        s, h = self.s, self.hits
+        d2, v, w = _evaluate(self.p, rows, s._data, s._degenerate, tri)
+        best = h.d2.copy()
+        np.minimum.at(best, rows, d2)
+        win = np.flatnonzero((d2 < h.d2[rows]) & (d2 == best[rows]))
+        pick = np.full(len(h.d2), -1)
+        pick[rows[win]] = win  # one winning pair per point, even on ties
+        r = np.flatnonzero(pick >= 0)
+        j = pick[r]
+        h.d2[r], h.tri[r], h.v[r], h.w[r] = d2[j], tri[j], v[j], w[j]
 
     def consider_near(self, rows, idx, lower):
-        """Evaluate proxies ``idx`` (R, k) whose triangle may beat the best so far: its distance is
-        at least ``lower`` (R, k)."""
-        reach = np.sqrt(self.hits.d2[rows])
-        self.consider(rows, self.s._owner[idx], lower < reach[:, None])
+        """Evaluate the proxies ``idx`` of points ``rows`` (flat) whose triangle may beat the
+        point's best so far: its distance is at least ``lower``."""
+        m = np.flatnonzero(lower * np.abs(lower) < self.hits.d2[rows])  # lower < best distance
+        self.consider(rows[m], self.s._owner[idx[m]])
 
-    def search(self, rows, k, examined=None):
+    def search(self, rows, k):
         """Tree pass over ``rows`` with ``k`` proxies: the nearest one first, then every candidate
-        that can still beat the best so far. Proxies nearer than ``examined`` (R,) were evaluated
-        by an earlier pass and are skipped. Returns the k-th proxy distance (R,)."""
+        that can still beat the best so far. Returns the k-th proxy distance (R,)."""
         s = self.s
         dist, idx = s._tree.query(self.p[rows], k=k)
         dist, idx = dist.reshape(len(rows), k), idx.reshape(len(rows), k)
+        self.consider(rows, s._owner[idx[:, 0]])
         lower = dist - s._radius[idx]
-        if examined is None:
-            self.consider(rows, s._owner[idx[:, :1]])
-        else:
-            lower[dist < examined[:, None]] = np.inf
-        self.consider_near(rows, idx, lower)
+        lower[:, 0] = np.inf
+        entry_rows = np.repeat(rows, k)
+        self.consider_near(entry_rows, idx.ravel(), lower.ravel())
         kth = dist[:, -1] if k < len(s._owner) else np.full(len(rows), np.inf)
-        self.passes.append((rows, idx, dist, kth))
+        self.passes.append((rows, kth, entry_rows, idx.ravel(), dist.ravel()))
         return kth
 
     def certified(self, rows, bound, exact_count=None):
         """Mask of ``rows`` done: the best distance is no more than ``bound - cover`` (the least
-        distance of any triangle without a proxy within ``bound``), or, with ``exact_count``,
-        that lower bound exceeds the ``exact_count``-th smallest best distance of all points."""
+        distance of any triangle without a proxy within ``bound``; these are marked exact), or,
+        with ``exact_count``, that lower bound exceeds the ``exact_count``-th smallest best
+        distance of all points."""
         lower = np.maximum(bound - self.s.cover, 0.0) ** 2
         done = self.hits.d2[rows] <= lower
+        self.exact[rows[done]] = True
         if exact_count is not None and exact_count < len(self.p):
             cut = np.partition(self.hits.d2, exact_count - 1)[exact_count - 1]
             done |= lower > cut
@@ -429,7 +440,8 @@ class _Query:
 
     def run(self, rows=None, exact_count=None, searched=False, kth=None):
         """Exact answers for ``rows`` (all points by default): a first k-nearest pass, then, for the
-        points it does not certify, one pass over every proxy within their best distance + cover.
+        points it does not certify, one pass over every proxy within their best distance + cover
+        (+ ``slack``, which keeps the pass certifying while the point moves by up to slack / 2).
 
         ``exact_count``: only the points that may be among the ``exact_count`` nearest of all need
         an exact answer; a point whose lower bound exceeds the current ``exact_count``-th smallest
@@ -443,47 +455,39 @@ class _Query:
         open_ = ~self.certified(rows, kth, exact_count)
         if open_.any():
             rows, kth = rows[open_], kth[open_]
-            # every proxy within (best so far + cover): the exact set that certifies the answer
-            reach = np.sqrt(self.hits.d2[rows]) + s.cover * (1.0 + 1e-9)
+            reach = np.sqrt(self.hits.d2[rows]) + s.cover * (1.0 + 1e-9) + self.slack[rows]
             self.search_ball(rows, reach, examined=kth)
         return self.hits
 
     def search_ball(self, rows, reach, examined):
         """Tree pass over ``rows`` with every proxy within ``reach`` (R,): the points are certified
-        afterwards. Proxies nearer than ``examined`` were evaluated before and are skipped. The
-        ragged neighbour lists are padded per power-of-two width (padding: distance inf)."""
+        afterwards. Proxies nearer than ``examined`` were evaluated before and are skipped."""
         s = self.s
         lists = s._tree.query_ball_point(self.p[rows], r=reach, return_sorted=False)
         counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(rows))
-        flat = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
-        starts = np.cumsum(counts) - counts
-        widths = 2 ** np.ceil(np.log2(np.maximum(counts, 1))).astype(np.int64)
-        for width in np.unique(widths):
-            group = np.flatnonzero(widths == width)
-            n_g = counts[group]
-            local = np.repeat(np.arange(len(group)), n_g)
-            col = np.arange(int(n_g.sum())) - np.repeat(np.cumsum(n_g) - n_g, n_g)
-            idx = np.zeros((len(group), int(width)), dtype=np.int64)
-            idx[local, col] = flat[np.repeat(starts[group], n_g) + col]
-            r = rows[group]
-            dist = np.full(idx.shape, np.inf)
-            dist[local, col] = np.linalg.norm(self.p[r][local] - s._tree.data[idx[local, col]], axis=1)
-            lower = dist - s._radius[idx]
-            lower[dist < examined[group, None]] = np.inf
-            self.consider_near(r, idx, lower)
-            self.passes.append((r, idx, dist, reach[group]))
+        idx = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
+        entry_rows = np.repeat(rows, counts)
+        diff = self.p[entry_rows] - s._tree.data[idx]
+        dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        lower = dist - s._radius[idx]
+        lower[dist < np.repeat(examined, counts)] = np.inf
+        self.consider_near(entry_rows, idx, lower)
+        self.exact[rows] = True
+        self.passes.append((rows, reach, entry_rows, idx, dist))
 
     def last_passes(self, n):
-        """The passes restricted to each point's last one (the one that certified it): a list of
-        (rows, proxy ids, distances, k-th distance) in which every examined point appears once."""
+        """The passes restricted to each point's last one (the one that certified it), in the
+        layout of ``passes``: every examined point appears once."""
+        if len(self.passes) == 1:
+            return self.passes
         last = np.full(n, -1)
         for i, (rows, *_) in enumerate(self.passes):
             last[rows] = i
         out = []
-        for i, (rows, idx, dist, kth) in enumerate(self.passes):
-            mine = last[rows] == i
+        for i, (rows, kth, entry_rows, idx, dist) in enumerate(self.passes):
+            mine, entries = last[rows] == i, last[entry_rows] == i
             if mine.any():
-                out.append((rows[mine], idx[mine], dist[mine], kth[mine]))
+                out.append((rows[mine], kth[mine], entry_rows[entries], idx[entries], dist[entries]))
         return out
 
 
@@ -494,7 +498,9 @@ class ClosestPointTracker:
     tree pass that certified it (ids and distances), its anchor position and its best triangle;
     after a move by ``delta``, a cached proxy's triangle is at least ``distance - delta - radius``
     away and any other triangle at least ``kth - delta - cover``, so most points need no tree
-    query, far ones included. A call with a different number of points starts afresh.
+    query, far ones included. A point queried again at the very same position with a certified
+    answer keeps it without any work (the exact distances of the last trimmed ICP pose). A call
+    with a different number of points starts afresh.
     """
 
     def __init__(self, surface: Surface):
@@ -511,70 +517,64 @@ class ClosestPointTracker:
         if exact_count is not None and not 1 <= exact_count <= len(points):
             raise ValueError(f"exact_count must be in [1, {len(points)}], got {exact_count}")
         hit = self._run(as_points(points), exact_count)
-        return hit.closest, np.sqrt(hit.d2), hit.tri
-
-    def _remember(self, q, p, rows):
-        """Cache the certifying passes of ``rows`` (replacing what they had)."""
-        fresh = q.last_passes(len(p))
-        if self._anchor is None:
-            self._anchor, self._kth, self._floor, self._entries = p.copy(), np.empty(len(p)), np.empty(len(p)), []
-        else:
-            stale = np.zeros(len(p), dtype=bool)
-            stale[rows] = True
-            kept = []
-            for r, idx, dist in self._entries:
-                mine = ~stale[r]
-                if mine.any():
-                    kept.append((r[mine], idx[mine], dist[mine]))
-            self._entries = kept
-            self._anchor[rows] = p[rows]
-        for r, idx, dist, kth in fresh:
-            self._entries.append((r, idx, dist))
-            self._kth[r] = kth
-            # a lower bound of the true distance at the anchor: the best found if certified,
-            # else the bound of the triangles not examined
-            self._floor[r] = np.minimum(np.sqrt(q.hits.d2[r]), np.maximum(kth - self.surface.cover, 0.0))
-        self._entries = _merge_by_width(self._entries)
-        self._best = q.hits.tri.copy()
+        return hit.closest(self.surface), np.sqrt(hit.d2), hit.tri
 
     def _run(self, p, exact_count):
         s = self.surface
-        q = _Query(s, p)
-        if self._anchor is None or len(self._anchor) != len(p):
+        n = len(p)
+        if self._anchor is None or len(self._anchor) != n:
+            q = _Query(s, p, np.full(n, _BALL_SLACK * s.cover))
+            q.run(exact_count=exact_count)
             self._anchor = None
-            hits = q.run(exact_count=exact_count)
-            self._remember(q, p, np.arange(len(p)))
-            return hits
-        all_rows = np.arange(len(p))
+            self._remember(q, p)
+            return q.hits
         moved = np.linalg.norm(p - self._anchor, axis=1)
-        q.consider(all_rows, self._best[:, None])
-        bound = self._kth - moved
-        active = np.ones(len(p), dtype=bool)
-        if exact_count is not None and exact_count < len(p):
+        # a ball pass now reaches twice this move further, for a next move as large
+        q = _Query(s, p, np.minimum(2.0 * moved, _BALL_SLACK * s.cover))
+        last, h = self._last, q.hits
+        same = (p == self._last_points).all(axis=1)
+        h.d2[same], h.tri[same], h.v[same], h.w[same] = last.d2[same], last.tri[same], last.v[same], last.w[same]
+        q.exact[same] = self._last_exact[same]
+        todo = np.flatnonzero(~same)
+        q.consider(todo, self._best[todo])
+        active = ~q.exact
+        if exact_count is not None and exact_count < n:
             # points that cannot be among the exact_count nearest keep the upper bound just found
-            cut = np.partition(q.hits.d2, exact_count - 1)[exact_count - 1]
-            active = np.maximum(self._floor - moved, 0.0) ** 2 <= cut
-        for rows, idx, dist in self._entries:
-            mine = active[rows]
-            if mine.all():
-                q.consider_near(rows, idx, dist - moved[rows, None] - s._radius[idx])
-            elif mine.any():
-                r, i = rows[mine], idx[mine]
-                q.consider_near(r, i, dist[mine] - moved[r, None] - s._radius[i])
-        stale = all_rows[active & ~q.certified(all_rows, bound, exact_count)]
-        if len(stale):
-            q.run(stale, exact_count, searched=True, kth=bound[stale])
-        refreshed = np.unique(np.concatenate([r for r, *_ in q.passes])) if q.passes else stale[:0]
-        self._remember(q, p, refreshed)
-        return q.hits
+            cut = np.partition(h.d2, exact_count - 1)[exact_count - 1]
+            active &= np.maximum(self._floor - moved, 0.0) ** 2 <= cut
+        entry_rows, idx, dist = self._entries
+        mine = np.flatnonzero(active[entry_rows])
+        r, i = entry_rows[mine], idx[mine]
+        q.consider_near(r, i, dist[mine] - moved[r] - s._radius[i])
+        rows = np.flatnonzero(active)
+        bound = self._kth[rows] - moved[rows]
+        open_ = ~q.certified(rows, bound, exact_count)
+        if open_.any():
+            q.run(rows[open_], exact_count, searched=True, kth=bound[open_])
+        self._remember(q, p)
+        return h
 
-
-def _merge_by_width(entries):
-    """Concatenate cache entries of equal candidate count (fewer, larger numpy calls)."""
-    by_width = {}
-    for rows, idx, dist in entries:
-        by_width.setdefault(idx.shape[1], []).append((rows, idx, dist))
-    return [
-        tuple(np.concatenate(parts) for parts in zip(*group)) if len(group) > 1 else group[0]
-        for group in by_width.values()
-    ]
+    def _remember(self, q, p):
+        """Cache the certifying passes of the points that had one (replacing what they had), and
+        this call's answers."""
+        fresh = q.last_passes(len(p))
+        if self._anchor is None:
+            self._anchor, self._kth, self._floor = p.copy(), np.empty(len(p)), np.empty(len(p))
+            kept = []
+        else:
+            refreshed = np.zeros(len(p), dtype=bool)
+            for rows, *_ in fresh:
+                refreshed[rows] = True
+                self._anchor[rows] = p[rows]
+            entry_rows, idx, dist = self._entries
+            stay = np.flatnonzero(~refreshed[entry_rows])
+            kept = [(entry_rows[stay], idx[stay], dist[stay])]
+        for rows, kth, entry_rows, idx, dist in fresh:
+            kept.append((entry_rows, idx, dist))
+            self._kth[rows] = kth
+            # a lower bound of the true distance at the anchor: the best found if certified,
+            # else the bound of the triangles not examined
+            self._floor[rows] = np.minimum(np.sqrt(q.hits.d2[rows]), np.maximum(kth - self.surface.cover, 0.0))
+        self._entries = tuple(np.concatenate(parts) for parts in zip(*kept)) if len(kept) > 1 else kept[0]
+        self._best = q.hits.tri.copy()
+        self._last, self._last_points, self._last_exact = q.hits, p.copy(), q.exact
