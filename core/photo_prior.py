@@ -29,21 +29,22 @@ from functools import lru_cache
 
 import numpy as np
 
-MODEL_STEP = 2  # the model is stored at half the crop resolution (smooth, a quarter of the memory)
-FIT_STEP = 4  # the shading fit runs on a grid of one in 4 x 4 crop pixels
-REFINE_STEP = 4  # the per-pixel refinement's grid, likewise (finer grids measured no better)
+# The model, the shading fit and the refinement share one grid, a cell per 4 x 4 crop pixels
+# (100 x 80): measured on the rendered faces, modes kept at 2 x 2 and refinement on 2 x 2 cells
+# are no more accurate, and the model takes 0.6 MB instead of 5.
+GRID_STEP = 4
 EXTRAPOLATION_SLOPE = 1.5  # beyond the mesh, depth keeps falling by 1.5 mm per mm (the face turns away)
 
 
 @dataclass(frozen=True)
 class PriorModel:
-    """Depth modes (K, h, w) in mm on the half-resolution crop grid, with the spread of each coefficient."""
+    """Depth modes (K, h, w) float32 in mm on the coarse grid (``GRID_STEP``), with the spread of
+    each coefficient."""
 
     modes: np.ndarray
     spread: np.ndarray  # (K,), coefficient standard deviations; mode 0 has coefficient 1 a priori
     names: tuple[str, ...]
     mm_per_pixel: float  # of the crop grid (full resolution)
-    slopes: tuple[np.ndarray, np.ndarray]  # dz/dx, dz/dy (y up) of each mode on the fitting grid, (cells, K)
 
 
 @dataclass(frozen=True)
@@ -69,13 +70,6 @@ def extrapolated(depth: np.ndarray, mm_per_pixel: float, slope: float = EXTRAPOL
     return depth[ri, ci] - slope * mm_per_pixel * dist
 
 
-def _half(a: np.ndarray) -> np.ndarray:
-    import cv2
-
-    h, w = a.shape
-    return cv2.resize(a.astype(np.float32), (w // MODEL_STEP, h // MODEL_STEP), interpolation=cv2.INTER_AREA)
-
-
 def _placement_modes(mean: np.ndarray, nose_px: tuple[float, float]) -> list[np.ndarray]:
     """First-order change of ``mean`` (full-res grid) under a 1-pixel shift and a 1 % stretch about the nose."""
     gy, gx = np.gradient(mean)
@@ -98,13 +92,9 @@ def model_from_meshes(mean_mesh, variations, spreads, names, shape, nose_px, mm_
     modes = [mean] + [depth_of(m) - mean for m in variations] + _placement_modes(mean, nose_px)
     spread = [0.3] + list(spreads) + [8.0, 8.0, 8.0, 8.0]
     labels = ("mean",) + tuple(names) + ("shift_x", "shift_y", "stretch_x", "stretch_y")
-    stack = np.stack([_half(m) for m in modes]).astype(np.float32)
+    stack = np.stack([_coarse(m, GRID_STEP) for m in modes])
     stack.flags.writeable = False
-    coarse = np.stack([_coarse(m, FIT_STEP // MODEL_STEP) for m in stack]).astype(np.float64)
-    gx, gy = _gradients(coarse, mm_per_pixel * FIT_STEP)
-    slopes = tuple(np.ascontiguousarray(g.reshape(len(modes), -1).T) for g in (gx, gy))
-    return PriorModel(modes=stack, spread=np.asarray(spread, float), names=labels, mm_per_pixel=mm_per_pixel,
-                      slopes=slopes)
+    return PriorModel(modes=stack, spread=np.asarray(spread, float), names=labels, mm_per_pixel=mm_per_pixel)
 
 
 CACHE_DIR = None  # a folder for the built default model (set by the add-on and the scripts); None: memory only
@@ -141,7 +131,7 @@ def procedural_model(shape: tuple[int, int], nose_px: tuple[float, float], mm_pe
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
             np.savez(tmp, modes=model.modes, spread=model.spread, names=np.array(model.names),
-                     mm_per_pixel=model.mm_per_pixel, slope_x=model.slopes[0], slope_y=model.slopes[1])
+                     mm_per_pixel=model.mm_per_pixel)
             os.replace(tmp, path)
         except OSError:
             pass  # a read-only cache folder only costs the rebuild next time
@@ -152,7 +142,7 @@ def _model_from_arrays(data) -> PriorModel:
     modes = data["modes"].astype(np.float32, copy=False)
     modes.flags.writeable = False
     return PriorModel(modes=modes, spread=data["spread"].astype(float), names=tuple(str(n) for n in data["names"]),
-                      mm_per_pixel=float(data["mm_per_pixel"]), slopes=(data["slope_x"], data["slope_y"]))
+                      mm_per_pixel=float(data["mm_per_pixel"]))
 
 
 def _build_procedural_model(shape, nose_px, mm_per_pixel) -> PriorModel:
@@ -195,10 +185,15 @@ def _coarse(a: np.ndarray, step: int) -> np.ndarray:
     return cv2.resize(np.ascontiguousarray(a, dtype=np.float32), (w // step, h // step), interpolation=cv2.INTER_AREA)
 
 
-def _gradients(depth: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """dz/dx (x to the right) and dz/dy (y up, i.e. against the row index), in mm per mm."""
-    gy, gx = np.gradient(depth, spacing, axis=(-2, -1))
-    return gx, -gy
+def _mode_slopes(modes: np.ndarray, cells: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Central-difference dz/dx and dz/dy (y up) of every mode at interior grid ``cells`` (flat
+    indices), (K, cells) float64: computed per photo for the few cells used, not stored."""
+    k, _, w = modes.shape
+    flat = modes.reshape(k, -1)
+    half = 0.5 / spacing
+    gx = (flat[:, cells + 1] - flat[:, cells - 1]).astype(np.float64) * half
+    gy = (flat[:, cells - w] - flat[:, cells + w]).astype(np.float64) * half
+    return gx, gy
 
 
 def _shading(p, q, light, ambient):
@@ -257,12 +252,14 @@ def fit_prior(model: PriorModel, intensity: np.ndarray, mask: np.ndarray, iterat
               regularisation: float = 3.0) -> ShadingFit:
     """Fit the model's coefficients to a crop's brightness (H, W) in [0, 1] at the ``mask`` pixels."""
     k = len(model.modes)
-    intensity_c = _coarse(intensity, FIT_STEP).ravel()
-    valid = (_coarse(mask.astype(np.float32), FIT_STEP).ravel() > 0.99) & (intensity_c > 0.05) & (intensity_c < 0.99)
-    if valid.sum() < 4 * k:
+    intensity_c = _coarse(intensity, GRID_STEP)
+    valid = (_coarse(mask.astype(np.float32), GRID_STEP) > 0.99) & (intensity_c > 0.05) & (intensity_c < 0.99)
+    valid[[0, -1]] = valid[:, [0, -1]] = False  # slopes need both neighbours
+    cells = np.flatnonzero(valid)
+    if len(cells) < 4 * k:
         raise ValueError("too few usable face pixels to fit the prior (photo too dark or too bright)")
-    ic = intensity_c[valid].astype(np.float64)
-    wx, wy = (s[valid].astype(np.float64) for s in model.slopes)
+    ic = intensity_c.ravel()[cells].astype(np.float64)
+    wx, wy = _mode_slopes(model.modes, cells, model.mm_per_pixel * GRID_STEP)
     precision = regularisation / model.spread**2
     bound = 3.0 * model.spread
     c0 = np.zeros(k)
@@ -270,7 +267,7 @@ def fit_prior(model: PriorModel, intensity: np.ndarray, mask: np.ndarray, iterat
     c = c0.copy()
     weight = np.ones(len(ic))
     for _ in range(iterations):
-        p, q = wx @ c, wy @ c
+        p, q = c @ wx, c @ wy
         light, ambient = _fit_light(p, q, ic, weight)
         if not _lit_from_the_front(light):
             c = c0  # the brightness does not behave like shading: keep the prior as it is
@@ -279,12 +276,12 @@ def fit_prior(model: PriorModel, intensity: np.ndarray, mask: np.ndarray, iterat
         residual = ic - pred
         weight, sigma = _cauchy_weights(residual)
         n3 = n * n * n
-        jac = (-light[0] / n - dot * p / n3)[:, None] * wx
-        jac += (-light[1] / n - dot * q / n3)[:, None] * wy
-        jw = jac * (weight / sigma**2)[:, None]
-        hessian = jw.T @ jac
+        jac = (-light[0] / n - dot * p / n3) * wx
+        jac += (-light[1] / n - dot * q / n3) * wy
+        jw = jac * (weight / sigma**2)
+        hessian = jw @ jac.T
         hessian[np.diag_indices(k)] += precision
-        gradient = jw.T @ residual - precision * (c - c0)
+        gradient = jw @ residual - precision * (c - c0)
         c = c0 + np.clip(c + np.linalg.solve(hessian, gradient) - c0, -bound, bound)
     depth = (c.astype(np.float32) @ model.modes.reshape(k, -1)).reshape(model.modes.shape[1:])
     return ShadingFit(depth=_full(depth, mask.shape), light=light, ambient=ambient, coefficients=c)
@@ -376,7 +373,7 @@ def refine_shading(depth: np.ndarray, intensity: np.ndarray, mask: np.ndarray, m
     """
     import cv2
 
-    step = REFINE_STEP
+    step = GRID_STEP
     rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     if len(rows) == 0:
         return depth
