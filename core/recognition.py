@@ -32,11 +32,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .depth_image import DepthGrid, depth_image, sample_depth
+from .depth_registration import depth_stack, register_to_depth
 from .icp import partial_icp
 from .mesh import as_points
 from .surface import Surface
 
-DEPTH_GRID = DepthGrid(-80.0, 80.0, -80.0, 120.0, 2.0)  # covers the crop ellipse with room for offsets
+DEPTH_GRID = DepthGrid(-70.0, 70.0, -70.0, 110.0, 2.0)  # the crop ellipse with 10 mm to spare
 PAPER_P_RATES = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0)
 SINGLE_PAIR = "single"  # score_rate: E from the single best pair
 
@@ -127,24 +128,38 @@ class Gallery:
         return len(self.surfaces)
 
     @property
-    def depth_images(self) -> np.ndarray:
-        """(G, H, W) float32 depth images of the faces on ``DEPTH_GRID`` (NaN off the face),
-        made on first use: the pruning prefilter reads them."""
+    def depth(self) -> np.ndarray:
+        """(G, H, W, 3) float32 depth images of the faces on ``DEPTH_GRID`` with their slopes
+        (``core.depth_registration.depth_stack``; NaN off the face), made on first use: the
+        pruning stages read them."""
         if self._depth is None:
-            self._depth = np.stack([depth_image(s.vertices, s.faces, DEPTH_GRID) for s in self.surfaces]
-                                   ).astype(np.float32)
+            images = np.stack([depth_image(s.vertices, s.faces, DEPTH_GRID) for s in self.surfaces])
+            self._depth = depth_stack(images, DEPTH_GRID)
         return self._depth
 
-    def prefilter_scores(self, probe, p_rate) -> np.ndarray:
-        """(G,) trimmed RMS height of the probe points above each face's depth image (no
-        registration; points off a face count as infinitely far). ``"auto"`` trims at 0.5."""
+    def prefilter_scores(self, probe, p_rate, indices=None) -> np.ndarray:
+        """Trimmed RMS height of the probe points above each face's depth image, as they lie (no
+        registration; points off a face count as infinitely far); ``"auto"`` trims at 0.5.
+        (G,), or (len(indices),) for the faces ``indices``."""
         p = as_probe(probe)
-        heights = np.abs(p[:, 2] - sample_depth(self.depth_images, DEPTH_GRID, p))
+        images = self.depth[..., 0] if indices is None else self.depth[indices, ..., 0]
+        heights = np.abs(p[:, 2] - sample_depth(images, DEPTH_GRID, p))
         heights[np.isnan(heights)] = np.inf
-        k = max(1, int(round((0.5 if p_rate == "auto" else float(p_rate)) * len(p))))
+        k = max(1, int(round(_trim(p_rate) * len(p))))
         part = np.partition(heights, k - 1, axis=1)[:, :k] if k < len(p) else heights
         with np.errstate(invalid="ignore"):
             return np.sqrt(np.mean(np.square(part), axis=1))
+
+    def registered_scores(self, probe, p_rate, indices, iterations: int = 4) -> np.ndarray:
+        """(len(indices),) trimmed RMS distance after registering the probe points onto the depth
+        images of the faces ``indices`` (``core.depth_registration``, all faces in one batch)."""
+        fit = register_to_depth(as_probe(probe), self.depth[indices], DEPTH_GRID, _trim(p_rate), iterations)
+        return fit.rms
+
+
+def _trim(p_rate) -> float:
+    """The kept fraction the depth stages use: the p-rate, or 0.5 for "auto"."""
+    return 0.5 if p_rate == "auto" else float(p_rate)
 
 
 def match_scores(probe: np.ndarray, surfaces, scorings, icp_options=None, warm_start: bool = False) -> np.ndarray:
@@ -182,6 +197,10 @@ def _init_worker(surfaces):
     _WORKER_SURFACES = surfaces
 
 
+def _worker_ready() -> int:
+    return len(_WORKER_SURFACES)
+
+
 def _worker_block(probe, indices, scorings, icp_options, warm_start):
     return match_scores(probe, [_WORKER_SURFACES[i] for i in indices], scorings, icp_options, warm_start)
 
@@ -198,7 +217,7 @@ class Ranking:
 
     ``scores`` (G,) in gallery order (lower = better); ``stage`` (G,) which stage of a pruned
     ranking scored each entry (``FULL`` for all without pruning); ``order`` (G,) gallery indices
-    best first: fully matched entries by score, then the coarse ones, then the prefiltered ones;
+    best first: fully matched entries by score, then the registered ones, then the prefiltered ones;
     ``seconds`` wall time.
     """
 
@@ -217,26 +236,26 @@ class Ranking:
         return self.stage == FULL
 
 
-PREFILTER, COARSE, FULL = 0, 1, 2
+PREFILTER, REGISTERED, FULL = 0, 1, 2
 
 
 @dataclass(frozen=True)
 class Pruning:
     """Three-stage ranking for large galleries; the final scores are those of the exhaustive ranking.
 
-    1. Prefilter, every gallery face: the trimmed RMS (best p-rate fraction, 0.5 with "auto") of
-       the probe points' heights above the face's depth image at the canonical pose - no search,
-       no registration (``core.depth_image.sample_depth``).
-    2. Coarse, the ``shortlist`` best: partial ICP of ``points`` probe points (a fixed random
-       subset), at most ``iterations`` steps.
-    3. Full, the ``candidates`` best of those: the same partial ICP as without pruning.
-    Each count is ``max(minimum, ceil(fraction * G))``.
+    1. Prefilter, every gallery face: the trimmed RMS (the scoring's p-rate; 0.5 with "auto") of
+       ``points`` probe points' heights above the face's depth image as they lie.
+    2. Registered, the ``shortlist`` best: the same trimmed RMS after ``iterations`` steps of
+       depth-image registration (``core.depth_registration``), every face in one numpy batch.
+    3. Full, the ``candidates`` best of those: exact partial ICP, as without pruning.
+    Each count is ``max(minimum, ceil(fraction * G))``. Stages 1-2 use a fixed random subset of
+    ``points`` probe points and the gallery's depth images (made once per gallery).
     """
 
-    shortlist: tuple = (40, 0.04)  # (minimum, fraction of the gallery)
+    shortlist: tuple = (100, 0.15)  # (minimum, fraction of the gallery)
     candidates: tuple = (4, 0.004)
-    points: int = 200
-    iterations: int = 15
+    points: int = 300
+    iterations: int = 4
 
     def counts(self, gallery_size: int) -> tuple[int, int]:
         def n(spec):
@@ -275,6 +294,15 @@ class Matcher:
         if self._pool is not None:
             self._pool.shutdown(cancel_futures=True)
             self._pool = None
+
+    def start(self) -> "Matcher":
+        """Start the worker processes now (they start on first use otherwise), so timing a
+        ranking does not include the pool start-up; the gallery is in every worker afterwards."""
+        if self.workers > 1:
+            pool = self._get_pool()
+            for fut in [pool.submit(_worker_ready) for _ in range(self.workers)]:
+                fut.result()
+        return self
 
     def _get_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
@@ -337,15 +365,12 @@ class Matcher:
         if candidates >= g:
             scores = self.scores([probe], [scoring])[0, 0]
         else:
-            scores = self.gallery.prefilter_scores(probe, scoring.p_rate)
+            subset = probe[np.random.default_rng(0).permutation(len(probe))[: max(3, pruning.points)]]
+            scores = self.gallery.prefilter_scores(subset, scoring.p_rate)
             stage[:] = PREFILTER
             short = np.argsort(scores, kind="stable")[:shortlist]
-            rng = np.random.default_rng(0)
-            subset = probe[rng.permutation(len(probe))[: max(3, pruning.points)]]
-            coarse_options = {"max_iterations": pruning.iterations, "tolerance": 1e-3, "coarse_points": None}
-            for _, sl, block in self.iter_blocks([subset], [scoring], indices=short, icp_options=coarse_options):
-                scores[sl] = block[0]
-            stage[short] = COARSE
+            scores[short] = self.gallery.registered_scores(subset, scoring.p_rate, short, pruning.iterations)
+            stage[short] = REGISTERED
             best = short[np.argsort(scores[short], kind="stable")[:candidates]]
             for _, sl, block in self.iter_blocks([probe], [scoring], indices=best):
                 scores[sl] = block[0]

@@ -11,7 +11,7 @@ probe's points matched onto the gallery surface), ``icp`` (the same with every p
 faces together, which uses no labels). ``--prepare`` brings raw scans into the canonical frame
 (``align``) and cuts the face out (``align+crop``) first; with ``none`` the files must already be
 aligned and cropped. ``--prune`` ranks in three stages for large galleries (a depth-image prefilter
-on all, a coarse match on the best 4 %, the full match on the best few; ``core.recognition.Pruning``):
+on all, depth-image registration on the best 15 %, the full match on the best few; ``core.recognition.Pruning``):
 each ranking entry then says which stage scored it.
 
 The JSON holds, per probe file, the gallery files ranked best first with their scores, and the
@@ -31,7 +31,7 @@ import _meshdir
 from facerecon.core.recognition import PREPARE_MODES, Pruning, Scoring, check_p_rate, prepare_face
 
 METHODS = ("partial-icp", "icp", "pca")
-STAGE_NAMES = ("prefilter", "coarse", "full")  # core.recognition PREFILTER, COARSE, FULL
+STAGE_NAMES = ("prefilter", "registered", "full")  # core.recognition PREFILTER, REGISTERED, FULL
 
 
 def parse_args(argv):
@@ -43,7 +43,7 @@ def parse_args(argv):
     p.add_argument("--prepare", choices=PREPARE_MODES, default="none",
                    help="align (and crop) every mesh first (default: none, the meshes are prepared)")
     p.add_argument("--workers", type=int, default=1, help="processes for matching (default 1)")
-    p.add_argument("--prune", action="store_true", help="three-stage ranking for large galleries (prefilter, coarse, full)")
+    p.add_argument("--prune", action="store_true", help="three-stage ranking for large galleries (prefilter, registered, full)")
     p.add_argument("--step", choices=("point_to_plane", "point_to_point"), default="point_to_plane")
     p.add_argument("--max-iterations", type=int, default=50)
     p.add_argument("--json", required=True, help="write the rankings here")

@@ -102,7 +102,7 @@ def test_the_paper_sweep_runs_one_icp_per_p_rate_and_reads_score_rates_from_it(g
 
 def test_pruned_ranking_has_the_exhaustive_rank_1_and_scores(gallery, faces):
     pruning = Pruning(shortlist=(3, 0.0), candidates=(2, 0.0), points=150, iterations=4)
-    assert pruning.counts(5) == (3, 2) and Pruning().counts(1000) == (40, 4)
+    assert pruning.counts(5) == (3, 2) and Pruning().counts(1000) == (150, 4)
     with Matcher(gallery) as m:
         for probe in faces[2][:3]:
             full = m.rank(probe, Scoring(0.4))

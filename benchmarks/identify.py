@@ -1,0 +1,123 @@
+"""1:N identification time: one probe against galleries of 100 and 1,000 faces of about 2,000 vertices.
+
+Data: ICT-model faces (``core.expression_set.make_scan``): random identities, re-meshed by the virtual
+range scanner (2.75 mm pitch, 0.1-0.2 mm noise, small pose), placed in the canonical frame by the
+true landmarks with a 1 deg / 1 mm error and cropped. Gallery: neutral scans. Probes: new scans of
+randomly chosen gallery subjects with a smile, surprise or sad expression (strength 0.6-1.0).
+
+Per gallery size and probe: the pruned ranking (``core.recognition.Pruning``: depth prefilter on
+all, depth-image registration of the shortlist, full partial ICP on the best few) with 2 workers and with
+1, and the exhaustive ranking (full partial ICP on every gallery face) with 2 workers. Reported: the
+median wall time per probe, and on every probe whether the pruned rank-1 equals the exhaustive
+rank-1 (and whether it is the probe's true subject). Enrolment (surface indexes, depth images, pool
+start) happens once per gallery, outside the timing, as for a deployed gallery.
+
+    python benchmarks/identify.py [--sizes 100 1000] [--probes 8] [--exhaustive-probes 8 4]
+        [--p-rate 0.5] [--workers 2] [--json benchmarks/out/identify.json]
+"""
+
+import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+import _cli
+
+from facerecon.core.expression_set import make_scan
+from facerecon.core.face_model import load_face_model
+from facerecon.core.recognition import Gallery, Matcher, Pruning, Scoring
+
+OUT = Path(__file__).resolve().parent / "out"
+ICT = Path(_bootstrap.SHARED_DATA) / "ict_face_model"
+
+
+def make_faces(model, count, seed=5):
+    identities = [model.random_identity(np.random.default_rng([seed, i])) for i in range(count)]
+    meshes = [make_scan(model, identities[i], "neutral", 0.0, np.random.default_rng([seed + 1, i]), "truth")[:2]
+              for i in range(count)]
+    return identities, meshes
+
+
+def make_probes(model, identities, count, seed=9):
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(count):
+        subject = int(rng.integers(len(identities)))
+        expression = ("smile", "surprise", "sad")[k % 3]
+        v = make_scan(model, identities[subject], expression, rng.uniform(0.6, 1.0), rng, "truth")[0]
+        out.append((subject, expression, v))
+    return out
+
+
+def timed_ranks(matcher, probes, scoring, pruning):
+    rankings = [matcher.rank(v, scoring, pruning) for _, _, v in probes]
+    return rankings, float(np.median([r.seconds for r in rankings]))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[100, 1000])
+    ap.add_argument("--probes", type=int, default=8, help="probes timed with pruning per gallery size")
+    ap.add_argument("--exhaustive-probes", type=int, nargs="+", default=[8, 4],
+                    help="of those, how many are also ranked exhaustively, per size")
+    ap.add_argument("--p-rate", type=float, default=0.5)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", default=str(OUT / "identify.json"))
+    args = ap.parse_args()
+    model = load_face_model(ICT)
+    scoring, pruning = Scoring(args.p_rate), Pruning()
+
+    t0 = time.perf_counter()
+    identities, meshes = make_faces(model, max(args.sizes))
+    probes = make_probes(model, identities[: min(args.sizes)], args.probes)
+    print(f"{len(meshes)} gallery faces (median {int(np.median([len(m[0]) for m in meshes]))} vertices) and "
+          f"{len(probes)} probes generated in {time.perf_counter() - t0:.0f} s", flush=True)
+
+    rows, report = [], {"p_rate": args.p_rate, "pruning": pruning, "sizes": {}}
+    for size, n_exhaustive in zip(args.sizes, args.exhaustive_probes + [args.exhaustive_probes[-1]] * len(args.sizes)):
+        t0 = time.perf_counter()
+        gallery = Gallery(meshes[:size])
+        gallery.depth  # noqa: B018 (enrol: made once per gallery)
+        enrol = time.perf_counter() - t0
+        shortlist, candidates = pruning.counts(size)
+        with Matcher(gallery, workers=1) as single, Matcher(gallery, workers=args.workers) as pool:
+            t0 = time.perf_counter()
+            pool.start()
+            started = time.perf_counter() - t0
+            pruned, t_pruned = timed_ranks(pool, probes, scoring, pruning)
+            _, t_pruned_1 = timed_ranks(single, probes, scoring, pruning)
+            full, t_full = timed_ranks(pool, probes[:n_exhaustive], scoring, None)
+        agree = [p.best == f.best for p, f in zip(pruned, full)]
+        correct = [f.best == s for f, (s, _, _) in zip(full, probes)]
+        correct_pruned = [p.best == s for p, (s, _, _) in zip(pruned, probes)]
+        rows.append((size, f"pruned ({shortlist} reg., {candidates} full)", args.workers, t_pruned,
+                     f"{sum(correct_pruned)}/{len(pruned)}", ""))
+        rows.append((size, "pruned", 1, t_pruned_1, "", ""))
+        rows.append((size, "exhaustive", args.workers, t_full, f"{sum(correct)}/{len(full)}",
+                     f"{sum(agree)}/{len(agree)}"))
+        report["sizes"][str(size)] = {
+            "enrol_seconds": enrol, "pool_start_seconds": started,
+            "pruned_median_seconds": t_pruned, "pruned_1_worker_median_seconds": t_pruned_1,
+            "exhaustive_median_seconds": t_full, "speedup": t_full / t_pruned,
+            "pruned_rank1_equals_exhaustive": agree, "exhaustive_rank1_correct": correct,
+            "pruned_rank1_correct": correct_pruned,
+            "probes": [{"subject": s, "expression": e, "pruned_best": p.best,
+                        "pruned_seconds": p.seconds} for (s, e, _), p in zip(probes, pruned)],
+        }
+        print(f"gallery {size}: enrolment {enrol:.1f} s, pool start {started:.1f} s", flush=True)
+
+    print(f"\nOne probe (~2k points) against N gallery faces, partial ICP p = {args.p_rate}; median of probes")
+    print(f"{'N':>6}  {'method':<28} {'workers':>7} {'median s':>9} {'rank-1 correct':>15} {'= exhaustive':>13}")
+    for size, method, workers, t, correct, agree in rows:
+        print(f"{size:>6}  {method:<28} {workers:>7} {t:9.2f} {correct:>15} {agree:>13}")
+    for size in args.sizes:
+        r = report["sizes"][str(size)]
+        print(f"N = {size}: pruned is {r['speedup']:.0f}x faster than exhaustive (same process, same workers)")
+    _cli.write_json(args.json, report)
+
+
+if __name__ == "__main__":
+    main()
