@@ -100,7 +100,9 @@ def crop_image(photo: Photo, geometry: CropGeometry) -> np.ndarray:
     m = np.array([[kx * fx, 0.0, (cx0 - x0) * kx + 0.5 * kx * fx - 0.5],
                   [0.0, ky * fy, (cy0 - y0) * ky + 0.5 * ky * fy - 0.5]])
     out = cv2.warpAffine(sub, m, (CROP_WIDTH, CROP_HEIGHT), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    return out.astype(np.float32) * np.float32(1.0 / photo.max_value)
+    rgb = out.astype(np.float32)
+    rgb *= np.float32(1.0 / photo.max_value)
+    return rgb
 
 
 @lru_cache(maxsize=8)

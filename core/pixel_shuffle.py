@@ -13,7 +13,7 @@ N x N torus and every pixel is visited exactly once; pixel (i, j) is visited in 
 T = (i G_{n-2} + j G_{n-1}) mod N. ``i`` is the row and ``j`` the column: with that reading the
 first row of the pass table for N = 88 is 0 60 32 4 64 36 8 68, as printed in the paper.
 
-The whole order is computed at once (N^2 torus points, vectorised) and cached per size.
+The whole order is computed vectorised, a block of passes at a time, and cached per size.
 """
 
 from __future__ import annotations
@@ -70,19 +70,29 @@ def shuffle_order(width: int, height: int) -> np.ndarray:
     return _cached_order(*_check_size(width, height))
 
 
+_PASSES_PER_BLOCK = 32  # passes (values of x) computed at once: temporaries of 32 N elements
+
+
 @lru_cache(maxsize=16)
 def _cached_order(width: int, height: int) -> np.ndarray:
     params = shuffle_parameters(width, height)
     side = params.side
     (m00, m01), (m10, m11) = params.matrix
     # |M_ab| < N and x, y < N, so every sum stays below 2 N^2: int32 is exact up to N = 32,000
-    # (an image 32,000 pixels a side) and halves the memory of these N^2 temporaries
+    # (an image 32,000 pixels a side); passes go in blocks, so the temporaries stay a few
+    # hundred kB instead of several N^2 arrays (4 MB for 320 x 400)
     dtype = np.int32 if side < 32_000 else np.int64
-    x, y = np.divmod(np.arange(side * side, dtype=dtype), dtype(side))  # x is the pass, the outer loop
-    i = (m00 * x + m01 * y) % side
-    j = (m10 * x + m11 * y) % side
-    inside = (i < height) & (j < width)
-    order = i[inside].astype(np.int64) * width + j[inside]
+    y = np.arange(side, dtype=dtype)
+    order = np.empty(width * height, dtype=np.int64)
+    filled = 0
+    for start in range(0, side, _PASSES_PER_BLOCK):
+        x = np.arange(start, min(start + _PASSES_PER_BLOCK, side), dtype=dtype)[:, None]  # x is the pass, the outer loop
+        i = (m00 * x + m01 * y) % side
+        j = (m10 * x + m11 * y) % side
+        inside = (i < height) & (j < width)
+        block = i[inside].astype(np.int64) * width + j[inside]
+        order[filled:filled + len(block)] = block
+        filled += len(block)
     order.flags.writeable = False
     return order
 

@@ -14,18 +14,23 @@ _DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("gr
 
 
 def write_point_ply(path, points, colors=None) -> None:
-    """Write ``points`` (N, 3) mm and optional ``colors`` (N, 3) in [0, 1] as a binary PLY file."""
+    """Write ``points`` (N, 3) mm and optional ``colors`` (N, 3) in [0, 1] as a binary PLY file.
+
+    The file's records are filled column by column and written straight from that buffer, so a
+    write needs about the file's size (15 bytes a point) beyond its inputs.
+    """
     from .mesh import as_points
 
     p = as_points(points, "points", min_count=0)
     data = np.zeros(len(p), _DTYPE)
     data["x"], data["y"], data["z"] = p[:, 0], p[:, 1], p[:, 2]
     if colors is not None:
-        c = np.asarray(colors, dtype=np.float64)
+        c = np.asarray(colors)
         if c.shape != (len(p), 3):
             raise ValueError(f"colors must have shape ({len(p)}, 3), got {c.shape}")
-        c8 = np.clip(np.rint(c * 255.0), 0, 255).astype(np.uint8)
-        data["red"], data["green"], data["blue"] = c8[:, 0], c8[:, 1], c8[:, 2]
+        for k, name in enumerate(("red", "green", "blue")):
+            column = np.multiply(c[:, k], 255.0, dtype=np.float64)
+            data[name] = np.clip(np.rint(column, out=column), 0, 255, out=column)
     header = (
         "ply\nformat binary_little_endian 1.0\ncomment facerecon point cloud, millimetres\n"
         f"element vertex {len(p)}\nproperty float x\nproperty float y\nproperty float z\n"
@@ -33,7 +38,7 @@ def write_point_ply(path, points, colors=None) -> None:
     )
     with open(path, "wb") as fh:
         fh.write(header.encode("ascii"))
-        fh.write(data.tobytes())
+        fh.write(memoryview(data).cast("B"))
 
 
 def read_point_ply(path) -> tuple[np.ndarray, np.ndarray]:
