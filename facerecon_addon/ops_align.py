@@ -119,6 +119,7 @@ def _child(name, data, parent, local_matrix, role, collection):
     obj.matrix_parent_inverse = Matrix.Identity(4)
     obj.matrix_basis = Matrix(local_matrix.tolist())
     obj[ROLE] = role
+    obj.hide_render = True  # viewport helpers
     return obj
 
 
@@ -359,6 +360,7 @@ def show_cylinder(context):
         bridge.facerecon_collection(context).objects.link(preview)
         preview[ROLE] = "crop_cylinder"
         preview.display_type = "WIRE"
+        preview.hide_render = True
         preview.hide_select = True
     else:
         old = preview.data
