@@ -195,7 +195,50 @@ def step_deformation(demo: Demo) -> list[str]:
             "deformation colours (below person B neutral): viridis, |field| in mm"]
 
 
-STEPS = [step_faces, step_expression_distance, step_match, step_photo, step_deformation]
+def step_align(demo: Demo) -> list[str]:
+    """A raw head scan of person A through Align Face and Crop Face, left of the faces.
+
+    The scan has a neck, shoulders, hair cap and ears, 0.2 mm noise and two holes, and is turned
+    35 degrees (yaw), -20 (pitch), 15 (roll). Align Face puts it in the canonical frame (shown
+    upright like the faces), with its nose empties, symmetry plane and central profile; Crop
+    Face cuts the paper's cylinder and decimates it to 2,000 vertices, shown below the scan.
+    """
+    from facerecon.core import scanner
+
+    identity = synthetic.random_identity(np.random.default_rng(PEOPLE["A"]))
+    face = synthetic.synthetic_face(identity, n_vertices=6000)
+    pose = (rigid.euler_xyz(-20.0, 35.0, 15.0), np.zeros(3))
+    raw = scanner.raw_head_scan(face.vertices, face.faces, np.random.default_rng(5), pose=pose,
+                                spacing=2.0, noise=0.2, holes=2)
+    scan = bridge.new_mesh_object("Person A raw scan", raw.vertices, raw.faces,
+                                  collection=bridge.facerecon_collection(demo.scene))
+    for o in demo.scene.objects:
+        o.select_set(o == scan)
+    bpy.context.view_layer.objects.active = scan
+    settings = demo.scene.facerecon_align
+    settings.decimate, settings.target_vertices = True, 2000
+    bpy.ops.facerecon.align_face()
+    to_canonical = np.array(list(scan["fr_canonical_matrix"])).reshape(4, 4)
+    place = rigid.to_matrix4(rigid.euler_xyz(*np.degrees(UPRIGHT)), [-SPACING * 3.5, 0.0, 0.0])
+    bridge.set_world_matrix(scan, place @ to_canonical)  # the canonical frame, shown upright
+    bpy.ops.facerecon.crop_face()
+    crop = bpy.data.objects[f"{scan.name}_face"]
+    below = place.copy()
+    below[2, 3] -= 2.0 * SPACING  # clear of the shoulders
+    bridge.set_world_matrix(crop, below)
+    bpy.context.view_layer.update()
+    demo.objects[("A", "raw scan")] = scan.name
+    demo.objects[("A", "crop")] = crop.name
+    tip = np.array(bpy.data.objects[f"{scan.name} nose tip"].matrix_world.translation)
+    true_tip = (place @ to_canonical @ np.r_[raw.nose_tip, 1.0])[:3]
+    normal = (to_canonical[:3, :3] @ raw.symmetry_normal) @ [1.0, 0.0, 0.0]
+    return [f"align: raw scan ({len(raw.vertices)} vertices, turned 35/-20/15 deg) -> symmetry residual "
+            f"{settings.last_residual:.2f} mm, nose tip {np.linalg.norm(tip - true_tip):.1f} mm and plane normal "
+            f"{np.degrees(np.arccos(np.clip(normal, -1, 1))):.2f} deg from the truth",
+            f"crop: {crop.name}, {len(crop.data.vertices)} vertices (cylinder x1 0, y1 20, a 60, b 80 mm; Decimate)"]
+
+
+STEPS = [step_faces, step_expression_distance, step_match, step_photo, step_deformation, step_align]
 
 
 def enable_extension() -> str:
