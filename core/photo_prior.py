@@ -89,10 +89,12 @@ def model_from_meshes(mean_mesh, variations, spreads, names, shape, nose_px, mm_
         return extrapolated(rasterise_prior(mesh[0], mesh[1], shape, nose_px, mm_per_pixel), mm_per_pixel)
 
     mean = depth_of(mean_mesh)
-    modes = [mean] + [depth_of(m) - mean for m in variations] + _placement_modes(mean, nose_px)
+    coarse_mean = _coarse(mean, GRID_STEP)  # each mode goes to the coarse grid as soon as it exists
+    modes = [coarse_mean] + [_coarse(depth_of(m), GRID_STEP) - coarse_mean for m in variations]
+    modes += [_coarse(m, GRID_STEP) for m in _placement_modes(mean, nose_px)]
     spread = [0.3] + list(spreads) + [8.0, 8.0, 8.0, 8.0]
     labels = ("mean",) + tuple(names) + ("shift_x", "shift_y", "stretch_x", "stretch_y")
-    stack = np.stack([_coarse(m, GRID_STEP) for m in modes])
+    stack = np.stack(modes)
     stack.flags.writeable = False
     return PriorModel(modes=stack, spread=np.asarray(spread, float), names=labels, mm_per_pixel=mm_per_pixel)
 
@@ -106,36 +108,66 @@ def procedural_model(shape: tuple[int, int], nose_px: tuple[float, float], mm_pe
     """The default model: the average procedural face, one mode per identity parameter (that
     parameter raised by its spread among random identities) and smile, surprise, sad at 0.5.
 
-    Building it takes about 1.5 s and 35 MB of transient memory; with ``CACHE_DIR`` set, the
-    model is saved there once (named by a hash of the code that builds it) and loaded later.
+    Building it takes about 1.5 s, 35 MB of transient memory and scipy; with ``CACHE_DIR`` set,
+    the model (0.6 MB) is saved there once, named by a hash of the code that builds it, and
+    later runs load it with numpy alone. A cache folder that is missing is created; one that
+    cannot be read or written, or a damaged file in it, only means building in memory again.
     """
+    path = _cache_path(shape, nose_px, mm_per_pixel)
+    model = None if path is None else _load_model(path, shape)
+    if model is None:
+        model = _build_procedural_model(shape, nose_px, mm_per_pixel)
+        if path is not None:
+            _save_model(path, model)
+    return model
+
+
+def _cache_path(shape, nose_px, mm_per_pixel):
     import hashlib
-    import os
     from pathlib import Path
 
-    path = None
-    if CACHE_DIR is not None:
-        digest = hashlib.sha1(repr((shape, nose_px, mm_per_pixel)).encode())
+    if CACHE_DIR is None:
+        return None
+    digest = hashlib.sha1(repr((shape, nose_px, mm_per_pixel, GRID_STEP)).encode())
+    try:
         for name in _MODEL_SOURCES:
             digest.update((Path(__file__).parent / name).read_bytes())
-        path = Path(CACHE_DIR) / f"photo_prior_{digest.hexdigest()[:16]}.npz"
-        if path.exists():
-            try:
-                with np.load(path, allow_pickle=False) as data:
-                    return _model_from_arrays(data)
-            except (OSError, ValueError, KeyError):
-                pass  # unreadable cache: build again
-    model = _build_procedural_model(shape, nose_px, mm_per_pixel)
-    if path is not None:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-            np.savez(tmp, modes=model.modes, spread=model.spread, names=np.array(model.names),
-                     mm_per_pixel=model.mm_per_pixel)
-            os.replace(tmp, path)
-        except OSError:
-            pass  # a read-only cache folder only costs the rebuild next time
+    except OSError:  # sources not readable as files (a zipped install): no safe cache key
+        return None
+    return Path(CACHE_DIR) / f"photo_prior_{digest.hexdigest()[:16]}.npz"
+
+
+def _load_model(path, shape) -> PriorModel | None:
+    """The cached model, or None when the file is absent, unreadable, damaged or of another grid."""
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            model = _model_from_arrays(data)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+    grid = (shape[0] // GRID_STEP, shape[1] // GRID_STEP)
+    if model.modes.ndim != 3 or model.modes.shape[1:] != grid or len(model.spread) != len(model.modes):
+        return None
     return model
+
+
+def _save_model(path, model: PriorModel) -> None:
+    """Write the model next to its final name and move it there (readers never see half a file);
+    any OSError (read-only or missing parent, disk full) leaves no file and is not raised."""
+    import os
+
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(tmp, modes=model.modes, spread=model.spread, names=np.array(model.names),
+                 mm_per_pixel=model.mm_per_pixel)
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
 
 
 def _model_from_arrays(data) -> PriorModel:

@@ -9,9 +9,10 @@ numpy (``core.point_ply``: x y z float32 in mm, red green blue uchar), so a run 
 bpy nor its memory; only ``--prior-mesh`` imports bpy, to read the mesh with Blender's
 importers. The JSON report holds the face and crop boxes (source pixels), the point count,
 the time of each step (ms) and the process's peak memory (MB): the peak resident size and what
-the pipeline added to the resident size after the imports (numpy, OpenCV, and scipy for the
-prior mode). The prior mode's shape model is built once and kept in $FACERECON_CACHE (default
-~/.cache/facerecon).
+the run added to the resident size after importing numpy and OpenCV, the two libraries every
+mode needs (everything else counts as added, this package's own modules included; scipy is
+imported only to build the prior's shape model, which happens once: the model is then kept in
+$FACERECON_CACHE, default ~/.cache/facerecon; an unwritable folder means building it each run).
 """
 
 import sys, os; sys.path.insert(0, os.path.dirname(os.path.abspath(__file__))); import _bootstrap  # noqa
@@ -20,11 +21,6 @@ import resource
 import time
 
 import _cli
-
-from facerecon.core import photo
-from facerecon.core.photo_depth import MODES
-from facerecon.core.photo_image import load_photo
-from facerecon.core.point_ply import write_point_ply
 
 
 def _rss_mb() -> float:
@@ -51,6 +47,9 @@ def _peak_mb() -> float:
 
 
 def parse_args(argv):
+    from facerecon.core import photo
+    from facerecon.core.photo_depth import MODES
+
     p = _cli.ArgumentParser(description="Photo of a face -> coloured 3D point cloud (PLY).")
     p.add_argument("image", help="photo with a frontal face (PNG, JPEG, TIFF, ...)")
     p.add_argument("--out", required=True, help="output point cloud, .ply")
@@ -62,7 +61,7 @@ def parse_args(argv):
     p.add_argument("--strength", type=float, default=photo.DEFAULT_STRENGTH, help="depth strength in mm")
     p.add_argument("--normalize", action="store_true", help="stretch the face's brightness to 0..1 first")
     p.add_argument("--no-refine", action="store_true",
-                   help="prior mode: skip the per-pixel shading refinement (about 4x faster, a little less accurate)")
+                   help="prior mode: skip the per-pixel shading refinement (about half the time, less accurate)")
     p.add_argument("--margin", type=float, default=photo.DEFAULT_MARGIN,
                    help=f"crop margin around the face box, in box widths per side (default {photo.DEFAULT_MARGIN})")
     p.add_argument("--box", type=float, nargs=4, metavar=("X", "Y", "W", "H"),
@@ -87,18 +86,17 @@ def _cache_dir() -> str:
 
 
 def main(argv):
-    import cv2  # noqa: F401  (the libraries count as the baseline, not as the pipeline's memory)
+    import cv2  # noqa: F401  (numpy and OpenCV are the baseline; all imported later counts as added)
     import numpy as np
 
-    from facerecon.core import photo_prior
+    baseline = _rss_mb()
+    from facerecon.core import photo, photo_prior
+    from facerecon.core.photo_image import load_photo
+    from facerecon.core.point_ply import write_point_ply
 
     args = parse_args(argv)
     if args.mode == "prior":
-        import scipy.ndimage  # noqa: F401
-        import scipy.sparse.linalg  # noqa: F401
-
         photo_prior.CACHE_DIR = _cache_dir()
-    baseline = _rss_mb()
     times = {}
     t0 = time.perf_counter()
     loaded = load_photo(args.image)
@@ -141,7 +139,8 @@ def main(argv):
         "mm_per_pixel": cloud.mm_per_pixel,
         "points": len(cloud.points),
         "timing": times,
-        "memory_mb": {"peak_rss": peak, "rss_after_imports": baseline, "added": peak - baseline},
+        "memory_mb": {"peak_rss": peak, "rss_after_imports": baseline, "added": peak - baseline,
+                      "baseline": "numpy + OpenCV imported", "scipy_imported": "scipy" in sys.modules},
     }
     if args.json:
         _cli.write_json(args.json, report)

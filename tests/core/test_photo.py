@@ -128,6 +128,57 @@ def test_a_given_mesh_is_the_prior_with_its_tip_at_the_nose_position(astronaut):
     assert np.corrcoef(dome, cloud.depth[inside])[0, 1] > 0.9999
 
 
+def test_prior_model_cache_is_created_reused_and_never_fatal(tmp_path, monkeypatch):
+    """A missing cache folder is created and the model reused; a damaged or unreadable file, or a
+    folder that cannot be created, means building in memory again, without an error."""
+    built = []
+
+    def build(*args):  # a quick stand-in for the procedural model (same grid, placement modes)
+        built.append(args)
+        return photo_prior.mesh_model(*_hemisphere(), *args)
+
+    monkeypatch.setattr(photo_prior, "_build_procedural_model", build)
+    folder = tmp_path / "missing" / "cache"
+    monkeypatch.setattr(photo_prior, "CACHE_DIR", str(folder))
+    photo_prior.procedural_model.cache_clear()
+    try:
+        first = photo.prior_model()
+        files = list(folder.glob("photo_prior_*.npz"))
+        assert len(built) == 1 and len(files) == 1
+        photo_prior.procedural_model.cache_clear()
+        again = photo.prior_model()
+        assert len(built) == 1  # loaded from the file
+        np.testing.assert_array_equal(again.modes, first.modes)
+        assert again.names == first.names and again.mm_per_pixel == first.mm_per_pixel
+
+        files[0].write_bytes(b"PK\x03\x04 not a zip archive")
+        photo_prior.procedural_model.cache_clear()
+        np.testing.assert_array_equal(photo.prior_model().modes, first.modes)
+        assert len(built) == 2  # damaged file: built again, and the file repaired
+        photo_prior.procedural_model.cache_clear()
+        photo.prior_model()
+        assert len(built) == 2
+
+        def unreadable(*args, **kwargs):
+            raise PermissionError("permission denied")
+
+        monkeypatch.setattr(photo_prior.np, "load", unreadable)
+        photo_prior.procedural_model.cache_clear()
+        photo.prior_model()
+        assert len(built) == 3
+        monkeypatch.undo()
+
+        blocker = tmp_path / "a_file"
+        blocker.write_text("not a folder")
+        monkeypatch.setattr(photo_prior, "_build_procedural_model", build)
+        monkeypatch.setattr(photo_prior, "CACHE_DIR", str(blocker / "cache"))
+        photo_prior.procedural_model.cache_clear()
+        np.testing.assert_array_equal(photo.prior_model().modes, first.modes)
+        assert len(built) == 4 and not list(tmp_path.rglob("*.tmp.npz"))
+    finally:
+        photo_prior.procedural_model.cache_clear()
+
+
 def _shaded_face(identity_seed=3, light=(0.35, 0.15, 1.0)):
     """A procedural face rendered by Lambert's law on the crop grid, with dark brows and red lips,
     placed where the crop of a 100-pixel box expects it; returns (rgb, true depth, geometry)."""

@@ -53,6 +53,21 @@ def test_prior_mode_and_a_given_box(photo_png, tmp_path):
     info = json.loads((tmp_path / "r.json").read_text())
     assert not info["face_detected"] and info["face_box"] == [177, 66, 95, 95]
     assert list(tmp_path.glob("photo_prior_*.npz"))  # the face model was kept for the next run
+    res = _run(photo_png, "--out", out, "--cell-size", "4", "--json", tmp_path / "r2.json", env_cache=tmp_path)
+    assert res.returncode == 0, res.stderr
+    again = json.loads((tmp_path / "r2.json").read_text())
+    assert again["points"] == info["points"]
+    assert info["memory_mb"]["scipy_imported"] and not again["memory_mb"]["scipy_imported"]  # cached: numpy only
+
+
+def test_an_unwritable_cache_folder_only_costs_the_rebuild(photo_png, tmp_path):
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("a file where the cache folder should be")
+    res = _run(photo_png, "--out", tmp_path / "p.ply", "--cell-size", "4", "--json", tmp_path / "r.json",
+               env_cache=blocker / "cache")
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "r.json").read_text())["points"] > 2000
+    assert blocker.read_text().startswith("a file")
 
 
 @pytest.mark.parametrize("make, message", [
