@@ -59,7 +59,7 @@ class FaceReconPhotoSettings(bpy.types.PropertyGroup):
     )
     refine: BoolProperty(
         name="Shading Detail", default=True,
-        description="Refine the fitted face pixel by pixel from the shading (more accurate, about 50 ms more)",
+        description="Refine the fitted face pixel by pixel from the shading (more accurate, a few ms more)",
     )
     cell_size: IntProperty(
         name="Cell Size", description="Keep one pixel in cell size squared (evenly spread by Linear Pixel Shuffling)",
@@ -207,7 +207,9 @@ def build_result(context, cloud, settings, name: str):
 
 
 def _use_model_cache() -> None:
-    """Keep the built face-prior model in the extension's user folder (saves 1.5 s per session)."""
+    """Keep the built face-prior model in the extension's user folder (saves 1.5 s per session),
+    not in the home cache the scripts use; no such folder (not installed as an extension, or not
+    writable) means the model lives in memory only."""
     from ..core import photo_prior
 
     if photo_prior.CACHE_DIR is None:

@@ -1,6 +1,7 @@
 """Photo to Point Cloud and Capture from Camera in real Blender (the installed extension)."""
 
 import importlib
+import os
 import tomllib
 from pathlib import Path
 
@@ -144,3 +145,14 @@ def test_a_selected_mesh_serves_as_the_prior_in_its_own_frame(empty_scene, astro
     expected = core_photo.photo_to_points(str(astronaut_png), mode="prior", strength=50.0,
                                           prior_mesh=(local.vertices, local.faces))
     np.testing.assert_allclose(got, expected.points[:, 2], atol=0.05)  # the object's placement does not matter
+
+
+def test_the_prior_model_is_kept_in_the_extension_user_folder(empty_scene, astronaut_png):
+    s = _settings()
+    s.mode, s.prior_object, s.cell_size, s.output = "prior", None, 4, "POINTS"
+    assert bpy.ops.facerecon.photo_to_points(filepath=str(astronaut_png)) == {"FINISHED"}
+    prior = importlib.import_module(f"{PACKAGE}.core.photo_prior")
+    folder = Path(bpy.utils.extension_path_user(PACKAGE, path="cache"))
+    assert Path(prior.CACHE_DIR) == folder
+    assert folder.is_relative_to(os.environ["BLENDER_USER_RESOURCES"])  # Blender's user files, not ~/.cache
+    assert list(folder.glob("photo_prior_*.npz"))
