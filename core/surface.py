@@ -19,14 +19,18 @@ pass takes every proxy within ``best + cover`` of the point, which certifies it.
 ``ClosestPointTracker`` keeps each point's candidates between calls for a point set that moves a
 little at a time (ICP): a point that moved by ``delta`` since its candidates were found is still
 certified while its best distance is within ``d_k - delta - cover``, so most ICP iterations need
-no tree query at all; its ball passes reach a little further than needed (twice the last move)
-so that far points stay certified too. With ``exact_count`` it refines only the points that may
-be among the ``exact_count`` nearest (what trimmed ICP keeps), from lower bounds of the others'
-distances; a later call at the very same positions completes only the points left open.
+no tree query at all. Each cached candidate keeps a lower bound of its triangle's distance (the
+exact distance once evaluated), so after a small move only the near-ties of the last best
+triangle are evaluated again. Ball passes reach a little further than needed (twice the last
+move) so that far points stay certified too. With ``exact_count`` it refines only the points
+that may be among the ``exact_count`` nearest (what trimmed ICP keeps), from lower bounds of the
+others' distances; a later call at the very same positions completes only the points left open.
 
 Candidates are handled as flat (point, proxy) pairs throughout (tree pass, ragged ball lists, the
 tracker's cache): one lower-bound filter, one batched triangle evaluation and a per-point
-minimum per pass, whatever the number of candidates of each point.
+minimum per pass, whatever the number of candidates of each point. The first tree pass asks for
+the ``k`` nearest proxies within ``2 cover`` only: a point with fewer there is far from the
+surface and certified by its ball pass anyway.
 """
 
 from __future__ import annotations
@@ -374,7 +378,8 @@ class _Query:
 
     Candidates are flat (point row, proxy) pairs, so that a tree pass, a ball pass of ragged
     neighbour lists and the tracker's cache are all evaluated the same way: a filter on the
-    pairs' lower bounds, one batched triangle evaluation, a per-point minimum.
+    pairs' lower bounds, one batched triangle evaluation, a per-point minimum. Each pair keeps
+    its best lower bound (its exact triangle distance once evaluated) for the tracker.
     """
 
     def __init__(self, surface: Surface, points: np.ndarray, slack=None):
@@ -384,45 +389,68 @@ class _Query:
         self.hits = _Hits(n)
         self.exact = np.zeros(n, dtype=bool)  # the point's answer is certified
         self.slack = np.zeros(n) if slack is None else slack  # (N,) extra ball reach (see run)
-        # (rows (R,), reach (R,), entry rows (E,), proxy ids (E,), proxy distances (E,)): every
-        # proxy nearer to point ``rows[i]`` than ``reach[i]`` is among its entries
+        # (rows (R,), reach (R,), entry rows (E,), proxy ids (E,), lower bounds (E,)): every proxy
+        # nearer to point ``rows[i]`` than ``reach[i]`` is among its entries, each with a lower
+        # bound of its triangle's distance
         self.passes = []
 
     def consider(self, rows, tri):
         """Evaluate the pairs (point ``rows[i]``, triangle ``tri[i]``) and keep each point's
-        improvement (rows may repeat)."""
-        if len(rows) == 0:
-            return
+        improvement (rows may repeat). Returns the pairs' squared distances."""
         s, h = self.s, self.hits
         d2, v, w = _evaluate(self.p, rows, s._data, s._degenerate, tri)
-        best = h.d2.copy()
-        np.minimum.at(best, rows, d2)
-        win = np.flatnonzero((d2 < h.d2[rows]) & (d2 == best[rows]))
-        pick = np.full(len(h.d2), -1)
-        pick[rows[win]] = win  # one winning pair per point, even on ties
-        r = np.flatnonzero(pick >= 0)
-        j = pick[r]
-        h.d2[r], h.tri[r], h.v[r], h.w[r] = d2[j], tri[j], v[j], w[j]
+        if len(rows):
+            best = h.d2.copy()
+            np.minimum.at(best, rows, d2)
+            win = np.flatnonzero((d2 < h.d2[rows]) & (d2 == best[rows]))
+            pick = np.full(len(h.d2), -1)
+            pick[rows[win]] = win  # one winning pair per point, even on ties
+            r = np.flatnonzero(pick >= 0)
+            j = pick[r]
+            h.d2[r], h.tri[r], h.v[r], h.w[r] = d2[j], tri[j], v[j], w[j]
+        return d2
 
-    def consider_near(self, rows, idx, lower):
+    def consider_near(self, rows, idx, lower, reach=None):
         """Evaluate the proxies ``idx`` of points ``rows`` (flat) whose triangle may beat the
-        point's best so far: its distance is at least ``lower``."""
-        m = np.flatnonzero(lower * np.abs(lower) < self.hits.d2[rows])  # lower < best distance
-        self.consider(rows[m], self.s._owner[idx[m]])
+        point's best so far (or ``reach`` (E,), an upper bound of it): its distance is at least
+        ``lower``, which is raised to the exact distance where evaluated (in place)."""
+        if reach is None:
+            m = np.flatnonzero(lower * np.abs(lower) < self.hits.d2[rows])  # lower < best distance
+        else:
+            m = np.flatnonzero(lower <= reach)
+        d2 = self.consider(rows[m], self.s._owner[idx[m]])
+        lower[m] = np.sqrt(d2)
 
     def search(self, rows, k):
-        """Tree pass over ``rows`` with ``k`` proxies: the nearest one first, then every candidate
-        that can still beat the best so far. Returns the k-th proxy distance (R,)."""
+        """Tree pass over ``rows`` with the ``k`` nearest proxies within ``2 cover`` (farther
+        ones cannot certify a point that has no proxy within that distance; such a point gets
+        its nearest proxy and a ball pass next): the nearest one first, then every candidate
+        that can still beat the best so far. Returns the distance (R,) within which the pass
+        holds every proxy."""
         s = self.s
-        dist, idx = s._tree.query(self.p[rows], k=k)
+        limit = 2.0 * s.cover
+        dist, idx = s._tree.query(self.p[rows], k=k, distance_upper_bound=limit)
         dist, idx = dist.reshape(len(rows), k), idx.reshape(len(rows), k)
-        self.consider(rows, s._owner[idx[:, 0]])
+        full = np.isfinite(dist[:, -1])
+        kth = np.where(full, dist[:, -1], limit) if k < len(s._owner) else np.full(len(rows), np.inf)
+        if not full.all():
+            missing = ~np.isfinite(dist)
+            idx[missing] = 0
+            alone = np.flatnonzero(missing[:, 0])
+            if len(alone):  # nothing within the limit: the nearest proxy, wherever it is
+                dist[alone, 0], idx[alone, 0] = s._tree.query(self.p[rows[alone]], k=1)
+                kth[alone] = np.maximum(kth[alone], dist[alone, 0])
         lower = dist - s._radius[idx]
-        lower[:, 0] = np.inf
-        entry_rows = np.repeat(rows, k)
-        self.consider_near(entry_rows, idx.ravel(), lower.ravel())
-        kth = dist[:, -1] if k < len(s._owner) else np.full(len(rows), np.inf)
-        self.passes.append((rows, kth, entry_rows, idx.ravel(), dist.ravel()))
+        lower[:, 0] = np.sqrt(self.consider(rows, s._owner[idx[:, 0]]))
+        entry_rows, idx, lower = np.repeat(rows, k), idx.ravel(), lower.ravel()
+        rest = np.flatnonzero(np.arange(len(lower)) % k)  # the nearest ones are done
+        part = lower[rest]
+        self.consider_near(entry_rows[rest], idx[rest], part)
+        lower[rest] = part
+        if not full.all():  # the cache keeps the proxies found
+            found = np.flatnonzero(np.isfinite(dist.ravel()))
+            entry_rows, idx, lower = entry_rows[found], idx[found], lower[found]
+        self.passes.append((rows, kth, entry_rows, idx, lower))
         return kth
 
     def certified(self, rows, bound, exact_count=None):
@@ -470,10 +498,15 @@ class _Query:
         diff = self.p[entry_rows] - s._tree.data[idx]
         dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         lower = dist - s._radius[idx]
-        lower[dist < np.repeat(examined, counts)] = np.inf
-        self.consider_near(entry_rows, idx, lower)
+        # the earlier pass held every proxy nearer than ``examined``; the margin keeps a proxy tied
+        # with its last one (grid meshes: two triangles share a proxy point) despite rounding
+        examined = examined - 1e-9 * (examined + s.cover)
+        fresh = np.flatnonzero(dist >= np.repeat(examined, counts))
+        part = lower[fresh]
+        self.consider_near(entry_rows[fresh], idx[fresh], part)
+        lower[fresh] = part
         self.exact[rows] = True
-        self.passes.append((rows, reach, entry_rows, idx, dist))
+        self.passes.append((rows, reach, entry_rows, idx, lower))
 
     def last_passes(self, n):
         """The passes restricted to each point's last one (the one that certified it), in the
@@ -495,10 +528,11 @@ class ClosestPointTracker:
     """Exact closest points for a point set queried repeatedly as it moves (ICP iterations).
 
     Same answers as ``Surface.closest_points``. Between calls each point keeps the proxies of the
-    tree pass that certified it (ids and distances), its anchor position and its best triangle;
-    after a move by ``delta``, a cached proxy's triangle is at least ``distance - delta - radius``
-    away and any other triangle at least ``kth - delta - cover``, so most points need no tree
-    query, far ones included. A point queried again at the very same position with a certified
+    tree pass that certified it, each with a lower bound of its triangle's distance, its anchor
+    position, and its last answer; after a move by ``delta``, a cached proxy's triangle is at least
+    ``bound - delta`` away and any other triangle at least ``kth - delta - cover``, so most points
+    need no tree query, far ones included, and only candidates that can beat the last best
+    triangle are evaluated. A point queried again at the very same position with a certified
     answer keeps it without any work (the exact distances of the last trimmed ICP pose). A call
     with a different number of points starts afresh.
     """
@@ -529,23 +563,30 @@ class ClosestPointTracker:
             self._remember(q, p)
             return q.hits
         moved = np.linalg.norm(p - self._anchor, axis=1)
-        # a ball pass now reaches twice this move further, for a next move as large
-        q = _Query(s, p, np.minimum(2.0 * moved, _BALL_SLACK * s.cover))
+        step = np.linalg.norm(p - self._last_points, axis=1)
+        # a ball pass now reaches twice the last move further, for a next move as large
+        q = _Query(s, p, np.minimum(2.0 * step, _BALL_SLACK * s.cover))
         last, h = self._last, q.hits
-        same = (p == self._last_points).all(axis=1)
+        same = np.flatnonzero(step == 0.0)
         h.d2[same], h.tri[same], h.v[same], h.w[same] = last.d2[same], last.tri[same], last.v[same], last.w[same]
         q.exact[same] = self._last_exact[same]
-        todo = np.flatnonzero(~same)
-        q.consider(todo, self._best[todo])
+        reach = np.sqrt(last.d2) + step  # the last best triangle is no farther than this now
         active = ~q.exact
         if exact_count is not None and exact_count < n:
-            # points that cannot be among the exact_count nearest keep the upper bound just found
-            cut = np.partition(h.d2, exact_count - 1)[exact_count - 1]
-            active &= np.maximum(self._floor - moved, 0.0) ** 2 <= cut
-        entry_rows, idx, dist = self._entries
+            # points that cannot be among the exact_count nearest keep an upper bound
+            cut = np.partition(reach, exact_count - 1)[exact_count - 1]
+            active &= np.maximum(self._floor - moved, 0.0) <= cut
+            idle = np.flatnonzero(~active & (step > 0.0))
+            q.consider(idle, last.tri[idle])  # the last best triangle: an upper bound
+        entry_rows, idx, lower = self._entries
         mine = np.flatnonzero(active[entry_rows])
-        r, i = entry_rows[mine], idx[mine]
-        q.consider_near(r, i, dist[mine] - moved[r] - s._radius[i])
+        r = entry_rows[mine]
+        part = lower[mine] - moved[r]
+        # every candidate that can beat the last best triangle (it is among them)
+        q.consider_near(r, idx[mine], part, reach[r] + 1e-9 * (reach[r] + s.cover))
+        lower[mine] = np.maximum(lower[mine], part - moved[r])  # a bound at the anchor again
+        lost = np.flatnonzero(active & np.isinf(h.d2))  # (none: the last best is a candidate)
+        q.consider(lost, last.tri[lost])
         rows = np.flatnonzero(active)
         bound = self._kth[rows] - moved[rows]
         open_ = ~q.certified(rows, bound, exact_count)
@@ -566,15 +607,14 @@ class ClosestPointTracker:
             for rows, *_ in fresh:
                 refreshed[rows] = True
                 self._anchor[rows] = p[rows]
-            entry_rows, idx, dist = self._entries
+            entry_rows, idx, lower = self._entries
             stay = np.flatnonzero(~refreshed[entry_rows])
-            kept = [(entry_rows[stay], idx[stay], dist[stay])]
-        for rows, kth, entry_rows, idx, dist in fresh:
-            kept.append((entry_rows, idx, dist))
+            kept = [(entry_rows[stay], idx[stay], lower[stay])]
+        for rows, kth, entry_rows, idx, lower in fresh:
+            kept.append((entry_rows, idx, lower))
             self._kth[rows] = kth
             # a lower bound of the true distance at the anchor: the best found if certified,
             # else the bound of the triangles not examined
             self._floor[rows] = np.minimum(np.sqrt(q.hits.d2[rows]), np.maximum(kth - self.surface.cover, 0.0))
         self._entries = tuple(np.concatenate(parts) for parts in zip(*kept)) if len(kept) > 1 else kept[0]
-        self._best = q.hits.tri.copy()
         self._last, self._last_points, self._last_exact = q.hits, p.copy(), q.exact

@@ -71,6 +71,17 @@ def test_height_field_matches_brute_force():
     assert_exact(Surface(v, f), query_points(v, np.random.default_rng(1)))
 
 
+def test_points_beyond_the_first_pass_limit_match_brute_force():
+    """Points a few proxy radii off a grid mesh, where the first tree pass finds few or no proxies
+    and neighbouring triangles share their proxy point (exact distance ties)."""
+    v, f = height_field(n=30, seed=7)
+    s = Surface(v, f)
+    rng = np.random.default_rng(7)
+    idx = rng.integers(len(v), size=120)
+    lift = rng.uniform(1.0, 5.0, size=(120, 1)) * s.cover
+    assert_exact(s, v[idx] + lift * rng.normal(size=(120, 3)) / np.sqrt(3))
+
+
 def test_random_triangle_soup_with_mixed_sizes_matches_brute_force():
     # slivers, huge and tiny triangles: exercises the split proxies of large triangles
     rng = np.random.default_rng(2)
