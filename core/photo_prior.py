@@ -123,6 +123,10 @@ def procedural_model(shape: tuple[int, int], nose_px: tuple[float, float], mm_pe
 
 
 def _cache_path(shape, nose_px, mm_per_pixel):
+    """The cache files' common path without suffix (``.npy``: the modes, ``.json``: names,
+    spreads, scale), named by a hash of the grid and of the code that builds the model; None
+    without ``CACHE_DIR``. Plain ``.npy`` rather than ``.npz``: loading needs no zipfile import
+    (1 MB and 10 ms in a fresh process)."""
     import hashlib
     from pathlib import Path
 
@@ -134,47 +138,50 @@ def _cache_path(shape, nose_px, mm_per_pixel):
             digest.update((Path(__file__).parent / name).read_bytes())
     except OSError:  # sources not readable as files (a zipped install): no safe cache key
         return None
-    return Path(CACHE_DIR) / f"photo_prior_{digest.hexdigest()[:16]}.npz"
+    return Path(CACHE_DIR) / f"photo_prior_{digest.hexdigest()[:16]}"
 
 
 def _load_model(path, shape) -> PriorModel | None:
-    """The cached model, or None when the file is absent, unreadable, damaged or of another grid."""
-    import zipfile
+    """The cached model, or None when a file is absent, unreadable, damaged or of another grid."""
+    import json
 
     try:
-        with np.load(path, allow_pickle=False) as data:
-            model = _model_from_arrays(data)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        meta = json.loads(path.with_suffix(".json").read_text(encoding="utf-8"))
+        with open(path.with_suffix(".npy"), "rb") as fh:
+            modes = np.lib.format.read_array(fh, allow_pickle=False)
+        model = PriorModel(modes=modes.astype(np.float32, copy=False), spread=np.asarray(meta["spread"], float),
+                           names=tuple(str(n) for n in meta["names"]), mm_per_pixel=float(meta["mm_per_pixel"]))
+    except (OSError, ValueError, KeyError, TypeError):
         return None
     grid = (shape[0] // GRID_STEP, shape[1] // GRID_STEP)
-    if model.modes.ndim != 3 or model.modes.shape[1:] != grid or len(model.spread) != len(model.modes):
+    if model.modes.ndim != 3 or model.modes.shape[1:] != grid or model.spread.shape != (len(model.modes),) \
+            or len(model.names) != len(model.modes):
         return None
+    model.modes.flags.writeable = False
     return model
 
 
 def _save_model(path, model: PriorModel) -> None:
-    """Write the model next to its final name and move it there (readers never see half a file);
-    any OSError (read-only or missing parent, disk full) leaves no file and is not raised."""
+    """Write each file next to its final name and move it there (readers never see half a file);
+    any OSError (read-only or missing parent, disk full) leaves no file behind and is not raised."""
+    import json
     import os
 
-    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+    meta = json.dumps({"names": list(model.names), "spread": model.spread.tolist(), "mm_per_pixel": model.mm_per_pixel})
+    tmp = {suffix: path.with_name(f"{path.name}.{os.getpid()}.tmp{suffix}") for suffix in (".npy", ".json")}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(tmp, modes=model.modes, spread=model.spread, names=np.array(model.names),
-                 mm_per_pixel=model.mm_per_pixel)
-        os.replace(tmp, path)
+        with open(tmp[".npy"], "wb") as fh:
+            np.lib.format.write_array(fh, np.ascontiguousarray(model.modes), allow_pickle=False)
+        tmp[".json"].write_text(meta, encoding="utf-8")
+        for suffix, name in tmp.items():
+            os.replace(name, path.with_suffix(suffix))
     except OSError:
-        try:
-            tmp.unlink(missing_ok=True)
-        except OSError:
-            pass
-
-
-def _model_from_arrays(data) -> PriorModel:
-    modes = data["modes"].astype(np.float32, copy=False)
-    modes.flags.writeable = False
-    return PriorModel(modes=modes, spread=data["spread"].astype(float), names=tuple(str(n) for n in data["names"]),
-                      mm_per_pixel=float(data["mm_per_pixel"]))
+        for name in tmp.values():
+            try:
+                name.unlink(missing_ok=True)
+            except OSError:
+                pass
 
 
 def _build_procedural_model(shape, nose_px, mm_per_pixel) -> PriorModel:

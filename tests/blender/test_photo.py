@@ -155,4 +155,4 @@ def test_the_prior_model_is_kept_in_the_extension_user_folder(empty_scene, astro
     folder = Path(bpy.utils.extension_path_user(PACKAGE, path="cache"))
     assert Path(prior.CACHE_DIR) == folder
     assert folder.is_relative_to(os.environ["BLENDER_USER_RESOURCES"])  # Blender's user files, not ~/.cache
-    assert list(folder.glob("photo_prior_*.npz"))
+    assert list(folder.glob("photo_prior_*.npy"))

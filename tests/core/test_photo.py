@@ -143,7 +143,7 @@ def test_prior_model_cache_is_created_reused_and_never_fatal(tmp_path, monkeypat
     photo_prior.procedural_model.cache_clear()
     try:
         first = photo.prior_model()
-        files = list(folder.glob("photo_prior_*.npz"))
+        files = list(folder.glob("photo_prior_*.npy"))
         assert len(built) == 1 and len(files) == 1
         photo_prior.procedural_model.cache_clear()
         again = photo.prior_model()
@@ -151,21 +151,22 @@ def test_prior_model_cache_is_created_reused_and_never_fatal(tmp_path, monkeypat
         np.testing.assert_array_equal(again.modes, first.modes)
         assert again.names == first.names and again.mm_per_pixel == first.mm_per_pixel
 
-        files[0].write_bytes(b"PK\x03\x04 not a zip archive")
-        photo_prior.procedural_model.cache_clear()
-        np.testing.assert_array_equal(photo.prior_model().modes, first.modes)
-        assert len(built) == 2  # damaged file: built again, and the file repaired
+        for damaged, junk in ((files[0], b"PK\x03\x04 not an array"), (files[0].with_suffix(".json"), b'{"names": [')):
+            damaged.write_bytes(junk)
+            photo_prior.procedural_model.cache_clear()
+            np.testing.assert_array_equal(photo.prior_model().modes, first.modes)
+        assert len(built) == 3  # a damaged file: built again each time, and the files repaired
         photo_prior.procedural_model.cache_clear()
         photo.prior_model()
-        assert len(built) == 2
+        assert len(built) == 3
 
         def unreadable(*args, **kwargs):
             raise PermissionError("permission denied")
 
-        monkeypatch.setattr(photo_prior.np, "load", unreadable)
+        monkeypatch.setattr(np.lib.format, "read_array", unreadable)
         photo_prior.procedural_model.cache_clear()
         photo.prior_model()
-        assert len(built) == 3
+        assert len(built) == 4
         monkeypatch.undo()
 
         blocker = tmp_path / "a_file"
@@ -174,7 +175,7 @@ def test_prior_model_cache_is_created_reused_and_never_fatal(tmp_path, monkeypat
         monkeypatch.setattr(photo_prior, "CACHE_DIR", str(blocker / "cache"))
         photo_prior.procedural_model.cache_clear()
         np.testing.assert_array_equal(photo.prior_model().modes, first.modes)
-        assert len(built) == 4 and not list(tmp_path.rglob("*.tmp.npz"))
+        assert len(built) == 5 and not list(tmp_path.rglob("*.tmp*"))
     finally:
         photo_prior.procedural_model.cache_clear()
 

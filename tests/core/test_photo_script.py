@@ -52,7 +52,7 @@ def test_prior_mode_and_a_given_box(photo_png, tmp_path):
     assert res.returncode == 0, res.stderr
     info = json.loads((tmp_path / "r.json").read_text())
     assert not info["face_detected"] and info["face_box"] == [177, 66, 95, 95]
-    assert list(tmp_path.glob("photo_prior_*.npz"))  # the face model was kept for the next run
+    assert list(tmp_path.glob("photo_prior_*.npy"))  # the face model was kept for the next run
     res = _run(photo_png, "--out", out, "--cell-size", "4", "--json", tmp_path / "r2.json", env_cache=tmp_path)
     assert res.returncode == 0, res.stderr
     again = json.loads((tmp_path / "r2.json").read_text())
