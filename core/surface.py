@@ -29,7 +29,7 @@ others' distances; a later call at the very same positions completes only the po
 Candidates are handled as flat (point, proxy) pairs throughout (tree pass, ragged ball lists, the
 tracker's cache): one lower-bound filter, one batched triangle evaluation and a per-point
 minimum per pass, whatever the number of candidates of each point. The first tree pass asks for
-the ``k`` nearest proxies within ``2 cover`` only: a point with fewer there is far from the
+the ``k`` nearest proxies within ``3 cover`` only: a point with fewer there is far from the
 surface and certified by its ball pass anyway.
 """
 
@@ -76,7 +76,7 @@ def _degenerate(data):
     return aa * cc - bc * bc <= _DEGENERATE_SIN2 * aa * cc
 
 
-_CHUNK = 4096  # pairs per evaluation chunk: the workspace stays in cache
+_CHUNK = 8192  # pairs per evaluation chunk: the workspace stays in cache
 _workspace = threading.local()
 
 
@@ -422,13 +422,13 @@ class _Query:
         lower[m] = np.sqrt(d2)
 
     def search(self, rows, k):
-        """Tree pass over ``rows`` with the ``k`` nearest proxies within ``2 cover`` (farther
+        """Tree pass over ``rows`` with the ``k`` nearest proxies within ``3 cover`` (farther
         ones cannot certify a point that has no proxy within that distance; such a point gets
         its nearest proxy and a ball pass next): the nearest one first, then every candidate
         that can still beat the best so far. Returns the distance (R,) within which the pass
         holds every proxy."""
         s = self.s
-        limit = 2.0 * s.cover
+        limit = 3.0 * s.cover
         dist, idx = s._tree.query(self.p[rows], k=k, distance_upper_bound=limit)
         dist, idx = dist.reshape(len(rows), k), idx.reshape(len(rows), k)
         full = np.isfinite(dist[:, -1])
@@ -589,9 +589,14 @@ class ClosestPointTracker:
         q.consider(lost, last.tri[lost])
         rows = np.flatnonzero(active)
         bound = self._kth[rows] - moved[rows]
-        open_ = ~q.certified(rows, bound, exact_count)
-        if open_.any():
-            q.run(rows[open_], exact_count, searched=True, kth=bound[open_])
+        open_ = np.flatnonzero(~q.certified(rows, bound, exact_count))
+        if len(open_):
+            # near the surface (moved further than the cache reaches): a new tree pass, which
+            # certifies most; far off: the ball pass they need anyway
+            near = h.d2[rows[open_]] <= s.cover**2
+            q.run(rows[open_[near]], exact_count)
+            far = open_[~near]
+            q.run(rows[far], exact_count, searched=True, kth=bound[far])
         self._remember(q, p)
         return h
 
