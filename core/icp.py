@@ -56,6 +56,7 @@ STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
 _COARSE_KEPT = 50  # the coarse subsample keeps at least this many pairs
 _APPROXIMATE_GAIN = 1e-3  # approximate steps stop when E drops by less than this fraction
+_COARSE_TRIM = 0.9  # the coarse subsample keeps this x a fixed p-rate (see _coarse_rate)
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,7 @@ def partial_icp(
 
     ``coarse_points``: a probe of more than twice this many points starts with iterations on a
     fixed random subsample of that size (larger for small p-rates, so that at least 50 pairs are
-    kept; same p-rate, same step) and approximate closest points, until a step moves the probe by
+    kept; a p-rate below 1 trimmed 10 % further, same step) and approximate closest points, until a step moves the probe by
     less than the surface's proxy cover radius (about one triangle) or stops lowering E; the rest
     of the iterations, the stopping tests, E and every reported array use all points and exact
     closest points. ``None`` disables it.
@@ -154,7 +155,8 @@ def partial_icp(
     coarse_steps = 0
     subset = _coarse_subset(n, coarse_points, p_rate)
     if subset is not None:
-        select_sub, _ = _selector(p_rate, len(subset), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
+        coarse_rate = _coarse_rate(p_rate)
+        select_sub, _ = _selector(coarse_rate, len(subset), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
         rotation, translation, taken = _approximate_steps(
             p[subset], surface, rotation, translation, select_sub, step_from, max_iterations, surface.cover
         )
@@ -232,6 +234,16 @@ def _approximate_steps(points, surface, rotation, translation, select, step_from
     return rotation, translation, max(budget, 0)
 
 
+def _coarse_rate(p_rate):
+    """The kept fraction of the coarse subsample: ``_COARSE_TRIM`` x a fixed ``p_rate`` below 1.
+    A subsample's share of overlapping points differs from the probe's by a few percent, so
+    trimming it at exactly ``p_rate`` may keep non-overlapping pairs, which pull its solution
+    millimetres off; a margin keeps only overlap."""
+    if isinstance(p_rate, str) or float(p_rate) >= 1.0:
+        return p_rate
+    return _COARSE_TRIM * float(p_rate)
+
+
 def _coarse_subset(n, coarse_points, p_rate):
     """Sorted indices of a fixed pseudo-random subsample, or None when it would not pay. It is
     enlarged so that its kept pairs number at least ``_COARSE_KEPT`` (small p-rates)."""
@@ -239,7 +251,7 @@ def _coarse_subset(n, coarse_points, p_rate):
         return None
     if isinstance(coarse_points, bool) or not isinstance(coarse_points, (int, np.integer)) or coarse_points < 3:
         raise ValueError(f"coarse_points must be an integer >= 3 or None, got {coarse_points!r}")
-    fraction = 0.4 if isinstance(p_rate, str) else float(p_rate)  # "auto" keeps at least 40 %
+    fraction = 0.4 if isinstance(p_rate, str) else _coarse_rate(p_rate)  # "auto" keeps at least 40 %
     size = max(int(coarse_points), int(np.ceil(_COARSE_KEPT / fraction)))
     if n <= 2 * size:
         return None
