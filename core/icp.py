@@ -118,10 +118,10 @@ def partial_icp(
 
     ``coarse_points``: a probe of more than twice this many points starts with iterations on a
     fixed random subsample of that size (larger for small p-rates, so that at least 50 pairs are
-    kept; a p-rate below 1 trimmed 10 % further, same step) and approximate closest points, until a step moves the probe by
-    less than the surface's proxy cover radius (about one triangle) or stops lowering E; the rest
-    of the iterations, the stopping tests, E and every reported array use all points and exact
-    closest points. ``None`` disables it.
+    kept; a p-rate below 1 trimmed 10 % further, same step) and approximate closest points, until
+    a step moves the probe by less than the surface's proxy cover radius (about one triangle) or
+    stops lowering E; the rest of the iterations, the stopping tests, E and every reported array
+    use all points and exact closest points. ``None`` disables it.
     """
     p = as_points(points, "probe points", min_count=3)
     if not isinstance(surface, Surface):
