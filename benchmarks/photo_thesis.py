@@ -7,7 +7,9 @@
    and a figure of the clouds as Blender renders them (``benchmarks/out/photo_cell_sizes.png``).
    The thesis saw a "cubic look" above cell size 6.
 3. Memory: peak resident memory of standalone ``scripts/photo_to_points.py`` runs (thesis: 30-60
-   MB), and what the pipeline adds to the imported libraries (goal <= 30 MB).
+   MB), and what a run adds to the resident size after importing numpy and OpenCV (goal <= 30
+   MB); everything else counts as added, this package and scipy included. The prior's shape
+   model is built (with scipy) by one run before the measured ones and then read from the cache.
 4. Timing: 320 x 400 crop to points, after detection, per mode (goal <= 20 ms), medians.
 
     .venv/bin/python benchmarks/photo_thesis.py [--no-figure] [--json benchmarks/out/photo_thesis.json]
@@ -38,6 +40,7 @@ LEVELS = {"dark (< 40 %)": 0.30, "medium (40-60 %)": 0.50, "bright (> 60 %)": 0.
 MODES = {"brightness (thesis)": dict(mode="brightness"), "brightness, normalised": dict(mode="brightness",
                                                                                            normalize=True),
          "prior (default)": dict(mode="prior")}
+SCRIPT_MODES = {"brightness": (), "smoothed": (), "prior": (), "prior --no-refine": ("--no-refine",)}
 
 
 def test_faces():
@@ -170,16 +173,17 @@ def memory_experiment(runs: int = 3):
     _script_run(astro, "prior", work)  # builds and caches the face model once, as a first run would
     rows = []
     for label, image in images:
-        for mode in ("brightness", "prior"):
-            reports = [_script_run(image, mode, work) for _ in range(runs)]
+        for mode, extra in SCRIPT_MODES.items():
+            reports = [_script_run(image, mode.split()[0], work, extra) for _ in range(runs)]
             if "error" in reports[0]:
                 rows.append({"image": label, "mode": mode, "error": reports[0]["error"]})
                 continue
             rows.append({
                 "image": label, "mode": mode, "points": reports[0]["points"],
                 "peak MB": float(np.median([r["memory_mb"]["peak_rss"] for r in reports])),
-                "after imports MB": float(np.median([r["memory_mb"]["rss_after_imports"] for r in reports])),
+                "numpy+cv2 MB": float(np.median([r["memory_mb"]["rss_after_imports"] for r in reports])),
                 "added MB": float(np.median([r["memory_mb"]["added"] for r in reports])),
+                "scipy": any(r["memory_mb"]["scipy_imported"] for r in reports),
                 "load ms": float(np.median([r["timing"]["load_ms"] for r in reports])),
                 "detect ms": float(np.median([r["timing"]["detect_ms"] for r in reports])),
                 "total ms": float(np.median([r["timing"]["total_ms"] for r in reports])),
@@ -251,7 +255,7 @@ def main(argv=None):
         print(f"   figure: {figure}")
     result["memory"] = memory_experiment()
     _print_table("3. Memory of standalone runs of scripts/photo_to_points.py (median of 3)", result["memory"],
-                 ["image", "mode", "points", "peak MB", "after imports MB", "added MB", "detect ms", "total ms",
+                 ["image", "mode", "points", "peak MB", "numpy+cv2 MB", "added MB", "scipy", "detect ms", "total ms",
                   "error"])
     result["timing"] = timing_experiment()
     _print_table("4. Timing in one process (median of 21 runs)", result["timing"], ["step", "ms", "x brightness"])

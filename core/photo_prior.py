@@ -1,7 +1,7 @@
 """A face-shape prior for one photo, fitted to the photo's shading.
 
-The prior is a small linear depth model on the 320 x 400 crop grid,
-``depth = sum_k c_k * mode_k``: mode 0 is a mean face (its coefficient scales the depth), then
+The prior is a small linear depth model of the 320 x 400 crop (kept on a grid of one cell per
+4 x 4 pixels and upsampled), ``depth = sum_k c_k * mode_k``: mode 0 is a mean face (its coefficient scales the depth), then
 shape modes with known spread, then four placement modes (shift and stretch along x and y, the
 first-order change of the mean face when it moves). The default model is built from
 the procedural faces of ``core.synthetic``: one mode per identity parameter and the three

@@ -61,7 +61,7 @@ def parse_args(argv):
     p.add_argument("--strength", type=float, default=photo.DEFAULT_STRENGTH, help="depth strength in mm")
     p.add_argument("--normalize", action="store_true", help="stretch the face's brightness to 0..1 first")
     p.add_argument("--no-refine", action="store_true",
-                   help="prior mode: skip the per-pixel shading refinement (about half the time, less accurate)")
+                   help="prior mode: skip the per-pixel shading refinement (about 40 %% less time, less accurate)")
     p.add_argument("--margin", type=float, default=photo.DEFAULT_MARGIN,
                    help=f"crop margin around the face box, in box widths per side (default {photo.DEFAULT_MARGIN})")
     p.add_argument("--box", type=float, nargs=4, metavar=("X", "Y", "W", "H"),
