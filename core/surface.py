@@ -283,11 +283,12 @@ class Surface:
         proxies, self._owner, self._radius = _proxies(a, b, c)
         self.cover = float(self._radius.max())
         self._tree = cKDTree(proxies)
-        # first-pass candidates: the proxies within 1.5 x cover on a flat patch (an estimate;
-        # exactness does not depend on it)
+        # first-pass candidates: the proxies within 1.25 x cover on a flat patch (an estimate;
+        # exactness does not depend on it; 1.5 x certifies a few more points but costs more
+        # tree time than they save)
         area = float(_mesh.face_areas(v, f).sum())
         self._density = density = len(proxies) / area if area > 0 else 1.0
-        k = int(np.clip(np.ceil(np.pi * (1.5 * self.cover) ** 2 * density), 4, 48))
+        k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
 
     @property
