@@ -20,7 +20,10 @@ Automatic overlap (``p_rate="auto"``): each iteration keeps the fraction ``xi`` 
 (Chetverikov et al., "Robust Euclidean alignment of 3D point sets: the trimmed iterative closest
 point algorithm", 2005), with ``xi`` bounded to ``overlap_range`` (default [0.4, 1]). The
 criterion is scale-free: on residuals that are pure noise along the normal (half-normal) it keeps
-about 85 %, so it trims a noise tail on top of the true non-overlap.
+about 85 %, so it trims a noise tail on top of the true non-overlap. Its choice is exact from the
+smallest distances alone when the criterion of every larger fraction, computed with the unknown
+farther distances set to the largest exact one, cannot beat it; so iterations ask for exact
+distances of 10 % of the points more than were kept last time, and of all only when that fails.
 
 No overlap: ICP is a local method. A match whose kept pairs end with an RMS above ``max_rms``
 (default 5 % of the surface's bounding-box diagonal, about 12 mm on a face) is reported with
@@ -56,6 +59,7 @@ STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
 _COARSE_KEPT = 50  # the coarse subsample keeps at least this many pairs
 _APPROXIMATE_GAIN = 1e-3  # approximate steps stop when E drops by less than this fraction
+_AUTO_MARGIN = 0.1  # auto overlap: exact distances for this x n more pairs than kept last time
 _COARSE_TRIM = 0.9  # the coarse subsample keeps this x a fixed p-rate (see _coarse_rate)
 
 
@@ -127,7 +131,7 @@ def partial_icp(
     if not isinstance(surface, Surface):
         raise TypeError(f"surface must be a core.surface.Surface, got {type(surface).__name__}")
     n = len(p)
-    select, needed = _selector(p_rate, n, overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
+    trim = _selector(p_rate, n, overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
     if step not in STEPS:
         raise ValueError(f"step must be one of {STEPS}, got {step!r}")
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 0:
@@ -141,7 +145,7 @@ def partial_icp(
 
     gap = surface.box_distances(rigid.apply(p, rotation, translation))
     if gap.min() > surface.diagonal:  # out of reach: see the module docstring
-        kept = select(gap)
+        kept = trim.select(gap)
         nowhere = np.full((n, 3), np.nan), np.full(n, -1, dtype=np.int64)
         return _result(rotation, translation, gap, kept, score_count, 0, 0, "no_overlap", [_rms(gap[kept])], *nowhere)
 
@@ -153,14 +157,16 @@ def partial_icp(
     # coarse start: while steps are longer than a triangle, a subsample and approximate closest
     # points are enough to find them
     coarse_steps = 0
+    kept_count = n  # pairs kept at the last step (sizes the exact distances auto overlap needs)
     subset = _coarse_subset(n, coarse_points, p_rate)
     if subset is not None:
         coarse_rate = _coarse_rate(p_rate)
-        select_sub, _ = _selector(coarse_rate, len(subset), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
-        rotation, translation, taken = _approximate_steps(
-            p[subset], surface, rotation, translation, select_sub, step_from, max_iterations, surface.cover
+        trim_sub = _selector(coarse_rate, len(subset), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
+        rotation, translation, taken, share = _approximate_steps(
+            p[subset], surface, rotation, translation, trim_sub.select, step_from, max_iterations, surface.cover
         )
         coarse_steps += taken
+        kept_count = share * n
 
     tracker = surface.tracker()
     history = []
@@ -169,8 +175,14 @@ def partial_icp(
     for iteration in range(max_iterations - coarse_steps + 1):
         q = rigid.apply(p, rotation, translation)
         # only the pairs that can be kept need exact distances while iterating
-        closest, dist, tri = tracker.closest_points(q, exact_count=needed)
-        kept = select(dist)
+        exact = trim.needed(kept_count)
+        closest, dist, tri = tracker.closest_points(q, exact_count=exact)
+        kept = trim.select(dist, exact)
+        if kept is None:  # auto overlap undecided: more exact distances at the same pose
+            exact = trim.full
+            closest, dist, tri = tracker.closest_points(q, exact_count=exact)
+            kept = trim.select(dist, exact)
+        kept_count = len(kept)
         history.append(_rms(dist[kept]))
         if iteration > 0 and (
             abs(history[-2] - history[-1]) <= tolerance * history[-2] or moved <= step_limit
@@ -183,7 +195,7 @@ def partial_icp(
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
 
-    if needed is not None:  # every reported distance exact at the final pose
+    if exact is not None:  # every reported distance exact at the final pose
         closest, dist, tri = tracker.closest_points(q)
     if history[-1] > limit:
         status = "no_overlap"
@@ -216,22 +228,23 @@ def _result(rotation, translation, dist, kept, score_count, iterations, coarse, 
 def _approximate_steps(points, surface, rotation, translation, select, step_from, budget, stop):
     """At most ``budget`` steps from approximate closest points (``Surface.approximate_closest_points``),
     until a step moves no point by more than ``stop`` or stops lowering the approximate E.
-    Returns ``(rotation, translation, steps taken)``."""
+    Returns ``(rotation, translation, steps taken, kept fraction of the last step)``."""
     centre = points.mean(axis=0)
     radius = float(np.linalg.norm(points - centre, axis=1).max())
-    previous = np.inf
+    previous, share = np.inf, 1.0
     for taken in range(1, budget + 1):
         q = rigid.apply(points, rotation, translation)
         closest, dist, tri = surface.approximate_closest_points(q)
         kept = select(dist)
+        share = len(kept) / len(points)
         d_rot, d_trans = step_from(q, closest, dist, tri, kept)
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
         e = _rms(dist[kept])
         if moved <= stop or e >= previous * (1.0 - _APPROXIMATE_GAIN):
-            return rotation, translation, taken
+            return rotation, translation, taken, share
         previous = e
-    return rotation, translation, max(budget, 0)
+    return rotation, translation, max(budget, 0), share
 
 
 def _coarse_rate(p_rate):
@@ -268,11 +281,24 @@ def _mask(indices, n):
     return out
 
 
-def _selector(p_rate, n, overlap_range, lam, resolution):
-    """``(select, needed)``: a function distances (N,) -> indices of the kept pairs, and how many
-    of the smallest distances it reads (None: all). With "auto", distances below
-    ``resolution`` count as zero: the overlap criterion is scale-free, and rounding noise on an
-    exact match would otherwise decide the overlap."""
+class _Trim:
+    """Which pairs an iteration keeps. ``select(dist, exact=None)``: indices of the kept pairs, or
+    None when only the ``exact`` smallest distances are exact (the others known to be farther)
+    and they do not settle the choice. ``needed(kept)``: how many of the smallest distances the
+    next iteration should get exact (None: all), given the number kept last time; ``full``: a
+    number that always settles it."""
+
+    def __init__(self, select, needed, full):
+        self.select, self.needed, self.full = select, needed, full
+
+
+def _selector(p_rate, n, overlap_range, lam, resolution) -> _Trim:
+    """The trimming of ``p_rate`` for ``n`` pairs. With "auto", distances below ``resolution``
+    count as zero: the overlap criterion is scale-free, and rounding noise on an exact match would
+    otherwise decide the overlap. Its choice needs the distances only up to a little beyond the
+    kept fraction: the unknown farther ones are bounded below by the last exact one, which bounds
+    the criterion of every larger overlap from below; ``needed`` asks for ``_AUTO_MARGIN`` x n more
+    than were kept last time."""
     if isinstance(p_rate, str):
         if p_rate != "auto":
             raise ValueError(f"p_rate must be a number in (0, 1] or 'auto', got {p_rate!r}")
@@ -283,16 +309,25 @@ def _selector(p_rate, n, overlap_range, lam, resolution):
         first = min(max(3, int(np.ceil(lo * n))), n)
         last = max(first, int(np.floor(hi * n)))
         penalty = (counts[first - 1 : last] / n) ** (1.0 + lam)
+        full = last if last < n else None
 
-        def select_auto(dist):
+        def select_auto(dist, exact=None):
             order = np.argsort(dist)
-            d = dist[order]
-            mse = np.cumsum(np.square(np.where(d > resolution, d, 0.0)))[first - 1 : last] / counts[first - 1 : last]
-            objective = mse / penalty
+            sq = np.square(np.where(dist[order] > resolution, dist[order], 0.0))
+            bounded = exact is not None and exact < last
+            if bounded:
+                sq[exact:] = sq[exact - 1]  # lower bounds of the distances not known exactly
+            objective = np.cumsum(sq)[first - 1 : last] / counts[first - 1 : last] / penalty
             best = len(objective) - 1 - int(np.argmin(objective[::-1]))  # ties: the larger overlap
+            if bounded and first + best > exact:
+                return None  # a larger overlap may be better: more exact distances needed
             return order[: first + best]
 
-        return select_auto, (last if last < n else None)
+        def needed(kept):
+            count = int(np.ceil(kept + _AUTO_MARGIN * n))
+            return full if count >= last else max(count, first)
+
+        return _Trim(select_auto, needed, full)
     if isinstance(p_rate, bool) or not isinstance(p_rate, (int, float, np.integer, np.floating)):
         raise ValueError(f"p_rate must be a number in (0, 1] or 'auto', got {p_rate!r}")
     if not 0.0 < float(p_rate) <= 1.0:
@@ -300,8 +335,8 @@ def _selector(p_rate, n, overlap_range, lam, resolution):
     count = min(max(3, int(round(float(p_rate) * n))), n)
     if count == n:
         everything = np.arange(n)
-        return (lambda dist: everything), None
-    return (lambda dist: np.argpartition(dist, count - 1)[:count]), count
+        return _Trim(lambda dist, exact=None: everything, lambda kept: None, None)
+    return _Trim(lambda dist, exact=None: np.argpartition(dist, count - 1)[:count], lambda kept: count, count)
 
 
 def _score_count(score_rate, score_pairs, n):
