@@ -282,7 +282,7 @@ class Surface:
         self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         proxies, self._owner, self._radius = _proxies(a, b, c)
         self.cover = float(self._radius.max())
-        self._tree = cKDTree(proxies)
+        self._tree = cKDTree(proxies, leafsize=32)  # ball passes of far points: 15 % less tree time than 16
         # first-pass candidates: the proxies within 1.25 x cover on a flat patch (an estimate;
         # exactness does not depend on it; 1.5 x certifies a few more points but costs more
         # tree time than they save)
