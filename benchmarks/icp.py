@@ -6,11 +6,17 @@ points on its triangles (``core.probes``): "clean" (every point on the surface, 
 8-25 mm off the surface, 0.05 mm noise). The probe starts at a random pose 3 deg / 3 mm from the
 truth (a different one per run). Reported: median wall time (the reference's index is built
 once, outside the timing, as for a gallery face), median rotation / translation error of the
-found transform, iterations, and ratios against Open3D point-to-plane in the same process.
+found transform, iterations, and ratios against Open3D point-to-plane in the same process. CPU
+time (process time, every thread) is reported beside wall time: on a loaded machine it is the
+steadier figure, and Open3D's counts all its threads.
 
 Open3D gets the reference's vertices with their (area-weighted) normals as target, the same
-probe, the same start, at most 50 iterations and a 10 mm correspondence distance (it has no
-trimming; that distance is its outlier rejection).
+probe, the same start, at most 50 iterations and default convergence criteria. It has no
+trimming: its maximum correspondence distance is its outlier rejection. The ratio columns use
+10 mm, which covers the start's misalignment (3 mm plus 3 deg over a face's radius, up to about
+8 mm). The row "open3d point-to-plane 3 mm" uses a distance about the start's translation: it
+drops the lifted outliers (8-25 mm off) and most points beyond the reference, and is markedly
+more accurate on the partial case (it still converges from these starts, not from farther ones).
 
     python benchmarks/icp.py [--runs 5] [--sizes 2000 20000] [--json benchmarks/out/icp.json]
 """
@@ -34,7 +40,8 @@ from facerecon.core.synthetic import synthetic_face
 
 OUT = Path(__file__).resolve().parent / "out"
 MAX_ITERATIONS = 50
-OPEN3D_DISTANCE = 10.0
+OPEN3D_DISTANCE = 10.0  # the baseline of the ratio columns (see the module docstring)
+OPEN3D_TIGHT_DISTANCE = 3.0
 
 
 def make_case(kind, size, rng):
@@ -58,7 +65,7 @@ def ours(step, p_rate):
     return run
 
 
-def open3d_method(kind):
+def open3d_method(kind, distance=OPEN3D_DISTANCE):
     import open3d as o3d
 
     reg = o3d.pipelines.registration
@@ -69,7 +76,7 @@ def open3d_method(kind):
 
     def run(probe, _surface, target):
         source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(probe))
-        result = reg.registration_icp(source, target, OPEN3D_DISTANCE, np.eye(4), estimation, criteria)
+        result = reg.registration_icp(source, target, distance, np.eye(4), estimation, criteria)
         r, t = rigid.from_matrix4(np.asarray(result.transformation))
         return r, t, -1
 
@@ -92,6 +99,7 @@ def methods(p_rate, have_open3d):
     }
     if have_open3d:
         out["open3d point-to-plane"] = open3d_method("plane")
+        out[f"open3d point-to-plane {OPEN3D_TIGHT_DISTANCE:g} mm"] = open3d_method("plane", OPEN3D_TIGHT_DISTANCE)
         out["open3d point-to-point"] = open3d_method("point")
     return out
 
@@ -111,19 +119,21 @@ def bench(kind, size, runs, have_open3d, seed=0):
     runners = methods(p_rate, have_open3d)
     for run in runners.values():
         run(poses[0][2], surface, target)  # warm-up: first-call costs (imports, allocations)
-    samples = {name: {"time": [], "rot": [], "trans": [], "its": []} for name in runners}
+    samples = {name: {"time": [], "cpu": [], "rot": [], "trans": [], "its": []} for name in runners}
     for r_true, t_true, probe in poses:  # methods interleaved, so load changes hit all alike
         for name, run in runners.items():
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             r, t, n = run(probe, surface, target)
             s = samples[name]
             s["time"].append(time.perf_counter() - start)
+            s["cpu"].append(time.process_time() - cpu)
             s["rot"].append(rigid.rotation_angle_deg(r, r_true))
             s["trans"].append(float(np.linalg.norm(t - t_true)))
             s["its"].append(n)
     rows = {
         name: {
             "time_ms": 1000 * float(np.median(s["time"])),
+            "cpu_ms": 1000 * float(np.median(s["cpu"])),
             "rotation_deg": float(np.median(s["rot"])),
             "translation_mm": float(np.median(s["trans"])),
             "iterations": float(np.median(s["its"])),
@@ -133,20 +143,38 @@ def bench(kind, size, runs, have_open3d, seed=0):
     return {"case": kind, "points": len(points), "triangles": surface.triangle_count, "p_rate": p_rate, "methods": rows}
 
 
+def _accuracy_ratio(reference, row):
+    """How many times smaller ``row``'s rotation and translation errors are than ``reference``'s
+    (the smaller of the two), as a table cell."""
+    if reference is None:
+        return "-"
+    ratio = min(
+        reference["rotation_deg"] / max(row["rotation_deg"], 1e-12),
+        reference["translation_mm"] / max(row["translation_mm"], 1e-12),
+    )
+    return f"{ratio:.1f}"
+
+
 def print_table(result):
+    """Wall and CPU times (all threads of the process: Open3D runs on every core, partial ICP on
+    one) with ratios against Open3D point-to-plane (10 mm); error ratios against it and against
+    its 3 mm run."""
     rows = result["methods"]
     base = rows.get("open3d point-to-plane")
+    tight = rows.get(f"open3d point-to-plane {OPEN3D_TIGHT_DISTANCE:g} mm")
     print(f"\n{result['case']}: {result['points']} probe points, {result['triangles']} reference triangles, p-rate {result['p_rate']}")
-    print(f"{'method':24s} {'time ms':>9s} {'x o3d':>7s} {'rot deg':>10s} {'trans mm':>10s} {'o3d err / err':>14s} {'iters':>6s}")
+    print(
+        f"{'method':28s} {'time ms':>9s} {'x o3d':>7s} {'cpu ms':>8s} {'x o3d':>7s} {'rot deg':>10s} {'trans mm':>10s} "
+        f"{'o3d err / err':>14s} {'3 mm err / err':>15s} {'iters':>6s}"
+    )
     for name, r in rows.items():
-        ratio = f"{r['time_ms'] / base['time_ms']:7.2f}" if base else "      -"
-        if base:
-            acc = min(base["rotation_deg"] / max(r["rotation_deg"], 1e-12), base["translation_mm"] / max(r["translation_mm"], 1e-12))
-            acc_s = f"{acc:14.1f}"
-        else:
-            acc_s = "             -"
-        its = f"{r['iterations']:6.0f}" if r["iterations"] >= 0 else "     -"
-        print(f"{name:24s} {r['time_ms']:9.1f} {ratio} {r['rotation_deg']:10.2e} {r['translation_mm']:10.2e} {acc_s} {its}")
+        ratio = f"{r['time_ms'] / base['time_ms']:.2f}" if base else "-"
+        cpu_ratio = f"{r['cpu_ms'] / base['cpu_ms']:.2f}" if base else "-"
+        its = f"{r['iterations']:.0f}" if r["iterations"] >= 0 else "-"
+        print(
+            f"{name:28s} {r['time_ms']:9.1f} {ratio:>7s} {r['cpu_ms']:8.1f} {cpu_ratio:>7s} {r['rotation_deg']:10.2e} "
+            f"{r['translation_mm']:10.2e} {_accuracy_ratio(base, r):>14s} {_accuracy_ratio(tight, r):>15s} {its:>6s}"
+        )
 
 
 def main(argv=None):
