@@ -37,12 +37,16 @@ Cost: closest points are exact (point to triangle), which costs more the farther
 the surface. So the first, far-off steps run on a small fixed subsample of the probe (see
 ``coarse_points``) with approximate closest points: each point's closest point on the triangle
 of its nearest tree proxy (``Surface.approximate_closest_points``, one tree query; an upper bound
-of the distance, exact for most points within a triangle of the surface). Those steps only move
-the start pose. Every step after them, the stopping tests, E, the kept pairs and every reported
-distance use exact closest points of all points; while iterating with a fixed ``p_rate`` only
-the pairs that can be kept get exact distances (``ClosestPointTracker`` with ``exact_count``):
-the others are certainly farther, which is all the trimming needs. The iterates are the same as
-with every distance exact; the distances of the final pose are all exact.
+of the distance, exact for most points within a triangle of the surface). The subsample keeps
+10 % fewer pairs than a fixed ``p_rate``: its share of overlapping points is only about the
+probe's, and pairs from beyond the overlap would put its answer millimetres off. Those steps only
+move the start pose. Every step after them, the stopping tests, E, the kept pairs and every
+reported distance use exact closest points of all points (approximate steps on all points would
+cost about as much: one tree query each, while the exact tracker below needs none once warm);
+while iterating with a fixed ``p_rate`` only the pairs that can be kept get exact distances
+(``ClosestPointTracker`` with ``exact_count``): the others are certainly farther, which is all
+the trimming needs. The iterates are the same as with every distance exact; the distances of the
+final pose are all exact.
 """
 
 from __future__ import annotations
