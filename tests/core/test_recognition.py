@@ -75,14 +75,21 @@ def test_a_process_pool_gives_the_same_scores(gallery, faces):
     np.testing.assert_array_equal(serial[:, ::-1], again)
 
 
-def test_the_paper_sweep_runs_one_icp_per_p_rate_and_reads_score_rates_from_it(gallery, faces, monkeypatch):
-    results = []
+@pytest.fixture
+def icp_calls(monkeypatch):
+    """Every partial_icp call the recognition module makes: (p_rate, result, initial)."""
+    calls = []
 
-    def counting_icp(points, surface, p_rate=1.0, **kw):
-        results.append((p_rate, partial_icp(points, surface, p_rate, **kw), kw["initial"]))
-        return results[-1][1]
+    def recording_icp(points, surface, p_rate=1.0, **kw):
+        calls.append((p_rate, partial_icp(points, surface, p_rate, **kw), kw["initial"]))
+        return calls[-1][1]
 
-    monkeypatch.setattr(recognition, "partial_icp", counting_icp)
+    monkeypatch.setattr(recognition, "partial_icp", recording_icp)
+    return calls
+
+
+def test_the_paper_sweep_runs_one_icp_per_p_rate_and_reads_score_rates_from_it(gallery, faces, icp_calls):
+    results = icp_calls
     sweep = paper_sweep() + (Scoring(1.0, 0.5),)
     assert [s.label for s in sweep][-3:] == ["p=1", "single pair", "p=1, E from best 0.5"]
     probe = faces[2][0]
@@ -143,14 +150,8 @@ def test_bad_input_is_a_clear_error(gallery):
     assert Scoring("auto").label == "p=auto" and Scoring("0.5").p_rate == 0.5
 
 
-def test_warm_start_chains_each_p_rate_from_the_previous_transform(gallery, faces, monkeypatch):
-    results = []
-
-    def recording_icp(points, surface, p_rate=1.0, **kw):
-        results.append((p_rate, partial_icp(points, surface, p_rate, **kw), kw["initial"]))
-        return results[-1][1]
-
-    monkeypatch.setattr(recognition, "partial_icp", recording_icp)
+def test_warm_start_chains_each_p_rate_from_the_previous_transform(gallery, faces, icp_calls):
+    results = icp_calls
     sweep = [Scoring(p) for p in (0.3, 1.0, 0.6)] + [Scoring("auto")]
     with Matcher(Gallery(faces[0][:1]), icp_options={"max_iterations": 8}, warm_start=True) as m:
         m.scores([faces[2][0]], sweep)
