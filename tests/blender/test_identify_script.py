@@ -66,6 +66,26 @@ def test_partial_icp_ranks_each_probe_and_writes_json_and_csv(folders, tmp_path)
     assert matrix.argmin(axis=1).tolist() == [1, 2]
 
 
+def test_prepare_aligns_and_crops_scans_in_any_pose_first(folders, tmp_path):
+    """Probes turned 30 deg and moved 80 mm: only after alignment do they land on their faces."""
+    rng = np.random.default_rng(4)
+    (tmp_path / "posed").mkdir()
+    for name in ("a_smile.obj", "b_neutral.obj"):
+        text = (folders / "probes" / name).read_text().splitlines()
+        v = np.array([[float(x) for x in line.split()[1:]] for line in text if line.startswith("v ")])
+        f = np.array([[int(x) - 1 for x in line.split()[1:]] for line in text if line.startswith("f ")])
+        posed = rigid.apply(v, rigid.euler_xyz(10.0, 30.0, -5.0), rng.uniform(-80, 80, 3))
+        write_obj(tmp_path / "posed" / name, posed, f)
+    args = ["--gallery", folders / "gallery", "--probes", tmp_path / "posed", "--p-rate", "0.4",
+            "--max-iterations", "30", "--json", tmp_path / "r.json"]
+    out = run(*args, "--prepare", "align+crop")
+    assert out.returncode == 0, out.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["prepare"] == "align+crop"
+    assert {p["probe"]: p["best"] for p in report["probes"]} == {"a_smile.obj": "person1.obj",
+                                                                 "b_neutral.obj": "person2.obj"}
+
+
 def test_pca_method_runs_on_the_same_folders(folders, tmp_path):
     out = run("--gallery", folders / "gallery", "--probes", folders / "probes", "--method", "pca",
               "--json", tmp_path / "r.json")
