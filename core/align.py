@@ -20,8 +20,10 @@
 7. Checks, else ValueError("could not find a face: ..."): the mirror image overlaps the surface on
    at least ``MIN_OVERLAP`` of the points; the symmetry residual is at most ``max_residual``
    (default ``MAX_RESIDUAL_MM``); the nose stands at least ``MIN_NOSE_MM`` out of the nose base's
-   line; the cheeks beside the nose tip lie at least ``MIN_NOSE_MM`` behind it (spheres, planes,
-   boxes and bumps have no such narrow nose). If a candidate fails, the next ones are tried.
+   line; its ridge (tip to nose base) is at least ``MIN_BRIDGE_MM`` long; the cheeks beside the nose
+   tip lie well behind it (``_BESIDE_TIP``: spheres, planes, boxes, bumps and chins have no such
+   narrow, long nose); the tip found lies within
+   ``_MAX_DRIFT_MM`` of the nose candidate the attempt started from. If a candidate fails, the next ones are tried.
 
 The signs of the frame come from the face's shape only (the nose's side is +z, the long straight
 nose ridge is +y, x = y cross z), so a face arriving upside down, turned away or mirrored comes
@@ -56,8 +58,13 @@ _RECROP_ROUNDS = 2
 _FIRST_ROUNDS = 0  # plane refinements before the first re-cut
 _X1, _Y1, _A, _B = DEFAULT_ELLIPSE["x1"], DEFAULT_ELLIPSE["y1"], DEFAULT_ELLIPSE["a"], DEFAULT_ELLIPSE["b"]
 _MAX_CANDIDATES = 5
-_CHEEK_X_MM = (25.0, 45.0)  # where the nose-narrowness check looks, beside the tip
-_CHEEK_Y_MM = 10.0
+_MAX_DRIFT_MM = 30.0  # the nose tip found may lie this far from the candidate it started from
+# a nose is narrow: beside its tip the face falls back (|x| range, |y| half-height, least depth mm).
+# Aligned faces (200 simulated raw scans): cheeks 25-45 mm out are at least 17 mm behind the tip.
+_BESIDE_TIP = (((25.0, 45.0), 10.0, 12.0, "cheeks"),)
+# the nose ridge, tip to nose base along the profile: adults 40-60 mm (41 mm is the 5th percentile of
+# the aligned simulated faces); a chin taken for a nose has a "ridge" of about 25 mm (the lower lip)
+MIN_BRIDGE_MM = 30.0
 
 
 @dataclass(frozen=True)
@@ -146,7 +153,7 @@ def _align_from(v, f, start, tilt_deg, max_residual) -> Alignment:
     rv, rf, _ = submesh(v, f, mask)
     surface = Surface(rv, rf)
     plane = symmetry_plane(rv, rf, surface, through=start, rounds=_FIRST_ROUNDS)
-    lm = nose_landmarks(central_profile(rv, rf, plane.point, plane.normal, anchor=anchor))
+    lm = nose_landmarks(central_profile(rv, rf, plane.point, plane.normal, anchor=anchor), near=anchor)
     frame = canonical_frame(lm.tip, lm.base, plane.normal, lm.outward, tilt_deg)
     _check_face(plane, lm, rigid.apply(rv, *frame), max_residual)  # fail fast on a wrong candidate
     for _ in range(_RECROP_ROUNDS):
@@ -154,11 +161,17 @@ def _align_from(v, f, start, tilt_deg, max_residual) -> Alignment:
         surface = Surface(rv, rf)
         plane = symmetry_plane(rv, rf, surface, initial=(plane.point, plane.normal), rounds=1)
         up = frame[0].T @ np.array([0.0, 1.0, 0.0])  # the way up found on the whole segment
-        lm = nose_landmarks(central_profile(rv, rf, plane.point, plane.normal, anchor=lm.tip), forehead=up)
+        profile = central_profile(rv, rf, plane.point, plane.normal, anchor=lm.tip)
+        lm = nose_landmarks(profile, forehead=up, near=lm.tip)
         frame = canonical_frame(lm.tip, lm.base, plane.normal, lm.outward, tilt_deg)
     tip = _refined_tip(lm, frame)
     frame = canonical_frame(tip, lm.base, plane.normal, lm.outward, tilt_deg)
     _check_face(plane, lm, rigid.apply(rv, *frame), max_residual)
+    if anchor is not None and np.linalg.norm(tip - anchor) > _MAX_DRIFT_MM:
+        raise ValueError(
+            f"could not find a face: the nose tip found lies {np.linalg.norm(tip - anchor):.0f} mm from "
+            "the nose candidate it started from"
+        )
     r, t = frame
     return Alignment(
         rotation=r,
@@ -220,13 +233,23 @@ def _check_face(plane, lm, canon_region: np.ndarray, max_residual: float) -> Non
         raise ValueError(
             f"could not find a face: the nose stands only {lm.prominence:.1f} mm out (need {MIN_NOSE_MM:.0f} mm)"
         )
-    x, y, z = canon_region.T
-    beside = (np.abs(x) >= _CHEEK_X_MM[0]) & (np.abs(x) <= _CHEEK_X_MM[1]) & (np.abs(y) <= _CHEEK_Y_MM)
-    if beside.sum() < 4:
-        raise ValueError("could not find a face: no cheeks beside the nose tip")
-    depth = -float(np.median(z[beside]))
-    if depth < MIN_NOSE_MM:
+    if lm.bridge_arc < MIN_BRIDGE_MM:
         raise ValueError(
-            f"could not find a face: the surface beside the nose tip is only {depth:.1f} mm behind it "
-            f"(a nose stands at least {MIN_NOSE_MM:.0f} mm out of the cheeks)"
+            f"could not find a face: the nose ridge is only {lm.bridge_arc:.0f} mm long (at least {MIN_BRIDGE_MM:.0f} mm)"
         )
+    for (lo, hi), half_height, least, where in _BESIDE_TIP:
+        depth = _depth_beside(canon_region, lo, hi, half_height)
+        if depth is None:
+            raise ValueError(f"could not find a face: no surface {lo:.0f}-{hi:.0f} mm beside the nose tip")
+        if depth < least:
+            raise ValueError(
+                f"could not find a face: the {where} {lo:.0f}-{hi:.0f} mm beside the nose tip lie only {depth:.1f} mm "
+                f"behind it (at least {least:.0f} mm for a nose)"
+            )
+
+
+def _depth_beside(canon: np.ndarray, lo: float, hi: float, half_height: float):
+    """Median depth behind the tip (mm) of the surface at |x| in [lo, hi], |y| <= half_height."""
+    x, y, z = canon.T
+    beside = (np.abs(x) >= lo) & (np.abs(x) <= hi) & (np.abs(y) <= half_height)
+    return -float(np.median(z[beside])) if beside.sum() >= 4 else None

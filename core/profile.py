@@ -38,6 +38,7 @@ _TURN_ARC_MM = (5.0, 50.0)  # arc window (from the tip) where the bending of eac
 _TURN_STEP_MM = 5.0
 _TURN_SMOOTH_MM = 3.0
 _MIN_TURN_DIFF_DEG = 30.0
+_NEAR_MM = 35.0  # how far from a given nose candidate the tip may be
 _MAX_GAP_MM = 40.0  # pieces of a broken profile are joined across gaps up to this length
 
 def plane_section(vertices, faces, point, normal) -> list[np.ndarray]:
@@ -202,9 +203,10 @@ def _first_valley(d: np.ndarray, start: int, step: int, min_offset: int, rise: f
     return int(idx[int(np.argmin(seq[: first_rise + 1]))])
 
 
-def _peak(profile: np.ndarray):
+def _peak(profile: np.ndarray, near=None):
     """Resampled profile, measured mask, smoothed distance to the end-point line, eq.-3 tip index
-    and the unit vector from the line toward the tip."""
+    and the unit vector from the line toward the tip. With ``near``, the tip is sought only within
+    ``_NEAR_MM`` of that point."""
     from scipy.ndimage import gaussian_filter1d
 
     pts, measured = _resample(np.asarray(profile, dtype=np.float64), _RESAMPLE_MM)
@@ -219,26 +221,24 @@ def _peak(profile: np.ndarray):
     rel = pts - a
     perp = rel - np.outer(rel @ axis, axis)
     d = gaussian_filter1d(np.linalg.norm(perp, axis=1), _SMOOTH_MM / _RESAMPLE_MM, mode="nearest")
-    tip = int(np.argmax(d))
+    allowed = np.ones(len(pts), bool) if near is None else np.linalg.norm(pts - np.asarray(near), axis=1) <= _NEAR_MM
+    if not allowed.any():
+        raise ValueError("could not find a face: the central profile does not pass by the nose candidate")
+    tip = int(np.flatnonzero(allowed)[np.argmax(d[allowed])])
     out = perp[tip] / max(np.linalg.norm(perp[tip]), 1e-300)
     return pts, measured, d, tip, out
 
 
-def profile_peak(profile) -> tuple[np.ndarray, np.ndarray]:
-    """The eq.-3 nose tip of a profile (3,) and the unit vector pointing out of the face there
-    (from the end-point line toward the tip); needs no idea of which end is the forehead."""
-    pts, _, _, tip, out = _peak(profile)
-    return pts[tip].copy(), out
-
-
-def nose_landmarks(profile: np.ndarray, forehead=None) -> NoseLandmarks:
+def nose_landmarks(profile: np.ndarray, forehead=None, near=None) -> NoseLandmarks:
     """Nose tip and nose base on a central profile (ordered (K, 3) polyline), see the module doc.
 
     ``forehead``: a vector pointing roughly from the chin to the forehead, when the caller knows
-    (e.g. from a previous alignment); otherwise the profile's bending decides. Raises ValueError "could not
-    find a face" when the profile has no nose.
+    (e.g. from a previous alignment); otherwise the profile's bending decides. ``near``: a point
+    known to be near the nose tip (within ``_NEAR_MM``); a profile that runs on over the chin and
+    neck can have its farthest point from the end-point line at the chin. Raises ValueError
+    "could not find a face" when the profile has no nose.
     """
-    pts, measured, d, tip, out = _peak(profile)
+    pts, measured, d, tip, out = _peak(profile, near)
     min_off = int(round(_VALLEY_MIN_ARC_MM / _RESAMPLE_MM))
     bend_fwd, bend_bwd = _bending(pts, tip, +1), _bending(pts, tip, -1)
     if forehead is None:
