@@ -170,41 +170,57 @@ def alignment_world_to_local(obj):
     return rigid.from_matrix4(np.linalg.inv(bridge.world_matrix(obj)))
 
 
-class FACERECON_OT_align_face(bpy.types.Operator):
-    """Bring each selected face mesh into the canonical frame (nose tip at the origin, +y up, +z out)"""
+class _EachSelectedFace:
+    """Align Face and Crop Face share this: Object Mode, every selected face mesh, all or nothing
+    (each mesh is planned first; a mesh that fails cancels the whole with the scene unchanged)."""
 
-    bl_idname = "facerecon.align_face"
-    bl_label = "Align Face"
     bl_options = {"REGISTER", "UNDO"}
+    verb = ""
 
     @classmethod
     def poll(cls, context):
         if context.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode to align faces")
+            cls.poll_message_set(f"Switch to Object Mode to {cls.verb} faces")
             return False
         return True
 
     def execute(self, context):
-        import numpy as np
-
-        from . import bridge
-        from ..core import rigid
-        from ..core.align import align_face
-
         objects, problem = _selected_meshes(context)
         if problem:
             self.report({"ERROR"}, problem)
             return {"CANCELLED"}
-        settings = _settings(context)
-        results = []
-        for obj in objects:  # everything is computed before anything changes
+        plans = []
+        for obj in objects:
             try:
-                v, f = bridge.read_mesh(obj)
-                alignment = align_face(v, f, tilt_deg=settings.tilt, segment=settings.segment)
+                plans.append((obj, self.plan(context, obj)))
             except ValueError as exc:
                 self.report({"ERROR"}, f"'{obj.name}': {exc}")
                 return {"CANCELLED"}
-            results.append((obj, alignment))
+        return self.apply(context, plans)
+
+
+class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
+    """Bring each selected face mesh into the canonical frame (nose tip at the origin, +y up, +z out)"""
+
+    bl_idname = "facerecon.align_face"
+    bl_label = "Align Face"
+    verb = "align"
+
+    def plan(self, context, obj):
+        from . import bridge
+        from ..core.align import align_face
+
+        settings = _settings(context)
+        v, f = bridge.read_mesh(obj)
+        return align_face(v, f, tilt_deg=settings.tilt, segment=settings.segment)
+
+    def apply(self, context, results):
+        import numpy as np
+
+        from . import bridge
+        from ..core import rigid
+
+        settings = _settings(context)
         collection = bridge.facerecon_collection(context)
         warnings = []
         for obj, alignment in results:
@@ -266,51 +282,38 @@ def _decimate(obj, target_vertices):
         bpy.data.meshes.remove(old)
 
 
-class FACERECON_OT_crop_face(bpy.types.Operator):
+class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
     """Keep the face inside the crop cylinder of the canonical frame, as a new object or in place"""
 
     bl_idname = "facerecon.crop_face"
     bl_label = "Crop Face"
-    bl_options = {"REGISTER", "UNDO"}
+    verb = "crop"
 
-    @classmethod
-    def poll(cls, context):
-        if context.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode to crop faces")
-            return False
-        return True
-
-    def execute(self, context):
-        import numpy as np
-
+    def plan(self, context, obj):
         from . import bridge
         from ..core import rigid
         from ..core.align import align_face
         from ..core.crop import crop_face
 
-        objects, problem = _selected_meshes(context)
-        if problem:
-            self.report({"ERROR"}, problem)
-            return {"CANCELLED"}
         settings = _settings(context)
-        plans = []
-        for obj in objects:  # everything is computed before anything changes
-            try:
-                local, f = _local_mesh(obj)
-                m = canonical_matrix(obj)
-                if m is None:
-                    world = local @ bridge.world_matrix(obj)[:3, :3].T + bridge.world_matrix(obj)[:3, 3]
-                    a = align_face(world, f, tilt_deg=settings.tilt, segment=settings.segment)
-                    m = rigid.to_matrix4(a.rotation, a.translation) @ bridge.world_matrix(obj)
-                canon = local @ m[:3, :3].T + m[:3, 3]
-                crop = crop_face(canon, f, x1=settings.x1, y1=settings.y1, a=settings.a, b=settings.b)
-            except ValueError as exc:
-                self.report({"ERROR"}, f"'{obj.name}': {exc}")
-                return {"CANCELLED"}
-            plans.append((obj, m, crop, local))
+        local, f = _local_mesh(obj)
+        m = canonical_matrix(obj)
+        if m is None:  # not aligned yet: align on the fly
+            world = bridge.world_matrix(obj)
+            a = align_face(local @ world[:3, :3].T + world[:3, 3], f, tilt_deg=settings.tilt, segment=settings.segment)
+            m = rigid.to_matrix4(a.rotation, a.translation) @ world
+        crop = crop_face(local @ m[:3, :3].T + m[:3, 3], f, x1=settings.x1, y1=settings.y1, a=settings.a, b=settings.b)
+        return m, crop, local
+
+    def apply(self, context, plans):
+        import numpy as np
+
+        from . import bridge
+
+        settings = _settings(context)
         collection = bridge.facerecon_collection(context)
         made = []
-        for obj, m, crop, local in plans:
+        for obj, (m, crop, local) in plans:
             if settings.in_place:
                 old = obj.data
                 obj.data = bridge.new_mesh(old.name, local[crop.kept], crop.faces)
