@@ -22,7 +22,7 @@ Bad input (not a mesh, not a face) cancels with the reason and leaves the scene 
 import bpy
 from bpy.props import BoolProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import panel
+from . import inputs, panel
 
 CANONICAL_MATRIX = "fr_canonical_matrix"
 RESIDUAL = "fr_symmetry_residual"
@@ -74,10 +74,10 @@ def _selected_meshes(context):
     objects = [o for o in context.selected_objects if o.get(ROLE) is None]
     if not objects:
         return None, "Select one or more face meshes"
-    for obj in objects:
-        if obj.type != "MESH":
-            return None, f"'{obj.name}' is a {obj.type.lower()}, not a mesh"
-    return objects, None
+    try:
+        return [inputs.mesh(o) for o in objects], None
+    except ValueError as exc:
+        return None, str(exc)
 
 
 def _local_mesh(obj):
@@ -170,19 +170,9 @@ def alignment_world_to_local(obj):
     return rigid.from_matrix4(np.linalg.inv(bridge.world_matrix(obj)))
 
 
-class _EachSelectedFace:
+class _EachSelectedFace(inputs.ObjectModeOperator):
     """Align Face and Crop Face share this: Object Mode, every selected face mesh, all or nothing
     (each mesh is planned first; a mesh that fails cancels the whole with the scene unchanged)."""
-
-    bl_options = {"REGISTER", "UNDO"}
-    verb = ""
-
-    @classmethod
-    def poll(cls, context):
-        if context.mode != "OBJECT":
-            cls.poll_message_set(f"Switch to Object Mode to {cls.verb} faces")
-            return False
-        return True
 
     def execute(self, context):
         objects, problem = _selected_meshes(context)
@@ -204,7 +194,7 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
 
     bl_idname = "facerecon.align_face"
     bl_label = "Align Face"
-    verb = "align"
+    poll_action = "align faces"
 
     def plan(self, context, obj):
         from . import bridge
@@ -287,7 +277,7 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
 
     bl_idname = "facerecon.crop_face"
     bl_label = "Crop Face"
-    verb = "crop"
+    poll_action = "crop faces"
 
     def plan(self, context, obj):
         from . import bridge

@@ -21,8 +21,9 @@ shape rebuilt from its S lowest frequencies (Fig. 3).
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import panel
+from . import inputs, panel
 from .modal_job import ModalJob
+
 COLOR_PERCENTILE = 99.0
 
 _WEIGHTS = (
@@ -76,24 +77,12 @@ def _settings(context):
     return context.scene.facerecon_deformation
 
 
-def _object_mode(cls, context):
-    if context.mode != "OBJECT":
-        cls.poll_message_set("Switch to Object Mode")
-        return False
-    return True
-
-
-class FACERECON_OT_recover_deformation(ModalJob, bpy.types.Operator):
+class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.types.Operator):
     """Recover the deformation that maps the active reference mesh onto the selected scan mesh"""
 
     bl_idname = "facerecon.recover_deformation"
     bl_label = "Recover Deformation"
-    bl_options = {"REGISTER", "UNDO"}
     job_label = "Recover Deformation"
-
-    @classmethod
-    def poll(cls, context):
-        return _object_mode(cls, context)
 
     # ---- the job (``ModalJob``): prepare, a generator of progress, finish
 
@@ -102,19 +91,9 @@ class FACERECON_OT_recover_deformation(ModalJob, bpy.types.Operator):
         from . import bridge
         from ..core import deformation
 
-        reference = context.active_object
-        if reference is None or not reference.select_get():
-            raise ValueError("Select the scan, then the reference last (the active object)")
-        others = [o for o in context.selected_objects if o != reference]
-        if len(others) != 1:
-            raise ValueError(f"Select exactly two meshes (scan, then reference active); {len(others) + 1} selected")
-        scan = others[0]
-        for role, obj in (("Reference", reference), ("Scan", scan)):
-            if obj.type != "MESH":
-                raise ValueError(f"{role} '{obj.name}' is a {obj.type.lower()}, not a mesh")
+        reference, scan = inputs.active_and_other_mesh(context, "reference", "scan")
         ref_v, ref_f = bridge.read_mesh(reference)
-        if len(ref_v) != len(reference.data.vertices):
-            raise ValueError(f"modifiers change the vertex count of reference '{reference.name}': apply them first")
+        inputs.same_vertex_count(reference, len(ref_v), "reference")
         scan_v, scan_f = bridge.read_mesh(scan)
         s = _settings(context)
         steps = deformation.iter_recover_deformation(
@@ -170,16 +149,11 @@ class FACERECON_OT_recover_deformation(ModalJob, bpy.types.Operator):
                     message if res.converged else message + " (EM stopped at the iteration limit)")
 
 
-class FACERECON_OT_manifold_harmonics(bpy.types.Operator):
+class FACERECON_OT_manifold_harmonics(inputs.ObjectModeOperator, bpy.types.Operator):
     """Show the k-th manifold harmonic of the active mesh and add its low-pass filtered shape"""
 
     bl_idname = "facerecon.manifold_harmonics"
     bl_label = "Manifold Harmonics"
-    bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return _object_mode(cls, context)
 
     def execute(self, context):
         import numpy as np
@@ -187,16 +161,11 @@ class FACERECON_OT_manifold_harmonics(bpy.types.Operator):
         from . import bridge
         from ..core import colormap, harmonics
 
-        obj = context.active_object
         s = _settings(context)
         try:
-            if obj is None:
-                raise ValueError("No active mesh: make the mesh to analyse the active object")
-            if obj.type != "MESH":
-                raise ValueError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh")
+            obj = inputs.active_mesh(context, "No active mesh: make the mesh to analyse the active object")
             v, f = bridge.read_mesh(obj)
-            if len(v) != len(obj.data.vertices):
-                raise ValueError(f"modifiers change the vertex count of '{obj.name}': apply them first")
+            inputs.same_vertex_count(obj, len(v))
             count = max(s.harmonic + 1, s.filter_bases)
             mh = harmonics.manifold_harmonics(v, f, count, s.weight)
             low = mh.low_pass(v, s.filter_bases)

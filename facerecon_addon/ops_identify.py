@@ -16,7 +16,7 @@ scripts) does the whole job at once.
 import bpy
 from bpy.props import CollectionProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import icp_settings, modal_job, panel
+from . import icp_settings, inputs, modal_job, panel
 
 
 class FaceReconIdentifyMatch(bpy.types.PropertyGroup):
@@ -53,20 +53,13 @@ class FACERECON_UL_identify_results(bpy.types.UIList):
         row.label(text=f"E = {item.score:.3f} mm")
 
 
-class FACERECON_OT_identify(modal_job.ModalJob, bpy.types.Operator):
+class FACERECON_OT_identify(modal_job.ModalJob, inputs.ObjectModeOperator, bpy.types.Operator):
     """Rank the gallery collection's meshes by partial-ICP error against the active mesh"""
 
     bl_idname = "facerecon.identify"
     bl_label = "Identify"
-    bl_options = {"REGISTER", "UNDO"}
     job_label = "Identify"
-
-    @classmethod
-    def poll(cls, context):
-        if context.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode to identify a face")
-            return False
-        return True
+    poll_action = "identify a face"
 
     # ---- the job, as a generator both execute() and modal() drive (modal_job.ModalJob)
 
@@ -76,11 +69,7 @@ class FACERECON_OT_identify(modal_job.ModalJob, bpy.types.Operator):
         from ..core.recognition import Gallery, Matcher, Scoring, as_probe
 
         settings = _settings(context)
-        probe = context.active_object
-        if probe is None:
-            raise ValueError("No probe: make the face to identify the active object")
-        if probe.type != "MESH":
-            raise ValueError(f"Probe '{probe.name}' is a {probe.type.lower()}, not a mesh")
+        probe = inputs.active_mesh(context, "No probe: make the face to identify the active object", "Probe")
         collection = settings.gallery
         if collection is None:
             raise ValueError("No gallery: choose the gallery collection in the Identify panel")

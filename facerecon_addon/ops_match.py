@@ -20,7 +20,7 @@ wrong or the probe has no overlap with the reference (no iteration brings it wit
 import bpy
 from bpy.props import BoolProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import icp_settings, panel
+from . import icp_settings, inputs, panel
 from .icp_settings import IcpSettings
 
 DEPTH_COLOR_PERCENTILE = 99.0
@@ -46,33 +46,12 @@ def _settings(context):
     return context.scene.facerecon_match
 
 
-class FACERECON_OT_match_faces(bpy.types.Operator):
+class FACERECON_OT_match_faces(inputs.ObjectModeOperator, bpy.types.Operator):
     """Match the selected probe mesh onto the active reference mesh by partial ICP"""
 
     bl_idname = "facerecon.match_faces"
     bl_label = "Match Faces"
-    bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        if context.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode to match faces")
-            return False
-        return True
-
-    def _pick(self, context):
-        """(reference, probe) or a message saying what is wrong with the selection."""
-        reference = context.active_object
-        if reference is None or not reference.select_get():
-            return None, "Select the probe, then the reference last (the active object)"
-        others = [o for o in context.selected_objects if o != reference]
-        if len(others) != 1:
-            return None, f"Select exactly two meshes (probe, then reference active); {len(others) + 1} selected"
-        probe = others[0]
-        for role, obj in (("Reference", reference), ("Probe", probe)):
-            if obj.type != "MESH":
-                return None, f"{role} '{obj.name}' is a {obj.type.lower()}, not a mesh"
-        return (reference, probe), None
+    poll_action = "match faces"
 
     def execute(self, context):
         import numpy as np
@@ -82,17 +61,12 @@ class FACERECON_OT_match_faces(bpy.types.Operator):
         from ..core.icp import partial_icp
         from ..core.surface import Surface
 
-        pair, problem = self._pick(context)
-        if problem:
-            self.report({"ERROR"}, problem)
-            return {"CANCELLED"}
-        reference, probe = pair
         settings = _settings(context)
         try:
+            reference, probe = inputs.active_and_other_mesh(context, "reference", "probe")
             ref_v, ref_f = bridge.read_mesh(reference)
             points = bridge.read_positions(probe)
-            if len(points) != len(probe.data.vertices):
-                raise ValueError(f"modifiers change the vertex count of probe '{probe.name}': apply them first")
+            inputs.same_vertex_count(probe, len(points), "probe")
             surface = Surface(ref_v, ref_f)
             result = partial_icp(points, surface, icp_settings.p_rate(settings), **icp_settings.options(settings))
         except ValueError as exc:

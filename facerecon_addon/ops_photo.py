@@ -18,7 +18,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty
 from bpy.props import StringProperty
 
-from . import panel
+from . import inputs, panel
 
 COLOR_ATTRIBUTE = "fr_color"
 CAPTURE_IMAGE = "FaceRecon Capture"
@@ -242,24 +242,17 @@ def run_pipeline(operator, context, source_override: str = ""):
     return {"FINISHED"}
 
 
-class FACERECON_OT_photo_to_points(bpy.types.Operator):
+class FACERECON_OT_photo_to_points(inputs.ObjectModeOperator, bpy.types.Operator):
     """Turn the face in a photo into a coloured 3D point cloud (or grid mesh)"""
 
     bl_idname = "facerecon.photo_to_points"
     bl_label = "Photo to Point Cloud"
-    bl_options = {"REGISTER", "UNDO"}
+    poll_action = "make a point cloud"
 
     filepath: StringProperty(name="Photo", subtype="FILE_PATH", options={"SKIP_SAVE"},
                              description="Image file (overrides the panel's source)")
     filter_image: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"})
     filter_folder: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"})
-
-    @classmethod
-    def poll(cls, context):
-        if context.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode to make a point cloud")
-            return False
-        return True
 
     def invoke(self, context, event):
         settings = _settings(context)
@@ -276,19 +269,12 @@ class FACERECON_OT_photo_to_points(bpy.types.Operator):
         return run_pipeline(self, context, self.filepath)
 
 
-class FACERECON_OT_capture_photo(bpy.types.Operator):
+class FACERECON_OT_capture_photo(inputs.ObjectModeOperator, bpy.types.Operator):
     """Take one frame from a camera and turn the face in it into a point cloud"""
 
     bl_idname = "facerecon.capture_photo"
     bl_label = "Capture from Camera"
-    bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        if context.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode to capture a photo")
-            return False
-        return True
+    poll_action = "capture a photo"
 
     def execute(self, context):
         import numpy as np

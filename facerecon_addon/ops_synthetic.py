@@ -16,6 +16,8 @@ import bpy
 from bpy.props import FloatProperty, IntProperty
 from bpy_extras.object_utils import AddObjectHelper, object_data_add
 
+from . import inputs
+
 # Imported at load time, unlike other core modules: the properties are built from its dataclasses.
 from ..core.synthetic import FaceExpression, FaceIdentity
 
@@ -48,20 +50,13 @@ def _annotations() -> dict:
     return props
 
 
-class FACERECON_OT_face_add(bpy.types.Operator, AddObjectHelper):
+class FACERECON_OT_face_add(inputs.ObjectModeOperator, bpy.types.Operator, AddObjectHelper):
     """Add a procedural face (millimetres, nose tip at the origin, +y up, +z out of the face)"""
 
     bl_idname = "facerecon.face_add"
     bl_label = "Synthetic Face"
-    bl_options = {"REGISTER", "UNDO"}
+    poll_action = "add a face"
     __annotations__ = _annotations()  # AddObjectHelper adds align, location, rotation
-
-    @classmethod
-    def poll(cls, context):
-        if context.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode to add a face")
-            return False
-        return True
 
     def draw(self, context):
         layout = self.layout

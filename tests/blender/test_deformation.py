@@ -68,7 +68,12 @@ def test_bad_selection_leaves_the_scene_unchanged(pair):
     reference, scan, _ = pair
     scan.select_set(False)
     before = scene_state()
-    with pytest.raises(RuntimeError, match="Select exactly two meshes"):
+    with pytest.raises(RuntimeError, match=r"Select exactly two meshes \(scan, then reference active\); 1 selected"):
+        bpy.ops.facerecon.recover_deformation()
+    assert scene_state() == before
+    scan.select_set(True)
+    reference.select_set(False)
+    with pytest.raises(RuntimeError, match=r"Select the scan, then the reference last \(the active object\)"):
         bpy.ops.facerecon.recover_deformation()
     assert scene_state() == before
     settings = bpy.context.scene.facerecon_deformation

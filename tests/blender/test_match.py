@@ -107,13 +107,27 @@ def test_one_object_selected_cancels(pair):
     _fails("exactly two meshes")
 
 
+def test_reference_not_selected_cancels(pair):
+    reference, probe, _, _ = pair
+    reference.select_set(False)
+    _fails(r"Select the probe, then the reference last \(the active object\)")
+
+
+def test_non_mesh_reference_cancels(pair):
+    reference, probe, _, _ = pair
+    empty = bpy.data.objects.new("Empty", None)
+    bpy.context.scene.collection.objects.link(empty)
+    _select(probe, empty)
+    _fails("Reference 'Empty' is an empty, not a mesh")
+
+
 def test_non_mesh_probe_cancels(pair):
     reference, probe, _, _ = pair
     empty = bpy.data.objects.new("Empty", None)
     bpy.context.scene.collection.objects.link(empty)
     probe.select_set(False)
     empty.select_set(True)
-    _fails("not a mesh")
+    _fails("Probe 'Empty' is an empty, not a mesh")
 
 
 def test_probe_with_two_vertices_cancels(empty_scene, bridge, face):
