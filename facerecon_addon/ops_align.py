@@ -382,18 +382,12 @@ def toggle_cylinder(settings, context):
             bpy.data.meshes.remove(mesh)
 
 
-class FACERECON_PT_align(bpy.types.Panel):
+class FACERECON_PT_align(panel.SubPanel, bpy.types.Panel):
     bl_idname = "FACERECON_PT_align"
     bl_label = "Align & Crop"
-    bl_parent_id = panel.PANEL_ID
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = panel.CATEGORY
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.property_layout()
         settings = _settings(context)
         col = layout.column(heading="Align")
         col.prop(settings, "segment")

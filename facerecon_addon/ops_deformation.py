@@ -186,19 +186,13 @@ class FACERECON_OT_manifold_harmonics(inputs.ObjectModeOperator, bpy.types.Opera
         return {"FINISHED"}
 
 
-class FACERECON_PT_deformation(bpy.types.Panel):
+class FACERECON_PT_deformation(panel.SubPanel, bpy.types.Panel):
     bl_idname = "FACERECON_PT_deformation"
     bl_label = "Deformation"
-    bl_parent_id = panel.PANEL_ID
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = panel.CATEGORY
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.property_layout()
         s = _settings(context)
         layout.prop(s, "method")
         col = layout.column()
@@ -213,10 +207,10 @@ class FACERECON_PT_deformation(bpy.types.Panel):
         layout.prop(s, "max_iterations")
         layout.prop(s, "reconstruct")
         layout.prop(s, "color_limit")
-        active = context.active_object
-        others = [o for o in context.selected_objects if o != active]
-        if active is not None and len(others) == 1:
-            layout.label(text=f"{active.name} onto {others[0].name}", icon="MOD_SIMPLEDEFORM")
+        pair = inputs.selected_mesh_pair(context)
+        if pair is not None:
+            reference, scan = pair
+            layout.label(text=f"{reference.name} onto {scan.name}", icon="MOD_SIMPLEDEFORM")
         layout.operator(FACERECON_OT_recover_deformation.bl_idname, icon="MOD_SIMPLEDEFORM")
         if s.last_reference:
             box = layout.box()

@@ -125,18 +125,12 @@ class FACERECON_OT_identify(modal_job.ModalJob, inputs.ObjectModeOperator, bpy.t
                               f"(E = {self._scores[order[0]]:.3f} mm, {len(names)} gallery faces, {seconds:.1f} s)")
 
 
-class FACERECON_PT_identify(bpy.types.Panel):
+class FACERECON_PT_identify(panel.SubPanel, bpy.types.Panel):
     bl_idname = "FACERECON_PT_identify"
     bl_label = "Identify"
-    bl_parent_id = panel.PANEL_ID
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = panel.CATEGORY
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.property_layout()
         settings = _settings(context)
         layout.prop(settings, "gallery")
         icp_settings.draw(layout, settings)

@@ -109,25 +109,19 @@ class FACERECON_OT_match_faces(inputs.ObjectModeOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class FACERECON_PT_match(bpy.types.Panel):
+class FACERECON_PT_match(panel.SubPanel, bpy.types.Panel):
     bl_idname = "FACERECON_PT_match"
     bl_label = "Match"
-    bl_parent_id = panel.PANEL_ID
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = panel.CATEGORY
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.property_layout()
         settings = _settings(context)
         icp_settings.draw(layout, settings)
         layout.prop(settings, "apply_transform")
-        active = context.active_object
-        others = [o for o in context.selected_objects if o != active]
-        if active is not None and len(others) == 1:
-            layout.label(text=f"{others[0].name} onto {active.name}", icon="SNAP_ON")
+        pair = inputs.selected_mesh_pair(context)
+        if pair is not None:
+            reference, probe = pair
+            layout.label(text=f"{probe.name} onto {reference.name}", icon="SNAP_ON")
         layout.operator(FACERECON_OT_match_faces.bl_idname, icon="SNAP_ON")
         if settings.last_probe:
             box = layout.box()

@@ -301,13 +301,9 @@ class FACERECON_OT_capture_photo(inputs.ObjectModeOperator, bpy.types.Operator):
         return run_pipeline(self, context)
 
 
-class FACERECON_PT_photo(bpy.types.Panel):
-    bl_label = "Photo"
+class FACERECON_PT_photo(panel.SubPanel, bpy.types.Panel):
     bl_idname = "FACERECON_PT_photo"
-    bl_parent_id = panel.PANEL_ID
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = panel.CATEGORY
+    bl_label = "Photo"
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
