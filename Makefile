@@ -36,5 +36,15 @@ demo: venv
 extension: venv
 	$(PY) scripts/build_extension.py
 
+# The quick benchmarks (a few minutes): bridge, partial ICP against Open3D, alignment, CPD against pycpd.
+# The long evaluations (align_robustness, identify, deformation_comparison, photo_depth, photo_thesis,
+# scripts/expression_experiment.py) are run one by one; see README "Accuracy and speed".
+bench: venv
+	$(PY) -m pip install --quiet -r requirements-bench.txt
+	$(PY) benchmarks/bridge.py
+	$(PY) benchmarks/icp.py
+	$(PY) benchmarks/align.py
+	$(PY) benchmarks/cpd.py --repeats 1 --skip-table
+
 clean:
 	rm -rf dist build demo/out .pytest_cache

@@ -49,6 +49,7 @@ class Demo:
     scene: object
     objects: dict = field(default_factory=dict)  # key -> object name (names survive undo, references may not)
     summary: list = field(default_factory=list)
+    captions: dict = field(default_factory=dict)  # object key -> text shown under it in the render
 
     def obj(self, key):
         return bpy.data.objects[self.objects[key]]
@@ -77,6 +78,7 @@ def step_faces(demo: Demo) -> list[str]:
             obj = bpy.context.active_object
             obj.name = f"Person {person} {label}"
             demo.objects[(person, label)] = obj.name
+            demo.captions[(person, label)] = f"person {person}, {label}"
             x += SPACING
     n = len(demo.obj(("A", "neutral")).data.vertices)
     return [f"faces: {len(demo.objects)} ({len(PEOPLE)} people x {', '.join(EXPRESSIONS)}), {n} vertices each"]
@@ -131,6 +133,7 @@ def step_match(demo: Demo) -> list[str]:
     bridge.set_world_matrix(probe, below)
     shading.show_attribute(probe, "fr_kept_color")
     demo.objects[("A", "matched")] = probe.name
+    demo.captions[("A", "matched")] = "Match Faces: kept / discarded"
     return [
         f"match: person A smile onto neutral, p-rate 0.8: E = {settings.last_e:.2f} mm, "
         f"{settings.last_iterations} iterations; lands {rigid.rotation_angle_deg(landed[:3, :3]):.2f} deg / "
@@ -163,6 +166,7 @@ def step_photo(demo: Demo) -> list[str]:
     obj.rotation_euler = (UPRIGHT[0], UPRIGHT[1], math.radians(-35.0))  # turned, so the relief shows
     bpy.context.view_layer.update()  # matrix_world, which the framing reads
     demo.objects[("photo",)] = obj.name
+    demo.captions[("photo",)] = "Photo to Point Cloud"
     return [f"photo: astronaut -> {settings.last_points} coloured points (face prior, cell size 2), "
             f"crop {settings.last_crop}"]
 
@@ -190,6 +194,7 @@ def step_deformation(demo: Demo) -> list[str]:
     bpy.ops.facerecon.recover_deformation()
     shading.show_attribute(reference, "fr_deformation_color")
     demo.objects[("B", "deformation")] = reference.name
+    demo.captions[("B", "deformation")] = "Recover Deformation"
     return [f"deformation: person B smile from the neutral face (CPD-MM, S = 30): RMS {settings.last_rms:.2f} mm, "
             f"max {settings.last_max:.2f} mm, {settings.last_iterations} EM iterations, {settings.last_seconds:.0f} s",
             "deformation colours (below person B neutral): viridis, |field| in mm"]
@@ -199,7 +204,7 @@ def step_align(demo: Demo) -> list[str]:
     """A raw head scan of person A through Align Face and Crop Face, left of the faces.
 
     The scan has a neck, shoulders, hair cap and ears, 0.2 mm noise and two holes, and is turned
-    35 degrees (yaw), -20 (pitch), 15 (roll). Align Face puts it in the canonical frame (shown
+    25 degrees (yaw), -15 (pitch), 10 (roll). Align Face puts it in the canonical frame (shown
     upright like the faces), with its nose empties, symmetry plane and central profile; Crop
     Face cuts the paper's cylinder and decimates it to 2,000 vertices, shown below the scan.
     """
@@ -207,7 +212,7 @@ def step_align(demo: Demo) -> list[str]:
 
     identity = synthetic.random_identity(np.random.default_rng(PEOPLE["A"]))
     face = synthetic.synthetic_face(identity, n_vertices=6000)
-    pose = (rigid.euler_xyz(-20.0, 35.0, 15.0), np.zeros(3))
+    pose = (rigid.euler_xyz(-15.0, 25.0, 10.0), np.zeros(3))
     raw = scanner.raw_head_scan(face.vertices, face.faces, np.random.default_rng(5), pose=pose,
                                 spacing=2.0, noise=0.2, holes=2)
     scan = bridge.new_mesh_object("Person A raw scan", raw.vertices, raw.faces,
@@ -224,15 +229,17 @@ def step_align(demo: Demo) -> list[str]:
     bpy.ops.facerecon.crop_face()
     crop = bpy.data.objects[f"{scan.name}_face"]
     below = place.copy()
-    below[2, 3] -= 2.0 * SPACING  # clear of the shoulders
+    below[2, 3] -= 2.4 * SPACING  # clear of the shoulders and their caption
     bridge.set_world_matrix(crop, below)
     bpy.context.view_layer.update()
     demo.objects[("A", "raw scan")] = scan.name
     demo.objects[("A", "crop")] = crop.name
+    demo.captions[("A", "raw scan")] = "Align Face (raw scan)"
+    demo.captions[("A", "crop")] = "Crop Face"
     tip = np.array(bpy.data.objects[f"{scan.name} nose tip"].matrix_world.translation)
     true_tip = (place @ to_canonical @ np.r_[raw.nose_tip, 1.0])[:3]
     normal = (to_canonical[:3, :3] @ raw.symmetry_normal) @ [1.0, 0.0, 0.0]
-    return [f"align: raw scan ({len(raw.vertices)} vertices, turned 35/-20/15 deg) -> symmetry residual "
+    return [f"align: raw scan ({len(raw.vertices)} vertices, turned 25/-15/10 deg) -> symmetry residual "
             f"{settings.last_residual:.2f} mm, nose tip {np.linalg.norm(tip - true_tip):.1f} mm and plane normal "
             f"{np.degrees(np.arccos(np.clip(normal, -1, 1))):.2f} deg from the truth",
             f"crop: {crop.name}, {len(crop.data.vertices)} vertices (cylinder x1 0, y1 20, a 60, b 80 mm; Decimate)"]
@@ -255,11 +262,49 @@ def enable_extension() -> str:
     return module
 
 
-def _bounds(scene) -> tuple[np.ndarray, np.ndarray]:
-    corners = [np.array(o.matrix_world) @ np.r_[c[:], 1.0] for o in scene.objects
-               if o.type in ("MESH", "POINTCLOUD") for c in o.bound_box]
-    pts = np.array(corners)[:, :3]
+
+
+def _extent(obj) -> tuple[np.ndarray, np.ndarray]:
+    """World-space bounds of a mesh's vertices (a turned object's bound_box corners reach far
+    beyond them), or of the bound_box of anything else."""
+    if obj.type == "MESH" and len(obj.data.vertices):
+        co = np.empty(3 * len(obj.data.vertices), dtype=np.float32)
+        obj.data.vertices.foreach_get("co", co)
+        m = np.array(obj.matrix_world)
+        pts = co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+    else:
+        pts = np.array([np.array(obj.matrix_world) @ np.r_[c[:], 1.0] for c in obj.bound_box])[:, :3]
     return pts.min(axis=0), pts.max(axis=0)
+
+
+def _bounds(scene) -> tuple[np.ndarray, np.ndarray]:
+    extents = [_extent(o) for o in scene.objects if o.type in ("MESH", "POINTCLOUD", "FONT")]
+    return np.min([lo for lo, _ in extents], axis=0), np.max([hi for _, hi in extents], axis=0)
+
+
+CAPTION_SIZE = 14.0  # mm
+
+
+def add_captions(demo: Demo) -> None:
+    """A text object under each captioned object, facing the camera (Blender's front view)."""
+    material = bpy.data.materials.new("Caption")
+    material.diffuse_color = (0.85, 0.85, 0.85, 1.0)
+    bsdf = material.node_tree and material.node_tree.nodes.get("Principled BSDF")
+    if bsdf is not None:
+        bsdf.inputs["Base Color"].default_value = (0.85, 0.85, 0.85, 1.0)
+        bsdf.inputs["Emission Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+        bsdf.inputs["Emission Strength"].default_value = 0.6
+    for key, text in demo.captions.items():
+        obj = demo.obj(key)
+        lo, hi = _extent(obj)
+        curve = bpy.data.curves.new(f"Caption {obj.name}", "FONT")
+        curve.body, curve.size, curve.align_x, curve.align_y = text, CAPTION_SIZE, "CENTER", "TOP"
+        curve.materials.append(material)
+        label = bpy.data.objects.new(curve.name, curve)
+        label.location = ((lo[0] + hi[0]) / 2, lo[1], lo[2] - 0.6 * CAPTION_SIZE)
+        label.rotation_euler = UPRIGHT
+        demo.scene.collection.objects.link(label)
+    bpy.context.view_layer.update()
 
 
 def stage(scene) -> None:
@@ -327,6 +372,7 @@ def main() -> int:
         lines = step(demo)
         demo.summary += lines
         print(f"[{time.perf_counter() - t:5.1f} s] {step.__name__}: {lines[0] if lines else 'done'}", flush=True)
+    add_captions(demo)
     stage(demo.scene)
     OUT.mkdir(parents=True, exist_ok=True)
     blend, png = OUT / "demo.blend", OUT / "demo.png"
