@@ -354,6 +354,24 @@ def new_point_cloud_object(name: str, points, colors=None, radius=0.5, collectio
     return obj
 
 
+def remove_unused_data(data) -> None:
+    """Delete a mesh or point-cloud datablock that no object uses any more (nothing for None or
+    data still in use), so replaced or deleted results leave no orphan data behind."""
+    if data is None or data.users:
+        return
+    if isinstance(data, bpy.types.Mesh):
+        bpy.data.meshes.remove(data)
+    elif isinstance(data, bpy.types.PointCloud):
+        bpy.data.pointclouds.remove(data)
+
+
+def remove_object(obj) -> None:
+    """Delete ``obj``, and its data when no other object uses it."""
+    data = obj.data
+    bpy.data.objects.remove(obj)
+    remove_unused_data(data)
+
+
 def _convert_to_point_cloud(obj) -> None:
     """Turn a vertices-only mesh object into a point cloud, leaving selection and no orphan mesh."""
     view_layer = bpy.context.view_layer
@@ -368,12 +386,9 @@ def _convert_to_point_cloud(obj) -> None:
         if "FINISHED" not in result or obj.type != "POINTCLOUD":
             raise RuntimeError(f"Blender could not convert '{obj.name}' to a point cloud")
     except Exception:
-        bpy.data.objects.remove(obj)
-        if mesh.users == 0:
-            bpy.data.meshes.remove(mesh)
+        remove_object(obj)
         raise
-    if mesh.users == 0:
-        bpy.data.meshes.remove(mesh)
+    remove_unused_data(mesh)
     obj.data.name = obj.name
     for o in view_layer.objects:
         o.select_set(o in previous_selected)

@@ -102,12 +102,11 @@ def canonical_matrix(obj):
 
 
 def _remove_helpers(obj, roles):
+    from . import bridge
+
     for child in list(obj.children):
         if child.get(ROLE) in roles:
-            data = child.data
-            bpy.data.objects.remove(child)
-            if data is not None and data.users == 0:
-                bpy.data.meshes.remove(data)
+            bridge.remove_object(child)
 
 
 def _child(name, data, parent, local_matrix, role, collection):
@@ -255,6 +254,8 @@ def _matrix(m):
 
 def _decimate(obj, target_vertices):
     """Apply Blender's Decimate modifier (collapse) so ``obj`` has about ``target_vertices``."""
+    from . import bridge
+
     count = len(obj.data.vertices)
     if count <= target_vertices:
         return
@@ -268,8 +269,7 @@ def _decimate(obj, target_vertices):
     old = obj.data
     obj.data = mesh
     mesh.name = old.name
-    if old.users == 0:
-        bpy.data.meshes.remove(old)
+    bridge.remove_unused_data(old)
 
 
 class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
@@ -307,8 +307,7 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
             if settings.in_place:
                 old = obj.data
                 obj.data = bridge.new_mesh(old.name, local[crop.kept], crop.faces)
-                if old.users == 0:
-                    bpy.data.meshes.remove(old)
+                bridge.remove_unused_data(old)
                 target = obj
                 target[CANONICAL_MATRIX] = m.ravel().tolist()
             else:
@@ -358,8 +357,7 @@ def show_cylinder(context):
     else:
         old = preview.data
         preview.data = mesh
-        if old.users == 0:
-            bpy.data.meshes.remove(old)
+        bridge.remove_unused_data(old)
     active = context.active_object
     m = canonical_matrix(active) if active is not None and active != preview else None
     preview.parent = active if m is not None else None
@@ -376,10 +374,9 @@ def toggle_cylinder(settings, context):
         return
     preview = bpy.data.objects.get(PREVIEW_NAME)
     if preview is not None:
-        mesh = preview.data
-        bpy.data.objects.remove(preview)
-        if mesh.users == 0:
-            bpy.data.meshes.remove(mesh)
+        from . import bridge
+
+        bridge.remove_object(preview)
 
 
 class FACERECON_PT_align(panel.SubPanel, bpy.types.Panel):

@@ -152,27 +152,18 @@ def _prior_mesh(context, settings):
 
 def _replace_data(context, settings, name: str, new_obj):
     """Move ``new_obj``'s data into the last result object (same name, place, selection); drop ``new_obj``."""
+    from . import bridge
+
     old = bpy.data.objects.get(settings.last_object) if settings.last_object else None
     if old is None or old.type != new_obj.type:
         if old is not None:
-            old_data = old.data
-            bpy.data.objects.remove(old)
-            _remove_orphan(old_data)
+            bridge.remove_object(old)
         new_obj.name = name
         return new_obj
     old_data, old.data = old.data, new_obj.data
     bpy.data.objects.remove(new_obj)
-    _remove_orphan(old_data)
+    bridge.remove_unused_data(old_data)
     return old
-
-
-def _remove_orphan(data):
-    if data is None or data.users:
-        return
-    for collection in (bpy.data.meshes, bpy.data.pointclouds):
-        if data.name in collection and collection[data.name] == data:
-            collection.remove(data)
-            return
 
 
 def build_result(context, cloud, settings, name: str):

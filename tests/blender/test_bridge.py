@@ -165,6 +165,27 @@ def test_bad_input_raises_a_clear_error_and_leaves_the_scene_unchanged(empty_sce
     assert scene_state() == before
 
 
+def test_remove_object_drops_its_data_only_when_unused(empty_scene, bridge):
+    v, f = grid_mesh(4)
+    a = bridge.new_mesh_object("A", v, f)
+    b = bridge.new_mesh_object("B", v, f)
+    own, b.data = b.data, a.data  # B shares A's mesh
+    bpy.data.meshes.remove(own)
+    mesh_name = a.data.name
+    bridge.remove_object(a)
+    assert "A" not in bpy.data.objects and mesh_name in bpy.data.meshes  # B still uses it
+    bridge.remove_object(b)
+    assert len(bpy.data.objects) == 0 and mesh_name not in bpy.data.meshes
+    cloud = bridge.new_point_cloud_object("Cloud", v)
+    data_name = cloud.data.name
+    bridge.remove_object(cloud)
+    assert data_name not in bpy.data.pointclouds
+    empty = bpy.data.objects.new("Empty", None)
+    bridge.remove_object(empty)  # no data
+    assert len(bpy.data.objects) == 0
+    bridge.remove_unused_data(None)
+
+
 def test_facerecon_collection_is_created_once(empty_scene, bridge):
     a = bridge.facerecon_collection(bpy.context)
     b = bridge.facerecon_collection(empty_scene)
