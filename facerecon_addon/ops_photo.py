@@ -299,8 +299,7 @@ class FACERECON_PT_photo(panel.SubPanel, bpy.types.Panel):
 
     def draw(self, context):
         settings = _settings(context)
-        layout = self.layout
-        layout.use_property_split = True
+        layout = self.property_layout()
         layout.prop(settings, "source", expand=True)
         layout.prop(settings, "filepath" if settings.source == "FILE" else "image")
         layout.prop(settings, "mode")
