@@ -23,7 +23,12 @@
    line; its ridge (tip to nose base) is at least ``MIN_BRIDGE_MM`` long; the cheeks beside the nose
    tip lie well behind it (``_BESIDE_TIP``: spheres, planes, boxes, bumps and chins have no such
    narrow, long nose); the tip found lies within
-   ``_MAX_DRIFT_MM`` of the nose candidate the attempt started from. If a candidate fails, the next ones are tried.
+   ``_MAX_DRIFT_MM`` of the nose candidate the attempt started from.
+
+If a candidate fails, the next ones are tried; when every candidate's likeliest plane fails, the
+other planes of each candidate's search (``core.symmetry.symmetry_planes``), and then all of it
+again on regions of ``NARROW_RADIUS_MM``: a face turned far away shows more hair, ear and neck
+within the wider sphere, and their mirror images can hold the plane search in a wrong basin.
 
 The signs of the frame come from the face's shape only (the nose's side is +z, the long straight
 nose ridge is +y, x = y cross z), so a face arriving upside down, turned away or mirrored comes
@@ -42,16 +47,17 @@ from . import rigid
 from .crop import DEFAULT_ELLIPSE, inside_ellipse
 from .mesh import submesh, validate_mesh
 from .frame import DEFAULT_TILT_DEG, canonical_frame
-from .profile import central_profile, nose_landmarks
+from .profile import central_profile, nose_landmarks, tip_candidates
 from .segment import clean_pieces, despike, nose_candidates, piece_nearest, sphere_region
 from .surface import Surface
-from .symmetry import symmetry_plane
+from .symmetry import symmetry_plane, symmetry_planes
 
 MAX_RESIDUAL_MM = 2.0  # symmetry residual above which the surface is not taken for a face
 WARN_RESIDUAL_MM = 1.5  # above this the result stands but deserves a look (bad scan?)
 MIN_OVERLAP = 0.45  # share of mirrored points that must land on the surface
 MIN_NOSE_MM = 8.0  # how far the nose must stand out
 SEGMENT_RADIUS_MM = 100.0
+NARROW_RADIUS_MM = 80.0  # the face region tried when no plane holds on the SEGMENT_RADIUS_MM one
 _RECROP_SCALE = 1.25  # the re-cut cylinder is the crop ellipse enlarged by this factor
 _RECROP_DEPTH_MM = 100.0  # ... and keeps what lies at most this far behind the nose tip
 _RECROP_ROUNDS = 2
@@ -59,6 +65,10 @@ _FIRST_ROUNDS = 0  # plane refinements before the first re-cut
 _X1, _Y1, _A, _B = DEFAULT_ELLIPSE["x1"], DEFAULT_ELLIPSE["y1"], DEFAULT_ELLIPSE["a"], DEFAULT_ELLIPSE["b"]
 _MAX_CANDIDATES = 5
 _MAX_DRIFT_MM = 30.0  # the nose tip found may lie this far from the candidate it started from
+_ALTERNATIVE_PLANES = 3  # symmetry planes tried per nose candidate after its likeliest one
+_TRACK_MM = 20.0  # once found, the nose tip is sought again only this close to where it was
+_PEAK_MM = 2.0  # nose_landmarks' window around a chosen peak of the profile (peaks are 10 mm apart)
+_PROFILE_DEPTH_MM = 60.0  # profile samples farther behind the tip are not the face (a neck)
 # a nose is narrow: beside its tip the face falls back (|x| range, |y| half-height, least depth mm).
 # Aligned faces (200 simulated raw scans): cheeks 25-45 mm out are at least 17 mm behind the tip.
 _BESIDE_TIP = (((25.0, 45.0), 10.0, 12.0, "cheeks"),)
@@ -132,28 +142,60 @@ def align_face(
     else:
         starts = [None]
     errors = []
-    for start in starts:
-        try:
-            return _align_from(v, f, start, float(tilt_deg), float(max_residual))
-        except ValueError as exc:
-            errors.append(str(exc))
-    tried = f" (nose candidates tried: {len(errors)})" if len(errors) > 1 else ""
+    # every candidate's likeliest plane first; the other planes of the search only when none holds;
+    # the narrower regions only when no plane of the wider ones does
+    for radius in (SEGMENT_RADIUS_MM, NARROW_RADIUS_MM) if segment else (None,):
+        regions = [_Region(v, f, start, radius) for start in starts]
+        for _ in range(1 + _ALTERNATIVE_PLANES):
+            for region in regions:
+                try:
+                    plane = region.next_plane()
+                    if plane is None:
+                        continue
+                    return _align_from(v, f, region, plane, float(tilt_deg), float(max_residual))
+                except ValueError as exc:
+                    errors.append(str(exc))
+    tried = f" (nose candidates tried: {len(starts)})" if len(starts) > 1 else ""
     raise ValueError(errors[0] + tried)
 
 
-def _align_from(v, f, start, tilt_deg, max_residual) -> Alignment:
-    if start is None:
-        mask = np.ones(len(f), dtype=bool)
-        anchor = None
-    else:
-        anchor = start[0]
-        mask = sphere_region(v, f, anchor, SEGMENT_RADIUS_MM)
-    if mask.sum() < 50:
-        raise ValueError("could not find a face: too little surface around the nose candidate")
-    rv, rf, _ = submesh(v, f, mask)
-    surface = Surface(rv, rf)
-    plane = symmetry_plane(rv, rf, surface, through=start, rounds=_FIRST_ROUNDS)
-    lm = nose_landmarks(central_profile(rv, rf, plane.point, plane.normal, anchor=anchor), near=anchor)
+class _Region:
+    """The face region around one nose candidate (the whole mesh without one) and the symmetry
+    planes proposed for it, handed out one at a time (``core.symmetry.symmetry_planes``)."""
+
+    def __init__(self, v, f, start, radius):
+        self.start, self.radius = start, radius
+        self.anchor = None if start is None else start[0]
+        self._planes = None
+        self._done = False
+        self._v, self._f = v, f
+
+    def next_plane(self):
+        """The next plane to try, None when there is none left. Raises ValueError (once) when the
+        candidate has too little surface around it."""
+        if self._done:
+            return None
+        if self._planes is None:
+            if self.start is None:
+                mask = np.ones(len(self._f), dtype=bool)
+            else:
+                mask = sphere_region(self._v, self._f, self.anchor, self.radius)
+            if mask.sum() < 50:
+                self._done = True
+                raise ValueError("could not find a face: too little surface around the nose candidate")
+            self.vertices, self.faces, _ = submesh(self._v, self._f, mask)
+            self.surface = Surface(self.vertices, self.faces)
+            self._planes = symmetry_planes(self.vertices, self.faces, self.surface, through=self.start,
+                                           rounds=_FIRST_ROUNDS, alternatives=_ALTERNATIVE_PLANES)
+        plane = next(self._planes, None)
+        if plane is None:
+            self._done = True
+        return plane
+
+
+def _align_from(v, f, region, plane, tilt_deg, max_residual) -> Alignment:
+    rv, rf, anchor = region.vertices, region.faces, region.anchor
+    lm = _nose(central_profile(rv, rf, plane.point, plane.normal, anchor=anchor), near=anchor)
     frame = canonical_frame(lm.tip, lm.base, plane.normal, lm.outward, tilt_deg)
     _check_face(plane, lm, rigid.apply(rv, *frame), max_residual)  # fail fast on a wrong candidate
     for _ in range(_RECROP_ROUNDS):
@@ -162,7 +204,7 @@ def _align_from(v, f, start, tilt_deg, max_residual) -> Alignment:
         plane = symmetry_plane(rv, rf, surface, initial=(plane.point, plane.normal), rounds=1)
         up = frame[0].T @ np.array([0.0, 1.0, 0.0])  # the way up found on the whole segment
         profile = central_profile(rv, rf, plane.point, plane.normal, anchor=lm.tip)
-        lm = nose_landmarks(profile, forehead=up, near=lm.tip)
+        lm = _nose(profile, forehead=up, near=lm.tip, near_mm=_TRACK_MM)
         frame = canonical_frame(lm.tip, lm.base, plane.normal, lm.outward, tilt_deg)
     tip = _refined_tip(lm, frame)
     frame = canonical_frame(tip, lm.base, plane.normal, lm.outward, tilt_deg)
@@ -188,6 +230,22 @@ def _align_from(v, f, start, tilt_deg, max_residual) -> Alignment:
     )
 
 
+def _nose(profile, forehead=None, near=None, near_mm=None):
+    """``nose_landmarks`` at the farthest peak of the profile near ``near`` that has a nose (it
+    stands out at least ``MIN_NOSE_MM``, its ridge is at least ``MIN_BRIDGE_MM`` long), trying the
+    next peaks when the farthest one has none (lips pushed forward by an expression)."""
+    window = {} if near_mm is None else {"near_mm": near_mm}
+    errors = []
+    for peak in tip_candidates(profile, near, **window):
+        try:
+            lm = nose_landmarks(profile, forehead, near=peak, near_mm=_PEAK_MM)
+            _check_nose(lm)
+            return lm
+        except ValueError as exc:
+            errors.append(exc)
+    raise errors[0]
+
+
 def _recrop(v, f, frame):
     """The face region around a frame: the crop cylinder enlarged, cut at a depth behind the tip."""
     canon = rigid.apply(v, *frame)
@@ -202,11 +260,13 @@ def _recrop(v, f, frame):
 
 
 def _refined_tip(lm, frame) -> np.ndarray:
-    """Eq. 3 again, on the part of the profile inside the crop cylinder's y range: the measured
-    profile sample farthest from the line through that part's two ends."""
+    """Eq. 3 again, on the part of the profile inside the crop cylinder's y range and at most
+    ``_PROFILE_DEPTH_MM`` behind the tip (a neck below the chin is no end of the face): the
+    measured profile sample within ``_TRACK_MM`` of the current tip farthest from the line through
+    that part's two ends."""
     canon = rigid.apply(lm.profile, *frame)
     lo, hi = _Y1 - _B, _Y1 + _B
-    inside = np.flatnonzero((canon[:, 1] >= lo) & (canon[:, 1] <= hi))
+    inside = np.flatnonzero((canon[:, 1] >= lo) & (canon[:, 1] <= hi) & (canon[:, 2] >= -_PROFILE_DEPTH_MM))
     if len(inside) < 20:
         return lm.tip.copy()
     i0, i1 = inside.min(), inside.max()
@@ -215,7 +275,9 @@ def _refined_tip(lm, frame) -> np.ndarray:
     axis /= max(np.linalg.norm(axis), 1e-300)
     rel = part - part[0]
     dist = np.abs(rel[:, 0] * axis[1] - rel[:, 1] * axis[0])
-    dist[~lm.measured[i0 : i1 + 1]] = -1.0
+    dist[~lm.measured[i0 : i1 + 1] | (np.linalg.norm(canon[i0 : i1 + 1], axis=1) > _TRACK_MM)] = -1.0
+    if dist.max() < 0:
+        return lm.tip.copy()
     return lm.profile[i0 + int(np.argmax(dist))].copy()
 
 
@@ -229,14 +291,7 @@ def _check_face(plane, lm, canon_region: np.ndarray, max_residual: float) -> Non
         raise ValueError(
             f"could not find a face: symmetry residual {plane.residual:.2f} mm exceeds {max_residual:.2f} mm"
         )
-    if lm.prominence < MIN_NOSE_MM:
-        raise ValueError(
-            f"could not find a face: the nose stands only {lm.prominence:.1f} mm out (need {MIN_NOSE_MM:.0f} mm)"
-        )
-    if lm.bridge_arc < MIN_BRIDGE_MM:
-        raise ValueError(
-            f"could not find a face: the nose ridge is only {lm.bridge_arc:.0f} mm long (at least {MIN_BRIDGE_MM:.0f} mm)"
-        )
+    _check_nose(lm)
     for (lo, hi), half_height, least, where in _BESIDE_TIP:
         depth = _depth_beside(canon_region, lo, hi, half_height)
         if depth is None:
@@ -246,6 +301,17 @@ def _check_face(plane, lm, canon_region: np.ndarray, max_residual: float) -> Non
                 f"could not find a face: the {where} {lo:.0f}-{hi:.0f} mm beside the nose tip lie only {depth:.1f} mm "
                 f"behind it (at least {least:.0f} mm for a nose)"
             )
+
+
+def _check_nose(lm) -> None:
+    if lm.prominence < MIN_NOSE_MM:
+        raise ValueError(
+            f"could not find a face: the nose stands only {lm.prominence:.1f} mm out (need {MIN_NOSE_MM:.0f} mm)"
+        )
+    if lm.bridge_arc < MIN_BRIDGE_MM:
+        raise ValueError(
+            f"could not find a face: the nose ridge is only {lm.bridge_arc:.0f} mm long (at least {MIN_BRIDGE_MM:.0f} mm)"
+        )
 
 
 def _depth_beside(canon: np.ndarray, lo: float, hi: float, half_height: float):

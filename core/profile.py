@@ -14,11 +14,23 @@ so a face may arrive in any orientation: above the tip the profile runs nearly s
 nose ridge, below it bends back under the nose and again at the lips. Within ``_TURN_ARC_MM`` of
 arc from the tip, the profile (smoothed over 2 mm) turns by at least 95 degrees more on the chin
 side than on the forehead side on every procedural, ICT and Surrey face tried (45 faces, with
-expressions); a difference under ``_MIN_TURN_DIFF_DEG`` means no face. Valleys of the distance
+expressions). A face pitched toward the scanner hides the underside of its nose (and a Surrey-like
+flat profile bends little anyway), so this difference can be small; then a second cue decides, the
+nose's length: going away from the tip, the profile first turns concave (by ``_ROOT_TURN_DEG``,
+the root of the nose) 30-50 mm along the ridge on the forehead side (the nasion) but only 15-35 mm
+away on the chin side (the subnasale, or where a bridge across the hidden underside meets the lip).
+On 400 simulated raw scans cut by their true symmetry plane this puts the chin side first in every
+case whose tip is the nose (margin >= 10 mm in 99 %), including those whose bending differs by only
+11-30 degrees. Either cue must be clear (``_MIN_TURN_DIFF_DEG``, ``_MIN_ROOT_DIFF_MM``) and two
+clear cues must agree; otherwise there is no face. Valleys of the distance
 are looked for on the smoothed distance (scanner noise makes false ones). When the forehead side
 has no valley within ``_BASE_MAX_ARC_MM`` (the end-point line leans, e.g. when a neck is part of
 the profile) the nose base is the deepest point of the nose root under the line from the tip to
 the forehead end of the profile.
+
+Which peak is the tip: eq. 3 takes the farthest point; an expression that pushes the lips forward
+can put them as far out as the nose. ``tip_candidates`` lists the peaks of the distance near a
+given point, so a caller can try the next one when the farthest has no nose ridge.
 """
 
 from __future__ import annotations
@@ -38,6 +50,11 @@ _TURN_ARC_MM = (5.0, 50.0)  # arc window (from the tip) where the bending of eac
 _TURN_STEP_MM = 5.0
 _TURN_SMOOTH_MM = 3.0
 _MIN_TURN_DIFF_DEG = 30.0
+_WEAK_TURN_DIFF_DEG = 10.0  # below the clear difference: still counts against a contradicting root cue
+_ROOT_TURN_DEG = 20.0  # concave turning (opposite to the tip's own turn) that marks the root of the nose
+_ROOT_MAX_ARC_MM = 100.0
+_MIN_ROOT_DIFF_MM = 10.0
+_PEAK_SEPARATION_MM = 10.0  # distinct peaks of the distance (tip candidates) are this far apart in arc
 _NEAR_MM = 35.0  # how far from a given nose candidate the tip may be
 _MAX_GAP_MM = 40.0  # pieces of a broken profile are joined across gaps up to this length
 
@@ -146,6 +163,8 @@ class NoseLandmarks:
     mouth). ``tip_index``/``base_index`` index it. ``bridge_arc``: arc length (mm) from the tip to the
     nose base. ``bend_forehead``/``bend_chin``: how much (degrees) the profile turns within
     ``_TURN_ARC_MM`` of the tip on either side (see the module docstring).
+    ``root_forehead``/``root_chin``: arc length (mm) from the tip at which the profile first turns
+    concave by ``_ROOT_TURN_DEG`` on either side (inf if it does not within ``_ROOT_MAX_ARC_MM``).
     ``outward``: unit vector from the end-point line toward the tip (out of the face).
     """
 
@@ -159,6 +178,8 @@ class NoseLandmarks:
     bridge_arc: float
     bend_forehead: float
     bend_chin: float
+    root_forehead: float
+    root_chin: float
     outward: np.ndarray
 
 
@@ -203,10 +224,9 @@ def _first_valley(d: np.ndarray, start: int, step: int, min_offset: int, rise: f
     return int(idx[int(np.argmin(seq[: first_rise + 1]))])
 
 
-def _peak(profile: np.ndarray, near=None):
-    """Resampled profile, measured mask, smoothed distance to the end-point line, eq.-3 tip index
-    and the unit vector from the line toward the tip. With ``near``, the tip is sought only within
-    ``_NEAR_MM`` of that point."""
+def _distance(profile: np.ndarray):
+    """Resampled profile, measured mask, the smoothed distance of every sample to the end-point
+    line and the samples' offsets from that line."""
     from scipy.ndimage import gaussian_filter1d
 
     pts, measured = _resample(np.asarray(profile, dtype=np.float64), _RESAMPLE_MM)
@@ -221,39 +241,65 @@ def _peak(profile: np.ndarray, near=None):
     rel = pts - a
     perp = rel - np.outer(rel @ axis, axis)
     d = gaussian_filter1d(np.linalg.norm(perp, axis=1), _SMOOTH_MM / _RESAMPLE_MM, mode="nearest")
-    allowed = np.ones(len(pts), bool) if near is None else np.linalg.norm(pts - np.asarray(near), axis=1) <= _NEAR_MM
+    return pts, measured, d, perp
+
+
+def _allowed(pts: np.ndarray, near, near_mm: float) -> np.ndarray:
+    if near is None:
+        return np.ones(len(pts), bool)
+    allowed = np.linalg.norm(pts - np.asarray(near, dtype=np.float64), axis=1) <= near_mm
     if not allowed.any():
         raise ValueError("could not find a face: the central profile does not pass by the nose candidate")
-    tip = int(np.flatnonzero(allowed)[np.argmax(d[allowed])])
-    out = perp[tip] / max(np.linalg.norm(perp[tip]), 1e-300)
-    return pts, measured, d, tip, out
+    return allowed
 
 
-def nose_landmarks(profile: np.ndarray, forehead=None, near=None) -> NoseLandmarks:
+def tip_candidates(profile: np.ndarray, near=None, near_mm: float = _NEAR_MM, count: int = 3) -> np.ndarray:
+    """Up to ``count`` peaks (K, 3) of the distance to the end-point line within ``near_mm`` of
+    ``near``, farthest first, at least ``_PEAK_SEPARATION_MM`` of arc apart: eq. 3's tip, then the
+    next candidates (see the module docstring)."""
+    pts, _, d, _ = _distance(profile)
+    allowed = _allowed(pts, near, near_mm)
+    inner = np.zeros(len(d), bool)
+    inner[1:-1] = (d[1:-1] >= d[:-2]) & (d[1:-1] >= d[2:])
+    best = int(np.flatnonzero(allowed)[np.argmax(d[allowed])])
+    inner[best] = True  # the window's maximum may lie on its edge
+    order = np.flatnonzero(inner & allowed)
+    order = order[np.argsort(-d[order], kind="stable")]
+    sep = _PEAK_SEPARATION_MM / _RESAMPLE_MM
+    chosen: list[int] = []
+    for i in order:
+        if len(chosen) == count:
+            break
+        if all(abs(i - j) >= sep for j in chosen):
+            chosen.append(int(i))
+    return pts[chosen].copy()
+
+
+def nose_landmarks(profile: np.ndarray, forehead=None, near=None, near_mm: float = _NEAR_MM) -> NoseLandmarks:
     """Nose tip and nose base on a central profile (ordered (K, 3) polyline), see the module doc.
 
     ``forehead``: a vector pointing roughly from the chin to the forehead, when the caller knows
-    (e.g. from a previous alignment); otherwise the profile's bending decides. ``near``: a point
-    known to be near the nose tip (within ``_NEAR_MM``); a profile that runs on over the chin and
-    neck can have its farthest point from the end-point line at the chin. Raises ValueError
-    "could not find a face" when the profile has no nose.
+    (e.g. from a previous alignment); otherwise the profile's shape decides. ``near``: a point
+    known to be near the nose tip (the tip is sought within ``near_mm`` of it); a profile that runs
+    on over the chin and neck can have its farthest point from the end-point line at the chin.
+    Raises ValueError "could not find a face" when the profile has no nose.
     """
-    pts, measured, d, tip, out = _peak(profile, near)
+    pts, measured, d, perp = _distance(profile)
+    allowed = _allowed(pts, near, near_mm)
+    tip = int(np.flatnonzero(allowed)[np.argmax(d[allowed])])
+    out = perp[tip] / max(np.linalg.norm(perp[tip]), 1e-300)
     min_off = int(round(_VALLEY_MIN_ARC_MM / _RESAMPLE_MM))
     bend_fwd, bend_bwd = _bending(pts, tip, +1), _bending(pts, tip, -1)
+    root_fwd, root_bwd = _root_arc(pts, tip, +1), _root_arc(pts, tip, -1)
     if forehead is None:
-        if abs(bend_bwd - bend_fwd) < _MIN_TURN_DIFF_DEG:
-            raise ValueError(
-                "could not find a face: the central profile bends alike on both sides of its peak "
-                f"({bend_fwd:.0f} and {bend_bwd:.0f} degrees), so it has no nose"
-            )
-        flip = bend_fwd > bend_bwd
+        flip = _chin_side_forward(bend_fwd, bend_bwd, root_fwd, root_bwd)
     else:
         flip = float((pts[-1] - pts[0]) @ np.asarray(forehead, dtype=np.float64)) < 0
     if flip:
         pts, d, measured = pts[::-1].copy(), d[::-1].copy(), measured[::-1].copy()
         tip = len(pts) - 1 - tip
         bend_fwd, bend_bwd = bend_bwd, bend_fwd
+        root_fwd, root_bwd = root_bwd, root_fwd
     base = _first_valley(d, tip, +1, min_off, _VALLEY_RISE_MM)
     max_off = int(round(_BASE_MAX_ARC_MM / _RESAMPLE_MM))
     if base is None or base - tip > max_off:
@@ -269,8 +315,77 @@ def nose_landmarks(profile: np.ndarray, forehead=None, near=None) -> NoseLandmar
         bridge_arc=float((base - tip) * _RESAMPLE_MM),
         bend_forehead=float(bend_fwd),
         bend_chin=float(bend_bwd),
+        root_forehead=root_fwd[0] if root_fwd[1] else float("inf"),
+        root_chin=root_bwd[0] if root_bwd[1] else float("inf"),
         outward=out,
     )
+
+
+def _chin_side_forward(bend_fwd: float, bend_bwd: float, root_fwd, root_bwd) -> bool:
+    """Whether the profile's forward side is the chin side, from its bending and the root of the
+    nose (see the module docstring). ``root_*``: ``_root_arc`` of either side."""
+    bend = bend_fwd - bend_bwd  # > 0: the forward side bends more, like a chin side
+    by_bend = abs(bend) >= _MIN_TURN_DIFF_DEG
+    # a side's concave turn is the chin's when the other side runs clearly longer without one
+    fwd_root = root_fwd[1] and root_fwd[0] + _MIN_ROOT_DIFF_MM <= root_bwd[0]
+    bwd_root = root_bwd[1] and root_bwd[0] + _MIN_ROOT_DIFF_MM <= root_fwd[0]
+    by_root = fwd_root or bwd_root
+    if by_bend and by_root and (bend > 0) != fwd_root:
+        raise ValueError(
+            "could not find a face: the central profile's bending and the length of its nose disagree on "
+            f"which side is the chin (bending {bend_fwd:.0f} and {bend_bwd:.0f} degrees, concave turns "
+            f"{root_fwd[0]:.0f} and {root_bwd[0]:.0f} mm from the peak)"
+        )
+    if by_bend:
+        return bend > 0
+    if by_root and not (abs(bend) >= _WEAK_TURN_DIFF_DEG and (bend > 0) != fwd_root):
+        return fwd_root
+    raise ValueError(
+        "could not find a face: the central profile bends alike on both sides of its peak "
+        f"({bend_fwd:.0f} and {bend_bwd:.0f} degrees) and does not show which side the nose's ridge is "
+        f"on (concave turns {root_fwd[0]:.0f} and {root_bwd[0]:.0f} mm from it), so it has no nose"
+    )
+
+
+def _side_steps(pts: np.ndarray, tip: int, step: int, arcs_mm):
+    """Unit directions of the profile (smoothed over ``_TURN_SMOOTH_MM``) between the samples at
+    the given arc lengths from the tip, walking away from it in direction ``step`` (+1/-1)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    idx = tip + step * np.round(np.asarray(arcs_mm) / _RESAMPLE_MM).astype(int)
+    idx = idx[(idx >= 0) & (idx < len(pts))]
+    if len(idx) < 3:
+        return None, idx
+    smooth = gaussian_filter1d(pts, _TURN_SMOOTH_MM / _RESAMPLE_MM, axis=0, mode="nearest")[idx]
+    seg = np.diff(smooth, axis=0)
+    seg /= np.maximum(np.linalg.norm(seg, axis=1), 1e-300)[:, None]
+    return seg, idx
+
+
+def _root_arc(pts: np.ndarray, tip: int, step: int) -> tuple[float, bool]:
+    """Where the root of the nose is on one side: ``(arc, True)``, the arc length (mm) from the tip
+    at which the profile's concave turning, walking away from the tip in direction ``step``
+    (+1/-1), first adds up to ``_ROOT_TURN_DEG``; ``(arc, False)`` when it does not within the
+    ``arc`` mm searched (``_ROOT_MAX_ARC_MM`` or the end of the profile). Concave: turning the
+    other way than the profile turns at the tip (the farthest point from the end-point line, where
+    the profile is convex)."""
+    arcs = np.arange(0.0, _ROOT_MAX_ARC_MM + _TURN_STEP_MM, _TURN_STEP_MM)
+    seg, idx = _side_steps(pts, tip, step, arcs)
+    searched = float(arcs[max(len(idx) - 1, 0)])
+    before = tip - step * int(round(_TURN_STEP_MM / _RESAMPLE_MM))
+    if seg is None or not 0 <= before < len(pts):
+        return searched, False
+    across, _ = _side_steps(pts, before, step, [0.0, _TURN_STEP_MM, 2 * _TURN_STEP_MM])
+    if across is None:
+        return searched, False
+    axis = np.cross(across[0], across[1])  # the turn at the tip, convex by construction
+    if np.linalg.norm(axis) < 1e-9:
+        return searched, False
+    sin = np.cross(seg[:-1], seg[1:]) @ (axis / np.linalg.norm(axis))
+    cos = np.einsum("ij,ij->i", seg[:-1], seg[1:])
+    concave = np.cumsum(np.clip(-np.degrees(np.arctan2(sin, cos)), 0.0, None))
+    hit = np.flatnonzero(concave >= _ROOT_TURN_DEG)
+    return (float(arcs[hit[0] + 1]), True) if len(hit) else (searched, False)
 
 
 def _bending(pts: np.ndarray, tip: int, step: int) -> float:
@@ -282,17 +397,9 @@ def _bending(pts: np.ndarray, tip: int, step: int) -> float:
     as profile: its corners stand for the turning of the missing part (a scan turned away loses
     the underside of the nose, whose turn is what tells the chin side).
     """
-    from scipy.ndimage import gaussian_filter1d
-
-    stride = int(round(_TURN_STEP_MM / _RESAMPLE_MM))
-    lo, hi = (int(round(a / _RESAMPLE_MM)) for a in _TURN_ARC_MM)
-    idx = tip + step * np.arange(lo, hi + 1, stride)
-    idx = idx[(idx >= 0) & (idx < len(pts))]
-    if len(idx) < 3:
+    seg, _ = _side_steps(pts, tip, step, np.arange(_TURN_ARC_MM[0], _TURN_ARC_MM[1] + 1e-9, _TURN_STEP_MM))
+    if seg is None:
         return 0.0
-    smooth = gaussian_filter1d(pts, _TURN_SMOOTH_MM / _RESAMPLE_MM, axis=0, mode="nearest")[idx]
-    seg = np.diff(smooth, axis=0)
-    seg /= np.maximum(np.linalg.norm(seg, axis=1), 1e-300)[:, None]
     cos = np.clip(np.einsum("ij,ij->i", seg[1:], seg[:-1]), -1.0, 1.0)
     return float(np.degrees(np.arccos(cos)).sum())
 

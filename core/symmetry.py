@@ -45,19 +45,25 @@ _REFINE_P_RATE = 0.8  # at most; less when the mirror image overlaps less (see _
 _AXIS_LEAN_DEG = 30.0
 _SCORE_RATE = 0.5
 _DUPLICATE_COS = np.cos(np.radians(10.0))
+_ALTERNATIVES = 3  # planes ``symmetry_planes`` offers after the first
+_ALTERNATIVE_ROUNDS = 2  # refinement rounds of the search's best plane at a low overlap or offered again
+_LOW_OVERLAP = 0.6  # below this overlap the first plane gets _ALTERNATIVE_ROUNDS too
+_DISTINCT_DEG = 2.0  # refined planes closer than this are one
 
 
 @dataclass(frozen=True)
 class SymmetryPlane:
     """A symmetry plane: ``point`` (3,) on it, unit ``normal`` (3,) (sign arbitrary), ``residual``
     (RMS mm of the mirror-to-surface distances of the points with a counterpart), ``overlap`` (share
-    of points with a counterpart), ``candidates`` (how many starting planes were tried)."""
+    of points with a counterpart), ``candidates`` (how many starting planes were tried), ``score``
+    (``_symmetry_score`` of the mirror-to-surface distances: lower is more symmetric)."""
 
     point: np.ndarray
     normal: np.ndarray
     residual: float
     overlap: float
     candidates: int
+    score: float = float("nan")
 
     def mirror(self, points) -> np.ndarray:
         """``points`` reflected about the plane."""
@@ -145,39 +151,85 @@ def symmetry_plane(
     v, f = validate_mesh(vertices, faces, "surface")
     surface = Surface(v, f) if surface is None else surface
     if initial is None:
-        # the search runs on a coarse copy: its mirror images start far off the surface, where
-        # closest-point queries on the full mesh are slow, and it only needs to find the basin
-        coarse = simplify(v, f, _COARSE_VERTICES)
-        cv, cf = coarse.vertices, coarse.faces
-        search = Surface(cv, cf)
-        idx = sample_points(cv, cf, _CANDIDATE_POINTS)
-        pts = cv[idx]
-        if through is None:
-            centre = pts.mean(axis=0)
-            cands = _candidate_normals(pts, vertex_normals(cv, cf)[idx])
-        else:
-            centre = np.asarray(through[0], dtype=np.float64)
-            cands = _axis_family(through[1])
-        # successive halving: a few steps for every candidate, more for the best two
-        trials = []
-        for n in cands:
-            result, mirrored = _register_mirror(pts, search, centre, n, _CANDIDATE_P_RATE, _SCREEN_ITERATIONS)
-            trials.append((_symmetry_score(result.distances), n, result, mirrored))
-        trials.sort(key=lambda trial: trial[0])
-        finals = []
-        for _, n, first, mirrored in trials[:_FINALISTS]:
-            result = partial_icp(
-                mirrored, search, _CANDIDATE_P_RATE, max_iterations=_CANDIDATE_ITERATIONS,
-                score_rate=_SCORE_RATE, initial=(first.rotation, first.translation),
-            )
-            finals.append((_symmetry_score(result.distances), n, result, mirrored))
-        _, normal, result, mirrored = min(finals, key=lambda trial: trial[0])
-        point, normal = _midplane(pts, result, mirrored, normal)
-        n_candidates = len(cands)
+        hypotheses, n_candidates = _search(v, f, through)
+        point, normal = hypotheses[0]
     else:
         point, normal = (np.asarray(x, dtype=np.float64) for x in initial)
         normal = normal / np.linalg.norm(normal)
         n_candidates = 0
+    return _refine(v, f, surface, point, normal, rounds, n_candidates)
+
+
+def symmetry_planes(vertices, faces, surface: Surface | None = None, rounds: int = _REFINE_ROUNDS, through=None,
+                    alternatives: int = _ALTERNATIVES):
+    """Planes that may be the symmetry plane, likeliest first (a generator).
+
+    The first is ``symmetry_plane(vertices, faces, surface, rounds=rounds, through=through)``,
+    refined for ``_ALTERNATIVE_ROUNDS`` rounds instead when its mirror image overlaps the surface on
+    less than ``_LOW_OVERLAP`` of the points: on a face turned far away the search's plane can be
+    several degrees off, one round can stop in a basin a few degrees off that a second leaves, and a
+    profile cut beside the nose ridge can still look like a nose. Then, once the caller asks for
+    a second, the search's best finalist refined for ``_ALTERNATIVE_ROUNDS`` rounds (unless the
+    first already was) and its next ``alternatives`` finalists, refined for at least one round,
+    ranked by ``score``, without the ones that ended within ``_DISTINCT_DEG`` of a plane given
+    before (finalists a few degrees apart can lie in different basins, so they are told apart after
+    refining). When much of one half of a face is hidden the coarse search's scores are close, and
+    the right plane can be a finalist that is not the best one; refined on the full surface, its
+    mirror image fits far better than a wrong one's (a wrong plane of a partly cylindrical head
+    still overlaps half of it, but only roughly).
+    """
+    v, f = validate_mesh(vertices, faces, "surface")
+    surface = Surface(v, f) if surface is None else surface
+    hypotheses, n_candidates = _search(v, f, through)
+    first = _refine(v, f, surface, *hypotheses[0], rounds, n_candidates)
+    refined = rounds >= _ALTERNATIVE_ROUNDS
+    if first.overlap < _LOW_OVERLAP and not refined:
+        first, refined = _refine(v, f, surface, *hypotheses[0], _ALTERNATIVE_ROUNDS, n_candidates), True
+    yield first
+    others = [] if refined else [_refine(v, f, surface, *hypotheses[0], _ALTERNATIVE_ROUNDS, n_candidates)]
+    others += [_refine(v, f, surface, point, normal, max(rounds, 1), n_candidates)
+               for point, normal in hypotheses[1 : 1 + alternatives]]
+    seen = [first.normal]
+    for plane in sorted(others, key=lambda plane: plane.score):
+        if all(plane_angle_deg(plane.normal, n) >= _DISTINCT_DEG for n in seen):
+            seen.append(plane.normal)
+            yield plane
+
+
+def _search(v, f, through):
+    """Coarse candidate search: ``([(point, normal), ...] best first, number of candidates)``."""
+    # the search runs on a coarse copy: its mirror images start far off the surface, where
+    # closest-point queries on the full mesh are slow, and it only needs to find the basin
+    coarse = simplify(v, f, _COARSE_VERTICES)
+    cv, cf = coarse.vertices, coarse.faces
+    search = Surface(cv, cf)
+    idx = sample_points(cv, cf, _CANDIDATE_POINTS)
+    pts = cv[idx]
+    if through is None:
+        centre = pts.mean(axis=0)
+        cands = _candidate_normals(pts, vertex_normals(cv, cf)[idx])
+    else:
+        centre = np.asarray(through[0], dtype=np.float64)
+        cands = _axis_family(through[1])
+    # successive halving: a few steps for every candidate, more for the best few
+    trials = []
+    for n in cands:
+        result, mirrored = _register_mirror(pts, search, centre, n, _CANDIDATE_P_RATE, _SCREEN_ITERATIONS)
+        trials.append((_symmetry_score(result.distances), n, result, mirrored))
+    trials.sort(key=lambda trial: trial[0])
+    finals = []
+    for _, n, first, mirrored in trials[:_FINALISTS]:
+        result = partial_icp(
+            mirrored, search, _CANDIDATE_P_RATE, max_iterations=_CANDIDATE_ITERATIONS,
+            score_rate=_SCORE_RATE, initial=(first.rotation, first.translation),
+        )
+        finals.append((_symmetry_score(result.distances), n, result, mirrored))
+    finals.sort(key=lambda trial: trial[0])
+    return [_midplane(pts, result, mirrored, n) for _, n, result, mirrored in finals], len(cands)
+
+
+def _refine(v, f, surface, point, normal, rounds, n_candidates) -> SymmetryPlane:
+    """``rounds`` of mirror registration on the full surface from a plane, and its measures."""
     pts = v[sample_points(v, f, _REFINE_POINTS)]
     for _ in range(rounds):
         _, d, _ = surface.closest_points(_mirror(pts, point, normal))
@@ -188,7 +240,8 @@ def symmetry_plane(
     good = d <= OVERLAP_MM
     residual = float(np.sqrt(np.mean(d[good] ** 2))) if good.any() else float("inf")
     return SymmetryPlane(
-        point=point, normal=normal, residual=residual, overlap=float(good.mean()), candidates=n_candidates
+        point=point, normal=normal, residual=residual, overlap=float(good.mean()), candidates=n_candidates,
+        score=_symmetry_score(d),
     )
 
 

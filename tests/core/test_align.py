@@ -109,6 +109,17 @@ def test_raw_scans_of_procedural_and_model_faces_in_random_poses(ict_model_path,
     _check_robustness(align_eval.evaluate(cases))
 
 
+def test_a_model_face_turned_43_degrees_and_rolled_23_is_aligned(ict_model_path):
+    """A raw ICT scan at yaw 43, pitch 13, roll 23 degrees hides the far cheek and the underside of
+    the nose: the central profile bends about alike on both sides of its peak, so the length of the
+    nose has to tell the chin side."""
+    case = align_eval.make_case(np.random.default_rng(27), "ict", {"ict": load_face_model(ict_model_path)})
+    np.testing.assert_allclose(case.pose_deg, (43.0, 13.0, 23.0), atol=1.0)  # the pose described above
+    a = align_face(case.vertices, case.faces)
+    assert np.linalg.norm(a.nose_tip - case.nose_tip) < 4.0
+    assert _normal_error_deg(a.plane_normal, case.normal) < 2.0
+
+
 # ------------------------------------------------------------------ bad input
 
 
