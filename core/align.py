@@ -29,6 +29,11 @@ If a candidate fails, the next ones are tried; when every candidate's likeliest 
 other planes of each candidate's search (``core.symmetry.symmetry_planes``), and then all of it
 again on regions of ``NARROW_RADIUS_MM``: a face turned far away shows more hair, ear and neck
 within the wider sphere, and their mirror images can hold the plane search in a wrong basin.
+Last, the planes that failed only because their mirror image overlaps the candidate's sphere on
+less than ``MIN_OVERLAP`` (but at least ``_OFF_CENTRE_OVERLAP``): turned about 50 degrees, the
+prominence peak lies beside the nose tip and the sphere around it is off the midline. These are
+re-cut around the nose found, with planes leaning beside the refined one also tried
+(``core.symmetry.symmetry_plane_near``), and must pass every check, ``MIN_OVERLAP`` included.
 
 The signs of the frame come from the face's shape only (the nose's side is +z, the long straight
 nose ridge is +y, x = y cross z), so a face arriving upside down, turned away or mirrored comes
@@ -50,11 +55,14 @@ from .frame import DEFAULT_TILT_DEG, canonical_frame
 from .profile import central_profile, nose_landmarks, tip_candidates
 from .segment import clean_pieces, despike, nose_candidates, piece_nearest, sphere_region
 from .surface import Surface
-from .symmetry import symmetry_plane, symmetry_planes
+from .symmetry import symmetry_plane, symmetry_plane_near, symmetry_planes
 
 MAX_RESIDUAL_MM = 2.0  # symmetry residual above which the surface is not taken for a face
 WARN_RESIDUAL_MM = 1.5  # above this the result stands but deserves a look (bad scan?)
 MIN_OVERLAP = 0.45  # share of mirrored points that must land on the surface
+# a plane whose mirror image overlaps its candidate's sphere on less than MIN_OVERLAP but at least
+# this much is tried last, re-cut around its nose (see align_face)
+_OFF_CENTRE_OVERLAP = 0.35
 MIN_NOSE_MM = 8.0  # how far the nose must stand out
 SEGMENT_RADIUS_MM = 100.0
 NARROW_RADIUS_MM = 80.0  # the face region tried when no plane holds on the SEGMENT_RADIUS_MM one
@@ -141,7 +149,7 @@ def align_face(
         starts = list(zip(cands.points, cands.outward))
     else:
         starts = [None]
-    errors = []
+    errors, off_centre = [], []
     # every candidate's likeliest plane first; the other planes of the search only when none holds;
     # the narrower regions only when no plane of the wider ones does
     for radius in (SEGMENT_RADIUS_MM, NARROW_RADIUS_MM) if segment else (None,):
@@ -153,8 +161,25 @@ def align_face(
                     if plane is None:
                         continue
                     return _align_from(v, f, region, plane, float(tilt_deg), float(max_residual))
+                except _OffCentre as exc:
+                    errors.append(str(exc))
+                    off_centre.append((region, plane))
                 except ValueError as exc:
                     errors.append(str(exc))
+    # last, the planes that failed only on the overlap with their candidate's sphere: a face turned
+    # about 50 degrees puts the prominence peak beside the nose tip, toward the side the scanner
+    # sees, and the sphere around it is then off the midline, so even the right plane's mirror image
+    # overlaps it too little. The re-cut around the nose found re-centres it and the final check holds
+    # the full MIN_OVERLAP. Last, because the lower bar lets wrong planes of other candidates reach
+    # the re-cut too, where some pass (a plane 60 degrees off through a cheek has been seen to). Their
+    # plane refined from the off-centre sphere can stop 10-15 degrees off the right one, so the re-cut
+    # also tries planes leaning beside it (``symmetry_plane_near``); that search is kept to this pass:
+    # on the planes of the first pass it also makes some wrong planes fit well enough to pass.
+    for region, plane in off_centre:
+        try:
+            return _align_from(v, f, region, plane, float(tilt_deg), float(max_residual), off_centre=True)
+        except ValueError as exc:
+            errors.append(str(exc))
     tried = f" (nose candidates tried: {len(starts)})" if len(starts) > 1 else ""
     raise ValueError(errors[0] + tried)
 
@@ -193,15 +218,23 @@ class _Region:
         return plane
 
 
-def _align_from(v, f, region, plane, tilt_deg, max_residual) -> Alignment:
+class _OffCentre(ValueError):
+    """A plane that passed the first checks but for the overlap with its candidate's sphere."""
+
+
+def _align_from(v, f, region, plane, tilt_deg, max_residual, off_centre=False) -> Alignment:
     rv, rf, anchor = region.vertices, region.faces, region.anchor
     lm = _nose(central_profile(rv, rf, plane.point, plane.normal, anchor=anchor), near=anchor)
     frame = canonical_frame(lm.tip, lm.base, plane.normal, lm.outward, tilt_deg)
-    _check_face(plane, lm, rigid.apply(rv, *frame), max_residual)  # fail fast on a wrong candidate
+    _check_face(plane, lm, rigid.apply(rv, *frame), max_residual, _OFF_CENTRE_OVERLAP)  # fail fast on a wrong candidate
+    if plane.overlap < MIN_OVERLAP and not off_centre:
+        raise _OffCentre(_overlap_message(plane.overlap))
     for _ in range(_RECROP_ROUNDS):
         rv, rf = _recrop(v, f, frame)
         surface = Surface(rv, rf)
         plane = symmetry_plane(rv, rf, surface, initial=(plane.point, plane.normal), rounds=1)
+        if off_centre:  # from an off-centre sphere the plane can sit in a basin beside the right one
+            plane = symmetry_plane_near(rv, rf, surface, initial=(lm.tip, plane.normal), rounds=1)
         up = frame[0].T @ np.array([0.0, 1.0, 0.0])  # the way up found on the whole segment
         profile = central_profile(rv, rf, plane.point, plane.normal, anchor=lm.tip)
         lm = _nose(profile, forehead=up, near=lm.tip, near_mm=_TRACK_MM)
@@ -281,12 +314,9 @@ def _refined_tip(lm, frame) -> np.ndarray:
     return lm.profile[i0 + int(np.argmax(dist))].copy()
 
 
-def _check_face(plane, lm, canon_region: np.ndarray, max_residual: float) -> None:
-    if plane.overlap < MIN_OVERLAP:
-        raise ValueError(
-            f"could not find a face: the surface is not mirror-symmetric (only {plane.overlap:.0%} of it "
-            f"has a mirror counterpart, need {MIN_OVERLAP:.0%})"
-        )
+def _check_face(plane, lm, canon_region: np.ndarray, max_residual: float, min_overlap: float = MIN_OVERLAP) -> None:
+    if plane.overlap < min_overlap:
+        raise ValueError(_overlap_message(plane.overlap))
     if plane.residual > max_residual:
         raise ValueError(
             f"could not find a face: symmetry residual {plane.residual:.2f} mm exceeds {max_residual:.2f} mm"
@@ -301,6 +331,11 @@ def _check_face(plane, lm, canon_region: np.ndarray, max_residual: float) -> Non
                 f"could not find a face: the {where} {lo:.0f}-{hi:.0f} mm beside the nose tip lie only {depth:.1f} mm "
                 f"behind it (at least {least:.0f} mm for a nose)"
             )
+
+
+def _overlap_message(overlap) -> str:
+    return (f"could not find a face: the surface is not mirror-symmetric (only {overlap:.0%} of it has a "
+            f"mirror counterpart, need {MIN_OVERLAP:.0%})")
 
 
 def _check_nose(lm) -> None:

@@ -49,6 +49,8 @@ _ALTERNATIVES = 3  # planes ``symmetry_planes`` offers after the first
 _ALTERNATIVE_ROUNDS = 2  # refinement rounds of the search's best plane at a low overlap or offered again
 _LOW_OVERLAP = 0.6  # below this overlap the first plane gets _ALTERNATIVE_ROUNDS too
 _DISTINCT_DEG = 2.0  # refined planes closer than this are one
+_TILT_DEG = 12.0  # ``symmetry_plane_near``: the extra starts lean this far from the given plane ...
+_TILTS = 6  # ... in this many directions evenly around it
 
 
 @dataclass(frozen=True)
@@ -158,6 +160,34 @@ def symmetry_plane(
         normal = normal / np.linalg.norm(normal)
         n_candidates = 0
     return _refine(v, f, surface, point, normal, rounds, n_candidates)
+
+
+def symmetry_plane_near(vertices, faces, surface: Surface | None = None, initial=None, rounds: int = _REFINE_ROUNDS,
+                        tilt_deg: float = _TILT_DEG, tilts: int = _TILTS) -> SymmetryPlane:
+    """The most symmetric (lowest ``score``) of the plane refined from ``initial`` = ``(point,
+    normal)`` and of ``tilts`` planes through ``point`` leaning ``tilt_deg`` from it all around,
+    refined for ``_ALTERNATIVE_ROUNDS`` rounds. On a face turned far away (much of one cheek
+    hidden) refinement can stop in a basin 10-15 degrees off the symmetry plane whose mirror
+    image overlaps as much as the right one's but fits it roughly; a start leaning toward the
+    right plane falls into its basin, and the scores (same sample of the same surface) tell them
+    apart.
+    """
+    v, f = validate_mesh(vertices, faces, "surface")
+    surface = Surface(v, f) if surface is None else surface
+    point, normal = (np.asarray(x, dtype=np.float64) for x in initial)
+    normal = normal / np.linalg.norm(normal)
+    best = _refine(v, f, surface, point, normal, rounds, 0)
+    helper = np.eye(3)[int(np.argmin(np.abs(normal)))]
+    e1 = np.cross(normal, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(normal, e1)
+    lean = np.radians(tilt_deg)
+    for t in np.arange(tilts) * (2.0 * np.pi / max(tilts, 1)):
+        tilted = np.cos(lean) * normal + np.sin(lean) * (np.cos(t) * e1 + np.sin(t) * e2)
+        plane = _refine(v, f, surface, point, tilted, max(rounds, _ALTERNATIVE_ROUNDS), 0)
+        if plane.score < best.score:
+            best = plane
+    return best
 
 
 def symmetry_planes(vertices, faces, surface: Surface | None = None, rounds: int = _REFINE_ROUNDS, through=None,
