@@ -69,8 +69,7 @@ class SymmetryPlane:
 
     def mirror(self, points) -> np.ndarray:
         """``points`` reflected about the plane."""
-        p = np.asarray(points, dtype=np.float64)
-        return p - 2.0 * np.outer((p - self.point) @ self.normal, self.normal)
+        return _mirror(np.asarray(points, dtype=np.float64), self.point, self.normal)
 
 
 def sample_points(vertices: np.ndarray, faces: np.ndarray, count: int) -> np.ndarray:
@@ -92,6 +91,14 @@ def sample_points(vertices: np.ndarray, faces: np.ndarray, count: int) -> np.nda
 
 def _mirror(points, point, normal):
     return points - 2.0 * np.outer((points - point) @ normal, normal)
+
+
+def _perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors perpendicular to the unit ``axis`` and to each other."""
+    helper = np.eye(3)[int(np.argmin(np.abs(axis)))]
+    e1 = np.cross(axis, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(axis, e1)
 
 
 def _candidate_normals(points: np.ndarray, normals: np.ndarray) -> list[np.ndarray]:
@@ -124,10 +131,7 @@ def _axis_family(axis) -> list[np.ndarray]:
     the plane: the way a nose points is only known roughly)."""
     a = np.asarray(axis, dtype=np.float64)
     a = a / np.linalg.norm(a)
-    helper = np.eye(3)[int(np.argmin(np.abs(a)))]
-    e1 = np.cross(a, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
+    e1, e2 = _perpendicular_basis(a)
     out = []
     for lean in np.radians([0.0, _AXIS_LEAN_DEG, -_AXIS_LEAN_DEG]):
         for t in np.radians(np.arange(0.0, 180.0, 30.0)):
@@ -177,10 +181,7 @@ def symmetry_plane_near(vertices, faces, surface: Surface | None = None, initial
     point, normal = (np.asarray(x, dtype=np.float64) for x in initial)
     normal = normal / np.linalg.norm(normal)
     best = _refine(v, f, surface, point, normal, rounds, 0)
-    helper = np.eye(3)[int(np.argmin(np.abs(normal)))]
-    e1 = np.cross(normal, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(normal, e1)
+    e1, e2 = _perpendicular_basis(normal)
     lean = np.radians(tilt_deg)
     for t in np.arange(tilts) * (2.0 * np.pi / max(tilts, 1)):
         tilted = np.cos(lean) * normal + np.sin(lean) * (np.cos(t) * e1 + np.sin(t) * e2)
