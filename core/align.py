@@ -55,7 +55,7 @@ from .frame import DEFAULT_TILT_DEG, canonical_frame
 from .profile import central_profile, nose_landmarks, tip_candidates
 from .segment import clean_pieces, despike, nose_candidates, piece_nearest, sphere_region
 from .surface import Surface
-from .symmetry import symmetry_plane, symmetry_plane_near, symmetry_planes
+from .symmetry import plane_angle_deg, symmetry_plane, symmetry_plane_near, symmetry_planes
 
 MAX_RESIDUAL_MM = 2.0  # symmetry residual above which the surface is not taken for a face
 WARN_RESIDUAL_MM = 1.5  # above this the result stands but deserves a look (bad scan?)
@@ -72,8 +72,13 @@ _RECROP_ROUNDS = 2
 _FIRST_ROUNDS = 0  # plane refinements before the first re-cut
 _X1, _Y1, _A, _B = DEFAULT_ELLIPSE["x1"], DEFAULT_ELLIPSE["y1"], DEFAULT_ELLIPSE["a"], DEFAULT_ELLIPSE["b"]
 _MAX_CANDIDATES = 5
+_SETTLE_ROUNDS = 4  # re-cuts after _RECROP_ROUNDS at most, until the plane moves less than ...
+_SETTLED_DEG = 0.05  # ... this in one re-cut
+_TILT_ROUNDS = 1  # refinement rounds of each leaning start of the final plane check ...
+_SCREEN_VERTICES = 2000  # ... compared on a copy of the face region simplified to this many vertices
 _MAX_DRIFT_MM = 30.0  # the nose tip found may lie this far from the candidate it started from
 _ALTERNATIVE_PLANES = 3  # symmetry planes tried per nose candidate after its likeliest one
+_TIP_BAND_MM = 0.5  # the nose tip is the centre of the profile's peak within this of its top
 _TRACK_MM = 20.0  # once found, the nose tip is sought again only this close to where it was
 _PEAK_MM = 2.0  # nose_landmarks' window around a chosen peak of the profile (peaks are 10 mm apart)
 _PROFILE_DEPTH_MM = 60.0  # profile samples farther behind the tip are not the face (a neck)
@@ -229,16 +234,26 @@ def _align_from(v, f, region, plane, tilt_deg, max_residual, off_centre=False) -
     _check_face(plane, lm, rigid.apply(rv, *frame), max_residual, _OFF_CENTRE_OVERLAP)  # fail fast on a wrong candidate
     if plane.overlap < MIN_OVERLAP and not off_centre:
         raise _OffCentre(_overlap_message(plane.overlap))
-    for _ in range(_RECROP_ROUNDS):
+    for k in range(_RECROP_ROUNDS + _SETTLE_ROUNDS):
         rv, rf = _recrop(v, f, frame)
         surface = Surface(rv, rf)
-        plane = symmetry_plane(rv, rf, surface, initial=(plane.point, plane.normal), rounds=1)
-        if off_centre:  # from an off-centre sphere the plane can sit in a basin beside the right one
-            plane = symmetry_plane_near(rv, rf, surface, initial=(lm.tip, plane.normal), rounds=1)
+        before = plane.normal
+        if k < _RECROP_ROUNDS and (off_centre or k == _RECROP_ROUNDS - 1):
+            # the plane must be the most symmetric one around it, whatever basin the search and the
+            # refinement stopped in: a face turned far away has basins 8-15 degrees beside the right
+            # plane whose mirror images overlap as much and fit roughly (``symmetry_plane_near``)
+            screen = {} if off_centre else {"tilt_rounds": _TILT_ROUNDS, "screen_vertices": _SCREEN_VERTICES}
+            plane = symmetry_plane_near(rv, rf, surface, initial=(lm.tip, plane.normal), rounds=1, **screen)
+        else:
+            plane = symmetry_plane(rv, rf, surface, initial=(plane.point, plane.normal), rounds=1)
         up = frame[0].T @ np.array([0.0, 1.0, 0.0])  # the way up found on the whole segment
         profile = central_profile(rv, rf, plane.point, plane.normal, anchor=lm.tip)
         lm = _nose(profile, forehead=up, near=lm.tip, near_mm=_TRACK_MM)
         frame = canonical_frame(lm.tip, lm.base, plane.normal, lm.outward, tilt_deg)
+        # then re-cut and refine until the plane settles: region, plane and frame depend on each other,
+        # and stopping while they still move would leave the answer to the vertex order's last digits
+        if k >= _RECROP_ROUNDS - 1 and plane_angle_deg(plane.normal, before) < _SETTLED_DEG:
+            break
     tip = _refined_tip(lm, frame)
     frame = canonical_frame(tip, lm.base, plane.normal, lm.outward, tilt_deg)
     _check_face(plane, lm, rigid.apply(rv, *frame), max_residual)
@@ -295,8 +310,11 @@ def _recrop(v, f, frame):
 def _refined_tip(lm, frame) -> np.ndarray:
     """Eq. 3 again, on the part of the profile inside the crop cylinder's y range and at most
     ``_PROFILE_DEPTH_MM`` behind the tip (a neck below the chin is no end of the face): the
-    measured profile sample within ``_TRACK_MM`` of the current tip farthest from the line through
-    that part's two ends."""
+    measured profile within ``_TRACK_MM`` of the current tip farthest from the line through that
+    part's two ends. Farthest is taken as the centre of the peak, the distance-weighted mean arc
+    position of the samples within ``_TIP_BAND_MM`` of the largest distance (interpolated on the
+    profile): the top of a nose is flat within the scanner's noise, and the single farthest sample
+    would jump along it with the noise, the vertex order or the plane's last digits."""
     canon = rigid.apply(lm.profile, *frame)
     lo, hi = _Y1 - _B, _Y1 + _B
     inside = np.flatnonzero((canon[:, 1] >= lo) & (canon[:, 1] <= hi) & (canon[:, 2] >= -_PROFILE_DEPTH_MM))
@@ -311,7 +329,27 @@ def _refined_tip(lm, frame) -> np.ndarray:
     dist[~lm.measured[i0 : i1 + 1] | (np.linalg.norm(canon[i0 : i1 + 1], axis=1) > _TRACK_MM)] = -1.0
     if dist.max() < 0:
         return lm.tip.copy()
-    return lm.profile[i0 + int(np.argmax(dist))].copy()
+    return _along(lm.profile[i0 : i1 + 1], _peak_centre(dist, _TIP_BAND_MM))
+
+
+def _peak_centre(values: np.ndarray, band: float) -> float:
+    """Index (fractional) of the centre of the highest peak of ``values``: the mean index of the
+    contiguous run of samples within ``band`` of the maximum around it, weighted by their height
+    above the band's floor."""
+    top = int(np.argmax(values))
+    floor = values[top] - band
+    low = np.flatnonzero(values < floor)
+    start = low[low < top].max() + 1 if (low < top).any() else 0
+    stop = low[low > top].min() if (low > top).any() else len(values)
+    weight = values[start:stop] - floor
+    return float(np.arange(start, stop) @ weight / weight.sum()) if weight.sum() > 0 else float(top)
+
+
+def _along(polyline: np.ndarray, index: float) -> np.ndarray:
+    """The point at fractional sample ``index`` of a polyline (linear between samples)."""
+    k = min(int(np.floor(index)), len(polyline) - 2)
+    frac = index - k
+    return (1.0 - frac) * polyline[k] + frac * polyline[k + 1]
 
 
 def _check_face(plane, lm, canon_region: np.ndarray, max_residual: float, min_overlap: float = MIN_OVERLAP) -> None:

@@ -33,6 +33,7 @@ from .surface import Surface
 
 OVERLAP_MM = 3.0  # a mirrored point this close to the surface has a counterpart
 _CANDIDATE_POINTS = 200
+_CELL_STEPS = 8  # sample_points' voxel sizes are powers of 2 ** (1 / _CELL_STEPS) mm
 _COARSE_VERTICES = 800  # the candidate search's copy of the surface
 _SCREEN_ITERATIONS = 2
 _FINALISTS = 4
@@ -73,20 +74,28 @@ class SymmetryPlane:
 
 
 def sample_points(vertices: np.ndarray, faces: np.ndarray, count: int) -> np.ndarray:
-    """About ``count`` vertices spread evenly over the surface (one per voxel of a grid sized from
-    the surface area), in a deterministic order."""
+    """About ``count`` vertices spread evenly over the surface: per voxel of a grid sized from the
+    surface area, the vertex nearest the voxel's centre (ties by coordinates), in voxel order. The
+    choice and the order depend on where the vertices are, not on their order in the mesh, so a
+    shuffled copy of a mesh gets the same sample."""
     used = np.unique(faces)
     area = float(face_areas(vertices, faces).sum())
     if len(used) <= count or area <= 0:
         return used
+    pts = vertices[used]
     cell = np.sqrt(area / count)
     for _ in range(8):
-        keys = np.floor(vertices[used] / cell).astype(np.int64)
-        _, first = np.unique(keys, axis=0, return_index=True)
+        # on a ladder of sizes: a slightly different region of one surface keeps the same voxels
+        cell = 2.0 ** (np.round(_CELL_STEPS * np.log2(cell)) / _CELL_STEPS)
+        keys = np.floor(pts / cell).astype(np.int64)
+        off_centre = np.sum((pts - (keys + 0.5) * cell) ** 2, axis=1)
+        order = np.lexsort((pts[:, 2], pts[:, 1], pts[:, 0], off_centre, keys[:, 2], keys[:, 1], keys[:, 0]))
+        k = keys[order]
+        first = order[np.r_[True, np.any(k[1:] != k[:-1], axis=1)]]
         if len(first) <= 1.3 * count:
             break
         cell *= np.sqrt(len(first) / count)
-    return used[np.sort(first)]
+    return used[first]
 
 
 def _mirror(points, point, normal):
@@ -167,25 +176,35 @@ def symmetry_plane(
 
 
 def symmetry_plane_near(vertices, faces, surface: Surface | None = None, initial=None, rounds: int = _REFINE_ROUNDS,
-                        tilt_deg: float = _TILT_DEG, tilts: int = _TILTS) -> SymmetryPlane:
+                        tilt_deg: float = _TILT_DEG, tilts: int = _TILTS,
+                        tilt_rounds: int = _ALTERNATIVE_ROUNDS, screen_vertices: int | None = None) -> SymmetryPlane:
     """The most symmetric (lowest ``score``) of the plane refined from ``initial`` = ``(point,
     normal)`` and of ``tilts`` planes through ``point`` leaning ``tilt_deg`` from it all around,
-    refined for ``_ALTERNATIVE_ROUNDS`` rounds. On a face turned far away (much of one cheek
+    refined for ``tilt_rounds`` rounds (at least ``rounds``). On a face turned far away (much of one cheek
     hidden) refinement can stop in a basin 10-15 degrees off the symmetry plane whose mirror
     image overlaps as much as the right one's but fits it roughly; a start leaning toward the
     right plane falls into its basin, and the scores (same sample of the same surface) tell them
     apart.
+
+    ``screen_vertices``: compare the starts on a copy simplified to about this many vertices
+    (``core.simplify``), then refine only the winner on the full surface: the full surface's
+    closest-point queries dominate the time, and the basins are as far apart on the copy.
     """
     v, f = validate_mesh(vertices, faces, "surface")
     surface = Surface(v, f) if surface is None else surface
     point, normal = (np.asarray(x, dtype=np.float64) for x in initial)
     normal = normal / np.linalg.norm(normal)
+    if screen_vertices is not None and screen_vertices < len(v):
+        coarse = simplify(v, f, screen_vertices)
+        winner = symmetry_plane_near(coarse.vertices, coarse.faces, None, (point, normal), rounds, tilt_deg, tilts,
+                                     tilt_rounds)
+        return _refine(v, f, surface, winner.point, winner.normal, rounds, 0)
     best = _refine(v, f, surface, point, normal, rounds, 0)
     e1, e2 = _perpendicular_basis(normal)
     lean = np.radians(tilt_deg)
     for t in np.arange(tilts) * (2.0 * np.pi / max(tilts, 1)):
         tilted = np.cos(lean) * normal + np.sin(lean) * (np.cos(t) * e1 + np.sin(t) * e2)
-        plane = _refine(v, f, surface, point, tilted, max(rounds, _ALTERNATIVE_ROUNDS), 0)
+        plane = _refine(v, f, surface, point, tilted, max(rounds, tilt_rounds), 0)
         if plane.score < best.score:
             best = plane
     return best
