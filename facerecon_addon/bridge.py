@@ -126,18 +126,28 @@ def read_mesh(obj, evaluated: bool = True, depsgraph=None) -> tuple[np.ndarray, 
     ``evaluated=True`` reads the mesh after modifiers (what the viewport shows); quads and
     n-gons come back triangulated (Blender's own loop triangles). Vertex order is the mesh's,
     so per-vertex results can be written back with :func:`write_attribute` when no modifier
-    changes the vertex count. ValueError for a non-mesh object, an empty mesh or a mesh with
-    loose vertices only.
+    changes the vertex count. A mesh of loose vertices only (an imported scanner point cloud) is
+    triangulated as a range image when its points, in the object's own coordinates (the scanner's),
+    lie on a scanner grid (``core.range_image``). ValueError for a non-mesh object, an empty mesh or
+    loose vertices that are no range image.
     """
     source = _evaluated_source(obj, evaluated, depsgraph)
     mesh = source.data
     if len(mesh.vertices) == 0:
         raise ValueError(f"mesh '{obj.name}' is empty (no vertices)")
+    local = _positions(mesh)
     if len(mesh.polygons) == 0:
-        raise ValueError(
-            f"mesh '{obj.name}' has {len(mesh.vertices)} vertices but no faces (loose vertices only)"
-        )
-    return _affine(_positions(mesh), world_matrix(source)), _triangles(mesh)
+        from ..core.range_image import range_image_triangles
+
+        try:
+            faces = range_image_triangles(local)
+        except ValueError:
+            raise ValueError(
+                f"mesh '{obj.name}' has {len(mesh.vertices)} vertices but no faces (loose vertices only), and they "
+                "do not lie on a range scanner's grid to be triangulated as a range image"
+            ) from None
+        return _affine(local, world_matrix(source)), faces
+    return _affine(local, world_matrix(source)), _triangles(mesh)
 
 
 def read_attribute(obj, name: str) -> np.ndarray:

@@ -24,6 +24,9 @@ class ObjectModeOperator:
 
 def mesh(obj, role: str = ""):
     """``obj`` when it is a mesh object; ValueError naming it (and its ``role``, e.g. "Probe") otherwise."""
+    if obj.type == "POINTCLOUD":
+        raise ValueError(f"{role + ' ' if role else ''}'{obj.name}' is a point cloud: convert it to a mesh first "
+                         "(Object > Convert > Mesh); loose vertices on a scanner grid are triangulated as a range image")
     if obj.type != "MESH":
         kind = obj.type.lower().replace("_", " ")
         article = "an" if kind[0] in "aeiou" else "a"

@@ -1,4 +1,4 @@
-"""Mesh files (.ply, .obj, .stl) through Blender's own importers and exporters.
+"""Mesh files (.ply, .obj, .stl) through Blender's own importers and exporters; point clouds in.
 
 Coordinates are kept exactly as in the file: every call passes ``forward_axis='Y',
 up_axis='Z'`` (the identity; the OBJ importer's default would turn Y-up into Z-up) and
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
@@ -21,6 +22,8 @@ import numpy as np
 from . import bridge
 
 FORMATS = (".ply", ".obj", ".stl")
+POINT_FORMATS = (".xyz", ".txt", ".pts", ".asc")  # text point clouds (``core.point_text``), read only
+INPUT_FORMATS = FORMATS + POINT_FORMATS
 ATTRIBUTE_FORMATS = (".ply",)  # formats that keep point attributes; OBJ and STL hold geometry only
 _NO_CONVERSION = dict(forward_axis="Y", up_axis="Z", global_scale=1.0)
 
@@ -83,17 +86,42 @@ def _run(operator, path: Path, **kwargs) -> None:
 
 
 def load_mesh(path) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (N, 3) float64 and triangles (M, 3) int64 of a .ply/.obj/.stl file, file coordinates.
+    """Vertices (N, 3) float64 and triangles (M, 3) int64 of a face file, file coordinates.
 
-    Quads and n-gons are triangulated; several objects in one file (OBJ groups) are merged.
-    OSError when the file cannot be read, ValueError when it holds no triangle mesh.
+    Meshes (.ply/.obj/.stl): quads and n-gons are triangulated; several objects in one file (OBJ
+    groups) are merged. Point clouds (a vertex-only PLY, or a text file of ``POINT_FORMATS``) are
+    triangulated as range images when their points lie on a scanner's grid (``core.range_image``);
+    :func:`load_scan` also says which it was. OSError when the file cannot be read, ValueError when it
+    holds no triangle mesh and no range image.
     """
+    scan = load_scan(path)
+    return scan.vertices, scan.faces
+
+
+@dataclass(frozen=True)
+class Scan:
+    """A face file's ``vertices`` and ``faces`` and how the faces came: ``kind`` is "mesh" (the file's
+    own) or "range image" (joined here from a point cloud on a scanner grid)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    kind: str
+
+
+def load_scan(path) -> Scan:
+    """:func:`load_mesh` with the kind of input (see :class:`Scan`)."""
     path = Path(path)
-    ext = _format(path)
+    ext = path.suffix.lower()
+    if ext not in POINT_FORMATS:
+        _format(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     with open(path, "rb"):
         pass  # raises PermissionError etc. with the reason
+    if ext in POINT_FORMATS:
+        from ..core.point_text import read_point_text
+
+        return _range_scan(path, read_point_text(path))
     importer = {".ply": bpy.ops.wm.ply_import, ".obj": bpy.ops.wm.obj_import, ".stl": bpy.ops.wm.stl_import}[ext]
     with _scene_kept():
         before = set(bpy.data.objects)
@@ -101,6 +129,9 @@ def load_mesh(path) -> tuple[np.ndarray, np.ndarray]:
         meshes = [o for o in bpy.data.objects if o not in before and o.type == "MESH"]
         if not meshes:
             raise ValueError(f"{path.name}: the file holds no mesh")
+        if not any(len(o.data.polygons) for o in meshes):  # a vertex-only PLY: a scanner's point cloud
+            points = np.concatenate([bridge.read_positions(o, evaluated=False) for o in sorted(meshes, key=lambda o: o.name)])
+            return _range_scan(path, points)
         parts, offset = [], 0
         for obj in sorted(meshes, key=lambda o: o.name):
             try:
@@ -111,7 +142,16 @@ def load_mesh(path) -> tuple[np.ndarray, np.ndarray]:
             offset += len(v)
     vertices = np.concatenate([p[0] for p in parts])
     faces = np.concatenate([p[1] for p in parts])
-    return vertices, faces
+    return Scan(vertices, faces, "mesh")
+
+
+def _range_scan(path: Path, points: np.ndarray) -> Scan:
+    from ..core.range_image import range_image_triangles
+
+    try:
+        return Scan(points, range_image_triangles(points), "range image")
+    except ValueError as exc:
+        raise ValueError(f"{path.name}: {len(points)} points and no faces, not joined into a range image ({exc})") from None
 
 
 def save_mesh(path, vertices, faces, point_attributes=None) -> None:

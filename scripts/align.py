@@ -3,7 +3,9 @@
     python scripts/align.py INPUT [INPUT ...] --out DIR --json OUT.json [--crop] [--decimate N]
         [--ellipse X1 Y1 A B] [--tilt DEG] [--no-segment] [--max-residual MM]
 
-Mesh files: .ply/.obj/.stl (read through Blender's importers, file coordinates kept; millimetres).
+Mesh files: .ply/.obj/.stl (read through Blender's importers, file coordinates kept; millimetres);
+point clouds (.xyz/.txt/.pts/.asc, vertex-only .ply) whose points lie on a range scanner's grid are
+triangulated as range images first (``core.range_image``; the JSON's ``input_kind`` says which).
 Per input, written to ``--out``: ``<name>_aligned.ply`` (the whole scan in the canonical frame:
 origin at the nose tip, +x the subject's left, +y toward the forehead, +z out of the face) or, with
 ``--crop``, ``<name>_face.ply`` (the paper's elliptical-cylinder crop, default X1=0 Y1=20 A=60 B=80
@@ -85,15 +87,16 @@ def align_one(vertices, faces, args) -> tuple[dict, object, object]:
 
 def main(argv):
     args = parse_args(argv)
-    from facerecon.facerecon_addon.mesh_io import load_mesh, save_mesh
+    from facerecon.facerecon_addon.mesh_io import load_scan, save_mesh
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    meshes = [(Path(p), load_mesh(p)) for p in args.inputs]  # a bad file fails before any work
+    meshes = [(Path(p), load_scan(p)) for p in args.inputs]  # a bad file fails before any work
     results, refused = [], []
     suffix = "_face" if args.crop else "_aligned"
-    for path, (v, f) in meshes:
-        entry = {"input": str(path), "vertices": len(v), "faces": len(f)}
+    for path, scan in meshes:
+        v, f = scan.vertices, scan.faces
+        entry = {"input": str(path), "input_kind": scan.kind, "vertices": len(v), "faces": len(f)}
         try:
             record, out_v, out_f = align_one(v, f, args)
         except ValueError as exc:

@@ -96,3 +96,16 @@ def test_not_a_face_and_bad_arguments_exit_2(scans, tmp_path):
         bad = run(*args)
         assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
     assert run("--help").returncode == 0
+
+
+REAL_SCAN = _bootstrap.SHARED_DATA / "real_scans" / "gavabdb" / "cara52_frontal2.xyz"
+
+
+@pytest.mark.skipif(not REAL_SCAN.exists(), reason=f"real scans not present: {REAL_SCAN}")
+def test_a_real_scanner_point_cloud_is_triangulated_aligned_and_cropped(tmp_path):
+    out = run(REAL_SCAN, "--out", tmp_path, "--json", tmp_path / "r.json", "--crop", "--decimate", "2000")
+    assert out.returncode == 0, out.stderr
+    entry = json.loads((tmp_path / "r.json").read_text())["results"][0]
+    assert entry["input_kind"] == "range image" and entry["faces"] > 1.7 * entry["vertices"]
+    assert entry["symmetry_residual_mm"] < 1.5
+    assert 1800 <= read_ply_vertex_count(Path(entry["output"])) <= 2200

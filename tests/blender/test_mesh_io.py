@@ -66,7 +66,7 @@ def test_bad_files_raise_clear_errors(empty_scene, mesh_io, tmp_path):
     with pytest.raises(OSError):
         mesh_io.load_mesh(tmp_path / "missing.ply")
     with pytest.raises(ValueError, match="unsupported"):
-        mesh_io.load_mesh(tmp_path / "scan.xyz")
+        mesh_io.load_mesh(tmp_path / "scan.abc")
     points = tmp_path / "points.ply"
     points.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
                       "property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n")
@@ -81,3 +81,39 @@ def test_bad_files_raise_clear_errors(empty_scene, mesh_io, tmp_path):
     with pytest.raises(OSError):
         mesh_io.save_mesh(tmp_path / "no" / "dir.ply", *_asymmetric_mesh())
     assert scene_state() == before
+
+
+def _grid_points(n=40, step=1.5):
+    """A range-scanner-like cloud: one point per pixel of an n x n grid, a bump for depth, shuffled."""
+    x, y = np.meshgrid(np.arange(n) * step, np.arange(n) * step)
+    z = 30.0 * np.exp(-((x - 30) ** 2 + (y - 30) ** 2) / 400.0)
+    points = np.c_[x.ravel(), y.ravel(), z.ravel()]
+    return points[np.random.default_rng(0).permutation(len(points))]
+
+
+@pytest.mark.parametrize("ext", [".xyz", ".ply"])
+def test_a_point_cloud_on_a_scanner_grid_is_read_as_a_range_image(empty_scene, mesh_io, tmp_path, ext):
+    points = _grid_points()
+    path = tmp_path / f"scan{ext}"
+    if ext == ".ply":  # vertex-only PLY, as scanners export
+        header = f"ply\nformat ascii 1.0\nelement vertex {len(points)}\nproperty float x\nproperty float y\n" \
+                 "property float z\nend_header\n"
+        path.write_text(header + "\n".join(f"{x:.4f} {y:.4f} {z:.4f}" for x, y, z in points) + "\n")
+    else:
+        path.write_text("\n".join(f"{x:.4f}, {y:.4f}, {z:.4f}" for x, y, z in points) + "\n")
+    before = scene_state()
+    scan = mesh_io.load_scan(path)
+    assert scan.kind == "range image"
+    np.testing.assert_allclose(scan.vertices, points, atol=1e-3)
+    assert len(scan.faces) == pytest.approx(2 * 39 * 39, rel=0.02)  # two triangles per grid cell
+    assert scene_state() == before
+
+
+def test_a_vertex_only_mesh_object_on_a_scanner_grid_is_triangulated_when_read(empty_scene, bridge):
+    points = _grid_points()
+    data = bpy.data.meshes.new("cloud")
+    data.from_pydata(points.tolist(), [], [])
+    obj = bpy.data.objects.new("cloud", data)
+    empty_scene.collection.objects.link(obj)
+    v, f = bridge.read_mesh(obj)
+    assert len(f) == pytest.approx(2 * 39 * 39, rel=0.02) and len(data.polygons) == 0  # the object is untouched
