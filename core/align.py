@@ -59,7 +59,7 @@ from .symmetry import plane_angle_deg, symmetry_plane, symmetry_plane_near, symm
 
 MAX_RESIDUAL_MM = 2.0  # symmetry residual above which the surface is not taken for a face
 WARN_RESIDUAL_MM = 1.5  # above this the result stands but deserves a look (bad scan?)
-MIN_OVERLAP = 0.45  # share of mirrored points that must land on the surface
+MIN_OVERLAP = 0.44  # share of mirrored points that must land on the surface
 # a plane whose mirror image overlaps its candidate's sphere on less than MIN_OVERLAP but at least
 # this much is tried last, re-cut around its nose (see align_face)
 _OFF_CENTRE_OVERLAP = 0.35
@@ -72,6 +72,7 @@ _RECROP_ROUNDS = 2
 _FIRST_ROUNDS = 0  # plane refinements before the first re-cut
 _X1, _Y1, _A, _B = DEFAULT_ELLIPSE["x1"], DEFAULT_ELLIPSE["y1"], DEFAULT_ELLIPSE["a"], DEFAULT_ELLIPSE["b"]
 _MAX_CANDIDATES = 5
+_NEAR_OVERLAP = 0.6  # below this overlap (much of one side hidden) the final plane is checked against its neighbours
 _SETTLE_ROUNDS = 4  # re-cuts after _RECROP_ROUNDS at most, until the plane moves less than ...
 _SETTLED_DEG = 0.05  # ... this in one re-cut
 _TILT_ROUNDS = 1  # refinement rounds of each leaning start of the final plane check ...
@@ -238,7 +239,7 @@ def _align_from(v, f, region, plane, tilt_deg, max_residual, off_centre=False) -
         rv, rf = _recrop(v, f, frame)
         surface = Surface(rv, rf)
         before = plane.normal
-        if k < _RECROP_ROUNDS and (off_centre or k == _RECROP_ROUNDS - 1):
+        if k < _RECROP_ROUNDS and (off_centre or (k == _RECROP_ROUNDS - 1 and plane.overlap < _NEAR_OVERLAP)):
             # the plane must be the most symmetric one around it, whatever basin the search and the
             # refinement stopped in: a face turned far away has basins 8-15 degrees beside the right
             # plane whose mirror images overlap as much and fit roughly (``symmetry_plane_near``)
