@@ -380,17 +380,23 @@ class Matcher:
 
 
 PREPARE_MODES = ("none", "align", "align+crop")
+PREPARE_VERTICES = 2000  # the paper simplifies every cropped face to about this many vertices
 
 
-def prepare_face(vertices, faces, mode: str = "align+crop") -> tuple[np.ndarray, np.ndarray]:
+def prepare_face(vertices, faces, mode: str = "align+crop",
+                 target_vertices: int | None = PREPARE_VERTICES) -> tuple[np.ndarray, np.ndarray]:
     """A face mesh made ready for matching, as the paper prepares its data.
 
     ``"none"``: as given (already in the canonical frame); ``"align"``: moved to the canonical
     frame by ``core.align.align_face``; ``"align+crop"``: then cut to the elliptical cylinder by
-    ``core.crop.crop_face``. ValueError when no face is found.
+    ``core.crop.crop_face`` and simplified to about ``target_vertices`` (``core.simplify``; None or
+    0 keeps the scanner's resolution): every face at one resolution, and a comparison costs what
+    ~2,000 points cost, not what a 30k-point scan does. ValueError when no face is found.
     """
     if mode not in PREPARE_MODES:
         raise ValueError(f"prepare mode must be one of {PREPARE_MODES}, got {mode!r}")
+    if target_vertices is not None and (not float(target_vertices).is_integer() or target_vertices < 0):
+        raise ValueError(f"target_vertices must be a whole number >= 0 (0: no simplification), got {target_vertices}")
     if mode == "none":
         return np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
     from . import rigid
@@ -401,4 +407,9 @@ def prepare_face(vertices, faces, mode: str = "align+crop") -> tuple[np.ndarray,
     if mode == "align":
         return rigid.apply(vertices, alignment.rotation, alignment.translation), np.asarray(faces, dtype=np.int64)
     crop = crop_face(vertices, faces, alignment)
-    return crop.vertices, crop.faces
+    if not target_vertices or len(crop.vertices) <= target_vertices:
+        return crop.vertices, crop.faces
+    from .simplify import simplify
+
+    simple = simplify(crop.vertices, crop.faces, int(target_vertices))
+    return simple.vertices, simple.faces

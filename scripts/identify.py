@@ -1,7 +1,7 @@
 """Identify every probe mesh against a gallery of mesh files, headless.
 
     python scripts/identify.py --gallery DIR --probes DIR [--method partial-icp|icp|pca]
-        [--p-rate P|auto] [--prepare none|align|align+crop] [--workers N] [--prune]
+        [--p-rate P|auto] [--prepare none|align|align+crop] [--vertices N] [--workers N] [--prune]
         [--step point_to_plane|point_to_point] [--max-iterations N] --json OUT.json [--csv SCORES.csv]
 
 Each mesh file (.ply/.obj/.stl, millimetres) of ``--gallery`` is enrolled, and each of ``--probes``
@@ -10,7 +10,8 @@ probe's points matched onto the gallery surface), ``icp`` (the same with every p
 ``pca`` (the paper's depth-image PCA baseline; its 40 components are fitted on gallery and probe
 faces together, which uses no labels). ``--prepare`` brings raw scans into the canonical frame
 (``align``) and cuts the face out (``align+crop``) first; with ``none`` the files must already be
-aligned and cropped. ``--prune`` ranks in three stages for large galleries (a depth-image prefilter
+aligned and cropped; ``align+crop`` also simplifies each face to about ``--vertices`` (2,000, as the
+paper does). ``--prune`` ranks in three stages for large galleries (a depth-image prefilter
 on all, depth-image registration on the best 15 %, the full match on the best few; ``core.recognition.Pruning``):
 each ranking entry then says which stage scored it.
 
@@ -28,7 +29,7 @@ import numpy as np
 import _cli
 import _meshdir
 
-from facerecon.core.recognition import PREPARE_MODES, Pruning, Scoring, check_p_rate, prepare_face
+from facerecon.core.recognition import PREPARE_MODES, PREPARE_VERTICES, Pruning, Scoring, check_p_rate, prepare_face
 
 METHODS = ("partial-icp", "icp", "pca")
 STAGE_NAMES = ("prefilter", "registered", "full")  # core.recognition PREFILTER, REGISTERED, FULL
@@ -42,6 +43,9 @@ def parse_args(argv):
     p.add_argument("--p-rate", default="0.5", help="kept fraction of pairs in (0, 1], or 'auto' (default 0.5)")
     p.add_argument("--prepare", choices=PREPARE_MODES, default="none",
                    help="align (and crop) every mesh first (default: none, the meshes are prepared)")
+    p.add_argument("--vertices", type=int, default=PREPARE_VERTICES,
+                   help=f"with --prepare align+crop, simplify each face to about this many vertices "
+                        f"(default {PREPARE_VERTICES}, as the paper; 0 keeps the scanner's resolution)")
     p.add_argument("--workers", type=int, default=1, help="processes for matching (default 1)")
     p.add_argument("--prune", action="store_true", help="three-stage ranking for large galleries (prefilter, registered, full)")
     p.add_argument("--step", choices=("point_to_plane", "point_to_point"), default="point_to_plane")
@@ -53,6 +57,8 @@ def parse_args(argv):
         args.p_rate = 1.0 if args.method == "icp" else check_p_rate(args.p_rate, "--p-rate")
     except ValueError as exc:
         p.error(str(exc))
+    if args.vertices < 0 or 0 < args.vertices < 100:
+        p.error(f"--vertices must be 0 (keep all) or at least 100, got {args.vertices}")
     if args.workers < 1:
         p.error(f"--workers must be >= 1, got {args.workers}")
     if args.max_iterations < 1:
@@ -60,12 +66,12 @@ def parse_args(argv):
     return args
 
 
-def _load(folder, what, prepare):
+def _load(folder, what, prepare, vertices):
     files = _meshdir.mesh_files(folder, what)
     meshes = []
     for path, (v, f) in zip(files, _meshdir.read_meshes(files)):
         try:
-            meshes.append(prepare_face(v, f, prepare))
+            meshes.append(prepare_face(v, f, prepare, vertices))
         except ValueError as exc:
             raise ValueError(f"{path.name}: {exc}") from None
     return files, meshes
@@ -95,8 +101,8 @@ def _icp_rankings(args, gallery, probes):
 def main(argv):
     args = parse_args(argv)
     t0 = time.perf_counter()
-    gallery_files, gallery = _load(args.gallery, "gallery", args.prepare)
-    probe_files, probes = _load(args.probes, "probes", args.prepare)
+    gallery_files, gallery = _load(args.gallery, "gallery", args.prepare, args.vertices)
+    probe_files, probes = _load(args.probes, "probes", args.prepare, args.vertices)
     t_read = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -131,6 +137,7 @@ def main(argv):
         "method": args.method,
         "p_rate": None if args.method == "pca" else args.p_rate,
         "prepare": args.prepare,
+        "prepared_vertices": args.vertices if args.prepare == "align+crop" else None,
         "workers": args.workers,
         "pruned": bool(args.prune),
         "score": "PCA distance" if args.method == "pca" else "partial-ICP E (RMS mm), lower is better",
