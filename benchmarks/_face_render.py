@@ -4,7 +4,7 @@ A face mesh (mm, +y up, +z toward the viewer) is rendered by Blender's Cycles on
 an orthographic camera looking along -z, lit by one sun (frontal, or turned about the vertical
 axis), with a skin-like albedo that has the features a face detector looks for: dark brows,
 eyes with iris and pupil, reddish lips. Its true depth is the same mesh rasterised on the
-render's pixel grid (``core.depth_image``), so every pixel of the PNG has the z of the surface
+render's pixel grid (``core.geometry.depth_image``), so every pixel of the PNG has the z of the surface
 it shows. Only triangles facing the camera count: where an open model (no mouth cavity, eye
 holes) lets the camera see the inside of the head, the true depth is NaN, not the skull's back.
 
@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from facerecon.core.depth_image import DepthGrid, depth_image
-from facerecon.core.mesh import face_normals
+from facerecon.core.geometry.depth_image import DepthGrid, depth_image
+from facerecon.core.geometry.mesh import face_normals
 
 OUT = Path(__file__).resolve().parent / "out" / "renders"
 SKIN = np.array([0.72, 0.50, 0.40])

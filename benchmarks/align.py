@@ -4,7 +4,7 @@ Data: procedural faces with random identities and expressions, a head around the
 shoulders, hair cap, ears), a random pose (yaw +-45, pitch +-30, roll +-30 degrees), range-scanned
 with 0.2 mm noise at the pixel pitch that gives about 10,000 vertices, two holes, 0.3 % spikes.
 Each run is a new scan. Columns: ``align_face`` (segmentation, symmetry plane, landmarks, frame),
-``crop_face``, simplification to 2,000 vertices (``core.simplify``), their sum, and, as the
+``crop_face``, simplification to 2,000 vertices (``core.geometry.simplify``), their sum, and, as the
 baseline measured in the same process, aligning the already-cropped face with segmentation off
 (the cost of the raw-scan handling is the ratio).
 
@@ -23,11 +23,12 @@ from pathlib import Path
 import numpy as np
 
 import _cli
-from facerecon.core import rigid, scanner
-from facerecon.core.align import align_face
-from facerecon.core.crop import crop_face
-from facerecon.core.simplify import simplify
-from facerecon.core.synthetic import FaceExpression, random_identity, synthetic_face
+from facerecon.core.geometry import rigid
+from facerecon.evaluation import scanner
+from facerecon.core.face.align import align_face
+from facerecon.core.face.crop import crop_face
+from facerecon.core.geometry.simplify import simplify
+from facerecon.core.face.synthetic import FaceExpression, random_identity, synthetic_face
 
 OUT = Path(__file__).resolve().parent / "out"
 TARGET_VERTICES = 10_000

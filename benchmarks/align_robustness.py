@@ -1,6 +1,6 @@
 """Alignment robustness on 200 simulated raw scans: nose-tip and symmetry-normal errors.
 
-Each case (``core.align_eval``): a procedural, ICT or Surrey face (the models when
+Each case (``evaluation.align_eval``): a procedural, ICT or Surrey face (the models when
 ``../shared/data`` is present) with a random identity and expression (neutral, smile, surprise,
 sad at 0.5-1.0), a head around it (neck, shoulders, hair cap, ears), a random pose (yaw +-45,
 pitch +-30, roll +-30 degrees, +-200 mm), range-scanned at 2 mm with 0.1-0.4 mm noise, 0-3 holes
@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 import _cli
-from facerecon.core import align_eval
-from facerecon.core.face_model import load_face_model
+from facerecon.evaluation import align_eval
+from facerecon.evaluation.face_model import load_face_model
 
 OUT = Path(__file__).resolve().parent / "out"
 MODELS = {"ict": _bootstrap.SHARED_DATA / "ict_face_model" / "ict_face_model.npz",

@@ -19,7 +19,7 @@ os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="facerec
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
-from facerecon.core import rigid  # noqa: E402
+from facerecon.core.geometry import rigid  # noqa: E402
 from facerecon.facerecon_addon import bridge  # noqa: E402
 
 

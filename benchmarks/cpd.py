@@ -24,7 +24,11 @@ import tracemalloc
 
 import numpy as np
 
-from facerecon.core import cpd, crop, deformation, mesh, rigid, scanner, synthetic
+from facerecon.core.deformation import deformation
+from facerecon.core.face import crop, synthetic
+from facerecon.core.geometry import mesh, rigid
+from facerecon.core.registration import cpd
+from facerecon.evaluation import scanner
 
 try:
     import pycpd

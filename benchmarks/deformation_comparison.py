@@ -7,7 +7,7 @@
 
 Data: the reference is the model's mean face, the scans are random identities with an expression
 (smile, surprise, sad; strength 0.6-1.0) under a small random pose. Both are re-meshed by the
-virtual range scanner (``core.scanner``, different pixel grids) at the spacing that gives the
+virtual range scanner (``evaluation.scanner``, different pixel grids) at the spacing that gives the
 requested point count inside the paper-000 crop ellipse, so vertex order carries no correspondence.
 The true scan position of every reference vertex is known (same model topology: barycentric
 transfer), so the distance error is measured against the truth and split into its parts along
@@ -29,8 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from facerecon.core import crop, deformation, harmonics, metrics, rigid, scanner
-from facerecon.core.face_model import load_face_model
+from facerecon.core.deformation import deformation, harmonics
+from facerecon.core.face import crop
+from facerecon.core.geometry import rigid
+from facerecon.core.recognition import metrics
+from facerecon.evaluation import scanner
+from facerecon.evaluation.face_model import load_face_model
 
 SHARED = _bootstrap.SHARED_DATA
 MODELS = {"ict": SHARED / "ict_face_model" / "ict_face_model.npz",
@@ -86,7 +90,7 @@ def table(title, rows, keys):
 def identify(model, people, bases, rng, points=1500):
     """Rank-1, CMC and ROC from deformation fields: each person's neutral scan is the gallery,
     an expression scan the probe; the score is the RMS difference of the two fields on the mean
-    face (``core.deformation.field_scores``, ``core.metrics``)."""
+    face (``core.deformation.deformation.field_scores``, ``core.recognition.metrics``)."""
     mean_v, mean_f = model.face(region="face")
     ref = scanned(mean_v, mean_f, points, rng)
     scans = []

@@ -1,7 +1,7 @@
 """Partial ICP timing and accuracy, with Open3D's ICP on the same data when it is installed.
 
-Data: a procedural face (``core.synthetic``) as the reference surface and a probe of N random
-points on its triangles (``core.probes``): "clean" (every point on the surface, no noise) or
+Data: a procedural face (``core.face.synthetic``) as the reference surface and a probe of N random
+points on its triangles (``evaluation.probes``): "clean" (every point on the surface, no noise) or
 "partial" (80 % on a reference that lacks the top of the forehead, 15 % beyond it, 5 % outliers
 8-25 mm off the surface, 0.05 mm noise). The probe starts at a random pose 3 deg / 3 mm from the
 truth (a different one per run). Reported: median wall time (the reference's index is built
@@ -32,11 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
-from facerecon.core import rigid
-from facerecon.core.icp import partial_icp
-from facerecon.core.probes import partial_probe, sample_surface
-from facerecon.core.surface import Surface
-from facerecon.core.synthetic import synthetic_face
+from facerecon.core.geometry import rigid
+from facerecon.core.registration.icp import partial_icp
+from facerecon.evaluation.probes import partial_probe, sample_surface
+from facerecon.core.geometry.surface import Surface
+from facerecon.core.face.synthetic import synthetic_face
 
 OUT = Path(__file__).resolve().parent / "out"
 MAX_ITERATIONS = 50

@@ -1,11 +1,11 @@
 """1:N identification time: one probe against galleries of 100 and 1,000 faces of about 2,000 vertices.
 
-Data: ICT-model faces (``core.expression_set.make_scan``): random identities, re-meshed by the virtual
+Data: ICT-model faces (``evaluation.expression_set.make_scan``): random identities, re-meshed by the virtual
 range scanner (2.75 mm pitch, 0.1-0.2 mm noise, small pose), placed in the canonical frame by the
 true landmarks with a 1 deg / 1 mm error and cropped. Gallery: neutral scans. Probes: new scans of
 randomly chosen gallery subjects with a smile, surprise or sad expression (strength 0.6-1.0).
 
-Per gallery size and probe: the pruned ranking (``core.recognition.Pruning``: depth prefilter on
+Per gallery size and probe: the pruned ranking (``core.recognition.recognition.Pruning``: depth prefilter on
 all, depth-image registration of the shortlist, full partial ICP on the best few) with 2 workers and with
 1, and the exhaustive ranking (full partial ICP on every gallery face) with 2 workers. Reported: the
 median wall time per probe, and on every probe whether the pruned rank-1 equals the exhaustive
@@ -26,9 +26,9 @@ import numpy as np
 
 import _cli
 
-from facerecon.core.expression_set import make_scan
-from facerecon.core.face_model import load_face_model
-from facerecon.core.recognition import Gallery, Matcher, Pruning, Scoring
+from facerecon.evaluation.expression_set import make_scan
+from facerecon.evaluation.face_model import load_face_model
+from facerecon.core.recognition.recognition import Gallery, Matcher, Pruning, Scoring
 
 OUT = Path(__file__).resolve().parent / "out"
 ICT = Path(_bootstrap.SHARED_DATA) / "ict_face_model"

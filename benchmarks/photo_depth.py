@@ -1,6 +1,6 @@
 """Accuracy of photo -> depth against the true depth of rendered faces.
 
-Faces: procedural (``core.synthetic``), ICT and Surrey model faces (``core.face_model``, from
+Faces: procedural (``core.face.synthetic``), ICT and Surrey model faces (``evaluation.face_model``, from
 ../shared/data when present), neutral and with expressions, each rendered by Cycles (CPU,
 orthographic front camera) under a frontal sun and a sun turned 30 degrees about the vertical
 axis, with a painted skin albedo (brows, eyes, lips). The pipeline runs on the rendered PNG with
@@ -27,8 +27,8 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _face_render as fr  # noqa: E402
 
-from facerecon.core import photo  # noqa: E402
-from facerecon.core.synthetic import FaceExpression, random_identity, synthetic_face  # noqa: E402
+from facerecon.core.photo import photo  # noqa: E402
+from facerecon.core.face.synthetic import FaceExpression, random_identity, synthetic_face  # noqa: E402
 
 DATA = _bootstrap.SHARED_DATA
 OUT = Path(__file__).resolve().parent / "out"
@@ -77,7 +77,7 @@ def benchmark_faces(quick: bool):
         name = "neutral" if expr is None else ("smile" if expr.smile else "surprise")
         out.append((f"procedural{k}_{name}", face.vertices, face.faces,
                     fr.painted_albedo(face.vertices, synthetic_marks(face))))
-    from facerecon.core.face_model import load_face_model
+    from facerecon.evaluation.face_model import load_face_model
 
     ict_path = DATA / "ict_face_model" / "ict_face_model.npz"
     if ict_path.exists():

@@ -31,8 +31,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _face_render as fr  # noqa: E402
 import photo_depth as accuracy_bench  # noqa: E402
 
-from facerecon.core import photo, photo_depth  # noqa: E402
-from facerecon.core.photo_image import load_photo  # noqa: E402
+from facerecon.core.photo import photo, photo_depth  # noqa: E402
+from facerecon.core.photo.photo_image import load_photo  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out"
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "photo_to_points.py"
@@ -116,7 +116,7 @@ def cell_size_figure(clouds, path: Path):
     bpy = fr.bpy_module()
     import math
 
-    from facerecon.core.photo_image import srgb_to_linear
+    from facerecon.core.photo.photo_image import srgb_to_linear
     from facerecon.facerecon_addon import bridge, shading
 
     tiles = []

@@ -4,7 +4,7 @@
 
 Identity spread: RMS distance (mm) between corresponding vertices of pairs of random neutral faces,
 nose tips at the origin. Expression size: RMS and maximum displacement (mm) of each expression class
-at full strength from the same face's neutral. Rows for the procedural faces (``core.synthetic``) and,
+at full strength from the same face's neutral. Rows for the procedural faces (``core.face.synthetic``) and,
 when ``../shared/data`` is present, for the ICT (face region) and Surrey models. Then the time of
 ``range_scan`` on a 10k-vertex procedural face at 1 mm spacing and of a full ``raw_head_scan``.
 """
@@ -16,8 +16,9 @@ import time
 
 import numpy as np
 
-from facerecon.core import scanner, synthetic
-from facerecon.core.face_model import load_face_model
+from facerecon.core.face import synthetic
+from facerecon.evaluation import scanner
+from facerecon.evaluation.face_model import load_face_model
 
 CLASSES = ("smile", "surprise", "sad")
 

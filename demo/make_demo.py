@@ -32,8 +32,9 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "scripts"))
 import _bootstrap  # noqa: E402,F401  (the repository as package ``facerecon``)
-from facerecon.core import colormap, rigid, synthetic  # noqa: E402
-from facerecon.core.surface import Surface  # noqa: E402
+from facerecon.core.face import synthetic  # noqa: E402
+from facerecon.core.geometry import colormap, rigid  # noqa: E402
+from facerecon.core.geometry.surface import Surface  # noqa: E402
 from facerecon.facerecon_addon import bridge, shading  # noqa: E402
 
 RENDER_SIZE = (960, 540)
@@ -208,7 +209,7 @@ def step_align(demo: Demo) -> list[str]:
     upright like the faces), with its nose empties, symmetry plane and central profile; Crop
     Face cuts the paper's cylinder and decimates it to 2,000 vertices, shown below the scan.
     """
-    from facerecon.core import scanner
+    from facerecon.evaluation import scanner
 
     identity = synthetic.random_identity(np.random.default_rng(PEOPLE["A"]))
     face = synthetic.synthetic_face(identity, n_vertices=6000)

@@ -310,7 +310,7 @@ def _link_new_object(name: str, data, collection):
 
 def new_mesh(name: str, vertices, faces):
     """A new mesh datablock (not linked to any object) from a checked triangle mesh (V, F)."""
-    from ..core.mesh import validate_mesh
+    from ..core.geometry.mesh import validate_mesh
 
     v, f = validate_mesh(vertices, faces, name=name)
     return _mesh_data(name, v, f)
@@ -328,7 +328,7 @@ def new_point_cloud_object(name: str, points, colors=None, radius=0.5, collectio
     vertices-only mesh that ``object.convert`` turns into a point cloud; custom attributes
     carry over. ``radius`` is a scalar or (N,) array in mm.
     """
-    from ..core.mesh import as_points
+    from ..core.geometry.mesh import as_points
 
     p = as_points(points, f"{name} points")
     r = np.broadcast_to(np.asarray(radius, dtype=np.float32), (len(p),)) if np.ndim(radius) == 0 \

@@ -1,5 +1,5 @@
 """Partial-ICP settings shared by the panels that run it (Match, Identify): the properties as a
-PropertyGroup mixin, their panel rows, and their translation into ``core.icp.partial_icp``
+PropertyGroup mixin, their panel rows, and their translation into ``core.registration.icp.partial_icp``
 arguments. Not registered by itself (no classes of its own)."""
 
 from bpy.props import EnumProperty, FloatProperty, IntProperty

@@ -121,7 +121,7 @@ def save_mesh(path, vertices, faces, point_attributes=None) -> None:
     PLY stores them as vertex properties (a (N, 3) array as ``name_x/_y/_z``); OBJ and STL
     cannot hold them and write the geometry only (see ``ATTRIBUTE_FORMATS``).
     """
-    from ..core.mesh import validate_mesh
+    from ..core.geometry.mesh import validate_mesh
 
     path = Path(path)
     ext = _format(path)

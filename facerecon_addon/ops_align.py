@@ -2,7 +2,7 @@
 FaceRecon > Align & Crop panel.
 
 Align Face, on every selected mesh: finds the symmetry plane, nose tip and nose base
-(``core.align``) and sets the object's matrix so the face sits in the canonical frame in world
+(``core.face.align``) and sets the object's matrix so the face sits in the canonical frame in world
 space (origin at the nose tip, +x the subject's left, +y toward the forehead, +z out of the face);
 the mesh data is untouched unless "Apply to Mesh" is on. It adds, parented to the face and in the
 FaceRecon collection, the empties "<name> nose tip" / "<name> nose base" and optionally the
@@ -136,7 +136,7 @@ def _add_helpers(obj, alignment, local_to_canonical, settings, collection):
     """Empties at the landmarks, and the plane / profile objects, all in the face's mesh space."""
     import numpy as np
 
-    from ..core import rigid
+    from ..core.geometry import rigid
 
     canonical_to_local = np.linalg.inv(local_to_canonical)
     tip, base = rigid.apply(np.stack([alignment.nose_tip, alignment.nose_base]), *alignment_world_to_local(obj))
@@ -164,7 +164,7 @@ def alignment_world_to_local(obj):
     import numpy as np
 
     from . import bridge
-    from ..core import rigid
+    from ..core.geometry import rigid
 
     return rigid.from_matrix4(np.linalg.inv(bridge.world_matrix(obj)))
 
@@ -197,7 +197,7 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
 
     def plan(self, context, obj):
         from . import bridge
-        from ..core.align import align_face
+        from ..core.face.align import align_face
 
         settings = _settings(context)
         v, f = bridge.read_mesh(obj)
@@ -207,7 +207,7 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
         import numpy as np
 
         from . import bridge
-        from ..core import rigid
+        from ..core.geometry import rigid
 
         settings = _settings(context)
         collection = bridge.facerecon_collection(context)
@@ -281,9 +281,9 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
 
     def plan(self, context, obj):
         from . import bridge
-        from ..core import rigid
-        from ..core.align import align_face
-        from ..core.crop import crop_face
+        from ..core.geometry import rigid
+        from ..core.face.align import align_face
+        from ..core.face.crop import crop_face
 
         settings = _settings(context)
         local, f = _local_mesh(obj)

@@ -1,7 +1,7 @@
 """Deformation: multiscale nonrigid-deformation recovery and manifold harmonics (Cai and Da 2012).
 
 Recover Deformation: select the scan, then the reference last (active). The deformation that
-maps the reference onto the scan (``core.deformation``) is written on the reference:
+maps the reference onto the scan (``core.deformation.deformation``) is written on the reference:
 
 - ``fr_deformation`` (FLOAT_VECTOR, mm): the field ``v`` per reference vertex, in the
   reference's object axes (``scan ~ s R (reference + v) + t``).
@@ -89,7 +89,7 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
     def _prepare(self, context):
         """(reference name, scan name, progress generator) or a ValueError."""
         from . import bridge
-        from ..core import deformation
+        from ..core.deformation import deformation
 
         reference, scan = inputs.active_and_other_mesh(context, "reference", "scan")
         ref_v, ref_f = bridge.read_mesh(reference)
@@ -116,7 +116,7 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
         import numpy as np
 
         from . import bridge
-        from ..core import colormap, rigid
+        from ..core.geometry import colormap, rigid
 
         ref_name, scan_name, _ = job
         res = self._result
@@ -159,7 +159,8 @@ class FACERECON_OT_manifold_harmonics(inputs.ObjectModeOperator, bpy.types.Opera
         import numpy as np
 
         from . import bridge
-        from ..core import colormap, harmonics
+        from ..core.deformation import harmonics
+        from ..core.geometry import colormap
 
         s = _settings(context)
         try:

@@ -66,7 +66,7 @@ class FACERECON_OT_identify(modal_job.ModalJob, inputs.ObjectModeOperator, bpy.t
     def _prepare(self, context):
         """(probe name, probe points, gallery names, matcher, scoring) or a ValueError."""
         from . import bridge
-        from ..core.recognition import Gallery, Matcher, Scoring, as_probe
+        from ..core.recognition.recognition import Gallery, Matcher, Scoring, as_probe
 
         settings = _settings(context)
         probe = inputs.active_mesh(context, "No probe: make the face to identify the active object", "Probe")

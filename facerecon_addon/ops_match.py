@@ -57,9 +57,9 @@ class FACERECON_OT_match_faces(inputs.ObjectModeOperator, bpy.types.Operator):
         import numpy as np
 
         from . import bridge
-        from ..core import colormap, rigid
-        from ..core.icp import partial_icp
-        from ..core.surface import Surface
+        from ..core.geometry import colormap, rigid
+        from ..core.registration.icp import partial_icp
+        from ..core.geometry.surface import Surface
 
         settings = _settings(context)
         try:

@@ -3,7 +3,7 @@
 A face photo (an image file, or an image already in Blender) becomes a coloured point cloud
 (or a triangulated grid mesh) in the "FaceRecon" collection: face detection, the 320 x 400
 crop, depth by the chosen mode, Linear Pixel Shuffling with the cell size, then scale,
-rotation and depth strength (``core.photo``). Each point carries the photo's colour in the
+rotation and depth strength (``core.photo.photo``). Each point carries the photo's colour in the
 ``fr_color`` attribute (linear, as Blender stores colours) and a ``radius`` that grows with the
 cell size, so sparse clouds still close up; the material "FaceRecon fr_color" shows the
 colours in Material Preview and renders. Running again updates the same object.
@@ -101,7 +101,7 @@ def image_pixels(image):
     """An image datablock's pixels as (H, W, 4) float32, top row first, display (sRGB) values."""
     import numpy as np
 
-    from ..core.photo_image import linear_to_srgb
+    from ..core.photo.photo_image import linear_to_srgb
 
     w, h = image.size
     if w == 0 or h == 0:
@@ -171,8 +171,8 @@ def build_result(context, cloud, settings, name: str):
     import numpy as np
 
     from . import bridge, shading
-    from ..core.photo import grid_mesh
-    from ..core.photo_image import srgb_to_linear
+    from ..core.photo.photo import grid_mesh
+    from ..core.photo.photo_image import srgb_to_linear
 
     rotation = tuple(math.degrees(a) for a in settings.rotation)
     if settings.output == "MESH":
@@ -201,7 +201,7 @@ def _use_model_cache() -> None:
     """Keep the built face-prior model in the extension's user folder (saves 1.5 s per session),
     not in the home cache the scripts use; no such folder (not installed as an extension, or not
     writable) means the model lives in memory only."""
-    from ..core import photo_prior
+    from ..core.photo import photo_prior
 
     if photo_prior.CACHE_DIR is None:
         try:
@@ -213,7 +213,7 @@ def _use_model_cache() -> None:
 
 def run_pipeline(operator, context, source_override: str = ""):
     """Shared by both operators: photo -> cloud -> object. Returns the operator's result set."""
-    from ..core.photo import photo_to_points
+    from ..core.photo.photo import photo_to_points
 
     _use_model_cache()
     settings = _settings(context)
@@ -270,7 +270,7 @@ class FACERECON_OT_capture_photo(inputs.ObjectModeOperator, bpy.types.Operator):
     def execute(self, context):
         import numpy as np
 
-        from ..core.photo_image import capture_frame
+        from ..core.photo.photo_image import capture_frame
 
         settings = _settings(context)
         try:

@@ -1,6 +1,6 @@
 """Add > Mesh > Synthetic Face: a procedural face with known landmarks, at the 3D cursor.
 
-The operator's properties mirror ``core.synthetic.FaceIdentity`` and ``FaceExpression``
+The operator's properties mirror ``core.face.synthetic.FaceIdentity`` and ``FaceExpression``
 field by field (defaults and limits are read from the dataclasses, so they stay in one
 place); change them in the redo panel. Sizes are millimetres, one scene unit per mm. The
 true landmarks are stored on the object as custom properties in object (local) coordinates:
@@ -19,7 +19,7 @@ from bpy_extras.object_utils import AddObjectHelper, object_data_add
 from . import inputs
 
 # Imported at load time, unlike other core modules: the properties are built from its dataclasses.
-from ..core.synthetic import FaceExpression, FaceIdentity
+from ..core.face.synthetic import FaceExpression, FaceIdentity
 
 IDENTITY_NAMES = tuple(f.name for f in fields(FaceIdentity))
 EXPRESSION_NAMES = tuple(f.name for f in fields(FaceExpression))
@@ -74,7 +74,7 @@ class FACERECON_OT_face_add(inputs.ObjectModeOperator, bpy.types.Operator, AddOb
 
     def execute(self, context):
         from . import bridge
-        from ..core.synthetic import synthetic_face
+        from ..core.face.synthetic import synthetic_face
 
         try:
             identity = FaceIdentity(**{n: getattr(self, n) for n in IDENTITY_NAMES})

@@ -7,7 +7,7 @@ Mesh files: .ply/.obj/.stl (read through Blender's importers, file coordinates k
 Per input, written to ``--out``: ``<name>_aligned.ply`` (the whole scan in the canonical frame:
 origin at the nose tip, +x the subject's left, +y toward the forehead, +z out of the face) or, with
 ``--crop``, ``<name>_face.ply`` (the paper's elliptical-cylinder crop, default X1=0 Y1=20 A=60 B=80
-mm), optionally simplified to about N vertices (vertex clustering, ``core.simplify``: every output
+mm), optionally simplified to about N vertices (vertex clustering, ``core.geometry.simplify``: every output
 vertex is an input vertex).
 
 The JSON holds, per input and in THE INPUT FILE'S COORDINATES: the nose tip, nose base, symmetry
@@ -24,10 +24,10 @@ from pathlib import Path
 
 import _cli
 
-from facerecon.core.align import MAX_RESIDUAL_MM, align_face
-from facerecon.core.crop import DEFAULT_ELLIPSE, crop_face
-from facerecon.core.frame import DEFAULT_TILT_DEG
-from facerecon.core.simplify import simplify
+from facerecon.core.face.align import MAX_RESIDUAL_MM, align_face
+from facerecon.core.face.crop import DEFAULT_ELLIPSE, crop_face
+from facerecon.core.face.frame import DEFAULT_TILT_DEG
+from facerecon.core.geometry.simplify import simplify
 
 
 def parse_args(argv):

@@ -8,7 +8,7 @@
 Data, either
 - a face model (``--model PATH`` or ``--data PATH`` with an ICT/Surrey ``.npz`` or its folder): the
   script generates the paper's database, ``--subjects`` x 9 scans (3 neutral, 2 smile, 2 surprise,
-  2 sad), see ``core.expression_set``; ``--prepare align`` (default) aligns and crops every scan
+  2 sad), see ``evaluation.expression_set``; ``--prepare align`` (default) aligns and crops every scan
   automatically, ``truth`` places it by the model's true landmarks with a 1 deg / 1 mm error;
 - or a folder of mesh files named ``SUBJECT_EXPRESSION_TAKE.ply|obj|stl`` (e.g. ``s07_smile_2.ply``;
   expressions neutral / smile / surprise / sad, others become extra probe sets); ``--prepare none``
@@ -16,7 +16,7 @@ Data, either
 
 Protocol: gallery = each subject's lowest-numbered neutral scan; probe sets smile, surprise, sad,
 neutral and whole (all probes). Scores: partial-ICP E for the paper's 12 p-rates and the single best
-pair after ICP on all pairs (``core.recognition.paper_sweep``); p-rates run warm-started from the
+pair after ICP on all pairs (``core.recognition.recognition.paper_sweep``); p-rates run warm-started from the
 next larger one unless ``--cold-start`` (the paper's independent runs). PCA: 40 components of the
 depth images of all scans. Prints the tables of the paper's Fig. 4 and Fig. 5, writes them as JSON,
 and draws both figures into one PNG (OpenCV, ``scripts/_plot.py``).
@@ -31,7 +31,7 @@ import numpy as np
 
 import _cli
 
-from facerecon.core.recognition import PAPER_P_RATES, SINGLE_PAIR, Scoring, check_p_rate
+from facerecon.core.recognition.recognition import PAPER_P_RATES, SINGLE_PAIR, Scoring, check_p_rate
 
 PAPER = {  # the paper's reported figures (sec. 4.2, 4.3)
     "whole_best_p_rate": 0.9688, "whole_p1": 0.8969, "pca_non_neutral": 0.7541, "pca_neutral": 0.925,
@@ -105,8 +105,8 @@ class _Progress:
 
 
 def _generated(args):
-    from facerecon.core.expression_set import ScanSettings, generate_expression_set
-    from facerecon.core.face_model import load_face_model
+    from facerecon.evaluation.expression_set import ScanSettings, generate_expression_set
+    from facerecon.evaluation.face_model import load_face_model
 
     model = load_face_model(args.source)
     scans = generate_expression_set(model, args.subjects, seed=args.seed, prepare=args.prepare,
@@ -123,8 +123,8 @@ def _generated(args):
 def _from_folder(args):
     import _meshdir
 
-    from facerecon.core.expression_set import parse_scan_name
-    from facerecon.core.recognition import prepare_face
+    from facerecon.evaluation.expression_set import parse_scan_name
+    from facerecon.core.recognition.recognition import prepare_face
 
     files = _meshdir.mesh_files(args.source, "data")
     labels = []
@@ -197,8 +197,8 @@ def _summary(result):
 
 def _whole_set_metrics(result, subjects):
     """CMC (ranks 1-5), EER and verification rate at FAR 0.1 % / 1 % on the whole probe set, for the
-    best scoring, p = 1 and PCA (``core.metrics``)."""
-    from facerecon.core.metrics import cmc, equal_error_rate, roc, same_identity_mask, verification_rate_at_far
+    best scoring, p = 1 and PCA (``core.recognition.metrics``)."""
+    from facerecon.core.recognition.metrics import cmc, equal_error_rate, roc, same_identity_mask, verification_rate_at_far
 
     subjects = np.asarray(subjects)
     probe_labels, gallery_labels = subjects[result.probe_index], subjects[result.gallery_index]
@@ -264,7 +264,7 @@ def _plot(path, result):
 
 def main(argv):
     args = parse_args(argv)
-    from facerecon.core.expression_experiment import run_experiment
+    from facerecon.evaluation.expression_experiment import run_experiment
 
     t0 = time.perf_counter()
     meshes, subjects, expressions, takes, names, info = (_generated if args.generate else _from_folder)(args)

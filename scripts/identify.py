@@ -11,7 +11,7 @@ probe's points matched onto the gallery surface), ``icp`` (the same with every p
 faces together, which uses no labels). ``--prepare`` brings raw scans into the canonical frame
 (``align``) and cuts the face out (``align+crop``) first; with ``none`` the files must already be
 aligned and cropped. ``--prune`` ranks in three stages for large galleries (a depth-image prefilter
-on all, depth-image registration on the best 15 %, the full match on the best few; ``core.recognition.Pruning``):
+on all, depth-image registration on the best 15 %, the full match on the best few; ``core.recognition.recognition.Pruning``):
 each ranking entry then says which stage scored it.
 
 The JSON holds, per probe file, the gallery files ranked best first with their scores, and the
@@ -28,10 +28,10 @@ import numpy as np
 import _cli
 import _meshdir
 
-from facerecon.core.recognition import PREPARE_MODES, Pruning, Scoring, check_p_rate, prepare_face
+from facerecon.core.recognition.recognition import PREPARE_MODES, Pruning, Scoring, check_p_rate, prepare_face
 
 METHODS = ("partial-icp", "icp", "pca")
-STAGE_NAMES = ("prefilter", "registered", "full")  # core.recognition PREFILTER, REGISTERED, FULL
+STAGE_NAMES = ("prefilter", "registered", "full")  # core.recognition.recognition PREFILTER, REGISTERED, FULL
 
 
 def parse_args(argv):
@@ -72,7 +72,7 @@ def _load(folder, what, prepare):
 
 
 def _pca_scores(gallery, probes):
-    from facerecon.core.pca_baseline import depth_features, fit_pca, pca_scores
+    from facerecon.core.recognition.pca_baseline import depth_features, fit_pca, pca_scores
 
     features = depth_features(gallery + probes)
     pca = fit_pca(features.vectors)
@@ -83,7 +83,7 @@ def _pca_scores(gallery, probes):
 
 
 def _icp_rankings(args, gallery, probes):
-    from facerecon.core.recognition import Gallery, Matcher
+    from facerecon.core.recognition.recognition import Gallery, Matcher
 
     scoring = Scoring(args.p_rate)
     pruning = Pruning() if args.prune else None

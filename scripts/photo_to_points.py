@@ -4,8 +4,8 @@
         [--cell-size C] [--scale S] [--rotate X Y Z] [--strength MM] [--normalize] [--no-refine]
         [--margin M] [--box X Y W H] [--prior-mesh MESH] [--depth-map OUT.npy] [--json OUT.json]
 
-The same pipeline as the Photo to Point Cloud operator (``core.photo``). The PLY is written by
-numpy (``core.point_ply``: x y z float32 in mm, red green blue uchar), so a run needs neither
+The same pipeline as the Photo to Point Cloud operator (``core.photo.photo``). The PLY is written by
+numpy (``core.geometry.point_ply``: x y z float32 in mm, red green blue uchar), so a run needs neither
 bpy nor its memory; only ``--prior-mesh`` imports bpy, to read the mesh with Blender's
 importers. The JSON report holds the face and crop boxes (source pixels), the point count,
 the time of each step (ms) and the process's peak memory (MB): the peak resident size and what
@@ -47,8 +47,8 @@ def _peak_mb() -> float:
 
 
 def parse_args(argv):
-    from facerecon.core import photo
-    from facerecon.core.photo_depth import MODES
+    from facerecon.core.photo import photo
+    from facerecon.core.photo.photo_depth import MODES
 
     p = _cli.ArgumentParser(description="Photo of a face -> coloured 3D point cloud (PLY).")
     p.add_argument("image", help="photo with a frontal face (PNG, JPEG, TIFF, ...)")
@@ -90,9 +90,9 @@ def main(argv):
     import numpy as np
 
     baseline = _rss_mb()
-    from facerecon.core import photo, photo_prior
-    from facerecon.core.photo_image import load_photo
-    from facerecon.core.point_ply import write_point_ply
+    from facerecon.core.photo import photo, photo_prior
+    from facerecon.core.photo.photo_image import load_photo
+    from facerecon.core.geometry.point_ply import write_point_ply
 
     args = parse_args(argv)
     if args.mode == "prior":

@@ -15,7 +15,7 @@ for the reference). Per scan, written to ``--out``:
 The JSON holds per scan the similarity (scale, rotation matrix and angle, translation), the
 metrics (repetition rate, distance error to the scan surface along the normal), the field's RMS
 and maximum, the EM iterations and the time. The distance error here has no ground truth, so only
-its part along the scan normal is observable (``core.deformation``).
+its part along the scan normal is observable (``core.deformation.deformation``).
 """
 
 import sys, os; sys.path.insert(0, os.path.dirname(os.path.abspath(__file__))); import _bootstrap  # noqa
@@ -27,8 +27,9 @@ import numpy as np
 
 import _cli
 
-from facerecon.core import deformation, rigid
-from facerecon.core.harmonics import WEIGHTS
+from facerecon.core.deformation import deformation
+from facerecon.core.geometry import rigid
+from facerecon.core.deformation.harmonics import WEIGHTS
 
 
 def parse_args(argv):

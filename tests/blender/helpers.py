@@ -17,6 +17,15 @@ REPO = "user_default"
 PACKAGE = f"bl_ext.{REPO}.{EXTENSION_ID}"
 
 
+def modules(*paths):
+    """Modules by their path below the package, keyed by their last name: ``core.*`` from the installed
+    extension (the copy Blender runs), ``evaluation.*`` (not shipped) from the repository's ``facerecon``."""
+    import importlib
+
+    return {p.rpartition(".")[2]: importlib.import_module(f"{'facerecon' if p.startswith('evaluation.') else PACKAGE}.{p}")
+            for p in paths}
+
+
 def grid_mesh(n=12, seed=0):
     """A bumpy triangulated grid whose coordinates are exact in float32."""
     rng = np.random.default_rng(seed)

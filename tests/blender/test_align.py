@@ -1,18 +1,16 @@
 """Align Face and Crop Face in real Blender: a posed raw scan comes out in the canonical frame with
 its landmarks, the crop is the paper's cylinder, and bad input leaves the scene as it was."""
 
-import importlib
-
 import bpy
 import numpy as np
 import pytest
 
-from helpers import PACKAGE, scene_state
+from helpers import modules, scene_state
 
 
 @pytest.fixture
 def core(fr):
-    return {name: importlib.import_module(f"{PACKAGE}.core.{name}") for name in ("rigid", "synthetic", "scanner", "crop")}
+    return modules("core.geometry.rigid", "core.face.synthetic", "evaluation.scanner", "core.face.crop")
 
 
 @pytest.fixture

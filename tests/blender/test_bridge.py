@@ -83,7 +83,7 @@ def test_quads_and_ngons_come_back_as_triangles_covering_the_same_area(empty_sce
 def test_world_transform_is_applied_on_read(empty_scene, bridge, fr):
     from importlib import import_module
 
-    rigid = import_module(f"{PACKAGE}.core.rigid")
+    rigid = import_module(f"{PACKAGE}.core.geometry.rigid")
     v, f = grid_mesh()
     obj = bridge.new_mesh_object("grid", v, f)
     r = rigid.euler_xyz(20.0, -35.0, 70.0)

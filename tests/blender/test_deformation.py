@@ -8,13 +8,13 @@ import bpy
 import numpy as np
 import pytest
 
-from helpers import PACKAGE, scene_state
+from helpers import PACKAGE, modules, scene_state
 
 
 @pytest.fixture
 def core(fr):
-    return {n: importlib.import_module(f"{PACKAGE}.core.{n}")
-            for n in ("rigid", "synthetic", "cpd", "mesh", "harmonics")}
+    return modules("core.geometry.rigid", "core.face.synthetic", "core.registration.cpd", "core.geometry.mesh",
+                   "core.deformation.harmonics")
 
 
 def _select(scan, reference):

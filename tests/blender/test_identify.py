@@ -1,13 +1,11 @@
 """Identify in real Blender: a re-scanned, smiling probe finds its own face in a gallery collection,
 the ranking fills the panel's list, and bad input cancels with the scene unchanged."""
 
-import importlib
-
 import bpy
 import numpy as np
 import pytest
 
-from helpers import PACKAGE, scene_state
+from helpers import modules, scene_state
 
 N_GALLERY = 4
 TRUE_MATCH = 2
@@ -15,7 +13,7 @@ TRUE_MATCH = 2
 
 @pytest.fixture
 def core(fr):
-    return {n: importlib.import_module(f"{PACKAGE}.core.{n}") for n in ("rigid", "synthetic", "scanner")}
+    return modules("core.geometry.rigid", "core.face.synthetic", "evaluation.scanner")
 
 
 @pytest.fixture

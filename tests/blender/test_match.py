@@ -1,17 +1,16 @@
 """Match Faces in real Blender: a probe that is a known rigid move of the reference is matched
 back, its attributes say which vertices moved, and bad input leaves the scene as it was."""
 
-import importlib
-
 import bpy
 import numpy as np
 import pytest
 
-from helpers import PACKAGE, scene_state
+from helpers import modules, scene_state
+
 
 @pytest.fixture
 def core(fr):
-    return {name: importlib.import_module(f"{PACKAGE}.core.{name}") for name in ("rigid", "synthetic", "mesh")}
+    return modules("core.geometry.rigid", "core.face.synthetic", "core.geometry.mesh")
 
 
 @pytest.fixture

@@ -11,7 +11,7 @@ from helpers import PACKAGE, scene_state
 
 @pytest.fixture
 def synthetic(fr):
-    return importlib.import_module(f"{PACKAGE}.core.synthetic")
+    return importlib.import_module(f"{PACKAGE}.core.face.synthetic")
 
 
 def test_menu_entry_is_in_add_mesh(fr):

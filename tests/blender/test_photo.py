@@ -26,7 +26,7 @@ def astronaut_png(tmp_path_factory):
 
 @pytest.fixture
 def core_photo(fr):
-    return importlib.import_module(f"{PACKAGE}.core.photo")
+    return importlib.import_module(f"{PACKAGE}.core.photo.photo")
 
 
 def _settings():
@@ -59,7 +59,7 @@ def test_photo_file_becomes_a_coloured_point_cloud_and_rerunning_updates_it(empt
     expected = core_photo.photo_to_points(str(astronaut_png), mode="brightness", cell_size=2)
     assert len(obj.data.points) == len(expected.points) == s.last_points
     np.testing.assert_allclose(_positions(obj), expected.points, atol=1e-3)
-    srgb = importlib.import_module(f"{PACKAGE}.core.photo_image").srgb_to_linear(expected.colors)
+    srgb = importlib.import_module(f"{PACKAGE}.core.photo.photo_image").srgb_to_linear(expected.colors)
     np.testing.assert_allclose(_colors(obj)[:, :3], srgb, atol=1e-6)
     radius = np.empty(len(obj.data.points), np.float32)
     obj.data.attributes["radius"].data.foreach_get("value", radius)
@@ -140,7 +140,7 @@ def test_a_selected_mesh_serves_as_the_prior_in_its_own_frame(empty_scene, astro
     s.mode, s.prior_object, s.cell_size, s.output, s.depth_strength = "prior", face, 1, "POINTS", 50.0
     assert bpy.ops.facerecon.photo_to_points(filepath=str(astronaut_png)) == {"FINISHED"}
     got = _positions(bpy.data.objects[s.last_object])[:, 2]
-    synthetic = importlib.import_module(f"{PACKAGE}.core.synthetic")
+    synthetic = importlib.import_module(f"{PACKAGE}.core.face.synthetic")
     local = synthetic.synthetic_face(n_vertices=3000)
     expected = core_photo.photo_to_points(str(astronaut_png), mode="prior", strength=50.0,
                                           prior_mesh=(local.vertices, local.faces))
@@ -151,7 +151,7 @@ def test_the_prior_model_is_kept_in_the_extension_user_folder(empty_scene, astro
     s = _settings()
     s.mode, s.prior_object, s.cell_size, s.output = "prior", None, 4, "POINTS"
     assert bpy.ops.facerecon.photo_to_points(filepath=str(astronaut_png)) == {"FINISHED"}
-    prior = importlib.import_module(f"{PACKAGE}.core.photo_prior")
+    prior = importlib.import_module(f"{PACKAGE}.core.photo.photo_prior")
     folder = Path(bpy.utils.extension_path_user(PACKAGE, path="cache"))
     assert Path(prior.CACHE_DIR) == folder
     assert folder.is_relative_to(os.environ["BLENDER_USER_RESOURCES"])  # Blender's user files, not ~/.cache

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from facerecon.core import colormap
+from facerecon.core.geometry import colormap
 
 
 def _luminance(rgba):

@@ -5,7 +5,8 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from facerecon.core import cpd, rigid
+from facerecon.core.geometry import rigid
+from facerecon.core.registration import cpd
 
 
 def height_field(nx=26, ny=30):

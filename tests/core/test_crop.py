@@ -3,13 +3,14 @@
 import numpy as np
 import pytest
 
-from facerecon.core import rigid, scanner
-from facerecon.core.align import align_face
-from facerecon.core.crop import crop_face, inside_ellipse
-from facerecon.core.segment import despike, nose_candidates, segment_raw_scan
-from facerecon.core.simplify import simplify
-from facerecon.core.surface import Surface
-from facerecon.core.synthetic import synthetic_face
+from facerecon.core.geometry import rigid
+from facerecon.evaluation import scanner
+from facerecon.core.face.align import align_face
+from facerecon.core.face.crop import crop_face, inside_ellipse
+from facerecon.core.face.segment import despike, nose_candidates, segment_raw_scan
+from facerecon.core.geometry.simplify import simplify
+from facerecon.core.geometry.surface import Surface
+from facerecon.core.face.synthetic import synthetic_face
 
 
 @pytest.fixture(scope="module")

@@ -3,16 +3,16 @@
 import numpy as np
 import pytest
 
-from facerecon.core.expression_experiment import run_experiment
-from facerecon.core.expression_set import (
+from facerecon.evaluation.expression_experiment import run_experiment
+from facerecon.evaluation.expression_set import (
     PAPER_TAKES,
     ScanSettings,
     generate_expression_set,
     parse_scan_name,
     protocol,
 )
-from facerecon.core.face_model import load_face_model
-from facerecon.core.recognition import Scoring
+from facerecon.evaluation.face_model import load_face_model
+from facerecon.core.recognition.recognition import Scoring
 
 
 def test_protocol_puts_the_first_neutral_scan_of_each_subject_in_the_gallery():

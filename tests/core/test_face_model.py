@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from facerecon.core import mesh
-from facerecon.core.face_model import load_face_model
+from facerecon.core.geometry import mesh
+from facerecon.evaluation.face_model import load_face_model
 
 
 @pytest.fixture(scope="module")

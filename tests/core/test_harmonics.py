@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from facerecon.core import harmonics
+from facerecon.core.deformation import harmonics
 
 
 def icosphere(level: int, radius: float = 1.0):
@@ -68,7 +68,7 @@ def test_symmetric_weight_is_vallet_levy_matrix():
     K, M = harmonics.laplacian(v, f, "symmetric")
     area = M.diagonal()
     np.testing.assert_allclose(area.sum(), harmonics.mixed_areas(v, f).sum())
-    from facerecon.core.mesh import face_areas
+    from facerecon.core.geometry.mesh import face_areas
     np.testing.assert_allclose(area.sum(), face_areas(v, f).sum(), rtol=1e-12)
     sym = K.toarray() / np.sqrt(np.outer(area, area))
     # off-diagonal entries are -(cot a + cot b) / (2 sqrt(A_i A_j)): check one interior edge by hand

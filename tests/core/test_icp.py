@@ -4,11 +4,11 @@ overlap, expression regions dropping out, scoring variants, and clear failures."
 import numpy as np
 import pytest
 
-from facerecon.core import rigid
-from facerecon.core.icp import partial_icp
-from facerecon.core.probes import partial_probe
-from facerecon.core.surface import Surface
-from facerecon.core.synthetic import FaceExpression, FaceIdentity, synthetic_face
+from facerecon.core.geometry import rigid
+from facerecon.core.registration.icp import partial_icp
+from facerecon.evaluation.probes import partial_probe
+from facerecon.core.geometry.surface import Surface
+from facerecon.core.face.synthetic import FaceExpression, FaceIdentity, synthetic_face
 
 TRUE_R = rigid.euler_xyz(3.0, -4.0, 2.5)
 TRUE_T = np.array([4.0, -3.0, 2.5])
@@ -88,7 +88,7 @@ def test_automatic_overlap(partial_case):
 def test_auto_overlap_choice_from_the_nearest_distances_only():
     """The automatic overlap is decided from the smallest distances when the others are only known
     to be farther (the tracker's upper bounds), and says so when they do not suffice."""
-    from facerecon.core.icp import _selector
+    from facerecon.core.registration.icp import _selector
 
     rng = np.random.default_rng(3)
     d = np.r_[np.abs(rng.normal(scale=0.05, size=1400)), rng.uniform(3.0, 20.0, size=600)]

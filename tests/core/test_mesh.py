@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from facerecon.core import mesh
+from facerecon.core.geometry import mesh
 
 
 def _grid(n=4):

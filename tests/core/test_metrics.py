@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from facerecon.core.metrics import (
+from facerecon.core.recognition.metrics import (
     cmc,
     equal_error_rate,
     identification_ranks,

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from facerecon.core.depth_image import DepthGrid, depth_image, fill_holes, sample_depth
-from facerecon.core.metrics import rank_k_rate
-from facerecon.core.pca_baseline import depth_features, fit_pca, pca_scores
+from facerecon.core.geometry.depth_image import DepthGrid, depth_image, fill_holes, sample_depth
+from facerecon.core.recognition.metrics import rank_k_rate
+from facerecon.core.recognition.pca_baseline import depth_features, fit_pca, pca_scores
 
 
 def height_field_mesh(fn, x_range=(-70, 70), y_range=(-70, 110), step=3.0, jitter=0.0, rng=None):

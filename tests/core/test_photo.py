@@ -1,11 +1,13 @@
 """Photo -> point cloud: detection on a real photo, crop geometry, depth modes, transforms, bad input."""
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 
-from facerecon.core import photo, photo_depth, photo_prior, pixel_shuffle
-from facerecon.core.photo_image import load_photo
+from facerecon.core.photo import photo, photo_depth, photo_prior, pixel_shuffle
+from facerecon.core.photo.photo_image import load_photo
 
 ASTRONAUT_FACE = (177, 66, 95, 95)  # what OpenCV's cascade finds in skimage's astronaut (x, y, w, h)
 
@@ -97,7 +99,7 @@ def test_scale_and_rotation_are_applied_to_the_points(astronaut):
     scaled = photo.photo_to_points(astronaut, mode="brightness", cell_size=4, scale=2.0)
     np.testing.assert_allclose(scaled.points, 2.0 * base.points)
     turned = photo.photo_to_points(astronaut, mode="brightness", cell_size=4, scale=2.0, rotation=(10, -20, 90))
-    from facerecon.core.rigid import euler_xyz
+    from facerecon.core.geometry.rigid import euler_xyz
 
     np.testing.assert_allclose(turned.points, 2.0 * base.points @ euler_xyz(10, -20, 90).T, atol=1e-9)
     np.testing.assert_array_equal(turned.colors, base.colors)
@@ -180,10 +182,19 @@ def test_prior_model_cache_is_created_reused_and_never_fatal(tmp_path, monkeypat
         photo_prior.procedural_model.cache_clear()
 
 
+def test_prior_cache_key_reads_the_code_that_builds_the_model():
+    """The key hashes the procedural face, the prior, the rasteriser and the depth grid wherever they
+    live in core/ (a file not found would silently turn the cache off)."""
+    files = photo_prior._model_source_files()
+    assert [f.name for f in files] == ["synthetic.py", "photo_prior.py", "photo_depth.py", "depth_image.py"]
+    assert all(f.is_file() for f in files)
+    assert files[1] == Path(photo_prior.__file__)
+
+
 def _shaded_face(identity_seed=3, light=(0.35, 0.15, 1.0)):
     """A procedural face rendered by Lambert's law on the crop grid, with dark brows and red lips,
     placed where the crop of a 100-pixel box expects it; returns (rgb, true depth, geometry)."""
-    from facerecon.core.synthetic import random_identity, synthetic_face
+    from facerecon.core.face.synthetic import random_identity, synthetic_face
 
     g = photo.crop_geometry((0.0, 0.0, 100.0, 100.0), photo.DEFAULT_MARGIN)
     face = synthetic_face(random_identity(np.random.default_rng(identity_seed)), n_vertices=8000)
@@ -319,7 +330,7 @@ def test_a_10000_pixel_photo_is_decoded_reduced_and_the_box_is_in_source_pixels(
 
 
 def test_grid_mesh_covers_the_face_with_front_facing_triangles(astronaut):
-    from facerecon.core.mesh import face_normals
+    from facerecon.core.geometry.mesh import face_normals
 
     cloud = photo.photo_to_points(astronaut, mode="prior", refine=False)
     v, f, colours = photo.grid_mesh(cloud, cell_size=5)
@@ -329,7 +340,7 @@ def test_grid_mesh_covers_the_face_with_front_facing_triangles(astronaut):
 
 
 def test_srgb_conversions_round_trip():
-    from facerecon.core.photo_image import linear_to_srgb, srgb_to_linear
+    from facerecon.core.photo.photo_image import linear_to_srgb, srgb_to_linear
 
     x = np.linspace(0, 1, 101, dtype=np.float32)
     np.testing.assert_allclose(linear_to_srgb(srgb_to_linear(x)), x, atol=1e-5)

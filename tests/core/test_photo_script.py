@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from facerecon.core.point_ply import read_point_ply, write_point_ply
+from facerecon.core.geometry.point_ply import read_point_ply, write_point_ply
 
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "photo_to_points.py"
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from facerecon.core import pixel_shuffle as ps
+from facerecon.core.photo import pixel_shuffle as ps
 
 
 def test_sequence_forward_and_backward():

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from facerecon.core import profile
-from facerecon.core.synthetic import FaceExpression, FaceIdentity, synthetic_face
+from facerecon.core.face import profile
+from facerecon.core.face.synthetic import FaceExpression, FaceIdentity, synthetic_face
 
 
 def _hemisphere(radius=50.0, n=40):

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from facerecon.core import recognition, rigid
-from facerecon.core.icp import partial_icp
-from facerecon.core.metrics import rank_k_rate
-from facerecon.core.recognition import (
+from facerecon.core.geometry import rigid
+from facerecon.core.recognition import recognition
+from facerecon.core.registration.icp import partial_icp
+from facerecon.core.recognition.metrics import rank_k_rate
+from facerecon.core.recognition.recognition import (
     PAPER_P_RATES,
     SINGLE_PAIR,
     Gallery,
@@ -15,8 +16,8 @@ from facerecon.core.recognition import (
     Scoring,
     paper_sweep,
 )
-from facerecon.core.scanner import range_scan
-from facerecon.core.synthetic import FaceExpression, random_identity, synthetic_face
+from facerecon.evaluation.scanner import range_scan
+from facerecon.core.face.synthetic import FaceExpression, random_identity, synthetic_face
 
 N_IDENTITIES = 5
 

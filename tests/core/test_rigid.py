@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from facerecon.core import rigid
+from facerecon.core.geometry import rigid
 
 
 def test_kabsch_recovers_a_similarity_transform_exactly():

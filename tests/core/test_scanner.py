@@ -2,8 +2,9 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from facerecon.core import mesh, rigid, scanner
-from facerecon.core.synthetic import synthetic_face
+from facerecon.core.geometry import mesh, rigid
+from facerecon.evaluation import scanner
+from facerecon.core.face.synthetic import synthetic_face
 
 
 def _plate(size, z, step=2.0, tilt=0.0):
@@ -165,7 +166,7 @@ def test_raw_head_scan_has_face_neck_shoulders_and_hair_with_true_landmarks():
     np.testing.assert_allclose(scan.symmetry_normal, pose[0][:, 0])
     # the scan of the face region lies on the posed face
     posed = rigid.apply(face.vertices, *pose)
-    from facerecon.core.surface import Surface
+    from facerecon.core.geometry.surface import Surface
 
     _, dist, _ = Surface(posed, face.faces).closest_points(v[scan.labels == scanner.FACE])
     assert np.median(dist) < 0.3

@@ -4,7 +4,7 @@ degenerate triangles, mixed triangle sizes and points far from the surface."""
 import numpy as np
 import pytest
 
-from facerecon.core.surface import Surface, closest_on_triangles
+from facerecon.core.geometry.surface import Surface, closest_on_triangles
 
 
 def _segment_d2(p, a, b):
@@ -139,7 +139,7 @@ def test_regions_of_a_single_triangle():
 
 
 def test_tracker_gives_the_same_answers_as_a_fresh_query_while_points_move():
-    from facerecon.core import rigid
+    from facerecon.core.geometry import rigid
 
     v, f = height_field(n=40, seed=4)
     s = Surface(v, f)
@@ -185,7 +185,7 @@ def test_bad_input_is_rejected():
 def test_tracker_with_exact_count_is_exact_for_the_nearest_points():
     """Trimmed ICP needs only the nearest ``m`` distances exact: those must be, and every other
     point must be truly farther, with a real surface point at its reported distance."""
-    from facerecon.core import rigid
+    from facerecon.core.geometry import rigid
 
     v, f = height_field(n=40, seed=6)
     s = Surface(v, f)

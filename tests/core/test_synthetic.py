@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from facerecon.core import mesh
-from facerecon.core.synthetic import (
+from facerecon.core.geometry import mesh
+from facerecon.core.face.synthetic import (
     FaceExpression,
     FaceIdentity,
     random_identity,

@@ -1,6 +1,6 @@
 """Trimmed rigid registration of one point set onto many depth images at once.
 
-A face in the canonical frame is, seen along -z, a depth image ``z = D(x, y)`` (``core.depth_image``).
+A face in the canonical frame is, seen along -z, a depth image ``z = D(x, y)`` (``core.geometry.depth_image``).
 Registering probe points onto K such images is then a batch of small problems that numpy solves
 together: each Gauss-Newton step samples every image (and its gradient) under its own moved points,
 measures each point's distance to the tangent plane there, keeps the best ``p_rate`` fraction per
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .depth_image import DepthGrid
+from ..geometry.depth_image import DepthGrid
 
 
 def depth_stack(images: np.ndarray, grid: DepthGrid) -> np.ndarray:

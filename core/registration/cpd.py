@@ -48,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .mesh import as_points
+from ..geometry.mesh import as_points
 
 # Above this many reference points the exact M x M kernel is replaced by its low-rank eigen-
 # decomposition unless ``rank=0`` forces the exact solve.
@@ -338,7 +338,7 @@ def separate_similarity(Y, v, scale, rotation, translation):
     registration into "rigid" and "deformation" would be arbitrary; with it the deformation is the
     part of the motion that no similarity transform explains. Returns ``(s, R, t, v)``.
     """
-    from .rigid import kabsch
+    from ..geometry.rigid import kabsch
 
     Y = np.asarray(Y, dtype=np.float64)
     moved = Y + v

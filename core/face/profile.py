@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mesh import validate_mesh
+from ..geometry.mesh import validate_mesh
 
 _RESAMPLE_MM = 0.5  # arc-length step of the resampled profile
 _SMOOTH_MM = 2.0  # Gaussian smoothing of the distance function along the arc

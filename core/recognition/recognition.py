@@ -31,11 +31,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .depth_image import DepthGrid, depth_image, sample_depth
-from .depth_registration import depth_stack, register_to_depth
-from .icp import partial_icp
-from .mesh import as_points
-from .surface import Surface
+from ..geometry.depth_image import DepthGrid, depth_image, sample_depth
+from ..registration.depth_registration import depth_stack, register_to_depth
+from ..registration.icp import partial_icp
+from ..geometry.mesh import as_points
+from ..geometry.surface import Surface
 
 DEPTH_GRID = DepthGrid(-70.0, 70.0, -70.0, 110.0, 2.0)  # the crop ellipse with 10 mm to spare
 PAPER_P_RATES = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0)
@@ -130,7 +130,7 @@ class Gallery:
     @property
     def depth(self) -> np.ndarray:
         """(G, H, W, 3) float32 depth images of the faces on ``DEPTH_GRID`` with their slopes
-        (``core.depth_registration.depth_stack``; NaN off the face), made on first use: the
+        (``core.registration.depth_registration.depth_stack``; NaN off the face), made on first use: the
         pruning stages read them."""
         if self._depth is None:
             images = np.stack([depth_image(s.vertices, s.faces, DEPTH_GRID) for s in self.surfaces])
@@ -152,7 +152,7 @@ class Gallery:
 
     def registered_scores(self, probe, p_rate, indices, iterations: int = 4) -> np.ndarray:
         """(len(indices),) trimmed RMS distance after registering the probe points onto the depth
-        images of the faces ``indices`` (``core.depth_registration``, all faces in one batch)."""
+        images of the faces ``indices`` (``core.registration.depth_registration``, all faces in one batch)."""
         fit = register_to_depth(as_probe(probe), self.depth[indices], DEPTH_GRID, _trim(p_rate), iterations)
         return fit.rms
 
@@ -246,7 +246,7 @@ class Pruning:
     1. Prefilter, every gallery face: the trimmed RMS (the scoring's p-rate; 0.5 with "auto") of
        ``points`` probe points' heights above the face's depth image as they lie.
     2. Registered, the ``shortlist`` best: the same trimmed RMS after ``iterations`` steps of
-       depth-image registration (``core.depth_registration``), every face in one numpy batch.
+       depth-image registration (``core.registration.depth_registration``), every face in one numpy batch.
     3. Full, the ``candidates`` best of those: exact partial ICP, as without pruning.
     Each count is ``max(minimum, ceil(fraction * G))``. Stages 1-2 use a fixed random subset of
     ``points`` probe points and the gallery's depth images (made once per gallery).
@@ -386,16 +386,16 @@ def prepare_face(vertices, faces, mode: str = "align+crop") -> tuple[np.ndarray,
     """A face mesh made ready for matching, as the paper prepares its data.
 
     ``"none"``: as given (already in the canonical frame); ``"align"``: moved to the canonical
-    frame by ``core.align.align_face``; ``"align+crop"``: then cut to the elliptical cylinder by
-    ``core.crop.crop_face``. ValueError when no face is found.
+    frame by ``core.face.align.align_face``; ``"align+crop"``: then cut to the elliptical cylinder by
+    ``core.face.crop.crop_face``. ValueError when no face is found.
     """
     if mode not in PREPARE_MODES:
         raise ValueError(f"prepare mode must be one of {PREPARE_MODES}, got {mode!r}")
     if mode == "none":
         return np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
-    from . import rigid
-    from .align import align_face
-    from .crop import crop_face
+    from ..geometry import rigid
+    from ..face.align import align_face
+    from ..face.crop import crop_face
 
     alignment = align_face(vertices, faces)
     if mode == "align":

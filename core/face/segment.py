@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mesh import face_areas, submesh, validate_mesh, vertex_components, vertex_normals
+from ..geometry.mesh import face_areas, submesh, validate_mesh, vertex_components, vertex_normals
 
 _SAMPLE_MM = 5.0  # voxel size of the sample points the score is computed at
 _PLANE_SAMPLE_MM = 12.0  # voxel size of the points the local planes are fitted to

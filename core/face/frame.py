@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import rigid
+from ..geometry import rigid
 
 DEFAULT_TILT_DEG = 20.0
 

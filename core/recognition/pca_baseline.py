@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from .depth_image import DepthGrid, depth_image, fill_holes
+from ..geometry.depth_image import DepthGrid, depth_image, fill_holes
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import rigid, scanner
-from .align import align_face
-from .synthetic import FaceExpression, random_identity, synthetic_face
+from . import scanner
+from ..core.geometry import rigid
+from ..core.face.align import align_face
+from ..core.face.synthetic import FaceExpression, random_identity, synthetic_face
 
 SOURCES = ("synthetic", "ict", "surrey")
 
@@ -87,7 +88,7 @@ def _face(source: str, rng: np.random.Generator, models: dict, expression: str, 
 def make_case(rng: np.random.Generator, source: str = "synthetic", models: dict | None = None,
               spacing: float = 2.0, holes: int | None = None) -> AlignCase:
     """One random case (see the module docstring). ``models`` maps "ict"/"surrey" to loaded
-    ``core.face_model.FaceModel`` objects (needed for those sources)."""
+    ``evaluation.face_model.FaceModel`` objects (needed for those sources)."""
     models = models or {}
     if source not in SOURCES:
         raise ValueError(f"source must be one of {SOURCES}, got {source!r}")

@@ -81,8 +81,8 @@ def rasterise_prior(vertices: np.ndarray, faces: np.ndarray, shape: tuple[int, i
     x grows to the right of the image and y upward, so a mesh in the canonical frame (+y to the
     forehead, +z toward the camera) appears as a front view.
     """
-    from .depth_image import DepthGrid, depth_image
-    from .mesh import validate_mesh
+    from ..geometry.depth_image import DepthGrid, depth_image
+    from ..geometry.mesh import validate_mesh
 
     v, f = validate_mesh(vertices, faces, "prior mesh")
     tip = v[np.argmax(v[:, 2])]

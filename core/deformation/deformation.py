@@ -10,7 +10,7 @@ The scan ``X`` is modelled as the reference ``Y`` deformed by ``v`` and moved by
   ``v_H[m] = R^T X_H[c(m)] / s - Y_H[m]`` (Eq. 2, ``X_H = s R (Y_H + v_H)``), and ``v = v_L + v_H``.
 - ``"cpd"`` (single scale): the same combined CPD on the full ``X`` and ``Y``; ``v = G W``.
 - ``"icp"`` (baseline): rigid point-to-plane ICP of the reference onto the scan surface
-  (``core.icp``), then each reference vertex takes its closest scan vertex ``c(m)``;
+  (``core.registration.icp``), then each reference vertex takes its closest scan vertex ``c(m)``;
   ``v[m] = R^T (x_c(m) - t) - y_m`` (ICP has no scale: ``s = 1``).
 
 Interpretations of the garbled text:
@@ -30,7 +30,7 @@ Interpretations of the garbled text:
   reference vertices when they are known (synthetic data; the tangential part measures sliding);
   otherwise against the closest scan surface point, where only the normal part is observable.
 - The deformation is reported with its best-fit similarity moved into ``s, R, t``
-  (``core.cpd.separate_similarity``): a smooth field can imitate a small rotation or scaling,
+  (``core.registration.cpd.separate_similarity``): a smooth field can imitate a small rotation or scaling,
   so only the part no similarity explains is a well-defined deformation.
 """
 
@@ -41,8 +41,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import cpd, harmonics, rigid
-from .mesh import remove_unreferenced, validate_mesh
+from . import harmonics
+from ..geometry import rigid
+from ..registration import cpd
+from ..geometry.mesh import remove_unreferenced, validate_mesh
 
 METHODS = ("cpd-mm", "cpd", "icp")
 DEFAULT_BASES = 30
@@ -126,7 +128,7 @@ def distance_error(reconstructed_scan, scan_vertices, scan_faces, truth=None) ->
     ``truth`` (M, 3): the true scan-frame positions of the reference vertices; without it each point
     is compared with its closest point on the scan surface.
     """
-    from .surface import Surface
+    from ..geometry.surface import Surface
 
     p = np.asarray(reconstructed_scan, dtype=np.float64)
     surface = Surface(scan_vertices, scan_faces)
@@ -157,7 +159,7 @@ def field_distance(field_a, field_b, weights=None) -> float:
 
 def field_scores(probe_fields, gallery_fields, weights=None) -> np.ndarray:
     """(P, G) matrix of ``field_distance`` between probe and gallery fields (lower = more alike),
-    ready for ``core.metrics`` (``cmc``, ``roc``)."""
+    ready for ``core.recognition.metrics`` (``cmc``, ``roc``)."""
     p = np.asarray(probe_fields, dtype=np.float64)
     g = np.asarray(gallery_fields, dtype=np.float64)
     if p.ndim != 3 or g.ndim != 3 or p.shape[1:] != g.shape[1:]:
@@ -216,7 +218,7 @@ def iter_recover_deformation(
     steps (an EM converges early, so the fraction can jump), returns the ``DeformationResult``.
 
     ``bases``/``weight``: the manifold-harmonic low-pass of "cpd-mm"; ``beta``, ``lam``, ``w``,
-    ``rank``, ``min_sigma``, ``max_iterations``, ``tolerance``: the CPD parameters (``core.cpd``).
+    ``rank``, ``min_sigma``, ``max_iterations``, ``tolerance``: the CPD parameters (``core.registration.cpd``).
     Raises ValueError for bad meshes, an unknown method or weight, more bases than the
     smaller mesh has vertices, a reference in more pieces than ``bases``, or (ICP) very different
     sizes.
@@ -291,8 +293,8 @@ def _check_bases(bases, points, name):
 def _icp(Y, X, Fx, max_iterations):
     """Rigid ICP of the reference onto the scan surface from a centroid-aligned start, then
     closest-vertex correspondences."""
-    from .icp import partial_icp
-    from .surface import Surface
+    from ..registration.icp import partial_icp
+    from ..geometry.surface import Surface
 
     start = (np.eye(3), X.mean(axis=0) - Y.mean(axis=0))
     fit = partial_icp(Y, Surface(X, Fx), 1.0, max_iterations=max_iterations, initial=start)
@@ -303,7 +305,7 @@ def _icp(Y, X, Fx, max_iterations):
 
 def _sample(vertices, faces, values, points) -> np.ndarray:
     """Per-vertex ``values`` interpolated at the closest surface point of each of ``points``."""
-    from .surface import Surface
+    from ..geometry.surface import Surface
 
     closest, _, tri = Surface(vertices, faces).closest_points(points)
     f = faces[tri]
@@ -315,7 +317,7 @@ def transfer_points(points, source_vertices, faces, target_vertices) -> np.ndarr
     """Points lying on the mesh ``(source_vertices, faces)`` carried to the same barycentric
     position on ``(target_vertices, faces)``, a mesh of the same topology (e.g. the same face
     model with another expression): the true correspondences for evaluating a registration."""
-    from .surface import Surface
+    from ..geometry.surface import Surface
 
     src = np.asarray(source_vertices, dtype=np.float64)
     tgt = np.asarray(target_vertices, dtype=np.float64)

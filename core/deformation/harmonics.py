@@ -42,7 +42,7 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph
 import scipy.sparse.linalg
 
-from .mesh import referenced_vertices, validate_mesh
+from ..geometry.mesh import referenced_vertices, validate_mesh
 
 WEIGHTS = ("symmetric", "cotangent", "uniform", "distance")
 
@@ -129,7 +129,7 @@ def laplacian(vertices, faces, weight: str = "symmetric") -> tuple[sp.csr_matrix
     if not used.all():
         raise ValueError(
             f"mesh has {int((~used).sum())} isolated vertice(s) that no triangle uses: the Laplacian "
-            "is singular there; remove them first (core.mesh.remove_unreferenced)"
+            "is singular there; remove them first (core.geometry.mesh.remove_unreferenced)"
         )
     W = _edge_weights(v, f, weight)
     K = (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()

@@ -4,7 +4,7 @@ The prior is a small linear depth model of the 320 x 400 crop (kept on a grid of
 4 x 4 pixels and upsampled), ``depth = sum_k c_k * mode_k``: mode 0 is a mean face (its coefficient scales the depth), then
 shape modes with known spread, then four placement modes (shift and stretch along x and y, the
 first-order change of the mean face when it moves). The default model is built from
-the procedural faces of ``core.synthetic``: one mode per identity parameter and the three
+the procedural faces of ``core.face.synthetic``: one mode per identity parameter and the three
 expressions. A user's mesh gives a model with the placement modes only.
 
 Fitting (``fit_prior``) is Lambertian shape from shading with the model as its unknowns: the
@@ -100,7 +100,8 @@ def model_from_meshes(mean_mesh, variations, spreads, names, shape, nose_px, mm_
 
 
 CACHE_DIR = None  # a folder for the built default model (set by the add-on and the scripts); None: memory only
-_MODEL_SOURCES = ("synthetic.py", "photo_prior.py", "photo_depth.py", "depth_image.py")
+# the modules whose code builds the default model, found by module name (not by file name beside this one)
+_MODEL_SOURCES = ("..face.synthetic", ".photo_prior", ".photo_depth", "..geometry.depth_image")
 
 
 @lru_cache(maxsize=4)
@@ -134,11 +135,26 @@ def _cache_path(shape, nose_px, mm_per_pixel):
         return None
     digest = hashlib.sha1(repr((shape, nose_px, mm_per_pixel, GRID_STEP)).encode())
     try:
-        for name in _MODEL_SOURCES:
-            digest.update((Path(__file__).parent / name).read_bytes())
+        for path in _model_source_files():
+            digest.update(path.read_bytes())
     except OSError:  # sources not readable as files (a zipped install): no safe cache key
         return None
     return Path(CACHE_DIR) / f"photo_prior_{digest.hexdigest()[:16]}"
+
+
+def _model_source_files():
+    """The files of ``_MODEL_SOURCES``, located without importing them (loading a cached model needs
+    numpy alone); OSError when one is not a plain file."""
+    import importlib.util
+    from pathlib import Path
+
+    files = []
+    for name in _MODEL_SOURCES:
+        spec = importlib.util.find_spec(name, __package__)
+        if spec is None or not spec.has_location or not spec.origin:
+            raise OSError(f"no source file for {name}")
+        files.append(Path(spec.origin))
+    return files
 
 
 def _load_model(path, shape) -> PriorModel | None:
@@ -187,7 +203,7 @@ def _save_model(path, model: PriorModel) -> None:
 def _build_procedural_model(shape, nose_px, mm_per_pixel) -> PriorModel:
     import dataclasses
 
-    from .synthetic import FaceExpression, FaceIdentity, random_identity, synthetic_face
+    from ..face.synthetic import FaceExpression, FaceIdentity, random_identity, synthetic_face
 
     n_vertices = 3000
     base = FaceIdentity()

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import rigid
-from .depth_image import DepthGrid, depth_image
-from .mesh import as_points, face_areas, remove_unreferenced, submesh, validate_mesh, vertex_normals
+from ..core.geometry import rigid
+from ..core.geometry.depth_image import DepthGrid, depth_image
+from ..core.geometry.mesh import as_points, face_areas, remove_unreferenced, submesh, validate_mesh, vertex_normals
 
 
 def _view_basis(view_direction, up=(0.0, 1.0, 0.0)) -> np.ndarray:

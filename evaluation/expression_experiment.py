@@ -2,9 +2,9 @@
 every scoring of a p-rate sweep, and for the PCA depth-image baseline on the same split.
 
 Inputs are prepared scans (aligned, cropped) with subject / expression / take labels; the split is
-``core.expression_set.protocol`` (gallery = one neutral scan per subject). Every probe is scored
+``evaluation.expression_set.protocol`` (gallery = one neutral scan per subject). Every probe is scored
 against every gallery face once per scoring; each probe set's rank-1 rate is read from its rows.
-The PCA is trained on all scans (gallery and probes, no labels used), see ``core.pca_baseline``.
+The PCA is trained on all scans (gallery and probes, no labels used), see ``core.recognition.pca_baseline``.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .expression_set import protocol
-from .metrics import identification_ranks
-from .pca_baseline import depth_features, fit_pca, pca_scores
-from .recognition import Gallery, Matcher, paper_sweep
+from ..core.recognition.metrics import identification_ranks
+from ..core.recognition.pca_baseline import depth_features, fit_pca, pca_scores
+from ..core.recognition.recognition import Gallery, Matcher, paper_sweep
 
 
 @dataclass(frozen=True)

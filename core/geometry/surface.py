@@ -258,7 +258,7 @@ def _proxies(a, b, c):
 class Surface:
     """A triangle mesh with an index for exact closest-point queries; build once, query often.
 
-    ``vertices`` (N, 3) and ``faces`` (M, 3) are validated by ``core.mesh.validate_mesh``.
+    ``vertices`` (N, 3) and ``faces`` (M, 3) are validated by ``core.geometry.mesh.validate_mesh``.
     Attributes: ``vertices``, ``faces``, ``face_normals`` (M, 3, zero for degenerate triangles),
     ``vertex_normals`` (N, 3, area-weighted), ``bounds`` (min, max corners of the used vertices),
     ``diagonal`` (their distance), ``cover`` (largest distance from a triangle point to its

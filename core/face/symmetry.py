@@ -1,7 +1,7 @@
 """The mirror-symmetry plane of a face by mirror registration (paper 000, section 3.1, eq. 2).
 
 Mirror the surface's points about a candidate plane, register the mirror image back onto the
-surface with partial ICP (``core.icp``), and the midpoints ``(p_i + p_i')/2`` of each point and its
+surface with partial ICP (``core.registration.icp``), and the midpoints ``(p_i + p_i')/2`` of each point and its
 registered mirror image lie on the true symmetry plane, whatever the candidate was: the registered
 mirror is the reflection about the true plane. The plane is fitted to the midpoints by least
 squares, then the mirror-and-register step is repeated about the fitted plane to refine it.
@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .icp import partial_icp
-from .mesh import face_areas, validate_mesh, vertex_normals
-from .simplify import simplify
-from .surface import Surface
+from ..registration.icp import partial_icp
+from ..geometry.mesh import face_areas, validate_mesh, vertex_normals
+from ..geometry.simplify import simplify
+from ..geometry.surface import Surface
 
 OVERLAP_MM = 3.0  # a mirrored point this close to the surface has a counterpart
 _CANDIDATE_POINTS = 200

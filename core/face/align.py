@@ -1,12 +1,12 @@
 """Canonical alignment of a face scan in any pose (paper 000, section 3.1), fully automatic.
 
-1. Clean: drop small floating pieces, repair spikes (``core.segment``).
-2. Segment: nose-tip candidates by local prominence (``core.segment.nose_candidates``); the sphere of
+1. Clean: drop small floating pieces, repair spikes (``core.face.segment``).
+2. Segment: nose-tip candidates by local prominence (``core.face.segment.nose_candidates``); the sphere of
    ``SEGMENT_RADIUS_MM`` around the best one is the face region, so the symmetry search does not
    see shoulders, hair or the back of the head.
-3. Symmetry plane by mirror registration (``core.symmetry``), searched among the planes through
+3. Symmetry plane by mirror registration (``core.face.symmetry``), searched among the planes through
    the candidate that contain the way the nose points.
-4. Central profile, nose tip and nose base (``core.profile``), canonical frame (``core.frame``:
+4. Central profile, nose tip and nose base (``core.face.profile``), canonical frame (``core.face.frame``:
    origin at the nose tip, +x the subject's left, +y toward the forehead, +z out of the face, turned
    by ``tilt_deg`` about x).
 5. Twice: re-cut the region around the face with the crop cylinder enlarged by ``_RECROP_SCALE``
@@ -26,14 +26,14 @@
    ``_MAX_DRIFT_MM`` of the nose candidate the attempt started from.
 
 If a candidate fails, the next ones are tried; when every candidate's likeliest plane fails, the
-other planes of each candidate's search (``core.symmetry.symmetry_planes``), and then all of it
+other planes of each candidate's search (``core.face.symmetry.symmetry_planes``), and then all of it
 again on regions of ``NARROW_RADIUS_MM``: a face turned far away shows more hair, ear and neck
 within the wider sphere, and their mirror images can hold the plane search in a wrong basin.
 Last, the planes that failed only because their mirror image overlaps the candidate's sphere on
 less than ``MIN_OVERLAP`` (but at least ``_OFF_CENTRE_OVERLAP``): turned about 50 degrees, the
 prominence peak lies beside the nose tip and the sphere around it is off the midline. These are
 re-cut around the nose found, with planes leaning beside the refined one also tried
-(``core.symmetry.symmetry_plane_near``), and must pass every check, ``MIN_OVERLAP`` included.
+(``core.face.symmetry.symmetry_plane_near``), and must pass every check, ``MIN_OVERLAP`` included.
 
 The signs of the frame come from the face's shape only (the nose's side is +z, the long straight
 nose ridge is +y, x = y cross z), so a face arriving upside down, turned away or mirrored comes
@@ -48,13 +48,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import rigid
+from ..geometry import rigid
 from .crop import DEFAULT_ELLIPSE, inside_ellipse
-from .mesh import submesh, validate_mesh
+from ..geometry.mesh import submesh, validate_mesh
 from .frame import DEFAULT_TILT_DEG, canonical_frame
 from .profile import central_profile, nose_landmarks, tip_candidates
 from .segment import clean_pieces, despike, nose_candidates, piece_nearest, sphere_region
-from .surface import Surface
+from ..geometry.surface import Surface
 from .symmetry import symmetry_plane, symmetry_plane_near, symmetry_planes
 
 MAX_RESIDUAL_MM = 2.0  # symmetry residual above which the surface is not taken for a face
@@ -91,8 +91,8 @@ class Alignment:
 
     ``rotation``/``translation`` map input coordinates to canonical ones: ``c = x @ R.T + t``.
     Landmarks, plane and profile are in the input's coordinates. ``symmetry_residual`` (mm) and
-    ``symmetry_overlap`` come from ``core.symmetry``; ``nose_prominence`` (mm) from
-    ``core.profile``.
+    ``symmetry_overlap`` come from ``core.face.symmetry``; ``nose_prominence`` (mm) from
+    ``core.face.profile``.
     """
 
     rotation: np.ndarray
@@ -186,7 +186,7 @@ def align_face(
 
 class _Region:
     """The face region around one nose candidate (the whole mesh without one) and the symmetry
-    planes proposed for it, handed out one at a time (``core.symmetry.symmetry_planes``)."""
+    planes proposed for it, handed out one at a time (``core.face.symmetry.symmetry_planes``)."""
 
     def __init__(self, v, f, start, radius):
         self.start, self.radius = start, radius

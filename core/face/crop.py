@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mesh import submesh, validate_mesh
+from ..geometry.mesh import submesh, validate_mesh
 from .segment import piece_nearest
 
 DEFAULT_ELLIPSE = {"x1": 0.0, "y1": 20.0, "a": 60.0, "b": 80.0}
@@ -51,7 +51,7 @@ def inside_ellipse(canonical_points, x1=0.0, y1=20.0, a=60.0, b=80.0) -> np.ndar
 def crop_face(vertices, faces, alignment=None, x1=0.0, y1=20.0, a=60.0, b=80.0) -> Crop:
     """The face inside the elliptical cylinder, see the module docstring.
 
-    With an ``alignment`` (``core.align.Alignment``), ``vertices`` are in the input's coordinates
+    With an ``alignment`` (``core.face.align.Alignment``), ``vertices`` are in the input's coordinates
     and the result is the aligned crop in canonical coordinates; without one, ``vertices`` are
     taken to be canonical already. Raises ValueError when no triangle is inside.
     """

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mesh import face_areas, submesh, validate_mesh
+from ..core.geometry.mesh import face_areas, submesh, validate_mesh
 
 
 def sample_surface(vertices, faces, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -59,7 +59,7 @@ def partial_probe(
     for y); the probe points beyond it are at least 3 mm past the plane, so overlap and
     non-overlap are clearly apart. ``noise``: Gaussian sigma (mm) added to every point.
     """
-    from .surface import Surface
+    from ..core.geometry.surface import Surface
 
     if not 0 < overlap <= 1 or not 0 <= outliers < 1 or overlap + outliers > 1:
         raise ValueError(f"need 0 < overlap <= 1, 0 <= outliers, overlap + outliers <= 1; got {overlap}, {outliers}")

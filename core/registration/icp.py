@@ -1,7 +1,7 @@
 """Partial ICP: rigid matching of a probe point set onto a surface, using the best pairs only.
 
 Each iteration pairs every probe point with its exact closest point on the surface
-(``core.surface``), sorts the pair distances, keeps the best ``p_rate`` fraction, and computes
+(``core.geometry.surface``), sorts the pair distances, keeps the best ``p_rate`` fraction, and computes
 both the transform step and the registration error E from the kept pairs only (Wang et al.,
 "Exploring facial expression effects in 3D face recognition using partial ICP", sec. 2): with
 ``p_rate < 1`` the regions an expression deformed drop out of the match, so E stays small for two
@@ -55,9 +55,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import rigid
-from .mesh import as_points
-from .surface import Surface
+from ..geometry import rigid
+from ..geometry.mesh import as_points
+from ..geometry.surface import Surface
 
 STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
@@ -133,7 +133,7 @@ def partial_icp(
     """
     p = as_points(points, "probe points", min_count=3)
     if not isinstance(surface, Surface):
-        raise TypeError(f"surface must be a core.surface.Surface, got {type(surface).__name__}")
+        raise TypeError(f"surface must be a core.geometry.surface.Surface, got {type(surface).__name__}")
     n = len(p)
     trim = _selector(p_rate, n, overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
     if step not in STEPS:

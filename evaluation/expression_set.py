@@ -5,12 +5,12 @@ gallery holds one neutral scan per subject (here: the lowest-numbered neutral ta
 scan is a probe, grouped into one probe set per expression plus the "whole" set of all probes.
 
 ``generate_expression_set`` builds the paper's 40 subjects x 9 scans (3 neutral, 2 smile,
-2 surprise, 2 sad) from a statistical face model (``core.face_model``): a random identity per
+2 surprise, 2 sad) from a statistical face model (``evaluation.face_model``): a random identity per
 subject, each expression class at a random strength in [0.6, 1.0], a small random head pose, then
-a virtual range scan (``core.scanner``) with a randomly shifted pixel grid and 0.1-0.2 mm noise,
+a virtual range scan (``evaluation.scanner``) with a randomly shifted pixel grid and 0.1-0.2 mm noise,
 so no two scans share vertices. Each scan is then prepared as the paper prepares its data:
-``prepare="align"`` runs the automatic canonical alignment (``core.align``) and the elliptical
-crop (``core.crop``); ``prepare="truth"`` instead places the scan in the canonical frame built from
+``prepare="align"`` runs the automatic canonical alignment (``core.face.align``) and the elliptical
+crop (``core.face.crop``); ``prepare="truth"`` instead places the scan in the canonical frame built from
 the model's true landmarks (nose tip, nasion as the nose base, the model's symmetry normal) moved by
 a small random error, which separates recognition from alignment. A scan whose automatic alignment
 fails is placed by the truth frame and says so in ``Scan.prepared_by``.
@@ -26,10 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import rigid
-from .align import align_face
-from .crop import crop_face
-from .frame import canonical_frame
+from ..core.geometry import rigid
+from ..core.face.align import align_face
+from ..core.face.crop import crop_face
+from ..core.face.frame import canonical_frame
 from .scanner import random_pose, range_scan
 
 EXPRESSIONS = ("neutral", "smile", "surprise", "sad")
@@ -208,7 +208,7 @@ def generate_expression_set(model, subjects: int = 40, takes=None, *, seed: int 
     else:
         from concurrent.futures import ProcessPoolExecutor
 
-        from .recognition import pool_context
+        from ..core.recognition.recognition import pool_context
 
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=pool_context(),
                                    initializer=_init_worker, initargs=(model,))
