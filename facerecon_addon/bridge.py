@@ -128,7 +128,7 @@ def read_mesh(obj, evaluated: bool = True, depsgraph=None) -> tuple[np.ndarray, 
     so per-vertex results can be written back with :func:`write_attribute` when no modifier
     changes the vertex count. A mesh of loose vertices only (an imported scanner point cloud) is
     triangulated as a range image when its points, in the object's own coordinates (the scanner's),
-    lie on a scanner grid (``core.range_image``). ValueError for a non-mesh object, an empty mesh or
+    lie on a scanner grid (``core.geometry.range_image``). ValueError for a non-mesh object, an empty mesh or
     loose vertices that are no range image.
     """
     source = _evaluated_source(obj, evaluated, depsgraph)
@@ -137,7 +137,7 @@ def read_mesh(obj, evaluated: bool = True, depsgraph=None) -> tuple[np.ndarray, 
         raise ValueError(f"mesh '{obj.name}' is empty (no vertices)")
     local = _positions(mesh)
     if len(mesh.polygons) == 0:
-        from ..core.range_image import range_image_triangles
+        from ..core.geometry.range_image import range_image_triangles
 
         try:
             faces = range_image_triangles(local)
@@ -320,7 +320,7 @@ def _link_new_object(name: str, data, collection):
 
 def new_mesh(name: str, vertices, faces):
     """A new mesh datablock (not linked to any object) from a checked triangle mesh (V, F)."""
-    from ..core.mesh import validate_mesh
+    from ..core.geometry.mesh import validate_mesh
 
     v, f = validate_mesh(vertices, faces, name=name)
     return _mesh_data(name, v, f)
@@ -338,7 +338,7 @@ def new_point_cloud_object(name: str, points, colors=None, radius=0.5, collectio
     vertices-only mesh that ``object.convert`` turns into a point cloud; custom attributes
     carry over. ``radius`` is a scalar or (N,) array in mm.
     """
-    from ..core.mesh import as_points
+    from ..core.geometry.mesh import as_points
 
     p = as_points(points, f"{name} points")
     r = np.broadcast_to(np.asarray(radius, dtype=np.float32), (len(p),)) if np.ndim(radius) == 0 \

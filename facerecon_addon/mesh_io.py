@@ -19,10 +19,11 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from ..core.geometry.point_text import FORMATS as TEXT_POINT_FORMATS
 from . import bridge
 
 FORMATS = (".ply", ".obj", ".stl")
-POINT_FORMATS = (".xyz", ".txt", ".pts", ".asc")  # text point clouds (``core.point_text``), read only
+POINT_FORMATS = TEXT_POINT_FORMATS  # text point clouds (``core.geometry.point_text``), read only
 INPUT_FORMATS = FORMATS + POINT_FORMATS
 ATTRIBUTE_FORMATS = (".ply",)  # formats that keep point attributes; OBJ and STL hold geometry only
 _NO_CONVERSION = dict(forward_axis="Y", up_axis="Z", global_scale=1.0)
@@ -90,7 +91,7 @@ def load_mesh(path) -> tuple[np.ndarray, np.ndarray]:
 
     Meshes (.ply/.obj/.stl): quads and n-gons are triangulated; several objects in one file (OBJ
     groups) are merged. Point clouds (a vertex-only PLY, or a text file of ``POINT_FORMATS``) are
-    triangulated as range images when their points lie on a scanner's grid (``core.range_image``);
+    triangulated as range images when their points lie on a scanner's grid (``core.geometry.range_image``);
     :func:`load_scan` also says which it was. OSError when the file cannot be read, ValueError when it
     holds no triangle mesh and no range image.
     """
@@ -119,7 +120,7 @@ def load_scan(path) -> Scan:
     with open(path, "rb"):
         pass  # raises PermissionError etc. with the reason
     if ext in POINT_FORMATS:
-        from ..core.point_text import read_point_text
+        from ..core.geometry.point_text import read_point_text
 
         return _range_scan(path, read_point_text(path))
     importer = {".ply": bpy.ops.wm.ply_import, ".obj": bpy.ops.wm.obj_import, ".stl": bpy.ops.wm.stl_import}[ext]
@@ -146,7 +147,7 @@ def load_scan(path) -> Scan:
 
 
 def _range_scan(path: Path, points: np.ndarray) -> Scan:
-    from ..core.range_image import range_image_triangles
+    from ..core.geometry.range_image import range_image_triangles
 
     try:
         return Scan(points, range_image_triangles(points), "range image")
@@ -161,7 +162,7 @@ def save_mesh(path, vertices, faces, point_attributes=None) -> None:
     PLY stores them as vertex properties (a (N, 3) array as ``name_x/_y/_z``); OBJ and STL
     cannot hold them and write the geometry only (see ``ATTRIBUTE_FORMATS``).
     """
-    from ..core.mesh import validate_mesh
+    from ..core.geometry.mesh import validate_mesh
 
     path = Path(path)
     ext = _format(path)

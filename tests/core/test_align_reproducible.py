@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facerecon.core import align_eval
-from facerecon.core.align import align_face
-from facerecon.core.face_model import load_face_model
-from facerecon.core.symmetry import plane_angle_deg
+from facerecon.evaluation import align_eval
+from facerecon.core.face.align import align_face
+from facerecon.evaluation.face_model import load_face_model
+from facerecon.core.face.symmetry import plane_angle_deg
 
 ROOT = Path(__file__).resolve().parents[2]
 # (generator seed, source, tip mm, plane degrees): an ICT face at yaw 43, pitch 13, roll 23 degrees
@@ -43,7 +43,7 @@ def _in_child(name, paths, threads):
     code = (
         "import sys, json, numpy as np; sys.path.insert(0, sys.argv[1]); import _bootstrap\n"
         "from tests.core.test_align_reproducible import _case\n"
-        "from facerecon.core.align import align_face\n"
+        "from facerecon.core.face.align import align_face\n"
         "c = _case(sys.argv[2], json.loads(sys.argv[3])); a = align_face(c.vertices, c.faces)\n"
         "print(json.dumps([a.nose_tip.tolist(), a.plane_normal.tolist()]))\n"
     )
