@@ -11,12 +11,22 @@
    by ``tilt_deg`` about x).
 5. Twice: re-cut the region around the face with the crop cylinder enlarged by ``_RECROP_SCALE``
    (and at most ``_RECROP_DEPTH_MM`` behind the tip), refine the plane from the current one, and
-   find the landmarks again, so the result does not depend on where the scan happens to end.
+   find the landmarks again, so the result does not depend on where the scan happens to end. In the
+   second round, when the mirror image overlaps less than ``_NEAR_OVERLAP`` (a face turned far away),
+   the plane is the most symmetric of it and its tilted neighbours
+   (``core.face.symmetry.symmetry_plane_near``): such faces have basins 8-15 degrees beside the right
+   plane that pass every check, and which one the search stopped in must not decide the answer. Then
+   re-cut and refine until the plane moves less than ``_SETTLED_DEG`` (at most ``_SETTLE_ROUNDS``
+   more): region, plane and landmarks depend on each other, and with the vertex sample of
+   ``core.face.symmetry.sample_points`` tied to positions, not to the vertex order, the settled answer
+   is the same for a shuffled, jittered or differently threaded run (``benchmarks/align_reproducibility.py``).
 6. Nose tip: the paper's eq. 3 point (farthest from the line through the profile's ends) depends
    on where the profile ends. The paper's profiles end where its crop does, so the tip is found
    again by eq. 3 on the part of the profile inside the crop cylinder's y range (chin to forehead:
    the line through its ends is close to the face's vertical, and the farthest point is the
-   pronasale, the face data's nose tip). Samples bridging a hole are not candidates.
+   pronasale, the face data's nose tip). Samples bridging a hole are not candidates, and the
+   farthest point is the centre of the peak within ``_TIP_BAND_MM`` of its top (a nose's top is flat
+   within the scanner's noise).
 7. Checks, else ValueError("could not find a face: ..."): the mirror image overlaps the surface on
    at least ``MIN_OVERLAP`` of the points; the symmetry residual is at most ``max_residual``
    (default ``MAX_RESIDUAL_MM``); the nose stands at least ``MIN_NOSE_MM`` out of the nose base's
