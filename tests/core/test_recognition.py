@@ -161,3 +161,22 @@ def test_warm_start_chains_each_p_rate_from_the_previous_transform(gallery, face
     for (_, previous, _), (_, _, initial) in zip(results[:2], results[1:3]):
         np.testing.assert_array_equal(initial[0], previous.rotation)
         np.testing.assert_array_equal(initial[1], previous.translation)
+
+
+def test_align_and_crop_preparation_simplifies_to_the_papers_resolution():
+    """prepare_face('align+crop') gives every face about 2,000 vertices (the paper's resolution), in the
+    canonical frame (the nose tip at the origin); 0 keeps the crop's own resolution."""
+    from facerecon.core.recognition.recognition import PREPARE_VERTICES, prepare_face
+    from facerecon.evaluation.scanner import raw_head_scan
+
+    face = synthetic_face(n_vertices=6000)
+    rng = np.random.default_rng(4)
+    raw = raw_head_scan(face.vertices, face.faces, rng, pose=(rigid.euler_xyz(10, -20, 5), np.array([40.0, 0, 9])),
+                        spacing=1.5, noise=0.1)
+    v, f = prepare_face(raw.vertices, raw.faces, "align+crop")
+    assert abs(len(v) - PREPARE_VERTICES) < 0.1 * PREPARE_VERTICES
+    assert np.linalg.norm(v, axis=1).min() < 2.5  # a vertex near the nose tip, at the origin
+    full, _ = prepare_face(raw.vertices, raw.faces, "align+crop", 0)
+    assert len(full) > 2 * PREPARE_VERTICES
+    with pytest.raises(ValueError, match="target_vertices"):
+        prepare_face(raw.vertices, raw.faces, "align+crop", 2.5)
