@@ -168,3 +168,20 @@ def test_registered_undoable_and_in_the_panel(fr):
     settings = bpy.context.scene.facerecon_align
     assert (settings.x1, settings.y1, settings.a, settings.b) == (0.0, 20.0, 60.0, 80.0)
     assert settings.tilt == pytest.approx(20.0)
+
+
+def test_a_scanner_point_cloud_as_loose_vertices_is_aligned(empty_scene, bridge, core):
+    """A range scan imported as points only (a vertex-only mesh): triangulated as a range image when
+    read, aligned like a mesh; the object keeps having no faces."""
+    face = core["synthetic"].synthetic_face(n_vertices=5000)
+    points, _ = core["scanner"].range_scan(face.vertices, face.faces, spacing=1.5, noise=0.1,
+                                            rng=np.random.default_rng(2))
+    data = bpy.data.meshes.new("Points")
+    data.from_pydata(points[np.random.default_rng(3).permutation(len(points))].tolist(), [], [])
+    obj = bpy.data.objects.new("Points", data)
+    empty_scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    assert bpy.ops.facerecon.align_face() == {"FINISHED"}
+    tip = np.array(obj["fr_canonical_matrix"]).reshape(4, 4) @ np.r_[face.nose_tip, 1.0]
+    assert np.linalg.norm(tip[:3]) < 2.0 and len(obj.data.polygons) == 0
