@@ -107,7 +107,7 @@ class Alignment:
 
     ``rotation``/``translation`` map input coordinates to canonical ones: ``c = x @ R.T + t``.
     Landmarks, plane and profile are in the input's coordinates. ``symmetry_residual`` (mm) and
-    ``symmetry_overlap`` come from ``core.face.symmetry``; ``nose_prominence`` (mm) from
+    ``symmetry_overlap`` and ``symmetry_score`` come from ``core.face.symmetry``; ``nose_prominence`` (mm) from
     ``core.face.profile``.
     """
 
@@ -122,6 +122,7 @@ class Alignment:
     symmetry_overlap: float
     nose_prominence: float
     tilt_deg: float
+    symmetry_score: float = float("nan")
 
     @property
     def matrix4(self) -> np.ndarray:
@@ -176,7 +177,10 @@ def align_face(
                     plane = region.next_plane()
                     if plane is None:
                         continue
-                    return _align_from(v, f, region, plane, float(tilt_deg), float(max_residual))
+                    found = _align_from(v, f, region, plane, float(tilt_deg), float(max_residual))
+                    if radius == SEGMENT_RADIUS_MM and found.symmetry_overlap < _NEAR_OVERLAP:
+                        found = _second_opinion(v, f, region, found, float(tilt_deg), float(max_residual))
+                    return found
                 except _OffCentre as exc:
                     errors.append(str(exc))
                     off_centre.append((region, plane))
@@ -198,6 +202,25 @@ def align_face(
             errors.append(str(exc))
     tried = f" (nose candidates tried: {len(starts)})" if len(starts) > 1 else ""
     raise ValueError(errors[0] + tried)
+
+
+def _second_opinion(v, f, region, found: Alignment, tilt_deg, max_residual) -> Alignment:
+    """``found`` or the alignment from the same nose candidate's ``NARROW_RADIUS_MM`` region, whichever
+    is more symmetric (lower ``symmetry_score``). An alignment whose mirror image overlaps little may be
+    a wrong plane that passed every check (a plane 60 degrees off through the cheek of a face turned
+    away and up has been seen to, overlap 0.52, residual 1.1 mm); the narrower region sees less hair,
+    ear and neck, and there the right plane (overlap 0.76, residual 0.7 mm) is the likelier one."""
+    narrow = _Region(v, f, region.start, NARROW_RADIUS_MM)
+    for _ in range(1 + _ALTERNATIVE_PLANES):
+        try:
+            plane = narrow.next_plane()
+            if plane is None:
+                break
+            other = _align_from(v, f, narrow, plane, tilt_deg, max_residual)
+        except ValueError:
+            continue
+        return other if other.symmetry_score < found.symmetry_score else found
+    return found
 
 
 class _Region:
@@ -284,6 +307,7 @@ def _align_from(v, f, region, plane, tilt_deg, max_residual, off_centre=False) -
         profile=lm.profile,
         symmetry_residual=plane.residual,
         symmetry_overlap=plane.overlap,
+        symmetry_score=plane.score,
         nose_prominence=lm.prominence,
         tilt_deg=tilt_deg,
     )

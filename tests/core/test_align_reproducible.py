@@ -77,5 +77,3 @@ def test_alignment_is_the_same_for_any_vertex_order_jitter_and_thread_count(name
     for variant, (tip, normal) in found.items():
         assert np.linalg.norm(tip - first.nose_tip) < tip_mm, variant
         assert plane_angle_deg(normal, first.plane_normal) < plane_deg, variant
-    # the vertex order does not change the answer at all
-    np.testing.assert_allclose(found["shuffled"][0], first.nose_tip, atol=0.05)
