@@ -23,6 +23,8 @@ import bpy
 from bpy.props import BoolProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
 from . import inputs, panel
+from ..core.face.crop import DEFAULT_ELLIPSE  # numpy-only modules: cheap at registration
+from ..core.face.frame import DEFAULT_TILT_DEG
 
 CANONICAL_MATRIX = "fr_canonical_matrix"
 RESIDUAL = "fr_symmetry_residual"
@@ -44,16 +46,21 @@ class FaceReconAlignSettings(bpy.types.PropertyGroup):
         name="Raw Scan", default=True,
         description="Find the face in a scan with hair, neck and shoulders first (off: the mesh is a face only)",
     )
-    tilt: FloatProperty(name="Tilt", default=20.0, min=-60.0, max=60.0,
-                        description="Turn about x after alignment, degrees (the paper's 20: the face stands upright)")
+    tilt: FloatProperty(name="Tilt", default=DEFAULT_TILT_DEG, min=-60.0, max=60.0,
+                        description=f"Turn about x after alignment, degrees (the paper's {DEFAULT_TILT_DEG:g}: "
+                                    "the face stands upright)")
     apply_to_mesh: BoolProperty(name="Apply to Mesh", default=False,
                                 description="Write the canonical coordinates into the mesh data instead of the object matrix")
     add_plane: BoolProperty(name="Symmetry Plane", default=True, description="Add the symmetry plane as an object")
     add_profile: BoolProperty(name="Central Profile", default=True, description="Add the central profile as an object")
-    x1: FloatProperty(name="x1", default=0.0, unit="LENGTH", update=_update_preview, description="Cylinder centre x (mm)")
-    y1: FloatProperty(name="y1", default=20.0, unit="LENGTH", update=_update_preview, description="Cylinder centre y (mm)")
-    a: FloatProperty(name="a", default=60.0, min=1.0, unit="LENGTH", update=_update_preview, description="Half-width (mm)")
-    b: FloatProperty(name="b", default=80.0, min=1.0, unit="LENGTH", update=_update_preview, description="Half-height (mm)")
+    x1: FloatProperty(name="x1", default=DEFAULT_ELLIPSE["x1"],
+                      unit="LENGTH", update=_update_preview, description="Cylinder centre x (mm)")
+    y1: FloatProperty(name="y1", default=DEFAULT_ELLIPSE["y1"],
+                      unit="LENGTH", update=_update_preview, description="Cylinder centre y (mm)")
+    a: FloatProperty(name="a", default=DEFAULT_ELLIPSE["a"],
+                     min=1.0, unit="LENGTH", update=_update_preview, description="Half-width (mm)")
+    b: FloatProperty(name="b", default=DEFAULT_ELLIPSE["b"],
+                     min=1.0, unit="LENGTH", update=_update_preview, description="Half-height (mm)")
     decimate: BoolProperty(name="Decimate", default=False, description="Simplify the crop with the Decimate modifier")
     target_vertices: IntProperty(name="Vertices", default=2000, min=50, description="Vertex count after decimation")
     in_place: BoolProperty(name="In Place", default=False, description="Crop the selected mesh itself instead of a copy")

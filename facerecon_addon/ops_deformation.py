@@ -22,38 +22,41 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
 from . import inputs, panel
+from ..core.deformation.options import DEFAULTS, METHODS, WEIGHTS  # plain Python: cheap at registration
 from .modal_job import ModalJob
 
 COLOR_PERCENTILE = 99.0
 
-_WEIGHTS = (
-    ("symmetric", "Symmetric", "Vallet-Lévy symmetric cotangent weight with Voronoi areas (manifold harmonics)"),
-    ("cotangent", "Cotangent", "Cotangent weight, plain graph eigenproblem"),
-    ("uniform", "Uniform", "Uniform (graph) weight"),
-    ("distance", "Distance", "Inverse edge length weight"),
-)
-_METHODS = (
-    ("cpd-mm", "CPD-MM", "Multiscale: CPD on the low-pass shapes, the detail added back (the paper's method)"),
-    ("cpd", "CPD", "Single-scale CPD with scale, rotation, translation and a smooth field"),
-    ("icp", "ICP", "Rigid ICP, then closest points (baseline)"),
-)
+_WEIGHT_TEXT = {  # the UI text of each of core's WEIGHTS
+    "symmetric": ("Symmetric", "Vallet-Lévy symmetric cotangent weight with Voronoi areas (manifold harmonics)"),
+    "cotangent": ("Cotangent", "Cotangent weight, plain graph eigenproblem"),
+    "uniform": ("Uniform", "Uniform (graph) weight"),
+    "distance": ("Distance", "Inverse edge length weight"),
+}
+_METHOD_TEXT = {  # the UI text of each of core's METHODS
+    "cpd-mm": ("CPD-MM", "Multiscale: CPD on the low-pass shapes, the detail added back (the paper's method)"),
+    "cpd": ("CPD", "Single-scale CPD with scale, rotation, translation and a smooth field"),
+    "icp": ("ICP", "Rigid ICP, then closest points (baseline)"),
+}
+_WEIGHTS = tuple((w, *_WEIGHT_TEXT[w]) for w in WEIGHTS)
+_METHODS = tuple((m, *_METHOD_TEXT[m]) for m in METHODS)
 
 
 class FaceReconDeformationSettings(bpy.types.PropertyGroup):
     """The Deformation panel's settings and the last result (``Scene.facerecon_deformation``)."""
 
-    method: EnumProperty(name="Method", items=_METHODS, default="cpd-mm")
+    method: EnumProperty(name="Method", items=_METHODS, default=DEFAULTS.method)
     bases: IntProperty(name="Bases", description="Low-frequency bases S of the multiscale split",
-                       default=30, min=1, soft_max=300)
-    weight: EnumProperty(name="Weight", items=_WEIGHTS, default="symmetric")
+                       default=DEFAULTS.bases, min=1, soft_max=300)
+    weight: EnumProperty(name="Weight", items=_WEIGHTS, default=DEFAULTS.weight)
     beta: FloatProperty(name="Beta", description="Kernel width of the smooth field, as a fraction of the "
-                        "reference's RMS radius", default=0.5, min=0.01, soft_max=3.0)
-    lam: FloatProperty(name="Lambda", description="Smoothness regularisation of the field", default=10.0,
+                        "reference's RMS radius", default=DEFAULTS.beta, min=0.01, soft_max=3.0)
+    lam: FloatProperty(name="Lambda", description="Smoothness regularisation of the field", default=DEFAULTS.lam,
                        min=1e-3, soft_max=100.0)
     outliers: FloatProperty(name="Outliers", description="Weight w of the uniform outlier component",
-                            default=0.1, min=0.0, max=0.9, subtype="FACTOR")
-    max_iterations: IntProperty(name="Iterations", description="EM iteration limit", default=150, min=1,
-                                soft_max=500)
+                            default=DEFAULTS.w, min=0.0, max=0.9, subtype="FACTOR")
+    max_iterations: IntProperty(name="Iterations", description="EM iteration limit",
+                                default=DEFAULTS.max_iterations, min=1, soft_max=500)
     reconstruct: BoolProperty(name="Reconstructed Face", default=True,
                               description="Add the reference plus the field, placed on the scan, as a new object")
     color_limit: FloatProperty(name="Colour Limit", default=0.0, min=0.0, unit="LENGTH",

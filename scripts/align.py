@@ -41,8 +41,8 @@ def parse_args(argv):
     p.add_argument("--decimate", type=int, metavar="N", help="simplify the output to about N vertices")
     p.add_argument("--ellipse", type=float, nargs=4, metavar=("X1", "Y1", "A", "B"),
                    default=[DEFAULT_ELLIPSE[k] for k in ("x1", "y1", "a", "b")],
-                   help="crop cylinder (x-X1)^2/A^2 + (y-Y1)^2/B^2 <= 1, mm (default 0 20 60 80)")
-    p.add_argument("--tilt", type=float, default=DEFAULT_TILT_DEG, help="turn about x after alignment, degrees (default 20)")
+                   help="crop cylinder (x-X1)^2/A^2 + (y-Y1)^2/B^2 <= 1, mm (default %(default)s)")
+    p.add_argument("--tilt", type=float, default=DEFAULT_TILT_DEG, help="turn about x after alignment, degrees (default %(default)s)")
     p.add_argument("--no-segment", action="store_true", help="the inputs are faces only: skip the raw-scan segmentation")
     p.add_argument("--max-residual", type=float, default=MAX_RESIDUAL_MM,
                    help=f"symmetry residual (mm) above which an input is not taken for a face (default {MAX_RESIDUAL_MM})")

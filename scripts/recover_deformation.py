@@ -29,7 +29,7 @@ import _cli
 
 from facerecon.core.deformation import deformation
 from facerecon.core.geometry import rigid
-from facerecon.core.deformation.harmonics import WEIGHTS
+from facerecon.core.deformation.options import DEFAULTS, METHODS, WEIGHTS
 
 
 def parse_args(argv):
@@ -38,14 +38,16 @@ def parse_args(argv):
     p.add_argument("--scan", required=True, nargs="+", help="scan mesh file(s)")
     p.add_argument("--out", required=True, help="folder for the per-scan PLY and .npy files")
     p.add_argument("--json", required=True, help="write the parameters, metrics and timing here")
-    p.add_argument("--bases", type=int, default=deformation.DEFAULT_BASES,
-                   help=f"low-frequency bases S of cpd-mm (default {deformation.DEFAULT_BASES})")
-    p.add_argument("--weight", choices=WEIGHTS, default="symmetric", help="Laplacian weight (default symmetric)")
-    p.add_argument("--method", choices=deformation.METHODS, default="cpd-mm")
-    p.add_argument("--beta", type=float, default=0.5, help="field kernel width, fraction of the reference size")
-    p.add_argument("--lambda", dest="lam", type=float, default=10.0, help="field regularisation (default 10)")
-    p.add_argument("--outliers", type=float, default=0.1, help="uniform outlier weight w (default 0.1)")
-    p.add_argument("--max-iterations", type=int, default=150)
+    p.add_argument("--bases", type=int, default=DEFAULTS.bases,
+                   help="low-frequency bases S of cpd-mm (default %(default)s)")
+    p.add_argument("--weight", choices=WEIGHTS, default=DEFAULTS.weight, help="Laplacian weight (default %(default)s)")
+    p.add_argument("--method", choices=METHODS, default=DEFAULTS.method)
+    p.add_argument("--beta", type=float, default=DEFAULTS.beta,
+                   help="field kernel width, fraction of the reference size (default %(default)s)")
+    p.add_argument("--lambda", dest="lam", type=float, default=DEFAULTS.lam,
+                   help="field regularisation (default %(default)s)")
+    p.add_argument("--outliers", type=float, default=DEFAULTS.w, help="uniform outlier weight w (default %(default)s)")
+    p.add_argument("--max-iterations", type=int, default=DEFAULTS.max_iterations)
     args = p.parse_args(argv)
     if args.bases < 1:
         p.error(f"--bases must be >= 1, got {args.bases}")

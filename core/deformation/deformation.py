@@ -42,12 +42,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import harmonics
+from .options import DEFAULTS, METHODS, WEIGHTS
 from ..geometry import rigid
 from ..registration import cpd
 from ..geometry.mesh import remove_unreferenced, validate_mesh
 
-METHODS = ("cpd-mm", "cpd", "icp")
-DEFAULT_BASES = 30
 # scan pieces with fewer vertices than this share are dropped as clutter before filtering
 MIN_PIECE_FRACTION = 0.02
 
@@ -209,10 +208,11 @@ def recover_deformation(reference_vertices, reference_faces, scan_vertices, scan
 
 
 def iter_recover_deformation(
-    reference_vertices, reference_faces, scan_vertices, scan_faces, *, method: str = "cpd-mm",
-    bases: int = DEFAULT_BASES, weight: str = "symmetric", beta: float = 0.5, lam: float = 10.0,
-    w: float = 0.1, rank: int | None = None, max_iterations: int = 150, tolerance: float = 1e-5,
-    min_sigma: float = 0.0,
+    reference_vertices, reference_faces, scan_vertices, scan_faces, *, method: str = DEFAULTS.method,
+    bases: int = DEFAULTS.bases, weight: str = DEFAULTS.weight, beta: float = DEFAULTS.beta,
+    lam: float = DEFAULTS.lam, w: float = DEFAULTS.w, rank: int | None = DEFAULTS.rank,
+    max_iterations: int = DEFAULTS.max_iterations, tolerance: float = DEFAULTS.tolerance,
+    min_sigma: float = DEFAULTS.min_sigma,
 ):
     """``recover_deformation`` as a generator: yields the estimated fraction done (0..1) between
     steps (an EM converges early, so the fraction can jump), returns the ``DeformationResult``.
@@ -225,8 +225,8 @@ def iter_recover_deformation(
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-    if weight not in harmonics.WEIGHTS:
-        raise ValueError(f"unknown Laplacian weight {weight!r}; choose one of {', '.join(harmonics.WEIGHTS)}")
+    if weight not in WEIGHTS:
+        raise ValueError(f"unknown Laplacian weight {weight!r}; choose one of {', '.join(WEIGHTS)}")
     Y, Fy = validate_mesh(reference_vertices, reference_faces, "reference")
     X0, Fx0 = validate_mesh(scan_vertices, scan_faces, "scan")
     X, Fx, kept = _clean_scan(X0, Fx0)

@@ -43,8 +43,8 @@ import scipy.sparse.csgraph
 import scipy.sparse.linalg
 
 from ..geometry.mesh import referenced_vertices, validate_mesh
+from .options import DEFAULTS, WEIGHTS
 
-WEIGHTS = ("symmetric", "cotangent", "uniform", "distance")
 
 # Above this share of the vertex count, a dense eigensolver is faster than Lanczos.
 _DENSE_FRACTION = 0.2
@@ -115,7 +115,7 @@ def _edge_weights(vertices, faces, weight):
     return W + W.T
 
 
-def laplacian(vertices, faces, weight: str = "symmetric") -> tuple[sp.csr_matrix, sp.dia_matrix]:
+def laplacian(vertices, faces, weight: str = DEFAULTS.weight) -> tuple[sp.csr_matrix, sp.dia_matrix]:
     """``(K, M)``: stiffness (positive semi-definite, rows sum to 0) and diagonal mass.
 
     ``-K`` is the paper's ``L`` for the weight; the generalised problem ``K h = l M h`` with
@@ -208,7 +208,7 @@ class ManifoldHarmonics:
         return x
 
 
-def manifold_harmonics(vertices, faces, count: int, weight: str = "symmetric") -> ManifoldHarmonics:
+def manifold_harmonics(vertices, faces, count: int, weight: str = DEFAULTS.weight) -> ManifoldHarmonics:
     """The ``count`` lowest-frequency manifold-harmonic bases of a triangle mesh.
 
     Sparse shift-invert Lanczos (``eigsh`` with a small negative shift, so ``K - sigma M`` is
@@ -250,6 +250,6 @@ def manifold_harmonics(vertices, faces, count: int, weight: str = "symmetric") -
     )
 
 
-def low_pass(vertices, faces, signal, count: int, weight: str = "symmetric") -> np.ndarray:
+def low_pass(vertices, faces, signal, count: int, weight: str = DEFAULTS.weight) -> np.ndarray:
     """Per-vertex ``signal`` (coordinates, colours ...) reconstructed from ``count`` bases."""
     return manifold_harmonics(vertices, faces, count, weight).low_pass(signal, count)

@@ -20,7 +20,9 @@ import numpy as np
 from ..geometry.mesh import submesh, validate_mesh
 from .segment import piece_nearest
 
+# the crop's one home (mm, canonical frame): the functions below, the Crop Face operator and scripts/align.py
 DEFAULT_ELLIPSE = {"x1": 0.0, "y1": 20.0, "a": 60.0, "b": 80.0}
+_X1, _Y1, _A, _B = (DEFAULT_ELLIPSE[k] for k in ("x1", "y1", "a", "b"))
 
 
 @dataclass(frozen=True)
@@ -41,14 +43,14 @@ def _check_ellipse(x1, y1, a, b) -> None:
         raise ValueError(f"ellipse half-axes must be positive, got a={a}, b={b}")
 
 
-def inside_ellipse(canonical_points, x1=0.0, y1=20.0, a=60.0, b=80.0) -> np.ndarray:
+def inside_ellipse(canonical_points, x1=_X1, y1=_Y1, a=_A, b=_B) -> np.ndarray:
     """Boolean (N,): points of the canonical frame inside the elliptical cylinder."""
     _check_ellipse(x1, y1, a, b)
     p = np.asarray(canonical_points, dtype=np.float64)
     return ((p[:, 0] - x1) / a) ** 2 + ((p[:, 1] - y1) / b) ** 2 <= 1.0
 
 
-def crop_face(vertices, faces, alignment=None, x1=0.0, y1=20.0, a=60.0, b=80.0) -> Crop:
+def crop_face(vertices, faces, alignment=None, x1=_X1, y1=_Y1, a=_A, b=_B) -> Crop:
     """The face inside the elliptical cylinder, see the module docstring.
 
     With an ``alignment`` (``core.face.align.Alignment``), ``vertices`` are in the input's coordinates

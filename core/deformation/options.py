@@ -1,0 +1,32 @@
+"""The deformation recovery's choices and defaults in one place: ``recover_deformation``, the
+Recover Deformation operator and ``scripts/recover_deformation.py`` all read them from here.
+
+Plain Python (no numpy or scipy at import), so the add-on can build its properties from it when
+Blender registers the extension.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+METHODS = ("cpd-mm", "cpd", "icp")  # the paper's multiscale CPD, single-scale CPD, rigid ICP + closest points
+WEIGHTS = ("symmetric", "cotangent", "uniform", "distance")  # Laplacian edge weights (core.deformation.harmonics)
+
+
+@dataclass(frozen=True)
+class DeformationOptions:
+    """The defaults of ``iter_recover_deformation`` (see there for what each does)."""
+
+    method: str = "cpd-mm"
+    bases: int = 30  # low-frequency bases S of cpd-mm
+    weight: str = "symmetric"  # the paper's (Vallet-Levy) weight
+    beta: float = 0.5  # field kernel width, fraction of the reference's RMS radius
+    lam: float = 10.0  # field regularisation
+    w: float = 0.1  # uniform outlier weight (the paper's 0.1)
+    rank: int | None = None  # low-rank kernel; None: exact
+    max_iterations: int = 150
+    tolerance: float = 1e-5
+    min_sigma: float = 0.0
+
+
+DEFAULTS = DeformationOptions()
