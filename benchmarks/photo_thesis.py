@@ -116,7 +116,7 @@ def cell_size_figure(clouds, path: Path):
     bpy = fr.bpy_module()
     import math
 
-    from facerecon.core.photo.photo_image import srgb_to_linear
+    from facerecon.core.geometry.colormap import srgb_to_linear
     from facerecon.facerecon_addon import bridge, shading
 
     tiles = []
@@ -124,7 +124,7 @@ def cell_size_figure(clouds, path: Path):
         bpy.ops.wm.read_factory_settings(use_empty=True)
         scene = bpy.context.scene
         radius = 0.6 * c * cloud.mm_per_pixel
-        obj = bridge.new_point_cloud_object("cloud", cloud.points, colors=srgb_to_linear(cloud.colors),
+        obj = bridge.new_point_cloud_object("cloud", cloud.points, colors=srgb_to_linear(cloud.colors, np.float32),
                                             radius=radius, collection=scene.collection)
         shading.show_attribute(obj, "fr_color")
         angle = math.radians(35)

@@ -101,7 +101,7 @@ def image_pixels(image):
     """An image datablock's pixels as (H, W, 4) float32, top row first, display (sRGB) values."""
     import numpy as np
 
-    from ..core.photo.photo_image import linear_to_srgb
+    from ..core.geometry.colormap import linear_to_srgb
 
     w, h = image.size
     if w == 0 or h == 0:
@@ -114,7 +114,7 @@ def image_pixels(image):
     elif image.channels == 2:
         px = np.dstack([np.repeat(px[:, :, :1], 3, axis=2), px[:, :, 1:]])
     if image.is_float and image.colorspace_settings.name in ("Linear Rec.709", "Linear", "Non-Color"):
-        px = np.dstack([linear_to_srgb(px[:, :, :3]), px[:, :, 3:]])  # float images store linear light
+        px = np.dstack([linear_to_srgb(px[:, :, :3], np.float32), px[:, :, 3:]])  # float images store linear light
     return np.ascontiguousarray(px[:, :, : 4 if px.shape[2] >= 4 else 3])
 
 
@@ -172,18 +172,18 @@ def build_result(context, cloud, settings, name: str):
 
     from . import bridge, shading
     from ..core.photo.photo import grid_mesh
-    from ..core.photo.photo_image import srgb_to_linear
+    from ..core.geometry.colormap import srgb_to_linear
 
     rotation = tuple(math.degrees(a) for a in settings.rotation)
     if settings.output == "MESH":
         v, f, colors = grid_mesh(cloud, settings.cell_size, settings.scale, rotation)
         obj = bridge.new_mesh_object(f"{name} (new)", v, f)
-        bridge.write_color_attribute(obj, COLOR_ATTRIBUTE, srgb_to_linear(colors))
+        bridge.write_color_attribute(obj, COLOR_ATTRIBUTE, srgb_to_linear(colors, np.float32))
         obj.data.shade_smooth()
     else:
         radius = RADIUS_PER_CELL * settings.cell_size * cloud.mm_per_pixel * settings.scale
-        obj = bridge.new_point_cloud_object(f"{name} (new)", cloud.points, colors=srgb_to_linear(cloud.colors),
-                                            radius=radius)
+        obj = bridge.new_point_cloud_object(f"{name} (new)", cloud.points,
+                                            colors=srgb_to_linear(cloud.colors, np.float32), radius=radius)
     obj = _replace_data(context, settings, name, obj)
     shading.show_attribute(obj, COLOR_ATTRIBUTE)
     obj.data.name = obj.name

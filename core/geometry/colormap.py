@@ -25,10 +25,18 @@ def _anchors(hex_colors) -> np.ndarray:
     return np.array([[int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4)] for h in hex_colors])
 
 
-def srgb_to_linear(srgb) -> np.ndarray:
-    """The sRGB transfer function inverted (IEC 61966-2-1), elementwise on values in [0, 1]."""
-    c = np.asarray(srgb, dtype=np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+def srgb_to_linear(srgb, dtype=np.float64) -> np.ndarray:
+    """The sRGB transfer function inverted (IEC 61966-2-1): display values -> linear light,
+    elementwise, clipped to [0, 1] and computed in ``dtype`` (photo colours use float32, the
+    precision Blender stores them in)."""
+    c = np.clip(np.asarray(srgb, dtype=dtype), 0.0, 1.0)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(dtype, copy=False)
+
+
+def linear_to_srgb(linear, dtype=np.float64) -> np.ndarray:
+    """Linear light -> sRGB display values, the inverse of ``srgb_to_linear`` (clipped to [0, 1])."""
+    v = np.clip(np.asarray(linear, dtype=dtype), 0.0, 1.0)
+    return np.where(v <= 0.0031308, v * 12.92, 1.055 * v ** (1 / 2.4) - 0.055).astype(dtype, copy=False)
 
 
 def _values(values) -> np.ndarray:

@@ -176,18 +176,6 @@ def _shrink(rgb: np.ndarray, factor: float) -> np.ndarray:
     return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
 
 
-def srgb_to_linear(values: np.ndarray) -> np.ndarray:
-    """The sRGB transfer function undone (display values in [0, 1] -> linear light), float32."""
-    v = np.clip(np.asarray(values, dtype=np.float32), 0.0, 1.0)
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4).astype(np.float32)
-
-
-def linear_to_srgb(values: np.ndarray) -> np.ndarray:
-    """Linear light in [0, 1] -> sRGB display values, float32."""
-    v = np.clip(np.asarray(values, dtype=np.float32), 0.0, 1.0)
-    return np.where(v <= 0.0031308, v * 12.92, 1.055 * v ** (1 / 2.4) - 0.055).astype(np.float32)
-
-
 def capture_frame(camera_index: int = 0, warmup_frames: int = 5) -> np.ndarray:
     """One RGB uint8 frame from a camera through OpenCV; ValueError when there is no camera.
 

@@ -59,7 +59,7 @@ def test_photo_file_becomes_a_coloured_point_cloud_and_rerunning_updates_it(empt
     expected = core_photo.photo_to_points(str(astronaut_png), mode="brightness", cell_size=2)
     assert len(obj.data.points) == len(expected.points) == s.last_points
     np.testing.assert_allclose(_positions(obj), expected.points, atol=1e-3)
-    srgb = importlib.import_module(f"{PACKAGE}.core.photo.photo_image").srgb_to_linear(expected.colors)
+    srgb = importlib.import_module(f"{PACKAGE}.core.geometry.colormap").srgb_to_linear(expected.colors, np.float32)
     np.testing.assert_allclose(_colors(obj)[:, :3], srgb, atol=1e-6)
     radius = np.empty(len(obj.data.points), np.float32)
     obj.data.attributes["radius"].data.foreach_get("value", radius)

@@ -340,8 +340,12 @@ def test_grid_mesh_covers_the_face_with_front_facing_triangles(astronaut):
 
 
 def test_srgb_conversions_round_trip():
-    from facerecon.core.photo.photo_image import linear_to_srgb, srgb_to_linear
+    from facerecon.core.geometry.colormap import linear_to_srgb, srgb_to_linear
 
     x = np.linspace(0, 1, 101, dtype=np.float32)
-    np.testing.assert_allclose(linear_to_srgb(srgb_to_linear(x)), x, atol=1e-5)
+    linear = srgb_to_linear(x, np.float32)  # photo colours: float32, as Blender stores them
+    assert linear.dtype == np.float32 and linear_to_srgb(linear, np.float32).dtype == np.float32
+    np.testing.assert_allclose(linear_to_srgb(linear, np.float32), x, atol=1e-5)
+    np.testing.assert_allclose(linear, srgb_to_linear(x.astype(np.float64)), rtol=1e-6)  # one rule, two precisions
     assert srgb_to_linear(np.float32(0.5)) == pytest.approx(0.2140, abs=1e-4)
+    np.testing.assert_array_equal(srgb_to_linear([-0.5, 1.5]), [0.0, 1.0])  # clipped to [0, 1]
