@@ -4,6 +4,8 @@ arguments. Not registered by itself (no classes of its own)."""
 
 from bpy.props import EnumProperty, FloatProperty, IntProperty
 
+from ..core.registration.trim import FACE_P_RATE  # numpy only: cheap at registration
+
 
 class IcpSettings:
     """Mixin for a PropertyGroup: kept fraction (fixed p-rate or automatic), step type, iterations."""
@@ -19,7 +21,7 @@ class IcpSettings:
     )
     p_rate: FloatProperty(
         name="P-Rate", description="Fraction of the closest point pairs used for the transform and E",
-        default=0.8, min=0.01, max=1.0, subtype="FACTOR",
+        default=FACE_P_RATE, min=0.01, max=1.0, subtype="FACTOR",
     )
     step: EnumProperty(
         name="Step",

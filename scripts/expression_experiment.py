@@ -31,7 +31,8 @@ import numpy as np
 
 import _cli
 
-from facerecon.core.recognition.recognition import PAPER_P_RATES, SINGLE_PAIR, Scoring, check_p_rate
+from facerecon.core.recognition.recognition import PAPER_P_RATES, SINGLE_PAIR, Scoring
+from facerecon.core.registration.trim import check_p_rate
 
 PAPER = {  # the paper's reported figures (sec. 4.2, 4.3)
     "whole_best_p_rate": 0.9688, "whole_p1": 0.8969, "pca_non_neutral": 0.7541, "pca_neutral": 0.925,

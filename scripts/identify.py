@@ -29,8 +29,8 @@ import numpy as np
 import _cli
 import _meshdir
 
-from facerecon.core.recognition.recognition import (PREPARE_MODES, PREPARE_VERTICES, Pruning, Scoring,
-                                                    check_p_rate, prepare_face)
+from facerecon.core.recognition.recognition import PREPARE_MODES, PREPARE_VERTICES, Pruning, Scoring, prepare_face
+from facerecon.core.registration.trim import FACE_P_RATE, check_p_rate
 
 METHODS = ("partial-icp", "icp", "pca")
 STAGE_NAMES = ("prefilter", "registered", "full")  # core.recognition.recognition PREFILTER, REGISTERED, FULL
@@ -41,7 +41,8 @@ def parse_args(argv):
     p.add_argument("--gallery", required=True, help="folder of enrolled face meshes")
     p.add_argument("--probes", required=True, help="folder of probe face meshes")
     p.add_argument("--method", choices=METHODS, default="partial-icp")
-    p.add_argument("--p-rate", default="0.5", help="kept fraction of pairs in (0, 1], or 'auto' (default 0.5)")
+    p.add_argument("--p-rate", default=str(FACE_P_RATE),
+                   help="kept fraction of pairs in (0, 1], or 'auto' (default %(default)s, core.registration.trim)")
     p.add_argument("--prepare", choices=PREPARE_MODES, default="none",
                    help="align (and crop) every mesh first (default: none, the meshes are prepared)")
     p.add_argument("--vertices", type=int, default=PREPARE_VERTICES,

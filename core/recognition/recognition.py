@@ -34,6 +34,7 @@ import numpy as np
 from ..geometry.depth_image import DepthGrid, depth_image, sample_depth
 from ..registration.depth_registration import depth_stack, register_to_depth
 from ..registration.icp import partial_icp
+from ..registration.trim import DEFAULT_P_RATE, check_p_rate, kept_count, trimmed_rms
 from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
 
@@ -42,35 +43,18 @@ PAPER_P_RATES = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0)
 SINGLE_PAIR = "single"  # score_rate: E from the single best pair
 
 
-def check_p_rate(p_rate, name: str = "p_rate"):
-    """``p_rate`` as a float in (0, 1] or the string "auto"; ValueError otherwise."""
-    if isinstance(p_rate, str):
-        if p_rate == "auto":
-            return p_rate
-        try:
-            p_rate = float(p_rate)
-        except ValueError:
-            raise ValueError(f"{name} must be a number in (0, 1] or 'auto', got {p_rate!r}") from None
-    p = float(p_rate)
-    if not (0.0 < p <= 1.0):
-        raise ValueError(f"{name} must be in (0, 1], got {p_rate}")
-    return p
-
-
 def as_probe(points, name: str = "probe") -> np.ndarray:
     """Probe points as a finite (N, 3) float64 array with N >= 3 (a rigid fit needs three)."""
     return as_points(points, name, min_count=3)
 
 
-def trimmed_rms(distances: np.ndarray, rate) -> float:
-    """RMS of the smallest ``round(rate * N)`` (at least 1) of ``distances``, the count
-    ``partial_icp`` uses for its ``score_rate``; ``SINGLE_PAIR`` -> the smallest distance."""
+def rate_rms(distances: np.ndarray, rate) -> float:
+    """RMS of the best ``rate`` fraction of ``distances`` (the count ``partial_icp`` uses for its
+    ``score_rate``, ``core.registration.trim``); ``SINGLE_PAIR`` -> the smallest distance."""
     d = np.asarray(distances, dtype=np.float64)
     if rate == SINGLE_PAIR:
         return float(d.min())
-    k = max(1, int(round(float(rate) * len(d))))
-    part = np.partition(d, k - 1)[:k] if k < len(d) else d
-    return float(np.sqrt(np.mean(part * part)))
+    return trimmed_rms(d, kept_count(rate, len(d), at_least=1))
 
 
 @dataclass(frozen=True)
@@ -82,13 +66,13 @@ class Scoring:
     final pair distances; ``SINGLE_PAIR`` -> the smallest final pair distance.
     """
 
-    p_rate: float | str = 1.0
+    p_rate: float | str = DEFAULT_P_RATE
     score_rate: float | str | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "p_rate", check_p_rate(self.p_rate))
         if self.score_rate not in (None, SINGLE_PAIR):
-            object.__setattr__(self, "score_rate", check_p_rate(self.score_rate, "score_rate"))
+            object.__setattr__(self, "score_rate", check_p_rate(self.score_rate, "score_rate", auto=False))
 
     @property
     def label(self) -> str:
@@ -102,7 +86,7 @@ class Scoring:
     def score(self, result) -> float:
         if self.score_rate is None:
             return float(result.rms)
-        return trimmed_rms(result.distances, self.score_rate)
+        return rate_rms(result.distances, self.score_rate)
 
 
 def paper_sweep() -> tuple[Scoring, ...]:
@@ -145,10 +129,8 @@ class Gallery:
         images = self.depth[..., 0] if indices is None else self.depth[indices, ..., 0]
         heights = np.abs(p[:, 2] - sample_depth(images, DEPTH_GRID, p))
         heights[np.isnan(heights)] = np.inf
-        k = max(1, int(round(_trim(p_rate) * len(p))))
-        part = np.partition(heights, k - 1, axis=1)[:, :k] if k < len(p) else heights
         with np.errstate(invalid="ignore"):
-            return np.sqrt(np.mean(np.square(part), axis=1))
+            return trimmed_rms(heights, kept_count(_trim(p_rate), len(p), at_least=1))
 
     def registered_scores(self, probe, p_rate, indices, iterations: int = 4) -> np.ndarray:
         """(len(indices),) trimmed RMS distance after registering the probe points onto the depth

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry.depth_image import DepthGrid
+from .trim import DEFAULT_P_RATE, check_p_rate, kept_count
 
 
 def depth_stack(images: np.ndarray, grid: DepthGrid) -> np.ndarray:
@@ -68,7 +69,7 @@ def _rotations(omega):
     return np.eye(3) + s * kx + c * (kx @ kx)
 
 
-def register_to_depth(points, stack: np.ndarray, grid: DepthGrid, p_rate: float = 1.0,
+def register_to_depth(points, stack: np.ndarray, grid: DepthGrid, p_rate: float = DEFAULT_P_RATE,
                       iterations: int = 4) -> DepthFit:
     """Register ``points`` (N, 3) onto every image of ``stack`` (from ``depth_stack``), starting
     at the identity; ``iterations`` Gauss-Newton steps on the best ``p_rate`` fraction of pairs.
@@ -79,12 +80,11 @@ def register_to_depth(points, stack: np.ndarray, grid: DepthGrid, p_rate: float 
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3 or len(p) < 3:
         raise ValueError(f"points must have shape (N >= 3, 3), got {p.shape}")
-    if not 0.0 < float(p_rate) <= 1.0:
-        raise ValueError(f"p_rate must be in (0, 1], got {p_rate}")
+    p_rate = check_p_rate(p_rate, auto=False)
     if iterations < 0:
         raise ValueError(f"iterations must be >= 0, got {iterations}")
     count = len(stack)
-    keep_n = max(3, int(round(float(p_rate) * len(p))))
+    keep_n = kept_count(p_rate, len(p))
     rotation = np.broadcast_to(np.eye(3), (count, 3, 3)).copy()
     translation = np.zeros((count, 3))
     for step in range(iterations + 1):

@@ -58,6 +58,7 @@ import numpy as np
 from ..geometry import rigid
 from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
+from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, trimmed_rms
 
 STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
@@ -101,7 +102,7 @@ class IcpResult:
 def partial_icp(
     points,
     surface: Surface,
-    p_rate: float | str = 1.0,
+    p_rate: float | str = DEFAULT_P_RATE,
     *,
     step: str = "point_to_plane",
     max_iterations: int = 50,
@@ -135,6 +136,7 @@ def partial_icp(
     if not isinstance(surface, Surface):
         raise TypeError(f"surface must be a core.geometry.surface.Surface, got {type(surface).__name__}")
     n = len(p)
+    p_rate = check_p_rate(p_rate)
     trim = _selector(p_rate, n, overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
     if step not in STEPS:
         raise ValueError(f"step must be one of {STEPS}, got {step!r}")
@@ -161,7 +163,7 @@ def partial_icp(
     # coarse start: while steps are longer than a triangle, a subsample and approximate closest
     # points are enough to find them
     coarse_steps = 0
-    kept_count = n  # pairs kept at the last step (sizes the exact distances auto overlap needs)
+    kept_last = n  # pairs kept at the last step (sizes the exact distances auto overlap needs)
     subset = _coarse_subset(n, coarse_points, p_rate)
     if subset is not None:
         coarse_rate = _coarse_rate(p_rate)
@@ -170,7 +172,7 @@ def partial_icp(
             p[subset], surface, rotation, translation, trim_sub.select, step_from, max_iterations, surface.cover
         )
         coarse_steps += taken
-        kept_count = share * n
+        kept_last = share * n
 
     tracker = surface.tracker()
     history = []
@@ -179,14 +181,14 @@ def partial_icp(
     for iteration in range(max_iterations - coarse_steps + 1):
         q = rigid.apply(p, rotation, translation)
         # only the pairs that can be kept need exact distances while iterating
-        exact = trim.needed(kept_count)
+        exact = trim.needed(kept_last)
         closest, dist, tri = tracker.closest_points(q, exact_count=exact)
         kept = trim.select(dist, exact)
         if kept is None:  # auto overlap undecided: more exact distances at the same pose
             exact = trim.full
             closest, dist, tri = tracker.closest_points(q, exact_count=exact)
             kept = trim.select(dist, exact)
-        kept_count = len(kept)
+        kept_last = len(kept)
         history.append(_rms(dist[kept]))
         if iteration > 0 and (
             abs(history[-2] - history[-1]) <= tolerance * history[-2] or moved <= step_limit
@@ -209,7 +211,6 @@ def partial_icp(
 
 def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):
     n = len(dist)
-    scored = dist[kept] if score_count is None else np.partition(dist, score_count - 1)[:score_count]
     return IcpResult(
         rotation=rotation,
         translation=translation,
@@ -219,7 +220,7 @@ def _result(rotation, translation, dist, kept, score_count, iterations, coarse, 
         iterations=iterations,
         coarse_iterations=coarse,
         converged=status == "converged",
-        score=_rms(scored),
+        score=_rms(dist[kept]) if score_count is None else trimmed_rms(dist, score_count),
         p_rate_used=len(kept) / n,
         overlap=status != "no_overlap",
         status=status,
@@ -275,10 +276,6 @@ def _coarse_subset(n, coarse_points, p_rate):
     return np.sort(np.random.default_rng(0).choice(n, size, replace=False))
 
 
-def _rms(d) -> float:
-    return float(np.sqrt(np.mean(np.square(d)))) if len(d) else 0.0
-
-
 def _mask(indices, n):
     out = np.zeros(n, dtype=bool)
     out[indices] = True
@@ -297,15 +294,13 @@ class _Trim:
 
 
 def _selector(p_rate, n, overlap_range, lam, resolution) -> _Trim:
-    """The trimming of ``p_rate`` for ``n`` pairs. With "auto", distances below ``resolution``
+    """The trimming of ``p_rate`` (as ``check_p_rate`` returns it) for ``n`` pairs. With "auto", distances below ``resolution``
     count as zero: the overlap criterion is scale-free, and rounding noise on an exact match would
     otherwise decide the overlap. Its choice needs the distances only up to a little beyond the
     kept fraction: the unknown farther ones are bounded below by the last exact one, which bounds
     the criterion of every larger overlap from below; ``needed`` asks for ``_AUTO_MARGIN`` x n more
     than were kept last time."""
-    if isinstance(p_rate, str):
-        if p_rate != "auto":
-            raise ValueError(f"p_rate must be a number in (0, 1] or 'auto', got {p_rate!r}")
+    if p_rate == "auto":
         lo, hi = (float(x) for x in overlap_range)
         if not 0.0 < lo <= hi <= 1.0:
             raise ValueError(f"overlap_range must satisfy 0 < low <= high <= 1, got {overlap_range!r}")
@@ -332,11 +327,7 @@ def _selector(p_rate, n, overlap_range, lam, resolution) -> _Trim:
             return full if count >= last else max(count, first)
 
         return _Trim(select_auto, needed, full)
-    if isinstance(p_rate, bool) or not isinstance(p_rate, (int, float, np.integer, np.floating)):
-        raise ValueError(f"p_rate must be a number in (0, 1] or 'auto', got {p_rate!r}")
-    if not 0.0 < float(p_rate) <= 1.0:
-        raise ValueError(f"p_rate must be in (0, 1], got {p_rate}")
-    count = min(max(3, int(round(float(p_rate) * n))), n)
+    count = kept_count(p_rate, n)
     if count == n:
         everything = np.arange(n)
         return _Trim(lambda dist, exact=None: everything, lambda kept: None, None)
@@ -352,9 +343,7 @@ def _score_count(score_rate, score_pairs, n):
             raise ValueError(f"score_pairs must be an integer in [1, {n}], got {score_pairs!r}")
         return int(score_pairs)
     if score_rate is not None:
-        if not 0.0 < float(score_rate) <= 1.0:
-            raise ValueError(f"score_rate must be in (0, 1], got {score_rate}")
-        return max(1, int(round(float(score_rate) * n)))
+        return kept_count(check_p_rate(score_rate, "score_rate", auto=False), n, at_least=1)
     return None
 
 
