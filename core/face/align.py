@@ -58,6 +58,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import NotAFace
 from ..geometry import rigid
 from .crop import DEFAULT_ELLIPSE, inside_ellipse
 from ..geometry.mesh import submesh, validate_mesh
@@ -197,7 +198,7 @@ def align_face(
         except ValueError as exc:
             errors.append(str(exc))
     tried = f" (nose candidates tried: {len(starts)})" if len(starts) > 1 else ""
-    raise ValueError(errors[0] + tried)
+    raise NotAFace(errors[0] + tried)
 
 
 class _Region:
@@ -223,7 +224,7 @@ class _Region:
                 mask = sphere_region(self._v, self._f, self.anchor, self.radius)
             if mask.sum() < 50:
                 self._done = True
-                raise ValueError("could not find a face: too little surface around the nose candidate")
+                raise NotAFace("could not find a face: too little surface around the nose candidate")
             self.vertices, self.faces, _ = submesh(self._v, self._f, mask)
             self.surface = Surface(self.vertices, self.faces)
             self._planes = symmetry_planes(self.vertices, self.faces, self.surface, through=self.start,
@@ -234,7 +235,7 @@ class _Region:
         return plane
 
 
-class _OffCentre(ValueError):
+class _OffCentre(NotAFace):
     """A plane that passed the first checks but for the overlap with its candidate's sphere."""
 
 
@@ -269,7 +270,7 @@ def _align_from(v, f, region, plane, tilt_deg, max_residual, off_centre=False) -
     frame = canonical_frame(tip, lm.base, plane.normal, lm.outward, tilt_deg)
     _check_face(plane, lm, rigid.apply(rv, *frame), max_residual)
     if anchor is not None and np.linalg.norm(tip - anchor) > _MAX_DRIFT_MM:
-        raise ValueError(
+        raise NotAFace(
             f"could not find a face: the nose tip found lies {np.linalg.norm(tip - anchor):.0f} mm from "
             "the nose candidate it started from"
         )
@@ -313,7 +314,7 @@ def _recrop(v, f, frame):
     mask = inside[f].all(axis=1)
     mask &= piece_nearest(canon, f, mask, np.zeros(3))
     if mask.sum() < 50:
-        raise ValueError("could not find a face: too little surface around the nose")
+        raise NotAFace("could not find a face: too little surface around the nose")
     rv, rf, _ = submesh(v, f, mask)
     return rv, rf
 
@@ -365,18 +366,18 @@ def _along(polyline: np.ndarray, index: float) -> np.ndarray:
 
 def _check_face(plane, lm, canon_region: np.ndarray, max_residual: float, min_overlap: float = MIN_OVERLAP) -> None:
     if plane.overlap < min_overlap:
-        raise ValueError(_overlap_message(plane.overlap))
+        raise NotAFace(_overlap_message(plane.overlap))
     if plane.residual > max_residual:
-        raise ValueError(
+        raise NotAFace(
             f"could not find a face: symmetry residual {plane.residual:.2f} mm exceeds {max_residual:.2f} mm"
         )
     _check_nose(lm)
     for (lo, hi), half_height, least, where in _BESIDE_TIP:
         depth = _depth_beside(canon_region, lo, hi, half_height)
         if depth is None:
-            raise ValueError(f"could not find a face: no surface {lo:.0f}-{hi:.0f} mm beside the nose tip")
+            raise NotAFace(f"could not find a face: no surface {lo:.0f}-{hi:.0f} mm beside the nose tip")
         if depth < least:
-            raise ValueError(
+            raise NotAFace(
                 f"could not find a face: the {where} {lo:.0f}-{hi:.0f} mm beside the nose tip lie only {depth:.1f} mm "
                 f"behind it (at least {least:.0f} mm for a nose)"
             )
@@ -389,11 +390,11 @@ def _overlap_message(overlap) -> str:
 
 def _check_nose(lm) -> None:
     if lm.prominence < MIN_NOSE_MM:
-        raise ValueError(
+        raise NotAFace(
             f"could not find a face: the nose stands only {lm.prominence:.1f} mm out (need {MIN_NOSE_MM:.0f} mm)"
         )
     if lm.bridge_arc < MIN_BRIDGE_MM:
-        raise ValueError(
+        raise NotAFace(
             f"could not find a face: the nose ridge is only {lm.bridge_arc:.0f} mm long (at least {MIN_BRIDGE_MM:.0f} mm)"
         )
 

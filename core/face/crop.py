@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import NoOverlap
+
 from ..geometry.mesh import submesh, validate_mesh
 from .segment import piece_nearest
 
@@ -62,7 +64,7 @@ def crop_face(vertices, faces, alignment=None, x1=_X1, y1=_Y1, a=_A, b=_B) -> Cr
     inside = inside_ellipse(canon, x1, y1, a, b)
     mask = inside[f].all(axis=1)
     if not mask.any():
-        raise ValueError(
+        raise NoOverlap(
             f"no triangle lies inside the crop ellipse (x1={x1}, y1={y1}, a={a}, b={b} mm): "
             "is the face aligned to the canonical frame?"
         )

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import NotAFace
 from ..geometry.mesh import validate_mesh
 
 _RESAMPLE_MM = 0.5  # arc-length step of the resampled profile
@@ -124,7 +125,7 @@ def central_profile(vertices, faces, point, normal, anchor=None, max_gap: float 
     """
     pieces = plane_section(vertices, faces, point, normal)
     if not pieces:
-        raise ValueError("could not find a face: the symmetry plane does not cut the surface")
+        raise NotAFace("could not find a face: the symmetry plane does not cut the surface")
     if anchor is None:
         first = int(np.argmax([polyline_length(p) for p in pieces]))
     else:
@@ -231,12 +232,12 @@ def _distance(profile: np.ndarray):
 
     pts, measured = _resample(np.asarray(profile, dtype=np.float64), _RESAMPLE_MM)
     if len(pts) < 20:
-        raise ValueError("could not find a face: the central profile is too short")
+        raise NotAFace("could not find a face: the central profile is too short")
     a, b = pts[0], pts[-1]
     axis = b - a
     length = np.linalg.norm(axis)
     if length <= 0:
-        raise ValueError("could not find a face: the central profile is closed")
+        raise NotAFace("could not find a face: the central profile is closed")
     axis /= length
     rel = pts - a
     perp = rel - np.outer(rel @ axis, axis)
@@ -249,7 +250,7 @@ def _allowed(pts: np.ndarray, near, near_mm: float) -> np.ndarray:
         return np.ones(len(pts), bool)
     allowed = np.linalg.norm(pts - np.asarray(near, dtype=np.float64), axis=1) <= near_mm
     if not allowed.any():
-        raise ValueError("could not find a face: the central profile does not pass by the nose candidate")
+        raise NotAFace("could not find a face: the central profile does not pass by the nose candidate")
     return allowed
 
 
@@ -331,7 +332,7 @@ def _chin_side_forward(bend_fwd: float, bend_bwd: float, root_fwd, root_bwd) -> 
     bwd_root = root_bwd[1] and root_bwd[0] + _MIN_ROOT_DIFF_MM <= root_fwd[0]
     by_root = fwd_root or bwd_root
     if by_bend and by_root and (bend > 0) != fwd_root:
-        raise ValueError(
+        raise NotAFace(
             "could not find a face: the central profile's bending and the length of its nose disagree on "
             f"which side is the chin (bending {bend_fwd:.0f} and {bend_bwd:.0f} degrees, concave turns "
             f"{root_fwd[0]:.0f} and {root_bwd[0]:.0f} mm from the peak)"
@@ -340,7 +341,7 @@ def _chin_side_forward(bend_fwd: float, bend_bwd: float, root_fwd, root_bwd) -> 
         return bend > 0
     if by_root and not (abs(bend) >= _WEAK_TURN_DIFF_DEG and (bend > 0) != fwd_root):
         return fwd_root
-    raise ValueError(
+    raise NotAFace(
         "could not find a face: the central profile bends alike on both sides of its peak "
         f"({bend_fwd:.0f} and {bend_bwd:.0f} degrees) and does not show which side the nose's ridge is "
         f"on (concave turns {root_fwd[0]:.0f} and {root_bwd[0]:.0f} mm from it), so it has no nose"
@@ -407,7 +408,7 @@ def _bending(pts: np.ndarray, tip: int, step: int) -> float:
 def _deepest_below_chord(pts: np.ndarray, tip: int, end: int) -> int:
     """Index in (tip, end] farthest from the line through ``pts[tip]`` and ``pts[end]``."""
     if end <= tip + 1:
-        raise ValueError("could not find a face: the central profile ends at the nose tip")
+        raise NotAFace("could not find a face: the central profile ends at the nose tip")
     axis = pts[end] - pts[tip]
     axis /= max(np.linalg.norm(axis), 1e-300)
     rel = pts[tip + 1 : end + 1] - pts[tip]

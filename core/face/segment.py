@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import NotAFace
 from ..geometry.mesh import face_areas, submesh, validate_mesh, vertex_components, vertex_normals
 
 _SAMPLE_MM = 5.0  # voxel size of the sample points the score is computed at
@@ -132,7 +133,7 @@ def nose_candidates(vertices, faces, max_candidates: int = 3) -> NoseCandidates:
     idx = _voxel_sample(v, used, _SAMPLE_MM)
     pts, nrm = v[idx], normals[idx]
     if len(pts) < 20:
-        raise ValueError("could not find a face: the surface is too small (under 20 sample points)")
+        raise NotAFace("could not find a face: the surface is too small (under 20 sample points)")
     coarse = v[_voxel_sample(v, used, _PLANE_SAMPLE_MM)]
     k = min(_MAX_NEIGHBOURS, len(coarse))
     dist, nb = cKDTree(coarse).query(pts, k=k, distance_upper_bound=_NEIGHBOURHOOD_MM)
@@ -160,7 +161,7 @@ def nose_candidates(vertices, faces, max_candidates: int = 3) -> NoseCandidates:
         if all(np.linalg.norm(pts[i] - pts[j]) >= _SEPARATION_MM for j in chosen):
             chosen.append(int(i))
     if not chosen:
-        raise ValueError("could not find a face: no point of the surface stands out of its surroundings")
+        raise NotAFace("could not find a face: no point of the surface stands out of its surroundings")
     where = [_robust_position(tree, pts, i) for i in chosen]
     return NoseCandidates(points=pts[where].copy(), scores=score[chosen].copy(), outward=plane_n[chosen].copy())
 
@@ -231,6 +232,6 @@ def segment_raw_scan(vertices, faces, radius: float = 100.0, nose_tip=None) -> S
     tip = nose_candidates(v, f, max_candidates=1).points[0] if nose_tip is None else np.asarray(nose_tip, float)
     mask = sphere_region(v, f, tip, radius)
     if mask.sum() < 50:
-        raise ValueError(f"could not find a face: only {int(mask.sum())} triangles within {radius} mm of the nose tip")
+        raise NotAFace(f"could not find a face: only {int(mask.sum())} triangles within {radius} mm of the nose tip")
     sv, sf, kept = submesh(v, f, mask)
     return Segment(vertices=sv, faces=sf, kept=kept, nose_tip=tip, radius=float(radius))

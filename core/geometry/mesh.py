@@ -9,17 +9,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import BadMesh
+
 
 def as_points(points, name: str = "points", min_count: int = 1) -> np.ndarray:
     """``points`` as a finite (N, 3) float64 array, or a ValueError naming what is wrong."""
     arr = np.asarray(points, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
+        raise BadMesh(f"{name} must have shape (N, 3), got {arr.shape}")
     if arr.shape[0] < min_count:
-        raise ValueError(f"{name} needs at least {min_count} points, got {arr.shape[0]}")
+        raise BadMesh(f"{name} needs at least {min_count} points, got {arr.shape[0]}")
     if not np.isfinite(arr).all():
         bad = int((~np.isfinite(arr)).any(axis=1).sum())
-        raise ValueError(f"{name} has {bad} point(s) with NaN or infinite coordinates")
+        raise BadMesh(f"{name} has {bad} point(s) with NaN or infinite coordinates")
     return arr
 
 
@@ -31,15 +33,15 @@ def validate_mesh(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.n
     v = as_points(vertices, f"{name} vertices", min_count=3)
     f = np.asarray(faces)
     if f.ndim != 2 or f.shape[1] != 3:
-        raise ValueError(f"{name} faces must have shape (M, 3), got {f.shape}")
+        raise BadMesh(f"{name} faces must have shape (M, 3), got {f.shape}")
     if f.shape[0] == 0:
-        raise ValueError(f"{name} has no triangles")
+        raise BadMesh(f"{name} has no triangles")
     if not np.issubdtype(f.dtype, np.integer):
         if not np.all(np.mod(f, 1) == 0):
-            raise ValueError(f"{name} faces must hold integer vertex indices")
+            raise BadMesh(f"{name} faces must hold integer vertex indices")
     f = f.astype(np.int64)
     if f.min() < 0 or f.max() >= len(v):
-        raise ValueError(
+        raise BadMesh(
             f"{name} faces index vertices 0..{int(f.max())}, but there are only {len(v)} vertices"
         )
     return v, f

@@ -14,14 +14,12 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..errors import BadImage, NoFaceFound
+
 DETECT_SIDE = 640
 MIN_FACE_SHARE = 1 / 12  # smallest face searched, as a share of the photo's longer side
 CASCADES = ("haarcascade_frontalface_default.xml", "haarcascade_frontalface_alt.xml",
             "haarcascade_frontalface_alt2.xml")
-
-
-class NoFaceFound(ValueError):
-    """The detector found no frontal face in the photo."""
 
 
 @lru_cache(maxsize=len(CASCADES))
@@ -40,7 +38,7 @@ def _detection_image(grey: np.ndarray) -> tuple[np.ndarray, float]:
 
     grey = np.asarray(grey)
     if grey.ndim != 2 or grey.dtype != np.uint8:
-        raise ValueError(f"face detection needs a (H, W) uint8 image, got {grey.shape} {grey.dtype}")
+        raise BadImage(f"face detection needs a (H, W) uint8 image, got {grey.shape} {grey.dtype}")
     factor = min(1.0, DETECT_SIDE / max(grey.shape))
     small = grey if factor == 1.0 else cv2.resize(
         grey, (max(1, round(grey.shape[1] * factor)), max(1, round(grey.shape[0] * factor))),

@@ -251,7 +251,7 @@ def photo_to_points(source, *, mode: str = "prior", cell_size: int = 1, scale: f
     """The whole pipeline on a path, an array (RGB / RGBA / grey) or a loaded :class:`Photo`.
 
     ``face_box`` = (x, y, w, h) in source pixels skips detection. Raises ValueError for bad input
-    and :class:`NoFaceFound` (a ValueError) when no face is detected.
+    and :class:`NoFaceFound` (a ``core.errors.NotAFace``, a ValueError) when no face is detected.
     """
     photo = source if isinstance(source, Photo) else load_photo(source)
     if face_box is None:

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import BadImage
+
 MAX_SIDE = 2048
 MIN_SIDE = 24  # the smallest face the Haar cascade can find is 24 x 24
 _REDUCED = {2: "IMREAD_REDUCED_COLOR_2", 4: "IMREAD_REDUCED_COLOR_4", 8: "IMREAD_REDUCED_COLOR_8"}
@@ -63,7 +65,7 @@ def load_photo(source, max_side: int = MAX_SIDE) -> Photo:
     rgb = _to_rgb(pixels)
     h, w = rgb.shape[:2]
     if min(w, h) < MIN_SIDE:
-        raise ValueError(f"image is {source_size[0]} x {source_size[1]} pixels; a face needs at least "
+        raise BadImage(f"image is {source_size[0]} x {source_size[1]} pixels; a face needs at least "
                          f"{MIN_SIDE} x {MIN_SIDE}")
     if max(w, h) > max_side:
         rgb, scale = _shrink(rgb, max_side / max(w, h)), scale * max_side / max(w, h)
@@ -111,11 +113,11 @@ def _read_file(path: str, max_side: int):
     import cv2
 
     if not os.path.exists(path):
-        raise ValueError(f"image file not found: {path}")
+        raise BadImage(f"image file not found: {path}")
     if not os.path.isfile(path):
-        raise ValueError(f"not a file: {path}")
+        raise BadImage(f"not a file: {path}")
     if os.path.getsize(path) == 0:
-        raise ValueError(f"image file is empty: {path}")
+        raise BadImage(f"image file is empty: {path}")
     header = image_header(path)
     flags = cv2.IMREAD_UNCHANGED
     factor = 1
@@ -127,7 +129,7 @@ def _read_file(path: str, max_side: int):
             cv2.IMREAD_COLOR | cv2.IMREAD_ANYDEPTH
     data = cv2.imread(path, flags)
     if data is None:
-        raise ValueError(f"cannot decode image (not a picture OpenCV can read, or corrupt): {path}")
+        raise BadImage(f"cannot decode image (not a picture OpenCV can read, or corrupt): {path}")
     if data.ndim == 3 and data.shape[2] >= 3:  # OpenCV's BGR(A) -> RGB(A)
         data = data[:, :, [2, 1, 0] + ([3] if data.shape[2] == 4 else [])]
     data = _checked_array(data)
@@ -145,12 +147,12 @@ def _checked_array(source) -> np.ndarray:
     if arr.ndim == 3 and arr.shape[2] == 1:
         arr = arr[:, :, 0]
     if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in (3, 4)):
-        raise ValueError(f"image array must be (H, W), (H, W, 3) or (H, W, 4), got shape {arr.shape}")
+        raise BadImage(f"image array must be (H, W), (H, W, 3) or (H, W, 4), got shape {arr.shape}")
     if arr.dtype == bool or not (arr.dtype in (np.uint8, np.uint16) or np.issubdtype(arr.dtype, np.floating)):
-        raise ValueError(f"image array must be uint8, uint16 or float in [0, 1], got {arr.dtype}")
+        raise BadImage(f"image array must be uint8, uint16 or float in [0, 1], got {arr.dtype}")
     if np.issubdtype(arr.dtype, np.floating):
         if arr.size and not np.isfinite(arr).all():
-            raise ValueError("image array has NaN or infinite values")
+            raise BadImage("image array has NaN or infinite values")
         arr = np.clip(arr, 0.0, 1.0).astype(np.float32, copy=False)
     return arr
 

@@ -29,6 +29,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..errors import NoOverlap
+
 # The model, the shading fit and the refinement share one grid, a cell per 4 x 4 crop pixels
 # (100 x 80): measured on the rendered faces, modes kept at 2 x 2 and refinement on 2 x 2 cells
 # are no more accurate, and the model takes 0.6 MB instead of 5.
@@ -63,7 +65,7 @@ def extrapolated(depth: np.ndarray, mm_per_pixel: float, slope: float = EXTRAPOL
 
     holes = np.isnan(depth)
     if holes.all():
-        raise ValueError("the prior mesh does not reach the crop (is it in the canonical frame, in mm?)")
+        raise NoOverlap("the prior mesh does not reach the crop (is it in the canonical frame, in mm?)")
     if not holes.any():
         return depth
     dist, (ri, ci) = ndimage.distance_transform_edt(holes, return_indices=True)

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from ..errors import NoOverlap
 from ..geometry.mesh import as_points
 
 # Above this many reference points the exact M x M kernel is replaced by its low-rank eigen-
@@ -282,7 +283,7 @@ def _iterate(X, Y, *, rigid, with_scale, nonrigid, w, beta, lam, rank, max_itera
         post = e_step(Xn, TY, sigma2, w, memory_mb, correspondence=False)
         Np = post.Np
         if Np <= 1e-12:
-            raise ValueError("CPD lost every correspondence (all scan points became outliers); "
+            raise NoOverlap("CPD lost every correspondence (all scan points became outliers); "
                              "are reference and scan roughly overlapping after normalisation?")
         energy = deform.energy() if nonrigid else 0.0
         new_objective = post.nll + (0.5 * lam * s * s * energy if nonrigid else 0.0)

@@ -22,6 +22,7 @@ ALLOWED = {
     "surface": {"geometry"},  # the alias packages kept for old callers
     "icp": {"registration"},
 }
+TOP_MODULES = {"errors"}  # core/errors.py: the error classes, importable by every subpackage
 
 
 def _imported_modules(path: Path, root: Path = ROOT) -> set[str]:
@@ -62,13 +63,13 @@ def _graph():
 def test_every_subpackage_is_listed():
     found = {p.name for p in CORE.iterdir() if (p / "__init__.py").exists()}
     assert found == set(ALLOWED)
-    assert not [p.name for p in CORE.glob("*.py") if p.name != "__init__.py"]  # no module left at the top
+    assert {p.stem for p in CORE.glob("*.py")} == {"__init__"} | TOP_MODULES  # no other module at the top
 
 
 def test_core_imports_only_downward_and_never_evaluation_or_the_addon():
     graph = _graph()
     for package, targets in graph.items():
-        assert targets <= ALLOWED[package], (package, targets - ALLOWED[package])
+        assert targets <= ALLOWED[package] | TOP_MODULES, (package, targets - ALLOWED[package] - TOP_MODULES)
     assert not any({"evaluation", "facerecon_addon"} & t for t in graph.values())
 
 
