@@ -197,25 +197,20 @@ def build_result(context, cloud, settings, name: str):
     return obj
 
 
-def _use_model_cache() -> None:
-    """Keep the built face-prior model in the extension's user folder (saves 1.5 s per session),
-    not in the home cache the scripts use; no such folder (not installed as an extension, or not
-    writable) means the model lives in memory only."""
-    from ..core.photo import photo_prior
-
-    if photo_prior.CACHE_DIR is None:
-        try:
-            photo_prior.CACHE_DIR = bpy.utils.extension_path_user(__package__.rpartition(".")[0], path="cache",
-                                                                  create=True)
-        except (ValueError, RuntimeError, OSError):
-            pass  # not installed as an extension (e.g. run from the source tree): memory only
+def _model_cache_dir():
+    """Where the built face-prior model is kept (saves 1.5 s per session): the extension's user
+    folder, not the home cache the scripts use; None (memory only) when there is no such folder
+    (not installed as an extension, or not writable)."""
+    try:
+        return bpy.utils.extension_path_user(__package__.rpartition(".")[0], path="cache", create=True)
+    except (ValueError, RuntimeError, OSError):
+        return None  # not installed as an extension (e.g. run from the source tree): memory only
 
 
 def run_pipeline(operator, context, source_override: str = ""):
     """Shared by both operators: photo -> cloud -> object. Returns the operator's result set."""
     from ..core.photo.photo import photo_to_points
 
-    _use_model_cache()
     settings = _settings(context)
     try:
         source, name = _source(context, settings, source_override)
@@ -223,7 +218,7 @@ def run_pipeline(operator, context, source_override: str = ""):
             source, mode=settings.mode, cell_size=settings.cell_size, scale=settings.scale,
             rotation=tuple(math.degrees(a) for a in settings.rotation), strength=settings.depth_strength,
             normalize=settings.normalize, margin=settings.margin, prior_mesh=_prior_mesh(context, settings),
-            refine=settings.refine,
+            refine=settings.refine, cache_dir=_model_cache_dir(),
         )
         obj = build_result(context, cloud, settings, f"Photo {name}")
     except ValueError as exc:

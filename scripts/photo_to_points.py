@@ -90,13 +90,11 @@ def main(argv):
     import numpy as np
 
     baseline = _rss_mb()
-    from facerecon.core.photo import photo, photo_prior
+    from facerecon.core.photo import photo
     from facerecon.core.photo.photo_image import load_photo
     from facerecon.core.geometry.point_ply import write_point_ply
 
     args = parse_args(argv)
-    if args.mode == "prior":
-        photo_prior.CACHE_DIR = _cache_dir()
     times = {}
     t0 = time.perf_counter()
     loaded = load_photo(args.image)
@@ -117,7 +115,7 @@ def main(argv):
     cloud = photo.cloud_from_crop(photo.crop_image(loaded, geometry), geometry, mode=args.mode,
                                   cell_size=args.cell_size, scale=args.scale, rotation=tuple(args.rotate),
                                   strength=args.strength, normalize=args.normalize, prior_mesh=prior,
-                                  refine=not args.no_refine)
+                                  refine=not args.no_refine, cache_dir=_cache_dir() if args.mode == "prior" else None)
     times["crop_depth_points_ms"] = (time.perf_counter() - t) * 1000
     t = time.perf_counter()
     write_point_ply(args.out, cloud.points, cloud.colors)

@@ -123,18 +123,19 @@ def _unit_geometry(margin: float) -> CropGeometry:
     return crop_geometry((0.0, 0.0, 100.0, 100.0), margin)
 
 
-def prior_model(margin: float = DEFAULT_MARGIN, prior_mesh=None) -> photo_prior.PriorModel:
+def prior_model(margin: float = DEFAULT_MARGIN, prior_mesh=None, cache_dir=None) -> photo_prior.PriorModel:
     """The shape model of the ``prior`` mode on the crop grid.
 
     ``prior_mesh`` = (vertices, faces) in the canonical frame (+y to the forehead, +z toward the
     viewer) and in mm, its nose tip the highest-z vertex; it is placed with that nose tip at the
-    face box's nose position and keeps its size. Default: the procedural face model (built once).
+    face box's nose position and keeps its size. Default: the procedural face model (built once,
+    kept in the folder ``cache_dir`` when one is given, see ``photo_prior.procedural_model``).
     """
     g = _unit_geometry(float(margin))
     nose = g.box_to_crop(*NOSE_IN_BOX)
     shape = (CROP_HEIGHT, CROP_WIDTH)
     if prior_mesh is None:
-        return photo_prior.procedural_model(shape, nose, g.mm_per_pixel)
+        return photo_prior.procedural_model(shape, nose, g.mm_per_pixel, cache_dir)
     vertices, faces = prior_mesh
     return photo_prior.mesh_model(vertices, faces, shape, nose, g.mm_per_pixel)
 
@@ -181,13 +182,14 @@ def _face_pixels(cell_size: int, margin: float) -> np.ndarray:
 
 def depth_map(crop_rgb: np.ndarray, geometry: CropGeometry, mode: str = "prior", strength: float = DEFAULT_STRENGTH,
               normalize: bool = False, prior_mesh=None, fit_shape: bool = True, refine: bool = True,
-              detail: float = 0.0) -> np.ndarray:
+              detail: float = 0.0, cache_dir=None) -> np.ndarray:
     """(400, 320) float32 depth in mm of a crop, NaN outside the face ellipse.
 
     ``brightness`` / ``smoothed``: ``strength`` mm per unit brightness (``normalize`` stretches the
     face's brightness to 0..1 first). ``prior``: the face relief scaled to ``strength`` mm from
     the lowest to the highest face pixel; ``fit_shape`` fits the model to the shading, ``refine``
-    adds per-pixel shading detail, ``detail`` > 0 adds that many units of high-pass brightness.
+    adds per-pixel shading detail, ``detail`` > 0 adds that many units of high-pass brightness;
+    ``cache_dir``: where the default model is kept (``prior_model``).
     """
     if mode not in photo_depth.MODES:
         raise ValueError(f"mode must be one of {', '.join(photo_depth.MODES)}, got {mode!r}")
@@ -195,7 +197,7 @@ def depth_map(crop_rgb: np.ndarray, geometry: CropGeometry, mode: str = "prior",
         raise ValueError(f"depth strength must be a finite number >= 0 mm, got {strength}")
     mask = face_mask(geometry.margin)
     if mode == "prior":
-        depth = _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail)
+        depth = _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail, cache_dir)
         depth = strength * photo_depth.relief(depth, mask)
     else:
         lum = photo_depth.luminance(crop_rgb)
@@ -208,8 +210,8 @@ def depth_map(crop_rgb: np.ndarray, geometry: CropGeometry, mode: str = "prior",
     return np.where(mask, depth, np.float32(np.nan)).astype(np.float32, copy=False)
 
 
-def _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail) -> np.ndarray:
-    model = prior_model(geometry.margin, prior_mesh)
+def _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail, cache_dir) -> np.ndarray:
+    model = prior_model(geometry.margin, prior_mesh, cache_dir)
     shading = np.ascontiguousarray(crop_rgb[:, :, 0])  # red: skin's most even channel
     skin = mask & photo_prior.skin_pixels(crop_rgb)
     if fit_shape:
@@ -247,7 +249,7 @@ def transform_points(pixel_index: np.ndarray, depth: np.ndarray, mm_per_pixel: f
 def photo_to_points(source, *, mode: str = "prior", cell_size: int = 1, scale: float = 1.0,
                     rotation=(0.0, 0.0, 0.0), strength: float = DEFAULT_STRENGTH, normalize: bool = False,
                     margin: float = DEFAULT_MARGIN, face_box=None, prior_mesh=None, fit_shape: bool = True,
-                    refine: bool = True, detail: float = 0.0) -> PhotoCloud:
+                    refine: bool = True, detail: float = 0.0, cache_dir=None) -> PhotoCloud:
     """The whole pipeline on a path, an array (RGB / RGBA / grey) or a loaded :class:`Photo`.
 
     ``face_box`` = (x, y, w, h) in source pixels skips detection. Raises ValueError for bad input
@@ -261,15 +263,16 @@ def photo_to_points(source, *, mode: str = "prior", cell_size: int = 1, scale: f
     geometry = crop_geometry(box, margin)
     return cloud_from_crop(crop_image(photo, geometry), geometry, mode=mode, cell_size=cell_size, scale=scale,
                            rotation=rotation, strength=strength, normalize=normalize, prior_mesh=prior_mesh,
-                           fit_shape=fit_shape, refine=refine, detail=detail)
+                           fit_shape=fit_shape, refine=refine, detail=detail, cache_dir=cache_dir)
 
 
 def cloud_from_crop(crop_rgb: np.ndarray, geometry: CropGeometry, *, mode: str = "prior", cell_size: int = 1,
                     scale: float = 1.0, rotation=(0.0, 0.0, 0.0), strength: float = DEFAULT_STRENGTH,
                     normalize: bool = False, prior_mesh=None, fit_shape: bool = True, refine: bool = True,
-                    detail: float = 0.0) -> PhotoCloud:
+                    detail: float = 0.0, cache_dir=None) -> PhotoCloud:
     """Everything after detection and cropping: depth, shuffled subset, points and colours."""
-    depth = depth_map(crop_rgb, geometry, mode, strength, normalize, prior_mesh, fit_shape, refine, detail)
+    depth = depth_map(crop_rgb, geometry, mode, strength, normalize, prior_mesh, fit_shape, refine, detail,
+                      cache_dir)
     if isinstance(cell_size, bool) or int(cell_size) != cell_size or cell_size < 1:
         raise ValueError(f"cell size must be an integer >= 1, got {cell_size!r}")
     mask = face_mask(geometry.margin)

@@ -101,22 +101,23 @@ def model_from_meshes(mean_mesh, variations, spreads, names, shape, nose_px, mm_
     return PriorModel(modes=stack, spread=np.asarray(spread, float), names=labels, mm_per_pixel=mm_per_pixel)
 
 
-CACHE_DIR = None  # a folder for the built default model (set by the add-on and the scripts); None: memory only
 # the modules whose code builds the default model, found by module name (not by file name beside this one)
 _MODEL_SOURCES = ("..face.synthetic", ".photo_prior", ".photo_depth", "..geometry.depth_image")
 
 
 @lru_cache(maxsize=4)
-def procedural_model(shape: tuple[int, int], nose_px: tuple[float, float], mm_per_pixel: float) -> PriorModel:
+def procedural_model(shape: tuple[int, int], nose_px: tuple[float, float], mm_per_pixel: float,
+                     cache_dir=None) -> PriorModel:
     """The default model: the average procedural face, one mode per identity parameter (that
     parameter raised by its spread among random identities) and smile, surprise, sad at 0.5.
 
-    Building it takes about 1.5 s, 35 MB of transient memory and scipy; with ``CACHE_DIR`` set,
+    Building it takes about 1.5 s, 35 MB of transient memory and scipy; with a ``cache_dir`` (the
+    add-on passes the extension's user folder, the scripts a home cache folder),
     the model (0.6 MB) is saved there once, named by a hash of the code that builds it, and
     later runs load it with numpy alone. A cache folder that is missing is created; one that
     cannot be read or written, or a damaged file in it, only means building in memory again.
     """
-    path = _cache_path(shape, nose_px, mm_per_pixel)
+    path = _cache_path(shape, nose_px, mm_per_pixel, cache_dir)
     model = None if path is None else _load_model(path, shape)
     if model is None:
         model = _build_procedural_model(shape, nose_px, mm_per_pixel)
@@ -125,15 +126,15 @@ def procedural_model(shape: tuple[int, int], nose_px: tuple[float, float], mm_pe
     return model
 
 
-def _cache_path(shape, nose_px, mm_per_pixel):
+def _cache_path(shape, nose_px, mm_per_pixel, cache_dir):
     """The cache files' common path without suffix (``.npy``: the modes, ``.json``: names,
     spreads, scale), named by a hash of the grid and of the code that builds the model; None
-    without ``CACHE_DIR``. Plain ``.npy`` rather than ``.npz``: loading needs no zipfile import
+    without a ``cache_dir``. Plain ``.npy`` rather than ``.npz``: loading needs no zipfile import
     (1 MB and 10 ms in a fresh process)."""
     import hashlib
     from pathlib import Path
 
-    if CACHE_DIR is None:
+    if cache_dir is None:
         return None
     digest = hashlib.sha1(repr((shape, nose_px, mm_per_pixel, GRID_STEP)).encode())
     try:
@@ -141,7 +142,7 @@ def _cache_path(shape, nose_px, mm_per_pixel):
             digest.update(path.read_bytes())
     except OSError:  # sources not readable as files (a zipped install): no safe cache key
         return None
-    return Path(CACHE_DIR) / f"photo_prior_{digest.hexdigest()[:16]}"
+    return Path(cache_dir) / f"photo_prior_{digest.hexdigest()[:16]}"
 
 
 def _model_source_files():

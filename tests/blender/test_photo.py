@@ -151,8 +151,6 @@ def test_the_prior_model_is_kept_in_the_extension_user_folder(empty_scene, astro
     s = _settings()
     s.mode, s.prior_object, s.cell_size, s.output = "prior", None, 4, "POINTS"
     assert bpy.ops.facerecon.photo_to_points(filepath=str(astronaut_png)) == {"FINISHED"}
-    prior = importlib.import_module(f"{PACKAGE}.core.photo.photo_prior")
     folder = Path(bpy.utils.extension_path_user(PACKAGE, path="cache"))
-    assert Path(prior.CACHE_DIR) == folder
     assert folder.is_relative_to(os.environ["BLENDER_USER_RESOURCES"])  # Blender's user files, not ~/.cache
     assert list(folder.glob("photo_prior_*.npy"))

@@ -141,14 +141,13 @@ def test_prior_model_cache_is_created_reused_and_never_fatal(tmp_path, monkeypat
 
     monkeypatch.setattr(photo_prior, "_build_procedural_model", build)
     folder = tmp_path / "missing" / "cache"
-    monkeypatch.setattr(photo_prior, "CACHE_DIR", str(folder))
     photo_prior.procedural_model.cache_clear()
     try:
-        first = photo.prior_model()
+        first = photo.prior_model(cache_dir=str(folder))
         files = list(folder.glob("photo_prior_*.npy"))
         assert len(built) == 1 and len(files) == 1
         photo_prior.procedural_model.cache_clear()
-        again = photo.prior_model()
+        again = photo.prior_model(cache_dir=str(folder))
         assert len(built) == 1  # loaded from the file
         np.testing.assert_array_equal(again.modes, first.modes)
         assert again.names == first.names and again.mm_per_pixel == first.mm_per_pixel
@@ -156,10 +155,10 @@ def test_prior_model_cache_is_created_reused_and_never_fatal(tmp_path, monkeypat
         for damaged, junk in ((files[0], b"PK\x03\x04 not an array"), (files[0].with_suffix(".json"), b'{"names": [')):
             damaged.write_bytes(junk)
             photo_prior.procedural_model.cache_clear()
-            np.testing.assert_array_equal(photo.prior_model().modes, first.modes)
+            np.testing.assert_array_equal(photo.prior_model(cache_dir=str(folder)).modes, first.modes)
         assert len(built) == 3  # a damaged file: built again each time, and the files repaired
         photo_prior.procedural_model.cache_clear()
-        photo.prior_model()
+        photo.prior_model(cache_dir=str(folder))
         assert len(built) == 3
 
         def unreadable(*args, **kwargs):
@@ -167,16 +166,15 @@ def test_prior_model_cache_is_created_reused_and_never_fatal(tmp_path, monkeypat
 
         monkeypatch.setattr(np.lib.format, "read_array", unreadable)
         photo_prior.procedural_model.cache_clear()
-        photo.prior_model()
+        photo.prior_model(cache_dir=str(folder))
         assert len(built) == 4
         monkeypatch.undo()
 
         blocker = tmp_path / "a_file"
         blocker.write_text("not a folder")
         monkeypatch.setattr(photo_prior, "_build_procedural_model", build)
-        monkeypatch.setattr(photo_prior, "CACHE_DIR", str(blocker / "cache"))
         photo_prior.procedural_model.cache_clear()
-        np.testing.assert_array_equal(photo.prior_model().modes, first.modes)
+        np.testing.assert_array_equal(photo.prior_model(cache_dir=str(blocker / "cache")).modes, first.modes)
         assert len(built) == 5 and not list(tmp_path.rglob("*.tmp*"))
     finally:
         photo_prior.procedural_model.cache_clear()
