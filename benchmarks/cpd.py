@@ -79,7 +79,7 @@ def compare(n, repeats):
     print(f"\n## {len(Y)} reference points, {len(Y)} scan points (permuted), beta={BETA}, lambda={LAM}, w={W}")
     print(f"{'case':34s} {'median s':>9s} {'iters':>6s} {'RMS mm':>8s} {'time / pycpd':>13s}")
     rows = []
-    Yn, cy, ry = cpd._normalise(Y)
+    Yn, cy, ry = cpd.normalise(Y)
 
     def add(label, seconds, iterations, transformed, truth_n, rx, base):
         rows.append((label, seconds, iterations, rms(transformed, truth_n) * rx,
@@ -87,7 +87,7 @@ def compare(n, repeats):
 
     # nonrigid: X = Y + v
     truth = Y + smooth_field(Y)
-    Xn, cx, rx = cpd._normalise(truth[perm])
+    Xn, cx, rx = cpd.normalise(truth[perm])
     truth_n = (truth - cx) / rx
     t_exact, exact = timed(lambda: cpd.nonrigid_cpd(Xn, Yn, beta=BETA, lam=LAM, w=W, rank=0,
                                                     max_iterations=150), repeats)
@@ -107,7 +107,7 @@ def compare(n, repeats):
 
     # rigid + scale
     X = rigid.apply(Y, R, np.array([4.0, -2.0, 9.0]), 1.07)
-    Xn, cx, rx = cpd._normalise(X[perm])
+    Xn, cx, rx = cpd.normalise(X[perm])
     truth_n = (X - cx) / rx
     t_rig, rig = timed(lambda: cpd.rigid_cpd(Xn, Yn, w=W, max_iterations=150), repeats)
     base = None

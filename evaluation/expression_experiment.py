@@ -1,4 +1,4 @@
-"""The partial-ICP paper's expression experiment (paper 000, sec. 4): rank-1 rate per probe set for
+"""The partial-ICP paper's expression experiment (Wang et al. 2006, sec. 4): rank-1 rate per probe set for
 every scoring of a p-rate sweep, and for the PCA depth-image baseline on the same split.
 
 Inputs are prepared scans (aligned, cropped) with subject / expression / take labels; the split is

@@ -1,6 +1,6 @@
 """The partial-ICP paper's expression protocol, and a database like its ZJU-3DFED made from a face model.
 
-Protocol (paper 000, sec. 4.1): each subject has scans labelled neutral, smile, surprise or sad; the
+Protocol (Wang et al. 2006, sec. 4.1): each subject has scans labelled neutral, smile, surprise or sad; the
 gallery holds one neutral scan per subject (here: the lowest-numbered neutral take); every other
 scan is a probe, grouped into one probe set per expression plus the "whole" set of all probes.
 
@@ -208,7 +208,7 @@ def generate_expression_set(model, subjects: int = 40, takes=None, *, seed: int 
     else:
         from concurrent.futures import ProcessPoolExecutor
 
-        from ..core.recognition.recognition import pool_context
+        from ..core.parallel import pool_context
 
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=pool_context(),
                                    initializer=_init_worker, initargs=(model,))

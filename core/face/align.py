@@ -1,4 +1,4 @@
-"""Canonical alignment of a face scan in any pose (paper 000, section 3.1), fully automatic.
+"""Canonical alignment of a face scan in any pose (Wang et al. 2006, section 3.1), fully automatic.
 
 1. Clean: drop small floating pieces, repair spikes (``core.face.segment``).
 2. Segment: nose-tip candidates by local prominence (``core.face.segment.nose_candidates``); the sphere of

@@ -1,4 +1,4 @@
-"""The paper's elliptical-cylinder crop of an aligned face (paper 000, section 3.2, eq. 6).
+"""The paper's elliptical-cylinder crop of an aligned face (Wang et al. 2006, section 3.2, eq. 6).
 
 In the canonical frame (origin at the nose tip, +x the symmetry normal, +y toward the forehead,
 +z out of the face) the face region is the inside of the cylinder

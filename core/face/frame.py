@@ -1,4 +1,4 @@
-"""The canonical face frame from its defining pieces (paper 000, section 3.1, "Aligning Model").
+"""The canonical face frame from its defining pieces (Wang et al. 2006, section 3.1, "Aligning Model").
 
 Right-handed, millimetres: origin at the nose tip; +x along the symmetry plane's normal, pointing
 to the subject's left; +y from the nose tip toward the nose base (toward the forehead); +z = x

@@ -1,6 +1,6 @@
 """Plane sections of a triangle surface, the central profile and its two landmarks.
 
-The central profile is where the face's symmetry plane cuts the surface (paper 000, section 3.1).
+The central profile is where the face's symmetry plane cuts the surface (Wang et al. 2006, section 3.1).
 ``plane_section`` returns the cut as ordered polylines (vectorised edge crossings, chained through
 the triangles they share); ``central_profile`` joins the pieces a hole or an open mouth breaks it
 into; ``nose_landmarks`` finds the nose tip and nose base on it.

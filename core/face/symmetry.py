@@ -1,4 +1,4 @@
-"""The mirror-symmetry plane of a face by mirror registration (paper 000, section 3.1, eq. 2).
+"""The mirror-symmetry plane of a face by mirror registration (Wang et al. 2006, section 3.1, eq. 2).
 
 Mirror the surface's points about a candidate plane, register the mirror image back onto the
 surface with partial ICP (``core.registration.icp``), and the midpoints ``(p_i + p_i')/2`` of each point and its

@@ -1,4 +1,6 @@
-"""Procedural faces with known landmarks: the embedded test and demo data.
+"""Procedural faces with known landmarks. Product code, shipped in the extension: Add > Mesh >
+Synthetic Face builds them and the photo prior (``core.photo.photo_prior``) is made from them;
+tests, the demo and ``evaluation`` use them as data with a known answer.
 
 A face is a smooth height field ``z = h(x, y)`` (neutral geometry) sampled on a triangular
 lattice over an egg-shaped domain, plus smooth expression displacement fields in 3-D. The

@@ -24,7 +24,6 @@ indices. ``workers=1`` computes in-process without a pool.
 from __future__ import annotations
 
 import math
-import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -33,6 +32,7 @@ import numpy as np
 
 from ..geometry.depth_image import DepthGrid, depth_image, sample_depth
 from ..registration.depth_registration import depth_stack, register_to_depth
+from ..parallel import pool_context
 from ..registration.icp import partial_icp
 from ..registration.trim import DEFAULT_P_RATE, check_p_rate, kept_count, trimmed_rms
 from ..geometry.mesh import as_points
@@ -185,12 +185,6 @@ def _worker_ready() -> int:
 
 def _worker_block(probe, indices, scorings, icp_options, warm_start):
     return match_scores(probe, [_WORKER_SURFACES[i] for i in indices], scorings, icp_options, warm_start)
-
-
-def pool_context():
-    """fork where the platform has it (the gallery is inherited, no pickling); spawn elsewhere."""
-    methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
 
 
 @dataclass(frozen=True)

@@ -238,7 +238,9 @@ class _Deformation:
         return float(np.sum(self.W * self.GW))
 
 
-def _normalise(P):
+def normalise(P):
+    """``(P - centre) / radius, centre, radius``: the points centred and scaled to unit RMS radius,
+    the frame the registrations work in (a benchmark feeding other CPD codes uses it too)."""
     centre = P.mean(axis=0)
     radius = float(np.sqrt(np.mean(np.sum((P - centre) ** 2, axis=1))))
     if radius <= 0:
@@ -262,8 +264,8 @@ def _iterate(X, Y, *, rigid, with_scale, nonrigid, w, beta, lam, rank, max_itera
     X, Y = _check(X, Y, w, max_iterations)
     if nonrigid and (beta <= 0 or lam <= 0):
         raise ValueError(f"beta and lambda must be positive, got beta={beta}, lambda={lam}")
-    Xn, cx, rx = _normalise(X)
-    Yn, cy, ry = _normalise(Y)
+    Xn, cx, rx = normalise(X)
+    Yn, cy, ry = normalise(Y)
     N, D = Xn.shape
     M = len(Yn)
     s, R, t = 1.0, np.eye(D), np.zeros(D)

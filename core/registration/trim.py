@@ -4,7 +4,7 @@ and the RMS of the kept ones (partial ICP, depth-image registration and the reco
 Defaults, chosen on purpose: the functions (``partial_icp``, ``register_to_depth``, ``Scoring``)
 keep every pair unless asked (``DEFAULT_P_RATE``, classic ICP), because trimming is a choice about
 the data; matching two faces that may differ in expression (the Match Faces and Identify operators,
-``scripts/identify.py``) uses ``FACE_P_RATE``, 0.8: Wang et al. 2006 (see ``core.face``) find their
+``scripts/identify.py``) uses ``FACE_P_RATE``, 0.8: Wang et al. 2006 (``core.registration``) find their
 best smile and sad rank-1 rates there, inside the 0.1 - 0.95 band where every expression set stays
 above 90 %, while the mouth and cheeks a smile moves drop out of the match.
 """

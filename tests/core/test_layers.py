@@ -22,7 +22,7 @@ ALLOWED = {
     "surface": {"geometry"},  # the alias packages kept for old callers
     "icp": {"registration"},
 }
-TOP_MODULES = {"errors"}  # core/errors.py: the error classes, importable by every subpackage
+TOP_MODULES = {"errors", "parallel"}  # error classes and the worker-process rule, importable by every subpackage
 
 
 def _imported_modules(path: Path, root: Path = ROOT) -> set[str]:
