@@ -39,6 +39,15 @@ def grid_mesh(n=12, seed=0):
     return v, f
 
 
+def select(*objects):
+    """Select exactly ``objects``, the last one active (the operators' "reference last" order)."""
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    for o in objects:
+        o.select_set(True)
+    bpy.context.view_layer.objects.active = objects[-1]
+
+
 def scene_state():
     """What a failed bridge call must not change: datablocks, links and attribute names."""
     return (

@@ -8,21 +8,13 @@ import bpy
 import numpy as np
 import pytest
 
-from helpers import PACKAGE, modules, scene_state
+from helpers import PACKAGE, modules, scene_state, select
 
 
 @pytest.fixture
 def core(fr):
     return modules("core.geometry.rigid", "core.face.synthetic", "core.registration.cpd", "core.geometry.mesh",
                    "core.deformation.harmonics")
-
-
-def _select(scan, reference):
-    for o in bpy.context.view_layer.objects:
-        o.select_set(False)
-    scan.select_set(True)
-    reference.select_set(True)
-    bpy.context.view_layer.objects.active = reference
 
 
 @pytest.fixture
@@ -39,7 +31,7 @@ def pair(empty_scene, bridge, core):
     reference = bridge.new_mesh_object("Reference", V, F)
     scan = bridge.new_mesh_object("Scan", (s * (V + field))[order], inv[F])
     bridge.set_world_matrix(scan, R, t)
-    _select(scan, reference)
+    select(scan, reference)
     truth = core["cpd"].separate_similarity(V, field, s, R, t)
     return reference, scan, truth
 
@@ -77,7 +69,7 @@ def test_bad_selection_leaves_the_scene_unchanged(pair):
         bpy.ops.facerecon.recover_deformation()
     assert scene_state() == before
     settings = bpy.context.scene.facerecon_deformation
-    _select(scan, reference)
+    select(scan, reference)
     settings.method, settings.bases = "cpd-mm", 100000
     with pytest.raises(RuntimeError, match="100000 bases requested"):
         bpy.ops.facerecon.recover_deformation()

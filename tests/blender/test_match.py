@@ -5,7 +5,7 @@ import bpy
 import numpy as np
 import pytest
 
-from helpers import modules, scene_state
+from helpers import modules, scene_state, select
 
 
 @pytest.fixture
@@ -16,14 +16,6 @@ def core(fr):
 @pytest.fixture
 def face(core):
     return core["synthetic"].synthetic_face(n_vertices=1500)
-
-
-def _select(probe, reference):
-    for o in bpy.context.view_layer.objects:
-        o.select_set(False)
-    probe.select_set(True)
-    reference.select_set(True)
-    bpy.context.view_layer.objects.active = reference
 
 
 def _bumped(face, core):
@@ -42,7 +34,7 @@ def pair(empty_scene, bridge, face, core):
     probe = bridge.new_mesh_object("Probe", bumped, face.faces)
     move = rigid.to_matrix4(rigid.euler_xyz(4.0, -3.0, 5.0), [3.0, -2.0, 4.0])
     bridge.set_world_matrix(probe, move)
-    _select(probe, reference)
+    select(probe, reference)
     return reference, probe, chin, move
 
 
@@ -116,7 +108,7 @@ def test_non_mesh_reference_cancels(pair):
     reference, probe, _, _ = pair
     empty = bpy.data.objects.new("Empty", None)
     bpy.context.scene.collection.objects.link(empty)
-    _select(probe, empty)
+    select(probe, empty)
     _fails("Reference 'Empty' is an empty, not a mesh")
 
 
@@ -135,7 +127,7 @@ def test_probe_with_two_vertices_cancels(empty_scene, bridge, face):
     mesh.from_pydata([(0, 0, 0), (1, 0, 0)], [], [])
     tiny = bpy.data.objects.new("Tiny", mesh)
     bpy.context.scene.collection.objects.link(tiny)
-    _select(tiny, reference)
+    select(tiny, reference)
     _fails("at least 3")
 
 

@@ -10,6 +10,8 @@ from facerecon.evaluation.face_model import load_face_model
 from facerecon.core.face.frame import canonical_frame
 from facerecon.core.face.synthetic import FaceExpression, random_identity, synthetic_face
 
+from helpers import grid, lat_long_sphere
+
 
 @pytest.fixture(scope="module")
 def face():
@@ -124,28 +126,8 @@ def test_a_model_face_turned_43_degrees_and_rolled_23_is_aligned(ict_model_path)
 # ------------------------------------------------------------------ bad input
 
 
-def _grid(n, step):
-    x, y = np.meshgrid(np.arange(n) * step, np.arange(n) * step)
-    v = np.c_[x.ravel(), y.ravel(), np.zeros(n * n)]
-    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
-    a = (i * n + j).ravel()
-    f = np.r_[np.c_[a, a + 1, a + n + 1], np.c_[a, a + n + 1, a + n]]
-    return v, f
-
-
-def _sphere(radius=80.0, n=40):
-    th, ph = np.meshgrid(np.linspace(0, np.pi, n), np.linspace(0, 2 * np.pi, 2 * n, endpoint=False), indexing="ij")
-    v = radius * np.c_[(np.sin(th) * np.cos(ph)).ravel(), (np.sin(th) * np.sin(ph)).ravel(), np.cos(th).ravel()]
-    f = []
-    for i in range(n - 1):
-        for j in range(2 * n):
-            a, b = i * 2 * n + j, i * 2 * n + (j + 1) % (2 * n)
-            f += [[a, b, b + 2 * n], [a, b + 2 * n, a + 2 * n]]
-    return v, np.array(f)
-
-
 def _cube(size=150.0, n=25):
-    v, f = _grid(n, size / (n - 1))
+    v, f = grid(n, size / (n - 1))
     v = v - [size / 2, size / 2, 0] + [0, 0, size / 2]
     turns = [(0, 0), (90, 0), (180, 0), (270, 0), (0, 90), (0, -90)]
     parts = [rigid.apply(v, rigid.euler_xyz(ax, ay, 0)) for ax, ay in turns]
@@ -153,7 +135,7 @@ def _cube(size=150.0, n=25):
 
 
 def _bump():
-    v, f = _grid(80, 2.5)
+    v, f = grid(80, 2.5)
     v = v - [100, 100, 0]
     v[:, 2] = 30.0 * np.exp(-(v[:, 0] ** 2 + v[:, 1] ** 2) / (2 * 15.0**2))
     return v, f
@@ -161,8 +143,8 @@ def _bump():
 
 @pytest.mark.parametrize(
     "make",
-    [_sphere, lambda: _grid(60, 3.0), _cube, lambda: (np.eye(3) * 50, np.array([[0, 1, 2]])), _bump,
-     lambda: scanner.range_scan(*_sphere(), spacing=2.0)],
+    [lat_long_sphere, lambda: grid(60, 3.0), _cube, lambda: (np.eye(3) * 50, np.array([[0, 1, 2]])), _bump,
+     lambda: scanner.range_scan(*lat_long_sphere(), spacing=2.0)],
     ids=["sphere", "plane", "cube", "triangle", "gaussian-bump", "scanned-sphere"],
 )
 def test_shapes_that_are_not_faces_are_refused(make):

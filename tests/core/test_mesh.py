@@ -3,20 +3,11 @@ import pytest
 
 from facerecon.core.geometry import mesh
 
-
-def _grid(n=4):
-    x, y = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float))
-    v = np.c_[x.ravel(), y.ravel(), np.zeros(n * n)]
-    f = []
-    for i in range(n - 1):
-        for j in range(n - 1):
-            a = i * n + j
-            f += [[a, a + 1, a + n + 1], [a, a + n + 1, a + n]]
-    return v, np.array(f)
+from helpers import grid
 
 
 def test_validate_mesh_names_the_problem():
-    v, f = _grid()
+    v, f = grid()
     with pytest.raises(ValueError, match="NaN"):
         mesh.validate_mesh(np.where(np.arange(len(v))[:, None] == 2, np.nan, v), f)
     with pytest.raises(ValueError, match="only 16 vertices"):
@@ -26,7 +17,7 @@ def test_validate_mesh_names_the_problem():
 
 
 def test_normals_and_areas_of_a_flat_grid():
-    v, f = _grid()
+    v, f = grid()
     np.testing.assert_allclose(mesh.face_normals(v, f), np.tile([0, 0, 1.0], (len(f), 1)))
     np.testing.assert_allclose(mesh.vertex_normals(v, f), np.tile([0, 0, 1.0], (len(v), 1)))
     assert mesh.face_areas(v, f).sum() == pytest.approx(9.0)
@@ -34,7 +25,7 @@ def test_normals_and_areas_of_a_flat_grid():
 
 
 def test_submesh_drops_unreferenced_vertices_and_maps_back():
-    v, f = _grid()
+    v, f = grid()
     keep = np.zeros(len(f), bool)
     keep[:2] = True  # the first cell
     v2, f2, kept = mesh.submesh(v, f, keep)
@@ -44,7 +35,7 @@ def test_submesh_drops_unreferenced_vertices_and_maps_back():
 
 
 def test_vertex_components_separates_pieces_and_loose_vertices():
-    v, f = _grid(3)
+    v, f = grid(3)
     v2 = np.vstack([v, v + 10.0, [[50.0, 0, 0]]])
     f2 = np.vstack([f, f + len(v)])
     count, labels = mesh.vertex_components(f2, len(v2))

@@ -4,21 +4,11 @@ import pytest
 from facerecon.core.face import profile
 from facerecon.core.face.synthetic import FaceExpression, FaceIdentity, synthetic_face
 
-
-def _hemisphere(radius=50.0, n=40):
-    """Upper hemisphere (z >= 0) as a latitude-longitude grid, open at the rim."""
-    th, ph = np.meshgrid(np.linspace(0, np.pi / 2, n), np.linspace(0, 2 * np.pi, 2 * n, endpoint=False), indexing="ij")
-    v = radius * np.c_[(np.sin(th) * np.cos(ph)).ravel(), (np.sin(th) * np.sin(ph)).ravel(), np.cos(th).ravel()]
-    f = []
-    for i in range(n - 1):
-        for j in range(2 * n):
-            a, b = i * 2 * n + j, i * 2 * n + (j + 1) % (2 * n)
-            f += [[a, b, b + 2 * n], [a, b + 2 * n, a + 2 * n]]
-    return v, np.array(f)
+from helpers import lat_long_sphere
 
 
 def test_plane_section_of_a_hemisphere_is_one_ordered_arc_on_the_circle():
-    v, f = _hemisphere()
+    v, f = lat_long_sphere(50.0, 40, np.pi / 2)
     pieces = profile.plane_section(v, f, [0.3, 0, 0], [1.0, 0.02, 0])
     assert len(pieces) == 1
     arc = pieces[0]
@@ -33,7 +23,7 @@ def test_plane_section_of_a_hemisphere_is_one_ordered_arc_on_the_circle():
 
 
 def test_plane_section_of_a_closed_surface_is_a_closed_loop():
-    v, f = _hemisphere()
+    v, f = lat_long_sphere(50.0, 40, np.pi / 2)
     lower = v * [1, 1, -1]
     vv = np.vstack([v, lower])
     ff = np.vstack([f, f[:, ::-1] + len(v)])
@@ -46,7 +36,7 @@ def test_plane_section_of_a_closed_surface_is_a_closed_loop():
 
 
 def test_central_profile_joins_the_pieces_a_hole_breaks_it_into():
-    v, f = _hemisphere()
+    v, f = lat_long_sphere(50.0, 40, np.pi / 2)
     cut = np.linalg.norm(v[f].mean(axis=1) - [0, 30.0, 40.0], axis=1) < 8.0
     g = f[~cut]
     assert len(profile.plane_section(v, g, [0, 0, 0], [1.0, 0, 0])) == 2
@@ -84,7 +74,7 @@ def test_nose_landmarks_follow_a_given_forehead_direction():
 
 
 def test_a_profile_without_a_nose_is_not_a_face():
-    arc = profile.central_profile(*_hemisphere(), [0, 0, 0], [1.0, 0, 0])
+    arc = profile.central_profile(*lat_long_sphere(50.0, 40, np.pi / 2), [0, 0, 0], [1.0, 0, 0])
     with pytest.raises(ValueError, match="could not find a face"):
         profile.nose_landmarks(arc)
     with pytest.raises(ValueError, match="could not find a face"):
