@@ -1,5 +1,17 @@
 """Everything that touches bpy: the mesh <-> numpy bridge, operators, properties, panels.
 
+``bridge.py`` turns mesh and image data into arrays and back; ``scene.py`` creates and replaces the
+objects, meshes and modifiers; the ``ops_*`` modules read inputs, call core, write results through
+those two and report.
+
+Imports are lazy on purpose: the feature modules are imported by ``register()``, and at module level
+they import only ``bpy`` and the plain-Python / numpy-only core modules their properties read their
+defaults from (``core.face.synthetic``, ``core.face.crop``, ``core.face.frame``,
+``core.deformation.options``, ``core.registration.trim``). Everything that pulls in scipy or OpenCV
+(alignment, ICP, CPD, recognition, the photo pipeline) is imported inside ``execute()`` / ``modal()``,
+so enabling the extension and starting Blender stay fast and a missing wheel shows up as an error
+of the one operator that needs it, not as an extension that fails to load.
+
 Each feature module exposes a ``classes`` tuple (registered in order) and may define
 ``register_properties()`` / ``unregister_properties()`` for the scene properties it owns.
 The order of ``_MODULE_NAMES`` is the registration order: the main panel comes before the

@@ -1,4 +1,4 @@
-"""Blender mesh <-> numpy: the one place where scene data becomes arrays and back.
+"""Blender mesh (and image) <-> numpy: the one place where scene data becomes arrays and back.
 
 Reads give world-space float64 vertices (millimetres, one scene unit = 1 mm) and int64
 triangles; writes take numpy arrays and store them as point-domain attributes or new objects
@@ -150,6 +150,14 @@ def read_mesh(obj, evaluated: bool = True, depsgraph=None) -> tuple[np.ndarray, 
     return _affine(local, world_matrix(source)), _triangles(mesh)
 
 
+def read_local_mesh(obj, evaluated: bool = True, depsgraph=None) -> tuple[np.ndarray, np.ndarray]:
+    """``read_mesh`` in the object's own (mesh) coordinates instead of world space: a face modelled
+    in the canonical frame stays usable however its object is placed."""
+    v, f = read_mesh(obj, evaluated, depsgraph)
+    inverse = np.linalg.inv(world_matrix(obj))
+    return v @ inverse[:3, :3].T + inverse[:3, 3], f
+
+
 def read_attribute(obj, name: str) -> np.ndarray:
     """A point attribute of the object's own mesh as numpy: (N,) or (N, 3) / (N, 4)."""
     _require_mesh_object(obj)
@@ -277,6 +285,45 @@ def write_positions(obj, vertices) -> None:
     local = _affine(v, np.linalg.inv(m), dtype=np.float32)
     mesh.attributes["position"].data.foreach_set("vector", local.ravel())
     mesh.update()
+
+
+def read_image(image) -> np.ndarray:
+    """An image datablock's pixels as (H, W, 3 or 4) float32, top row first, display (sRGB) values
+    (float images in a linear colour space are converted); ValueError when it has no pixels."""
+    from ..core.geometry.colormap import linear_to_srgb
+
+    w, h = image.size
+    if w == 0 or h == 0:
+        raise ValueError(f"image '{image.name}' has no pixels (is its file missing?)")
+    buf = np.empty(w * h * image.channels, dtype=np.float32)
+    image.pixels.foreach_get(buf)
+    px = buf.reshape(h, w, image.channels)[::-1]
+    if image.channels == 1:
+        px = np.repeat(px, 3, axis=2)
+    elif image.channels == 2:
+        px = np.dstack([np.repeat(px[:, :, :1], 3, axis=2), px[:, :, 1:]])
+    if image.is_float and image.colorspace_settings.name in ("Linear Rec.709", "Linear", "Non-Color"):
+        px = np.dstack([linear_to_srgb(px[:, :, :3], np.float32), px[:, :, 3:]])  # float images store linear light
+    return np.ascontiguousarray(px[:, :, : 4 if px.shape[2] >= 4 else 3])
+
+
+def write_image(name: str, rgb) -> "bpy.types.Image":
+    """The packed image datablock ``name`` holding ``rgb`` (H, W, 3) uint8, top row first; an
+    existing one of the same size is overwritten, one of another size replaced."""
+    rgb = np.asarray(rgb)
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"image pixels must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+    h, w = rgb.shape[:2]
+    image = bpy.data.images.get(name)
+    if image is not None and tuple(image.size) != (w, h):
+        bpy.data.images.remove(image)
+        image = None
+    if image is None:
+        image = bpy.data.images.new(name, w, h, alpha=False)
+    rgba = np.concatenate([rgb[::-1].astype(np.float32) / 255.0, np.ones((h, w, 1), np.float32)], axis=2)
+    image.pixels.foreach_set(rgba.ravel())
+    image.pack()
+    return image
 
 
 def facerecon_collection(context_or_scene=None):

@@ -87,17 +87,6 @@ def _selected_meshes(context):
         return None, str(exc)
 
 
-def _local_mesh(obj):
-    """Vertices in the object's own (mesh) coordinates and triangles, after modifiers."""
-    import numpy as np
-
-    from . import bridge
-
-    v, f = bridge.read_mesh(obj)
-    inverse = np.linalg.inv(bridge.world_matrix(obj))
-    return v @ inverse[:3, :3].T + inverse[:3, 3], f
-
-
 def canonical_matrix(obj):
     """The stored mesh -> canonical matrix (4, 4) of an aligned object, or None."""
     import numpy as np
@@ -117,32 +106,16 @@ def _remove_helpers(obj, roles):
 
 
 def _child(name, data, parent, local_matrix, role, collection):
-    from mathutils import Matrix
+    from . import scene
 
-    obj = bpy.data.objects.new(name, data)
-    collection.objects.link(obj)
-    obj.parent = parent
-    obj.matrix_parent_inverse = Matrix.Identity(4)
-    obj.matrix_basis = Matrix(local_matrix.tolist())
-    obj[ROLE] = role
-    obj.hide_render = True  # viewport helpers
-    return obj
-
-
-def _polyline_mesh(name, points, closed=False):
-    import numpy as np
-
-    n = len(points)
-    edges = [(i, i + 1) for i in range(n - 1)] + ([(n - 1, 0)] if closed else [])
-    mesh = bpy.data.meshes.new(name)
-    mesh.from_pydata(np.asarray(points, dtype=np.float64).tolist(), edges, [])
-    return mesh
+    return scene.new_child(name, data, parent, local_matrix, collection, **{ROLE: role})
 
 
 def _add_helpers(obj, alignment, local_to_canonical, settings, collection):
     """Empties at the landmarks, and the plane / profile objects, all in the face's mesh space."""
     import numpy as np
 
+    from . import scene
     from ..core.geometry import rigid
 
     canonical_to_local = np.linalg.inv(local_to_canonical)
@@ -156,13 +129,12 @@ def _add_helpers(obj, alignment, local_to_canonical, settings, collection):
     if settings.add_plane:
         hy, hz = _PLANE_HALF
         corners = [(0.0, y, z) for y, z in ((-hy, -hz), (hy, -hz), (hy, hz), (-hy, hz))]
-        mesh = bpy.data.meshes.new(f"{obj.name} symmetry plane")
-        mesh.from_pydata(corners, [], [(0, 1, 2, 3)])
+        mesh = scene.edge_mesh(f"{obj.name} symmetry plane", corners, polygons=[(0, 1, 2, 3)])
         plane = _child(f"{obj.name} symmetry plane", mesh, obj, canonical_to_local, "symmetry_plane", collection)
         plane.display_type = "WIRE"
     if settings.add_profile:
         points = rigid.apply(alignment.profile, *alignment_world_to_local(obj))
-        _child(f"{obj.name} central profile", _polyline_mesh(f"{obj.name} central profile", points),
+        _child(f"{obj.name} central profile", scene.polyline_mesh(f"{obj.name} central profile", points),
                obj, np.eye(4), "central_profile", collection)
 
 
@@ -213,7 +185,7 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
     def apply(self, context, results):
         import numpy as np
 
-        from . import bridge
+        from . import bridge, scene
         from ..core.geometry import rigid
 
         settings = _settings(context)
@@ -227,7 +199,7 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
             if settings.apply_to_mesh:
                 base = rigid.apply(bridge.read_positions(obj, evaluated=False), *alignment_world_to_local(obj))
                 for child in obj.children:  # helpers were placed in the old mesh space
-                    child.matrix_basis = _matrix(local_to_canonical) @ child.matrix_basis
+                    scene.premultiply(child, local_to_canonical)
                 bridge.set_world_matrix(obj, np.eye(4))
                 bridge.write_positions(obj, base @ local_to_canonical[:3, :3].T + local_to_canonical[:3, 3])
                 local_to_canonical = np.eye(4)
@@ -253,32 +225,6 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
         return {"FINISHED"}
 
 
-def _matrix(m):
-    from mathutils import Matrix
-
-    return Matrix(m.tolist())
-
-
-def _decimate(obj, target_vertices):
-    """Apply Blender's Decimate modifier (collapse) so ``obj`` has about ``target_vertices``."""
-    from . import bridge
-
-    count = len(obj.data.vertices)
-    if count <= target_vertices:
-        return
-    mod = obj.modifiers.new("FaceRecon Decimate", "DECIMATE")
-    mod.decimate_type = "COLLAPSE"
-    mod.ratio = target_vertices / count
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    evaluated = obj.evaluated_get(depsgraph)
-    mesh = bpy.data.meshes.new_from_object(evaluated)
-    obj.modifiers.remove(mod)
-    old = obj.data
-    obj.data = mesh
-    mesh.name = old.name
-    bridge.remove_unused_data(old)
-
-
 class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
     """Keep the face inside the crop cylinder of the canonical frame, as a new object or in place"""
 
@@ -293,7 +239,7 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
         from ..core.face.crop import crop_face
 
         settings = _settings(context)
-        local, f = _local_mesh(obj)
+        local, f = bridge.read_local_mesh(obj)
         m = canonical_matrix(obj)
         if m is None:  # not aligned yet: align on the fly
             world = bridge.world_matrix(obj)
@@ -305,16 +251,14 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
     def apply(self, context, plans):
         import numpy as np
 
-        from . import bridge
+        from . import bridge, scene
 
         settings = _settings(context)
         collection = bridge.facerecon_collection(context)
         made = []
         for obj, (m, crop, local) in plans:
             if settings.in_place:
-                old = obj.data
-                obj.data = bridge.new_mesh(old.name, local[crop.kept], crop.faces)
-                bridge.remove_unused_data(old)
+                scene.replace_data(obj, bridge.new_mesh(obj.data.name, local[crop.kept], crop.faces))
                 target = obj
                 target[CANONICAL_MATRIX] = m.ravel().tolist()
             else:
@@ -322,7 +266,7 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
                 bridge.set_world_matrix(target, bridge.world_matrix(obj) @ np.linalg.inv(m))  # over the source
                 target[CANONICAL_MATRIX] = np.eye(4).ravel().tolist()
             if settings.decimate:
-                _decimate(target, settings.target_vertices)
+                scene.apply_decimate(target, settings.target_vertices)
             made.append(f"{target.name} ({len(target.data.vertices)} vertices)")
         self.report({"INFO"}, "Cropped: " + ", ".join(made))
         return {"FINISHED"}
@@ -332,6 +276,8 @@ def _cylinder_mesh(settings, segments=64):
     """The crop cylinder as a wireframe mesh in canonical coordinates."""
     import numpy as np
 
+    from . import scene
+
     t = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
     x = settings.x1 + settings.a * np.cos(t)
     y = settings.y1 + settings.b * np.sin(t)
@@ -339,9 +285,7 @@ def _cylinder_mesh(settings, segments=64):
     verts = np.r_[np.c_[x, y, np.full(segments, lo)], np.c_[x, y, np.full(segments, hi)]]
     ring = [(i, (i + 1) % segments) for i in range(segments)]
     edges = ring + [(i + segments, j + segments) for i, j in ring] + [(i, i + segments) for i in range(0, segments, 8)]
-    mesh = bpy.data.meshes.new(PREVIEW_NAME)
-    mesh.from_pydata(verts.tolist(), edges, [])
-    return mesh
+    return scene.edge_mesh(PREVIEW_NAME, verts, edges)
 
 
 def show_cylinder(context):
@@ -349,29 +293,21 @@ def show_cylinder(context):
     (parented to it), or around the world origin when the active object is not aligned."""
     import numpy as np
 
-    from . import bridge
+    from . import bridge, scene
 
     settings = _settings(context)
     mesh = _cylinder_mesh(settings)
     preview = bpy.data.objects.get(PREVIEW_NAME)
     if preview is None:
-        preview = bpy.data.objects.new(PREVIEW_NAME, mesh)
-        bridge.facerecon_collection(context).objects.link(preview)
-        preview[ROLE] = "crop_cylinder"
+        preview = scene.new_child(PREVIEW_NAME, mesh, None, np.eye(4), bridge.facerecon_collection(context),
+                                  **{ROLE: "crop_cylinder"})
         preview.display_type = "WIRE"
-        preview.hide_render = True
         preview.hide_select = True
     else:
-        old = preview.data
-        preview.data = mesh
-        bridge.remove_unused_data(old)
+        scene.replace_data(preview, mesh)
     active = context.active_object
     m = canonical_matrix(active) if active is not None and active != preview else None
-    preview.parent = active if m is not None else None
-    from mathutils import Matrix
-
-    preview.matrix_parent_inverse = Matrix.Identity(4)
-    preview.matrix_basis = _matrix(np.linalg.inv(m) if m is not None else np.eye(4))
+    scene.place_under(preview, active if m is not None else None, np.linalg.inv(m) if m is not None else np.eye(4))
     return preview
 
 

@@ -97,27 +97,6 @@ def _settings(context):
     return context.scene.facerecon_photo
 
 
-def image_pixels(image):
-    """An image datablock's pixels as (H, W, 4) float32, top row first, display (sRGB) values."""
-    import numpy as np
-
-    from ..core.geometry.colormap import linear_to_srgb
-
-    w, h = image.size
-    if w == 0 or h == 0:
-        raise ValueError(f"image '{image.name}' has no pixels (is its file missing?)")
-    buf = np.empty(w * h * image.channels, dtype=np.float32)
-    image.pixels.foreach_get(buf)
-    px = buf.reshape(h, w, image.channels)[::-1]
-    if image.channels == 1:
-        px = np.repeat(px, 3, axis=2)
-    elif image.channels == 2:
-        px = np.dstack([np.repeat(px[:, :, :1], 3, axis=2), px[:, :, 1:]])
-    if image.is_float and image.colorspace_settings.name in ("Linear Rec.709", "Linear", "Non-Color"):
-        px = np.dstack([linear_to_srgb(px[:, :, :3], np.float32), px[:, :, 3:]])  # float images store linear light
-    return np.ascontiguousarray(px[:, :, : 4 if px.shape[2] >= 4 else 3])
-
-
 def _source(context, settings, filepath: str):
     """The photo as a path or an array, and a short name for the result object."""
     import os
@@ -132,7 +111,9 @@ def _source(context, settings, filepath: str):
         return path, os.path.splitext(os.path.basename(path))[0]
     if settings.image is None:
         raise ValueError("choose an image first")
-    return image_pixels(settings.image), settings.image.name
+    from . import bridge
+
+    return bridge.read_image(settings.image), settings.image.name
 
 
 def _prior_mesh(context, settings):
@@ -140,19 +121,14 @@ def _prior_mesh(context, settings):
     stays usable however the object is placed in the scene."""
     if settings.mode != "prior" or settings.prior_object is None:
         return None
-    import numpy as np
-
     from . import bridge
 
-    obj = settings.prior_object
-    vertices, faces = bridge.read_mesh(obj)
-    m = bridge.world_matrix(obj)
-    return (vertices - m[:3, 3]) @ np.linalg.inv(m[:3, :3]).T, faces
+    return bridge.read_local_mesh(settings.prior_object)
 
 
 def _replace_data(context, settings, name: str, new_obj):
     """Move ``new_obj``'s data into the last result object (same name, place, selection); drop ``new_obj``."""
-    from . import bridge
+    from . import bridge, scene
 
     old = bpy.data.objects.get(settings.last_object) if settings.last_object else None
     if old is None or old.type != new_obj.type:
@@ -160,9 +136,7 @@ def _replace_data(context, settings, name: str, new_obj):
             bridge.remove_object(old)
         new_obj.name = name
         return new_obj
-    old_data, old.data = old.data, new_obj.data
-    bpy.data.objects.remove(new_obj)
-    bridge.remove_unused_data(old_data)
+    scene.take_data(old, new_obj)
     return old
 
 
@@ -263,8 +237,7 @@ class FACERECON_OT_capture_photo(inputs.ObjectModeOperator, bpy.types.Operator):
     poll_action = "capture a photo"
 
     def execute(self, context):
-        import numpy as np
-
+        from . import bridge
         from ..core.photo.photo_image import capture_frame
 
         settings = _settings(context)
@@ -273,17 +246,7 @@ class FACERECON_OT_capture_photo(inputs.ObjectModeOperator, bpy.types.Operator):
         except ValueError as exc:
             self.report({"ERROR"}, f"{exc}; connect a camera or choose a photo file instead")
             return {"CANCELLED"}
-        h, w = frame.shape[:2]
-        image = bpy.data.images.get(CAPTURE_IMAGE)
-        if image is not None and tuple(image.size) != (w, h):
-            bpy.data.images.remove(image)
-            image = None
-        if image is None:
-            image = bpy.data.images.new(CAPTURE_IMAGE, w, h, alpha=False)
-        rgba = np.concatenate([frame[::-1].astype(np.float32) / 255.0, np.ones((h, w, 1), np.float32)], axis=2)
-        image.pixels.foreach_set(rgba.ravel())
-        image.pack()
-        settings.source, settings.image = "IMAGE", image
+        settings.source, settings.image = "IMAGE", bridge.write_image(CAPTURE_IMAGE, frame)
         return run_pipeline(self, context)
 
 

@@ -106,3 +106,23 @@ def test_the_old_surface_and_icp_paths_still_import():
     from facerecon.core.surface import Surface as OldSurface
 
     assert OldSurface is Surface and partial_icp is icp.partial_icp and IcpResult is icp.IcpResult
+
+
+def test_the_add_ons_module_level_core_imports_load_neither_scipy_nor_opencv():
+    """facerecon_addon/__init__.py's promise: what the feature modules import from core at module
+    level (read when Blender registers the extension) is plain Python or numpy only."""
+    import subprocess
+    import sys
+
+    modules = set()
+    for path in sorted((ROOT / "facerecon_addon").glob("*.py")):
+        for node in ast.parse(path.read_text()).body:  # module level only: lazy imports are fine
+            if isinstance(node, ast.ImportFrom) and node.level == 2 and (node.module or "").startswith("core"):
+                modules.add("facerecon." + node.module)
+    assert modules  # the properties do read core defaults
+    program = ("import sys; sys.path.insert(0, sys.argv[1] + '/scripts'); import _bootstrap, importlib\n"
+               f"for m in {sorted(modules)!r}: importlib.import_module(m)\n"
+               "print(sorted(m for m in ('scipy', 'cv2') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", program, str(ROOT)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", (sorted(modules), out.stdout)
