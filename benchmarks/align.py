@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 
 import _cli
-from facerecon.core.geometry import rigid
-from facerecon.evaluation import scanner
 from facerecon.core.face.align import align_face
 from facerecon.core.face.crop import crop_face
-from facerecon.core.geometry.simplify import simplify
 from facerecon.core.face.synthetic import FaceExpression, random_identity, synthetic_face
+from facerecon.core.geometry import rigid
+from facerecon.core.geometry.simplify import simplify
+from facerecon.evaluation import scanner
 
 OUT = Path(__file__).resolve().parent / "out"
 TARGET_VERTICES = 10_000

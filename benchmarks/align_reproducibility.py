@@ -20,10 +20,10 @@ import subprocess
 
 import numpy as np
 
-from facerecon.evaluation import align_eval
 from facerecon.core.face.align import align_face
-from facerecon.evaluation.face_model import load_face_model
 from facerecon.core.face.symmetry import plane_angle_deg
+from facerecon.evaluation import align_eval
+from facerecon.evaluation.face_model import load_face_model
 
 MODELS = {"ict": _bootstrap.SHARED_DATA / "ict_face_model" / "ict_face_model.npz",
           "surrey": _bootstrap.SHARED_DATA / "surrey_face_model" / "sfm_shape_3448.npz"}

@@ -32,11 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
+from facerecon.core.face.synthetic import synthetic_face
 from facerecon.core.geometry import rigid
+from facerecon.core.geometry.surface import Surface
 from facerecon.core.registration.icp import partial_icp
 from facerecon.evaluation.probes import partial_probe, sample_surface
-from facerecon.core.geometry.surface import Surface
-from facerecon.core.face.synthetic import synthetic_face
 
 OUT = Path(__file__).resolve().parent / "out"
 MAX_ITERATIONS = 50

@@ -26,9 +26,9 @@ import numpy as np
 
 import _cli
 
+from facerecon.core.recognition.recognition import Gallery, Matcher, Pruning, Scoring
 from facerecon.evaluation.expression_set import make_scan
 from facerecon.evaluation.face_model import load_face_model
-from facerecon.core.recognition.recognition import Gallery, Matcher, Pruning, Scoring
 
 OUT = Path(__file__).resolve().parent / "out"
 ICT = Path(_bootstrap.SHARED_DATA) / "ict_face_model"

@@ -27,8 +27,8 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _face_render as fr  # noqa: E402
 
-from facerecon.core.photo import photo  # noqa: E402
 from facerecon.core.face.synthetic import FaceExpression, random_identity, synthetic_face  # noqa: E402
+from facerecon.core.photo import photo  # noqa: E402
 
 DATA = _bootstrap.SHARED_DATA
 OUT = Path(__file__).resolve().parent / "out"

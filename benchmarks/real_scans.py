@@ -25,16 +25,16 @@ from pathlib import Path
 
 import numpy as np
 
-from facerecon.core.geometry import rigid
 from facerecon.core.face.align import align_face
-from facerecon.core.registration.icp import partial_icp
-from facerecon.evaluation.probes import sample_surface
-from facerecon.core.geometry.surface import Surface
 from facerecon.core.face.crop import crop_face
+from facerecon.core.geometry import rigid
 from facerecon.core.geometry.depth_image import DepthGrid, depth_image
 from facerecon.core.geometry.point_text import read_point_text
 from facerecon.core.geometry.range_image import range_image_triangles
 from facerecon.core.geometry.simplify import simplify
+from facerecon.core.geometry.surface import Surface
+from facerecon.core.registration.icp import partial_icp
+from facerecon.evaluation.probes import sample_surface
 
 SCANS = _bootstrap.SHARED_DATA / "real_scans" / "gavabdb"
 OUT = Path(__file__).resolve().parent / "out"

@@ -19,10 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import scanner
-from ..core.geometry import rigid
 from ..core.face.align import align_face
 from ..core.face.synthetic import FaceExpression, random_identity, synthetic_face
+from ..core.geometry import rigid
+from . import scanner
 
 SOURCES = ("synthetic", "ict", "surrey")
 

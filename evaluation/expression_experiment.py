@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .expression_set import protocol
 from ..core.recognition.metrics import identification_ranks
 from ..core.recognition.pca_baseline import depth_features, fit_pca, pca_scores
 from ..core.recognition.recognition import Gallery, Matcher, paper_sweep
+from .expression_set import protocol
 
 
 @dataclass(frozen=True)

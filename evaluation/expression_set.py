@@ -26,10 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.geometry import rigid
 from ..core.face.align import align_face
 from ..core.face.crop import crop_face
 from ..core.face.frame import canonical_frame
+from ..core.geometry import rigid
 from .scanner import random_pose, range_scan
 
 EXPRESSIONS = ("neutral", "smile", "surprise", "sad")

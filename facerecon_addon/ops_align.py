@@ -22,9 +22,9 @@ Bad input (not a mesh, not a face) cancels with the reason and leaves the scene 
 import bpy
 from bpy.props import BoolProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import inputs, panel
 from ..core.face.crop import DEFAULT_ELLIPSE  # numpy-only modules: cheap at registration
 from ..core.face.frame import DEFAULT_TILT_DEG
+from . import inputs, panel
 
 CANONICAL_MATRIX = "fr_canonical_matrix"
 RESIDUAL = "fr_symmetry_residual"
@@ -115,8 +115,8 @@ def _add_helpers(obj, alignment, local_to_canonical, settings, collection):
     """Empties at the landmarks, and the plane / profile objects, all in the face's mesh space."""
     import numpy as np
 
-    from . import scene
     from ..core.geometry import rigid
+    from . import scene
 
     canonical_to_local = np.linalg.inv(local_to_canonical)
     tip, base = rigid.apply(np.stack([alignment.nose_tip, alignment.nose_base]), *alignment_world_to_local(obj))
@@ -142,8 +142,8 @@ def alignment_world_to_local(obj):
     """``(R, t)`` from world coordinates (as the alignment saw them) to the object's mesh space."""
     import numpy as np
 
-    from . import bridge
     from ..core.geometry import rigid
+    from . import bridge
 
     return rigid.from_matrix4(np.linalg.inv(bridge.world_matrix(obj)))
 
@@ -175,8 +175,8 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
     poll_action = "align faces"
 
     def plan(self, context, obj):
-        from . import bridge
         from ..core.face.align import align_face
+        from . import bridge
 
         settings = _settings(context)
         v, f = bridge.read_mesh(obj)
@@ -185,8 +185,8 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
     def apply(self, context, results):
         import numpy as np
 
-        from . import bridge, scene
         from ..core.geometry import rigid
+        from . import bridge, scene
 
         settings = _settings(context)
         collection = bridge.facerecon_collection(context)
@@ -233,10 +233,10 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
     poll_action = "crop faces"
 
     def plan(self, context, obj):
-        from . import bridge
-        from ..core.geometry import rigid
         from ..core.face.align import align_face
         from ..core.face.crop import crop_face
+        from ..core.geometry import rigid
+        from . import bridge
 
         settings = _settings(context)
         local, f = bridge.read_local_mesh(obj)

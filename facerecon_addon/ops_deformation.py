@@ -21,8 +21,8 @@ shape rebuilt from its S lowest frequencies (Fig. 3).
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import inputs, panel
 from ..core.deformation.options import DEFAULTS, METHODS, WEIGHTS  # plain Python: cheap at registration
+from . import inputs, panel
 from .modal_job import ModalJob
 
 COLOR_PERCENTILE = 99.0
@@ -91,8 +91,8 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
 
     def _prepare(self, context):
         """(reference name, scan name, progress generator) or a ValueError."""
-        from . import bridge
         from ..core.deformation import deformation
+        from . import bridge
 
         reference, scan = inputs.active_and_other_mesh(context, "reference", "scan")
         ref_v, ref_f = bridge.read_mesh(reference)
@@ -118,8 +118,8 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
     def _finish(self, context, job, seconds):
         import numpy as np
 
-        from . import bridge
         from ..core.geometry import colormap, rigid
+        from . import bridge
 
         ref_name, scan_name, _ = job
         res = self._result
@@ -161,9 +161,9 @@ class FACERECON_OT_manifold_harmonics(inputs.ObjectModeOperator, bpy.types.Opera
     def execute(self, context):
         import numpy as np
 
-        from . import bridge
         from ..core.deformation import harmonics
         from ..core.geometry import colormap
+        from . import bridge
 
         s = _settings(context)
         try:

@@ -65,8 +65,8 @@ class FACERECON_OT_identify(modal_job.ModalJob, inputs.ObjectModeOperator, bpy.t
 
     def _prepare(self, context):
         """(probe name, probe points, gallery names, matcher, scoring) or a ValueError."""
-        from . import bridge
         from ..core.recognition.recognition import Gallery, Matcher, Scoring, as_probe
+        from . import bridge
 
         settings = _settings(context)
         probe = inputs.active_mesh(context, "No probe: make the face to identify the active object", "Probe")

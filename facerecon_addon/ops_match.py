@@ -56,10 +56,10 @@ class FACERECON_OT_match_faces(inputs.ObjectModeOperator, bpy.types.Operator):
     def execute(self, context):
         import numpy as np
 
-        from . import bridge
         from ..core.geometry import colormap, rigid
-        from ..core.registration.icp import partial_icp
         from ..core.geometry.surface import Surface
+        from ..core.registration.icp import partial_icp
+        from . import bridge
 
         settings = _settings(context)
         try:

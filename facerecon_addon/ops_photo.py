@@ -144,9 +144,9 @@ def build_result(context, cloud, settings, name: str):
     """Create or update the result object from a core ``PhotoCloud`` with the panel's settings."""
     import numpy as np
 
-    from . import bridge, shading
-    from ..core.photo.photo import grid_mesh
     from ..core.geometry.colormap import srgb_to_linear
+    from ..core.photo.photo import grid_mesh
+    from . import bridge, shading
 
     rotation = tuple(math.degrees(a) for a in settings.rotation)
     if settings.output == "MESH":
@@ -237,8 +237,8 @@ class FACERECON_OT_capture_photo(inputs.ObjectModeOperator, bpy.types.Operator):
     poll_action = "capture a photo"
 
     def execute(self, context):
-        from . import bridge
         from ..core.photo.photo_image import capture_frame
+        from . import bridge
 
         settings = _settings(context)
         try:

@@ -73,8 +73,8 @@ class FACERECON_OT_face_add(inputs.ObjectModeOperator, bpy.types.Operator, AddOb
         col.prop(self, "rotation")
 
     def execute(self, context):
-        from . import bridge
         from ..core.face.synthetic import synthetic_face
+        from . import bridge
 
         try:
             identity = FaceIdentity(**{n: getattr(self, n) for n in IDENTITY_NAMES})

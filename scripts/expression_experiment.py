@@ -124,8 +124,8 @@ def _generated(args):
 def _from_folder(args):
     import _meshdir
 
-    from facerecon.evaluation.expression_set import parse_scan_name
     from facerecon.core.recognition.recognition import prepare_face
+    from facerecon.evaluation.expression_set import parse_scan_name
 
     files = _meshdir.mesh_files(args.source, "data")
     labels = []

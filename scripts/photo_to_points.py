@@ -90,9 +90,9 @@ def main(argv):
     import numpy as np
 
     baseline = _rss_mb()
+    from facerecon.core.geometry.point_ply import write_point_ply
     from facerecon.core.photo import photo
     from facerecon.core.photo.photo_image import load_photo
-    from facerecon.core.geometry.point_ply import write_point_ply
 
     args = parse_args(argv)
     times = {}

@@ -28,8 +28,8 @@ import numpy as np
 import _cli
 
 from facerecon.core.deformation import deformation
-from facerecon.core.geometry import rigid
 from facerecon.core.deformation.options import DEFAULTS, METHODS, WEIGHTS
+from facerecon.core.geometry import rigid
 
 
 def parse_args(argv):

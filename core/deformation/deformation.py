@@ -41,11 +41,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..geometry import rigid
+from ..geometry.mesh import remove_unreferenced, validate_mesh
+from ..registration import cpd
 from . import harmonics
 from .options import DEFAULTS, METHODS, WEIGHTS
-from ..geometry import rigid
-from ..registration import cpd
-from ..geometry.mesh import remove_unreferenced, validate_mesh
 
 # scan pieces with fewer vertices than this share are dropped as clutter before filtering
 MIN_PIECE_FRACTION = 0.02
@@ -293,8 +293,8 @@ def _check_bases(bases, points, name):
 def _icp(Y, X, Fx, max_iterations):
     """Rigid ICP of the reference onto the scan surface from a centroid-aligned start, then
     closest-vertex correspondences."""
-    from ..registration.icp import partial_icp
     from ..geometry.surface import Surface
+    from ..registration.icp import partial_icp
 
     start = (np.eye(3), X.mean(axis=0) - Y.mean(axis=0))
     fit = partial_icp(Y, Surface(X, Fx), 1.0, max_iterations=max_iterations, initial=start)

@@ -27,7 +27,7 @@
    pronasale, the face data's nose tip). Samples bridging a hole are not candidates, and the
    farthest point is the centre of the peak within ``_TIP_BAND_MM`` of its top (a nose's top is flat
    within the scanner's noise).
-7. Checks, else ValueError("could not find a face: ..."): the mirror image overlaps the surface on
+7. Checks, else NotAFace("could not find a face: ...", a ValueError): the mirror image overlaps the surface on
    at least ``MIN_OVERLAP`` of the points; the symmetry residual is at most ``max_residual``
    (default ``MAX_RESIDUAL_MM``); the nose stands at least ``MIN_NOSE_MM`` out of the nose base's
    line; its ridge (tip to nose base) is at least ``MIN_BRIDGE_MM`` long; the cheeks beside the nose
@@ -60,12 +60,12 @@ import numpy as np
 
 from ..errors import NotAFace
 from ..geometry import rigid
-from .crop import DEFAULT_ELLIPSE, inside_ellipse
 from ..geometry.mesh import submesh, validate_mesh
+from ..geometry.surface import Surface
+from .crop import DEFAULT_ELLIPSE, inside_ellipse
 from .frame import DEFAULT_TILT_DEG, canonical_frame
 from .profile import central_profile, nose_landmarks, tip_candidates
 from .segment import clean_pieces, despike, nose_candidates, piece_nearest, sphere_region
-from ..geometry.surface import Surface
 from .symmetry import plane_angle_deg, symmetry_plane, symmetry_plane_near, symmetry_planes
 
 MAX_RESIDUAL_MM = 2.0  # symmetry residual above which the surface is not taken for a face

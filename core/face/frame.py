@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import NotAFace
 from ..geometry import rigid
 
 DEFAULT_TILT_DEG = 20.0
@@ -29,7 +30,7 @@ def canonical_frame(nose_tip, nose_base, normal, outward, tilt_deg: float = DEFA
     y = np.asarray(nose_base, dtype=np.float64) - np.asarray(nose_tip, dtype=np.float64)
     y = y - (y @ x) * x
     if np.linalg.norm(y) < 1e-9:
-        raise ValueError("could not find a face: the nose base lies on the symmetry normal through the nose tip")
+        raise NotAFace("could not find a face: the nose base lies on the symmetry normal through the nose tip")
     y /= np.linalg.norm(y)
     z = np.cross(x, y)
     if z @ np.asarray(outward, dtype=np.float64) < 0:

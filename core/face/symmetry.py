@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..registration.icp import partial_icp
 from ..geometry.mesh import face_areas, validate_mesh, vertex_normals
 from ..geometry.simplify import simplify
 from ..geometry.surface import Surface
+from ..registration.icp import partial_icp
 
 OVERLAP_MM = 3.0  # a mirrored point this close to the surface has a counterpart
 _CANDIDATE_POINTS = 200

@@ -24,8 +24,8 @@ import numpy as np
 
 from . import photo_depth, photo_prior, pixel_shuffle
 from .face_detect import NoFaceFound, largest_face  # noqa: F401  (NoFaceFound re-exported)
-from .photo_image import Photo, load_photo
 from ..geometry.rigid import euler_xyz
+from .photo_image import Photo, load_photo
 
 CROP_WIDTH, CROP_HEIGHT = 320, 400
 FACE_BOX_MM = 170.0

@@ -31,12 +31,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..geometry.depth_image import DepthGrid, depth_image, sample_depth
-from ..registration.depth_registration import depth_stack, register_to_depth
-from ..parallel import pool_context
-from ..registration.icp import partial_icp
-from ..registration.trim import DEFAULT_P_RATE, check_p_rate, kept_count, trimmed_rms
 from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
+from ..parallel import pool_context
+from ..registration.depth_registration import depth_stack, register_to_depth
+from ..registration.icp import partial_icp
+from ..registration.trim import DEFAULT_P_RATE, check_p_rate, kept_count, trimmed_rms
 
 DEPTH_GRID = DepthGrid(-70.0, 70.0, -70.0, 110.0, 2.0)  # the crop ellipse with 10 mm to spare
 PAPER_P_RATES = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0)
@@ -375,9 +375,9 @@ def prepare_face(vertices, faces, mode: str = "align+crop",
         raise ValueError(f"target_vertices must be a whole number >= 0 (0: no simplification), got {target_vertices}")
     if mode == "none":
         return np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
-    from ..geometry import rigid
     from ..face.align import align_face
     from ..face.crop import crop_face
+    from ..geometry import rigid
 
     alignment = align_face(vertices, faces)
     if mode == "align":

@@ -12,9 +12,9 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
 import _bootstrap  # noqa: E402,F401
 
+from facerecon.core.face.synthetic import synthetic_face  # noqa: E402
 from facerecon.core.geometry import rigid  # noqa: E402
 from facerecon.evaluation import scanner  # noqa: E402
-from facerecon.core.face.synthetic import synthetic_face  # noqa: E402
 
 
 def write_obj(path, v, f):

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from facerecon.core.geometry import rigid
-from facerecon.evaluation import align_eval, scanner
 from facerecon.core.face.align import align_face
-from facerecon.evaluation.face_model import load_face_model
 from facerecon.core.face.frame import canonical_frame
 from facerecon.core.face.synthetic import FaceExpression, random_identity, synthetic_face
+from facerecon.core.geometry import rigid
+from facerecon.evaluation import align_eval, scanner
+from facerecon.evaluation.face_model import load_face_model
 
 from helpers import grid, lat_long_sphere
 

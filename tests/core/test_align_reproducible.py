@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facerecon.evaluation import align_eval
 from facerecon.core.face.align import align_face
-from facerecon.evaluation.face_model import load_face_model
 from facerecon.core.face.symmetry import plane_angle_deg
+from facerecon.evaluation import align_eval
+from facerecon.evaluation.face_model import load_face_model
 
 ROOT = Path(__file__).resolve().parents[2]
 # (generator seed, source, tip mm, plane degrees): an ICT face at yaw 43, pitch 13, roll 23 degrees

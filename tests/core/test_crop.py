@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from facerecon.core.geometry import rigid
-from facerecon.evaluation import scanner
 from facerecon.core.face.align import align_face
 from facerecon.core.face.crop import crop_face, inside_ellipse
 from facerecon.core.face.segment import despike, nose_candidates, segment_raw_scan
+from facerecon.core.face.synthetic import synthetic_face
+from facerecon.core.geometry import rigid
 from facerecon.core.geometry.simplify import simplify
 from facerecon.core.geometry.surface import Surface
-from facerecon.core.face.synthetic import synthetic_face
+from facerecon.evaluation import scanner
 
 
 @pytest.fixture(scope="module")

@@ -6,9 +6,9 @@ import pytest
 from facerecon.core.deformation import deformation
 from facerecon.core.face import synthetic
 from facerecon.core.geometry import rigid
+from facerecon.core.geometry.mesh import vertex_normals
 from facerecon.core.recognition import metrics
 from facerecon.core.registration import cpd
-from facerecon.core.geometry.mesh import vertex_normals
 
 SIMILARITY = (1.08, rigid.euler_xyz(8, -12, 5), np.array([3.0, -2.0, 10.0]))
 

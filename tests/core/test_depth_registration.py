@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from facerecon.core.face.synthetic import random_identity, synthetic_face
 from facerecon.core.geometry import rigid
 from facerecon.core.geometry.depth_image import DepthGrid, depth_image
 from facerecon.core.registration.depth_registration import depth_stack, register_to_depth
-from facerecon.core.face.synthetic import random_identity, synthetic_face
 
 GRID = DepthGrid(-70.0, 70.0, -70.0, 110.0, 1.0)
 

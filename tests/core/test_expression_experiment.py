@@ -11,8 +11,8 @@ from facerecon.evaluation.expression_set import (
     parse_scan_name,
     protocol,
 )
-from facerecon.evaluation.face_model import load_face_model
 from facerecon.core.recognition.recognition import Scoring
+from facerecon.evaluation.face_model import load_face_model
 
 
 def test_protocol_puts_the_first_neutral_scan_of_each_subject_in_the_gallery():

@@ -4,11 +4,11 @@ overlap, expression regions dropping out, scoring variants, and clear failures."
 import numpy as np
 import pytest
 
+from facerecon.core.face.synthetic import FaceExpression, FaceIdentity, synthetic_face
 from facerecon.core.geometry import rigid
+from facerecon.core.geometry.surface import Surface
 from facerecon.core.registration.icp import partial_icp
 from facerecon.evaluation.probes import partial_probe
-from facerecon.core.geometry.surface import Surface
-from facerecon.core.face.synthetic import FaceExpression, FaceIdentity, synthetic_face
 
 TRUE_R = rigid.euler_xyz(3.0, -4.0, 2.5)
 TRUE_T = np.array([4.0, -3.0, 2.5])

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from facerecon.evaluation.probes import partial_probe, sample_surface
-from facerecon.core.geometry.surface import Surface
 from facerecon.core.face.synthetic import synthetic_face
+from facerecon.core.geometry.surface import Surface
+from facerecon.evaluation.probes import partial_probe, sample_surface
 
 
 @pytest.fixture(scope="module")

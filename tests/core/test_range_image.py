@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from facerecon.evaluation import scanner
+from facerecon.core.face.synthetic import synthetic_face
 from facerecon.core.geometry.mesh import boundary_edges
 from facerecon.core.geometry.point_text import read_point_text
 from facerecon.core.geometry.range_image import grid_projection, range_image_triangles
-from facerecon.core.face.synthetic import synthetic_face
+from facerecon.evaluation import scanner
 
 
 @pytest.fixture(scope="module")

@@ -5,14 +5,14 @@ re-sampled, partial, jittered copy of itself closely. Skipped when the data is a
 import numpy as np
 import pytest
 
-from facerecon.core.geometry import rigid
 from facerecon.core.face.align import align_face
 from facerecon.core.face.crop import crop_face
-from facerecon.core.registration.icp import partial_icp
+from facerecon.core.geometry import rigid
 from facerecon.core.geometry.point_text import read_point_text
-from facerecon.evaluation.probes import sample_surface
 from facerecon.core.geometry.range_image import range_image_triangles
 from facerecon.core.geometry.surface import Surface
+from facerecon.core.registration.icp import partial_icp
+from facerecon.evaluation.probes import sample_surface
 
 import _bootstrap
 

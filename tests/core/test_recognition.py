@@ -5,8 +5,8 @@ import pytest
 
 from facerecon.core.geometry import rigid
 from facerecon.core.recognition import recognition
-from facerecon.core.registration.icp import partial_icp
 from facerecon.core.recognition.metrics import rank_k_rate
+from facerecon.core.registration.icp import partial_icp
 from facerecon.core.recognition.recognition import (
     PAPER_P_RATES,
     SINGLE_PAIR,
@@ -16,8 +16,8 @@ from facerecon.core.recognition.recognition import (
     Scoring,
     paper_sweep,
 )
-from facerecon.evaluation.scanner import range_scan
 from facerecon.core.face.synthetic import FaceExpression, random_identity, synthetic_face
+from facerecon.evaluation.scanner import range_scan
 
 N_IDENTITIES = 5
 

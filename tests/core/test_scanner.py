@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from facerecon.core.face.synthetic import synthetic_face
 from facerecon.core.geometry import mesh, rigid
 from facerecon.evaluation import scanner
-from facerecon.core.face.synthetic import synthetic_face
 
 
 def _plate(size, z, step=2.0, tilt=0.0):

@@ -1,8 +1,8 @@
 import numpy as np
 
-from facerecon.core.geometry import rigid
 from facerecon.core.face.symmetry import plane_angle_deg, symmetry_plane_near
 from facerecon.core.face.synthetic import synthetic_face
+from facerecon.core.geometry import rigid
 
 
 def test_plane_near_finds_the_symmetry_plane_from_a_start_12_degrees_off():
