@@ -1,7 +1,7 @@
 """Alignment reproducibility: the same nose tip and plane whatever the vertex order, a 0.01 mm jitter
 and the BLAS thread count.
 
-The cases are the hard ones of ``core.align_eval``: simulated raw scans of faces turned at least
+The cases are the hard ones of ``evaluation.align_eval``: simulated raw scans of faces turned at least
 ``--min-yaw`` degrees away (the far cheek and the underside of the nose hidden), where more than one
 symmetry plane passes the face checks. Each case is aligned as generated, with its vertices and
 triangles shuffled (two permutations), with 0.01 mm Gaussian jitter, and in child processes run with

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import BadMesh
+
 FORMATS = (".xyz", ".txt", ".pts", ".asc")
 
 
@@ -30,9 +32,9 @@ def read_point_text(path) -> np.ndarray:
     with open(path, "r", encoding="utf-8", errors="replace") as fh:
         rows = [xyz for xyz in map(_xyz, fh) if xyz is not None]
     if not rows:
-        raise ValueError(f"{name}: no 'x y z' lines (a point per line, whitespace or comma separated)")
+        raise BadMesh(f"{name}: no 'x y z' lines (a point per line, whitespace or comma separated)")
     points = np.array(rows, dtype=np.float64)
     bad = int((~np.isfinite(points)).sum())
     if bad:
-        raise ValueError(f"{name}: {bad} coordinate(s) are NaN or infinite")
+        raise BadMesh(f"{name}: {bad} coordinate(s) are NaN or infinite")
     return points

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import BadMesh
 from .mesh import as_points
 
 _MIN_REGULAR = 0.9  # share of points that must look like grid pixels
@@ -88,7 +89,7 @@ def grid_projection(points) -> GridProjection | None:
 def range_image_triangles(points, grid: GridProjection | None = None) -> np.ndarray:
     """Triangles (M, 3) int64 joining neighbouring pixels of a range-scanner cloud.
 
-    ValueError when the points do not lie on a scanner grid (a cloud that is not a range image
+    BadMesh (a ValueError) when the points do not lie on a scanner grid (a cloud that is not a range image
     needs a mesh, or a method that works on points).
     """
     from scipy.spatial import Delaunay
@@ -96,7 +97,7 @@ def range_image_triangles(points, grid: GridProjection | None = None) -> np.ndar
     p = as_points(points, "points", min_count=_MIN_POINTS)
     grid = grid_projection(p) if grid is None else grid
     if grid is None:
-        raise ValueError(
+        raise BadMesh(
             f"the {len(p)} points do not lie on a range scanner's grid (seen along z, orthographic or from "
             "the origin), so they cannot be triangulated as a range image"
         )
@@ -107,5 +108,5 @@ def range_image_triangles(points, grid: GridProjection | None = None) -> np.ndar
     xyz = p[tri]
     edge = np.max(np.linalg.norm(xyz - np.roll(xyz, 1, axis=1), axis=2), axis=1)
     if len(edge) == 0:
-        raise ValueError("the points on the scanner grid are too sparse to join into triangles")
+        raise BadMesh("the points on the scanner grid are too sparse to join into triangles")
     return tri[edge <= _MAX_DEPTH_EDGE * np.median(edge)]
