@@ -1,4 +1,4 @@
-"""The partial-ICP paper's expression experiment (paper 000, sec. 4): rank-1 rate per probe set for
+"""The partial-ICP paper's expression experiment (Wang et al. 2006, sec. 4): rank-1 rate per probe set for
 every scoring of a p-rate sweep, and for the PCA depth-image baseline on the same split.
 
 Inputs are prepared scans (aligned, cropped) with subject / expression / take labels; the split is
@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .expression_set import protocol
 from ..core.recognition.metrics import identification_ranks
 from ..core.recognition.pca_baseline import depth_features, fit_pca, pca_scores
 from ..core.recognition.recognition import Gallery, Matcher, paper_sweep
+from .expression_set import protocol
 
 
 @dataclass(frozen=True)

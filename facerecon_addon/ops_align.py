@@ -22,6 +22,8 @@ Bad input (not a mesh, not a face) cancels with the reason and leaves the scene 
 import bpy
 from bpy.props import BoolProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
+from ..core.face.crop import DEFAULT_ELLIPSE  # numpy-only modules: cheap at registration
+from ..core.face.frame import DEFAULT_TILT_DEG
 from . import inputs, panel
 
 CANONICAL_MATRIX = "fr_canonical_matrix"
@@ -44,16 +46,21 @@ class FaceReconAlignSettings(bpy.types.PropertyGroup):
         name="Raw Scan", default=True,
         description="Find the face in a scan with hair, neck and shoulders first (off: the mesh is a face only)",
     )
-    tilt: FloatProperty(name="Tilt", default=20.0, min=-60.0, max=60.0,
-                        description="Turn about x after alignment, degrees (the paper's 20: the face stands upright)")
+    tilt: FloatProperty(name="Tilt", default=DEFAULT_TILT_DEG, min=-60.0, max=60.0,
+                        description=f"Turn about x after alignment, degrees (the paper's {DEFAULT_TILT_DEG:g}: "
+                                    "the face stands upright)")
     apply_to_mesh: BoolProperty(name="Apply to Mesh", default=False,
                                 description="Write the canonical coordinates into the mesh data instead of the object matrix")
     add_plane: BoolProperty(name="Symmetry Plane", default=True, description="Add the symmetry plane as an object")
     add_profile: BoolProperty(name="Central Profile", default=True, description="Add the central profile as an object")
-    x1: FloatProperty(name="x1", default=0.0, unit="LENGTH", update=_update_preview, description="Cylinder centre x (mm)")
-    y1: FloatProperty(name="y1", default=20.0, unit="LENGTH", update=_update_preview, description="Cylinder centre y (mm)")
-    a: FloatProperty(name="a", default=60.0, min=1.0, unit="LENGTH", update=_update_preview, description="Half-width (mm)")
-    b: FloatProperty(name="b", default=80.0, min=1.0, unit="LENGTH", update=_update_preview, description="Half-height (mm)")
+    x1: FloatProperty(name="x1", default=DEFAULT_ELLIPSE["x1"],
+                      unit="LENGTH", update=_update_preview, description="Cylinder centre x (mm)")
+    y1: FloatProperty(name="y1", default=DEFAULT_ELLIPSE["y1"],
+                      unit="LENGTH", update=_update_preview, description="Cylinder centre y (mm)")
+    a: FloatProperty(name="a", default=DEFAULT_ELLIPSE["a"],
+                     min=1.0, unit="LENGTH", update=_update_preview, description="Half-width (mm)")
+    b: FloatProperty(name="b", default=DEFAULT_ELLIPSE["b"],
+                     min=1.0, unit="LENGTH", update=_update_preview, description="Half-height (mm)")
     decimate: BoolProperty(name="Decimate", default=False, description="Simplify the crop with the Decimate modifier")
     target_vertices: IntProperty(name="Vertices", default=2000, min=50, description="Vertex count after decimation")
     in_place: BoolProperty(name="In Place", default=False, description="Crop the selected mesh itself instead of a copy")
@@ -80,17 +87,6 @@ def _selected_meshes(context):
         return None, str(exc)
 
 
-def _local_mesh(obj):
-    """Vertices in the object's own (mesh) coordinates and triangles, after modifiers."""
-    import numpy as np
-
-    from . import bridge
-
-    v, f = bridge.read_mesh(obj)
-    inverse = np.linalg.inv(bridge.world_matrix(obj))
-    return v @ inverse[:3, :3].T + inverse[:3, 3], f
-
-
 def canonical_matrix(obj):
     """The stored mesh -> canonical matrix (4, 4) of an aligned object, or None."""
     import numpy as np
@@ -110,26 +106,9 @@ def _remove_helpers(obj, roles):
 
 
 def _child(name, data, parent, local_matrix, role, collection):
-    from mathutils import Matrix
+    from . import scene
 
-    obj = bpy.data.objects.new(name, data)
-    collection.objects.link(obj)
-    obj.parent = parent
-    obj.matrix_parent_inverse = Matrix.Identity(4)
-    obj.matrix_basis = Matrix(local_matrix.tolist())
-    obj[ROLE] = role
-    obj.hide_render = True  # viewport helpers
-    return obj
-
-
-def _polyline_mesh(name, points, closed=False):
-    import numpy as np
-
-    n = len(points)
-    edges = [(i, i + 1) for i in range(n - 1)] + ([(n - 1, 0)] if closed else [])
-    mesh = bpy.data.meshes.new(name)
-    mesh.from_pydata(np.asarray(points, dtype=np.float64).tolist(), edges, [])
-    return mesh
+    return scene.new_child(name, data, parent, local_matrix, collection, **{ROLE: role})
 
 
 def _add_helpers(obj, alignment, local_to_canonical, settings, collection):
@@ -137,6 +116,7 @@ def _add_helpers(obj, alignment, local_to_canonical, settings, collection):
     import numpy as np
 
     from ..core.geometry import rigid
+    from . import scene
 
     canonical_to_local = np.linalg.inv(local_to_canonical)
     tip, base = rigid.apply(np.stack([alignment.nose_tip, alignment.nose_base]), *alignment_world_to_local(obj))
@@ -149,13 +129,12 @@ def _add_helpers(obj, alignment, local_to_canonical, settings, collection):
     if settings.add_plane:
         hy, hz = _PLANE_HALF
         corners = [(0.0, y, z) for y, z in ((-hy, -hz), (hy, -hz), (hy, hz), (-hy, hz))]
-        mesh = bpy.data.meshes.new(f"{obj.name} symmetry plane")
-        mesh.from_pydata(corners, [], [(0, 1, 2, 3)])
+        mesh = scene.edge_mesh(f"{obj.name} symmetry plane", corners, polygons=[(0, 1, 2, 3)])
         plane = _child(f"{obj.name} symmetry plane", mesh, obj, canonical_to_local, "symmetry_plane", collection)
         plane.display_type = "WIRE"
     if settings.add_profile:
         points = rigid.apply(alignment.profile, *alignment_world_to_local(obj))
-        _child(f"{obj.name} central profile", _polyline_mesh(f"{obj.name} central profile", points),
+        _child(f"{obj.name} central profile", scene.polyline_mesh(f"{obj.name} central profile", points),
                obj, np.eye(4), "central_profile", collection)
 
 
@@ -163,8 +142,8 @@ def alignment_world_to_local(obj):
     """``(R, t)`` from world coordinates (as the alignment saw them) to the object's mesh space."""
     import numpy as np
 
-    from . import bridge
     from ..core.geometry import rigid
+    from . import bridge
 
     return rigid.from_matrix4(np.linalg.inv(bridge.world_matrix(obj)))
 
@@ -196,8 +175,8 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
     poll_action = "align faces"
 
     def plan(self, context, obj):
-        from . import bridge
         from ..core.face.align import align_face
+        from . import bridge
 
         settings = _settings(context)
         v, f = bridge.read_mesh(obj)
@@ -206,8 +185,8 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
     def apply(self, context, results):
         import numpy as np
 
-        from . import bridge
         from ..core.geometry import rigid
+        from . import bridge, scene
 
         settings = _settings(context)
         collection = bridge.facerecon_collection(context)
@@ -220,7 +199,7 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
             if settings.apply_to_mesh:
                 base = rigid.apply(bridge.read_positions(obj, evaluated=False), *alignment_world_to_local(obj))
                 for child in obj.children:  # helpers were placed in the old mesh space
-                    child.matrix_basis = _matrix(local_to_canonical) @ child.matrix_basis
+                    scene.premultiply(child, local_to_canonical)
                 bridge.set_world_matrix(obj, np.eye(4))
                 bridge.write_positions(obj, base @ local_to_canonical[:3, :3].T + local_to_canonical[:3, 3])
                 local_to_canonical = np.eye(4)
@@ -246,32 +225,6 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
         return {"FINISHED"}
 
 
-def _matrix(m):
-    from mathutils import Matrix
-
-    return Matrix(m.tolist())
-
-
-def _decimate(obj, target_vertices):
-    """Apply Blender's Decimate modifier (collapse) so ``obj`` has about ``target_vertices``."""
-    from . import bridge
-
-    count = len(obj.data.vertices)
-    if count <= target_vertices:
-        return
-    mod = obj.modifiers.new("FaceRecon Decimate", "DECIMATE")
-    mod.decimate_type = "COLLAPSE"
-    mod.ratio = target_vertices / count
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    evaluated = obj.evaluated_get(depsgraph)
-    mesh = bpy.data.meshes.new_from_object(evaluated)
-    obj.modifiers.remove(mod)
-    old = obj.data
-    obj.data = mesh
-    mesh.name = old.name
-    bridge.remove_unused_data(old)
-
-
 class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
     """Keep the face inside the crop cylinder of the canonical frame, as a new object or in place"""
 
@@ -280,13 +233,13 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
     poll_action = "crop faces"
 
     def plan(self, context, obj):
-        from . import bridge
-        from ..core.geometry import rigid
         from ..core.face.align import align_face
         from ..core.face.crop import crop_face
+        from ..core.geometry import rigid
+        from . import bridge
 
         settings = _settings(context)
-        local, f = _local_mesh(obj)
+        local, f = bridge.read_local_mesh(obj)
         m = canonical_matrix(obj)
         if m is None:  # not aligned yet: align on the fly
             world = bridge.world_matrix(obj)
@@ -298,16 +251,14 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
     def apply(self, context, plans):
         import numpy as np
 
-        from . import bridge
+        from . import bridge, scene
 
         settings = _settings(context)
         collection = bridge.facerecon_collection(context)
         made = []
         for obj, (m, crop, local) in plans:
             if settings.in_place:
-                old = obj.data
-                obj.data = bridge.new_mesh(old.name, local[crop.kept], crop.faces)
-                bridge.remove_unused_data(old)
+                scene.replace_data(obj, bridge.new_mesh(obj.data.name, local[crop.kept], crop.faces))
                 target = obj
                 target[CANONICAL_MATRIX] = m.ravel().tolist()
             else:
@@ -315,7 +266,7 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
                 bridge.set_world_matrix(target, bridge.world_matrix(obj) @ np.linalg.inv(m))  # over the source
                 target[CANONICAL_MATRIX] = np.eye(4).ravel().tolist()
             if settings.decimate:
-                _decimate(target, settings.target_vertices)
+                scene.apply_decimate(target, settings.target_vertices)
             made.append(f"{target.name} ({len(target.data.vertices)} vertices)")
         self.report({"INFO"}, "Cropped: " + ", ".join(made))
         return {"FINISHED"}
@@ -325,6 +276,8 @@ def _cylinder_mesh(settings, segments=64):
     """The crop cylinder as a wireframe mesh in canonical coordinates."""
     import numpy as np
 
+    from . import scene
+
     t = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
     x = settings.x1 + settings.a * np.cos(t)
     y = settings.y1 + settings.b * np.sin(t)
@@ -332,9 +285,7 @@ def _cylinder_mesh(settings, segments=64):
     verts = np.r_[np.c_[x, y, np.full(segments, lo)], np.c_[x, y, np.full(segments, hi)]]
     ring = [(i, (i + 1) % segments) for i in range(segments)]
     edges = ring + [(i + segments, j + segments) for i, j in ring] + [(i, i + segments) for i in range(0, segments, 8)]
-    mesh = bpy.data.meshes.new(PREVIEW_NAME)
-    mesh.from_pydata(verts.tolist(), edges, [])
-    return mesh
+    return scene.edge_mesh(PREVIEW_NAME, verts, edges)
 
 
 def show_cylinder(context):
@@ -342,29 +293,21 @@ def show_cylinder(context):
     (parented to it), or around the world origin when the active object is not aligned."""
     import numpy as np
 
-    from . import bridge
+    from . import bridge, scene
 
     settings = _settings(context)
     mesh = _cylinder_mesh(settings)
     preview = bpy.data.objects.get(PREVIEW_NAME)
     if preview is None:
-        preview = bpy.data.objects.new(PREVIEW_NAME, mesh)
-        bridge.facerecon_collection(context).objects.link(preview)
-        preview[ROLE] = "crop_cylinder"
+        preview = scene.new_child(PREVIEW_NAME, mesh, None, np.eye(4), bridge.facerecon_collection(context),
+                                  **{ROLE: "crop_cylinder"})
         preview.display_type = "WIRE"
-        preview.hide_render = True
         preview.hide_select = True
     else:
-        old = preview.data
-        preview.data = mesh
-        bridge.remove_unused_data(old)
+        scene.replace_data(preview, mesh)
     active = context.active_object
     m = canonical_matrix(active) if active is not None and active != preview else None
-    preview.parent = active if m is not None else None
-    from mathutils import Matrix
-
-    preview.matrix_parent_inverse = Matrix.Identity(4)
-    preview.matrix_basis = _matrix(np.linalg.inv(m) if m is not None else np.eye(4))
+    scene.place_under(preview, active if m is not None else None, np.linalg.inv(m) if m is not None else np.eye(4))
     return preview
 
 

@@ -31,7 +31,8 @@ import numpy as np
 
 import _cli
 
-from facerecon.core.recognition.recognition import PAPER_P_RATES, SINGLE_PAIR, Scoring, check_p_rate
+from facerecon.core.recognition.recognition import PAPER_P_RATES, SINGLE_PAIR, Scoring
+from facerecon.core.registration.trim import check_p_rate
 
 PAPER = {  # the paper's reported figures (sec. 4.2, 4.3)
     "whole_best_p_rate": 0.9688, "whole_p1": 0.8969, "pca_non_neutral": 0.7541, "pca_neutral": 0.925,
@@ -123,8 +124,8 @@ def _generated(args):
 def _from_folder(args):
     import _meshdir
 
-    from facerecon.evaluation.expression_set import parse_scan_name
     from facerecon.core.recognition.recognition import prepare_face
+    from facerecon.evaluation.expression_set import parse_scan_name
 
     files = _meshdir.mesh_files(args.source, "data")
     labels = []
