@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from facerecon.core.geometry import rigid
+from facerecon.core.geometry.mesh import vertex_normals
 from facerecon.core.registration.icp import partial_icp
 from facerecon.evaluation.probes import partial_probe, sample_surface
 from facerecon.core.geometry.surface import Surface
@@ -42,6 +43,8 @@ OUT = Path(__file__).resolve().parent / "out"
 MAX_ITERATIONS = 50
 OPEN3D_DISTANCE = 10.0  # the baseline of the ratio columns (see the module docstring)
 OPEN3D_TIGHT_DISTANCE = 3.0
+OPEN3D_SCENE_DISTANCES = (3.0, 10.0, 15.0)  # scan scenes: the ratio column uses the last
+SMALL_GICP_DISTANCE = 10.0  # mm: covers the scan scenes' start (5 deg + 5 mm)
 
 
 def make_case(kind, size, rng):
@@ -177,26 +180,161 @@ def print_table(result):
         )
 
 
+def open3d_plane(distance):
+    """Open3D point-to-plane ICP at ``distance`` mm onto the reference vertices and their normals.
+    Its KD-tree is built inside every call, so its time always includes the index."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    criteria = reg.ICPConvergenceCriteria(max_iteration=MAX_ITERATIONS)
+
+    def prepare(vertices, faces):
+        target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(vertices)))
+        target.normals = o3d.utility.Vector3dVector(vertex_normals(vertices, faces))
+        return target
+
+    def run(probe, target):
+        source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(probe))
+        result = reg.registration_icp(source, target, distance, np.eye(4),
+                                      reg.TransformationEstimationPointToPlane(), criteria)
+        return (*rigid.from_matrix4(np.asarray(result.transformation)), -1)
+
+    return prepare, run
+
+
+def small_gicp_method(kind, distance=SMALL_GICP_DISTANCE, threads=2):
+    """small_gicp ``kind`` ("ICP", "PLANE_ICP", "GICP") on the reference vertices, no downsampling,
+    normals / covariances of 20 neighbours (the source's are estimated inside the timed run)."""
+    import small_gicp
+
+    def prepare(vertices, _faces):
+        cloud = small_gicp.PointCloud(np.array(vertices))
+        tree = small_gicp.KdTree(cloud, num_threads=threads)
+        small_gicp.estimate_normals_covariances(cloud, tree, num_neighbors=20, num_threads=threads)
+        return cloud, tree
+
+    def run(probe, target):
+        cloud, tree = target
+        source = small_gicp.PointCloud(probe)
+        if kind == "GICP":
+            small_gicp.estimate_covariances(source, num_neighbors=20, num_threads=threads)
+        result = small_gicp.align(cloud, source, tree, registration_type=kind, max_correspondence_distance=distance,
+                                  num_threads=threads, max_iterations=MAX_ITERATIONS)
+        return (*rigid.from_matrix4(np.asarray(result.T_target_source)), int(result.iterations))
+
+    return prepare, run
+
+
+def ours_scene(p_rate):
+    def prepare(vertices, faces):
+        return Surface(vertices, faces)
+
+    def run(probe, surface):
+        r = partial_icp(probe, surface, p_rate, max_iterations=MAX_ITERATIONS)
+        return r.rotation, r.translation, r.iterations
+
+    return prepare, run
+
+
+def scene_methods(p_rate, have):
+    out = {"partial_icp p=1": ours_scene(1.0), f"partial_icp p={p_rate:g}": ours_scene(p_rate),
+           "partial_icp auto": ours_scene("auto")}
+    if have["open3d"]:
+        for distance in OPEN3D_SCENE_DISTANCES:
+            out[f"open3d plane {distance:g} mm"] = open3d_plane(distance)
+    if have["small_gicp"]:
+        for kind in ("ICP", "PLANE_ICP", "GICP"):
+            out[f"small_gicp {kind}"] = small_gicp_method(kind)
+    return out
+
+
+def _timed(fn, *args):
+    start, cpu = time.perf_counter(), time.process_time()
+    out = fn(*args)
+    return out, time.perf_counter() - start, time.process_time() - cpu
+
+
+def bench_scenes(kind, size, split, count, have):
+    """Every method on ``count`` scenes (one identity each) of ``kind``: median errors and times,
+    with (``build``) and without the reference index built inside the timing."""
+    import icp_scenes
+
+    scenes = [icp_scenes.make_scene(kind, size, split, i) for i in range(count)]
+    runners = scene_methods(scenes[0].p_rate, have)
+    for prepare, run in runners.values():  # warm-up: first-call costs (imports, allocations)
+        run(scenes[0].probe, prepare(*scenes[0].reference))
+    keys = ("wall", "cpu", "wall_build", "cpu_build", "rot", "trans", "its")
+    samples = {name: {k: [] for k in keys} for name in runners}
+    for scene in scenes:  # methods interleaved, so load changes hit all alike
+        for name, (prepare, run) in runners.items():
+            target, build_wall, build_cpu = _timed(prepare, *scene.reference)
+            (r, t, n), wall, cpu = _timed(run, scene.probe, target)
+            s = samples[name]
+            s["wall"].append(wall), s["cpu"].append(cpu)
+            s["wall_build"].append(wall + build_wall), s["cpu_build"].append(cpu + build_cpu)
+            s["rot"].append(rigid.rotation_angle_deg(r, scene.rotation))
+            s["trans"].append(float(np.linalg.norm(t - scene.translation)))
+            s["its"].append(n)
+    rows = {name: {k: float(np.median(v)) for k, v in s.items()} | {"rot_max": float(np.max(s["rot"])),
+                                                                  "trans_max": float(np.max(s["trans"]))}
+            for name, s in samples.items()}
+    return {"case": kind, "split": split, "points": size, "scenes": [sc.name for sc in scenes],
+            "reference_vertices": int(np.median([len(sc.reference[0]) for sc in scenes])),
+            "p_rate": scenes[0].p_rate, "methods": rows}
+
+
+def print_scene_table(result):
+    rows = result["methods"]
+    base = rows.get(f"open3d plane {OPEN3D_SCENE_DISTANCES[-1]:g} mm")
+    print(f"\n{result['case']} scan scenes, {result['split']} ({', '.join(result['scenes'])}): {result['points']} probe "
+          f"points, reference scans of about {result['reference_vertices']} vertices; medians (max) over the scenes")
+    print(f"{'method':24s} {'rot deg':>18s} {'trans mm':>18s} {'wall+idx':>9s} {'x o3d15':>8s} {'cpu+idx':>8s} "
+          f"{'wall':>7s} {'cpu':>7s} {'iters':>6s}")
+    for name, r in rows.items():
+        ratio = f"{r['wall_build'] / base['wall_build']:.2f}" if base else "-"
+        its = f"{r['its']:.0f}" if r["its"] >= 0 else "-"
+        print(f"{name:24s} {r['rot']:8.3f} ({r['rot_max']:7.3f}) {r['trans']:8.3f} ({r['trans_max']:7.3f}) "
+              f"{1000 * r['wall_build']:9.1f} {ratio:>8s} {1000 * r['cpu_build']:8.1f} {1000 * r['wall']:7.1f} "
+              f"{1000 * r['cpu']:7.1f} {its:>6s}")
+
+
+def _importable(name):
+    try:
+        __import__(name)
+        return True
+    except ImportError:
+        print(f"{name} not importable: its rows are skipped (pip install -r requirements-bench.txt)")
+        return False
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--runs", type=int, default=5, help="poses per case (median over them)")
+    parser.add_argument("--runs", type=int, default=5, help="poses per synthetic case (median over them)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 20000])
-    parser.add_argument("--cases", nargs="+", default=["clean", "partial"], choices=["clean", "partial"])
+    parser.add_argument("--cases", nargs="+", default=["scan-clean", "scan-partial", "clean", "partial"],
+                        choices=["scan-clean", "scan-partial", "clean", "partial"])
+    parser.add_argument("--split", choices=["development", "held-out"], default="held-out",
+                        help="scan scenes: the identities tuned on, or the held-out ones (see icp_scenes)")
+    parser.add_argument("--scenes", type=int, default=3, help="scan scenes per case (one identity each)")
     parser.add_argument("--json", type=Path, default=OUT / "icp.json")
     args = parser.parse_args(argv)
-    try:
-        import open3d  # noqa: F401
+    have = {name: _importable(name) for name in ("open3d", "small_gicp")}
+    import icp_scenes
 
-        have_open3d = True
-    except ImportError:
-        have_open3d = False
-        print("open3d not importable: its columns are skipped (pip install -r requirements-bench.txt)")
     results = []
     for size in args.sizes:
         for kind in args.cases:
-            result = bench(kind, size, args.runs if size <= 5000 else max(3, args.runs // 2), have_open3d)
-            print_table(result)
+            if kind.startswith("scan-"):
+                if not icp_scenes.available():
+                    print(f"{icp_scenes.SHARED} has no face models: scan scenes skipped")
+                    continue
+                result = bench_scenes(kind[5:], size, args.split, args.scenes, have)
+                print_scene_table(result)
+            else:
+                result = bench(kind, size, args.runs if size <= 5000 else max(3, args.runs // 2), have["open3d"])
+                print_table(result)
             results.append(result)
+            sys.stdout.flush()
     args.json.parent.mkdir(parents=True, exist_ok=True)
     import json
 

@@ -290,10 +290,58 @@ class Surface:
         self._density = density = len(proxies) / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
+        self._vertex_tree = self._vertex_ids = self._boundary_vertex = self._boundary_edge = None
 
     @property
     def triangle_count(self) -> int:
         return len(self.faces)
+
+    @property
+    def vertex_tree(self):
+        """cKDTree of the vertices triangles use (``vertex_ids`` maps its rows to vertex indices),
+        built on first use and kept with the surface (a gallery face builds it once)."""
+        if self._vertex_tree is None:
+            from scipy.spatial import cKDTree
+
+            self._vertex_ids = np.unique(self.faces)
+            self._vertex_tree = cKDTree(self.vertices[self._vertex_ids])
+        return self._vertex_tree
+
+    @property
+    def vertex_ids(self) -> np.ndarray:
+        self.vertex_tree  # noqa: B018 (built with the tree)
+        return self._vertex_ids
+
+    @property
+    def boundary_vertices(self) -> np.ndarray:
+        """(N,) bool: the vertex lies on an open border of the mesh (an edge one triangle uses)."""
+        self._border_data()
+        return self._boundary_vertex
+
+    def _border_data(self):
+        if self._boundary_vertex is None:
+            f = self.faces
+            e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+            _, inverse, counts = np.unique(e, axis=0, return_inverse=True, return_counts=True)
+            edge = (counts[inverse.ravel()] == 1).reshape(3, -1).T  # (M, 3): edges ab, bc, ca
+            vertex = np.zeros(len(self.vertices), dtype=bool)
+            vertex[f[:, [0, 1]][edge[:, 0]]] = True
+            vertex[f[:, [1, 2]][edge[:, 1]]] = True
+            vertex[f[:, [2, 0]][edge[:, 2]]] = True
+            self._boundary_edge, self._boundary_vertex = edge, vertex
+
+    def on_border(self, triangle_ids, v, w) -> np.ndarray:
+        """(K,) bool: the surface points at barycentric ``(v, w)`` of ``triangle_ids`` (closest points,
+        as the region method clamps them onto edges and corners exactly) lie on an open border: on a
+        boundary edge, or at a boundary vertex. Beyond a border the residual to such a point runs
+        along the surface rather than across it."""
+        self._border_data()
+        eps = 1e-9
+        ab, ac, bc = w <= eps, v <= eps, v + w >= 1.0 - eps
+        edge, vertex, f = self._boundary_edge[triangle_ids], self._boundary_vertex, self.faces[triangle_ids]
+        on_edge = (ab & edge[:, 0]) | (bc & edge[:, 1]) | (ac & edge[:, 2])
+        at_vertex = (ab & ac & vertex[f[:, 0]]) | (ab & bc & vertex[f[:, 1]]) | (ac & bc & vertex[f[:, 2]])
+        return on_edge | at_vertex
 
     def _point_at(self, triangle_ids, v, w):
         """Points at barycentric ``(v, w)`` of triangles: ``a + v ab + w ac`` (K, 3)."""
@@ -541,6 +589,12 @@ class ClosestPointTracker:
     def __init__(self, surface: Surface):
         self.surface = surface
         self._anchor = None
+
+    def on_border(self) -> np.ndarray:
+        """(N,) bool for the last call's answers: the closest point lies on the surface's open border
+        (``Surface.on_border``)."""
+        last = self._last
+        return self.surface.on_border(last.tri, last.v, last.w)
 
     def closest_points(self, points, exact_count=None):
         """``(closest (N, 3), distances (N,), triangle_ids (N,))``, exact.

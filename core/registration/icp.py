@@ -65,6 +65,8 @@ _COARSE_KEPT = 50  # the coarse subsample keeps at least this many pairs
 _APPROXIMATE_GAIN = 1e-3  # approximate steps stop when E drops by less than this fraction
 _AUTO_MARGIN = 0.1  # auto overlap: exact distances for this x n more pairs than kept last time
 _COARSE_TRIM = 0.9  # the coarse subsample keeps this x a fixed p-rate (see _coarse_rate)
+_COARSE_STOP = 0.02  # coarse steps stop below this x the surface's cover (about 0.03 mm on a scan)
+_REJECT_SIGMAS = 2.5  # pairs beyond this many robust sigmas do not steer (see _steering)
 
 
 @dataclass(frozen=True)
@@ -153,21 +155,22 @@ def partial_icp(
         nowhere = np.full((n, 3), np.nan), np.full(n, -1, dtype=np.int64)
         return _result(rotation, translation, gap, kept, score_count, 0, 0, "no_overlap", [_rms(gap[kept])], *nowhere)
 
-    def step_from(q, closest, dist, tri, kept):
+    def step_from(q, closest, dist, normals, pairs):
         if step == "point_to_plane":
-            return _point_to_plane_step(q[kept], closest[kept], dist[kept], surface.face_normals[tri[kept]])
-        return rigid.kabsch(q[kept], closest[kept])
+            return _point_to_plane_step(q[pairs], closest[pairs], dist[pairs], normals[pairs])
+        return rigid.kabsch(q[pairs], closest[pairs])
 
-    # coarse start: while steps are longer than a triangle, a subsample and approximate closest
-    # points are enough to find them
+    # coarse start: steps on a subsample (all of a small probe) paired with nearest vertices,
+    # point-to-plane on their normals, until the pose moves less than the exact steps refine
     coarse_steps = 0
     kept_count = n  # pairs kept at the last step (sizes the exact distances auto overlap needs)
     subset = _coarse_subset(n, coarse_points, p_rate)
     if subset is not None:
-        coarse_rate = _coarse_rate(p_rate)
+        coarse_rate = _coarse_rate(p_rate) if len(subset) < n else p_rate
         trim_sub = _selector(coarse_rate, len(subset), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
-        rotation, translation, taken, share = _approximate_steps(
-            p[subset], surface, rotation, translation, trim_sub.select, step_from, max_iterations, surface.cover
+        rotation, translation, taken, share = _vertex_steps(
+            p[subset], surface, rotation, translation, trim_sub.select, step_from, max_iterations,
+            _COARSE_STOP * surface.cover,
         )
         coarse_steps += taken
         kept_count = share * n
@@ -195,7 +198,10 @@ def partial_icp(
             break
         if iteration == max_iterations - coarse_steps:
             break
-        d_rot, d_trans = step_from(q, closest, dist, tri, kept)
+        if iteration == 0 and coarse_steps and history[0] > limit:
+            break  # the coarse steps have settled far from the surface: no overlap, decided now
+        pairs = _steering(kept, dist, tracker.on_border())
+        d_rot, d_trans = step_from(q, closest, dist, surface.face_normals[tri], pairs)
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
 
@@ -207,6 +213,18 @@ def partial_icp(
                    status, history, closest, tri)
 
 
+def _steering(kept, dist, border):
+    """The kept pairs that steer a step (Turk & Levoy 1994; Rusinkiewicz & Levoy 2001): not those
+    whose closest point lies on the surface's open border (beyond it their residual runs along the
+    surface and drags the pose sideways), nor those farther than ``_REJECT_SIGMAS`` robust standard
+    deviations (1.4826 x the median distance) of the others. E and the kept set are unchanged. Falls
+    back to every kept pair when fewer than 3 remain."""
+    inner = kept[~border[kept]]
+    if len(inner) < 3:
+        return kept
+    d = dist[inner]
+    near = inner[d <= _REJECT_SIGMAS * 1.4826 * float(np.median(d))]
+    return near if len(near) >= 3 else inner
 def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):
     n = len(dist)
     scored = dist[kept] if score_count is None else np.partition(dist, score_count - 1)[:score_count]
@@ -229,19 +247,29 @@ def _result(rotation, translation, dist, kept, score_count, iterations, coarse, 
     )
 
 
-def _approximate_steps(points, surface, rotation, translation, select, step_from, budget, stop):
-    """At most ``budget`` steps from approximate closest points (``Surface.approximate_closest_points``),
-    until a step moves no point by more than ``stop`` or stops lowering the approximate E.
+def _vertex_steps(points, surface, rotation, translation, select, step_from, budget, stop):
+    """At most ``budget`` point-to-plane steps with each point paired to its nearest vertex, the
+    residual measured along that vertex's normal (the distance to its tangent plane; beyond a
+    border vertex, the distance to the vertex), border vertices and far pairs not steering
+    (``_steering``), until a step moves no point by more than ``stop`` or stops lowering E.
     Returns ``(rotation, translation, steps taken, kept fraction of the last step)``."""
+    tree, ids = surface.vertex_tree, surface.vertex_ids
+    normals, border = surface.vertex_normals[ids], surface.boundary_vertices[ids]
+    vertices = tree.data
     centre = points.mean(axis=0)
     radius = float(np.linalg.norm(points - centre, axis=1).max())
     previous, share = np.inf, 1.0
     for taken in range(1, budget + 1):
         q = rigid.apply(points, rotation, translation)
-        closest, dist, tri = surface.approximate_closest_points(q)
+        gap, nearest = tree.query(q)
+        n = normals[nearest]
+        along = np.einsum("ij,ij->i", q - vertices[nearest], n)
+        on_border = border[nearest]
+        dist = np.where(on_border, gap, np.abs(along))
         kept = select(dist)
         share = len(kept) / len(points)
-        d_rot, d_trans = step_from(q, closest, dist, tri, kept)
+        pairs = _steering(kept, dist, on_border)
+        d_rot, d_trans = step_from(q, q - along[:, None] * n, dist, n, pairs)
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
         e = _rms(dist[kept])
@@ -262,8 +290,8 @@ def _coarse_rate(p_rate):
 
 
 def _coarse_subset(n, coarse_points, p_rate):
-    """Sorted indices of a fixed pseudo-random subsample, or None when it would not pay. It is
-    enlarged so that its kept pairs number at least ``_COARSE_KEPT`` (small p-rates)."""
+    """Sorted indices of a fixed pseudo-random subsample (every point of a probe less than twice
+    its size), or None when ``coarse_points`` is None. It is enlarged so that its kept pairs number at least ``_COARSE_KEPT`` (small p-rates)."""
     if coarse_points is None:
         return None
     if isinstance(coarse_points, bool) or not isinstance(coarse_points, (int, np.integer)) or coarse_points < 3:
@@ -271,7 +299,7 @@ def _coarse_subset(n, coarse_points, p_rate):
     fraction = 0.4 if isinstance(p_rate, str) else _coarse_rate(p_rate)  # "auto" keeps at least 40 %
     size = max(int(coarse_points), int(np.ceil(_COARSE_KEPT / fraction)))
     if n <= 2 * size:
-        return None
+        return np.arange(n)
     return np.sort(np.random.default_rng(0).choice(n, size, replace=False))
 
 
