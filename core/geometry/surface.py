@@ -291,6 +291,8 @@ class Surface:
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
         self._vertex_tree = self._vertex_ids = self._boundary_vertex = self._boundary_edge = None
+        self._border_data()  # part of the index: partial ICP reads them on every match
+        self.vertex_tree  # noqa: B018
 
     @property
     def triangle_count(self) -> int:
@@ -299,7 +301,8 @@ class Surface:
     @property
     def vertex_tree(self):
         """cKDTree of the vertices triangles use (``vertex_ids`` maps its rows to vertex indices),
-        built on first use and kept with the surface (a gallery face builds it once)."""
+        built with the index (a gallery face builds it once): partial ICP's coarse steps pair
+        points with their nearest vertex."""
         if self._vertex_tree is None:
             from scipy.spatial import cKDTree
 
@@ -322,8 +325,9 @@ class Surface:
         if self._boundary_vertex is None:
             f = self.faces
             e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-            _, inverse, counts = np.unique(e, axis=0, return_inverse=True, return_counts=True)
-            edge = (counts[inverse.ravel()] == 1).reshape(3, -1).T  # (M, 3): edges ab, bc, ca
+            key = e[:, 0] * np.int64(len(self.vertices)) + e[:, 1]  # one integer per undirected edge
+            _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+            edge = (counts[inverse] == 1).reshape(3, -1).T  # (M, 3): edges ab, bc, ca
             vertex = np.zeros(len(self.vertices), dtype=bool)
             vertex[f[:, [0, 1]][edge[:, 0]]] = True
             vertex[f[:, [1, 2]][edge[:, 1]]] = True

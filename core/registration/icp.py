@@ -200,8 +200,9 @@ def partial_icp(
             break
         if iteration == 0 and coarse_steps and history[0] > limit:
             break  # the coarse steps have settled far from the surface: no overlap, decided now
-        pairs = _steering(kept, dist, tracker.on_border())
-        d_rot, d_trans = step_from(q, closest, dist, surface.face_normals[tri], pairs)
+        normals = surface.face_normals[tri]
+        pairs = _steering(kept, dist, tracker.on_border(), surface.cover)
+        d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
 
@@ -213,17 +214,18 @@ def partial_icp(
                    status, history, closest, tri)
 
 
-def _steering(kept, dist, border):
+def _steering(kept, dist, border, floor):
     """The kept pairs that steer a step (Turk & Levoy 1994; Rusinkiewicz & Levoy 2001): not those
     whose closest point lies on the surface's open border (beyond it their residual runs along the
     surface and drags the pose sideways), nor those farther than ``_REJECT_SIGMAS`` robust standard
-    deviations (1.4826 x the median distance) of the others. E and the kept set are unchanged. Falls
-    back to every kept pair when fewer than 3 remain."""
+    deviations (1.4826 x the median distance) of the others and than ``floor`` (about a triangle:
+    nearer pairs carry the misalignment itself, and point-to-point steps converge slowly without
+    them). E and the kept set are unchanged. Falls back to every kept pair when fewer than 3 remain."""
     inner = kept[~border[kept]]
     if len(inner) < 3:
         return kept
     d = dist[inner]
-    near = inner[d <= _REJECT_SIGMAS * 1.4826 * float(np.median(d))]
+    near = inner[d <= max(_REJECT_SIGMAS * 1.4826 * float(np.median(d)), floor)]
     return near if len(near) >= 3 else inner
 def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):
     n = len(dist)
@@ -268,7 +270,7 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
         dist = np.where(on_border, gap, np.abs(along))
         kept = select(dist)
         share = len(kept) / len(points)
-        pairs = _steering(kept, dist, on_border)
+        pairs = _steering(kept, dist, on_border, surface.cover)
         d_rot, d_trans = step_from(q, q - along[:, None] * n, dist, n, pairs)
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
