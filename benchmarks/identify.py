@@ -14,6 +14,15 @@ start) happens once per gallery, outside the timing, as for a deployed gallery.
 
     python benchmarks/identify.py [--sizes 100 1000] [--probes 8] [--exhaustive-probes 8 4]
         [--p-rate 0.5] [--workers 2] [--json benchmarks/out/identify.json]
+
+``--comparisons N`` measures instead the cost of one comparison of the recognition protocol: the
+median CPU time (``time.process_time``, one thread) of ``partial_icp`` of one prepared probe (about
+2,000 vertices) onto one prepared gallery face (its ``Surface`` index built beforehand, as enrolment
+does), over N probe x gallery pairs (half of them the probe's own subject), at a fixed p-rate and
+with "auto". Faces and probes come from seed 5 / 9 (the held-out split; ``--seed`` picks others,
+the tuning used seed 1):
+
+    python benchmarks/identify.py --comparisons 60 [--p-rate 0.5] [--seed 5]
 """
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
@@ -57,6 +66,30 @@ def timed_ranks(matcher, probes, scoring, pruning):
     return rankings, float(np.median([r.seconds for r in rankings]))
 
 
+def comparison_cost(model, count, p_rates, seed):
+    """Median and 90th percentile CPU seconds of one probe-vs-gallery-face ``partial_icp``, per p-rate."""
+    from facerecon.core.icp import partial_icp
+
+    subjects = max(2, count // 4)
+    identities, meshes = make_faces(model, subjects, seed)
+    gallery = Gallery(meshes)
+    probes = make_probes(model, identities, count, seed + 4)
+    rng = np.random.default_rng(seed)
+    pairs = [(v, s if k % 2 == 0 else int(rng.integers(subjects))) for k, (s, _, v) in enumerate(probes)]
+    partial_icp(pairs[0][0], gallery.surfaces[0], p_rates[0])  # warm-up
+    out = {}
+    for p_rate in p_rates:
+        times, statuses = [], []
+        for v, j in pairs:
+            start = time.process_time()
+            result = partial_icp(v, gallery.surfaces[j], p_rate)
+            times.append(time.process_time() - start)
+            statuses.append(result.status)
+        out[str(p_rate)] = {"median_ms": 1000 * float(np.median(times)), "p90_ms": 1000 * float(np.percentile(times, 90)),
+                            "converged": statuses.count("converged"), "count": len(times)}
+    return out, int(np.median([len(v) for v, _ in pairs])), int(np.median([len(m[0]) for m in meshes]))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 1000])
@@ -66,8 +99,20 @@ def main():
     ap.add_argument("--p-rate", type=float, default=0.5)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=str(OUT / "identify.json"))
+    ap.add_argument("--comparisons", type=int, default=0, help="time N single comparisons instead (see above)")
+    ap.add_argument("--seed", type=int, default=5, help="--comparisons: faces from this seed (5: held-out)")
     args = ap.parse_args()
     model = load_face_model(ICT)
+    if args.comparisons:
+        cost, probe_n, face_n = comparison_cost(model, args.comparisons, [args.p_rate, "auto"], args.seed)
+        print(f"one comparison: probe of {probe_n} points onto a gallery face of {face_n} vertices (index prebuilt), "
+              f"{args.comparisons} pairs, seed {args.seed}")
+        print(f"{'p-rate':>8} {'median CPU ms':>14} {'p90 CPU ms':>11} {'converged':>10}")
+        for p_rate, r in cost.items():
+            print(f"{p_rate:>8} {r['median_ms']:14.1f} {r['p90_ms']:11.1f} {r['converged']:>6}/{r['count']}")
+        _cli.write_json(args.json, {"comparison_cost": cost, "probe_points": probe_n, "face_vertices": face_n,
+                                    "seed": args.seed})
+        return
     scoring, pruning = Scoring(args.p_rate), Pruning()
 
     t0 = time.perf_counter()

@@ -62,8 +62,8 @@ from ..geometry.surface import Surface
 STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
 _COARSE_KEPT = 50  # the coarse subsample keeps at least this many pairs
-_APPROXIMATE_GAIN = 1e-3  # approximate steps stop when E drops by less than this fraction
-_AUTO_MARGIN = 0.1  # auto overlap: exact distances for this x n more pairs than kept last time
+_APPROXIMATE_GAIN = 1e-4  # coarse steps stop when E drops by less than this fraction
+_AUTO_MARGIN = 0.2  # auto overlap: exact distances for this x n more pairs than kept last time
 _COARSE_TRIM = 0.9  # the coarse subsample keeps this x a fixed p-rate (see _coarse_rate)
 _COARSE_STOP = 0.02  # coarse steps stop below this x the surface's cover (about 0.03 mm on a scan)
 _REJECT_SIGMAS = 2.5  # pairs beyond this many robust sigmas do not steer (see _steering)
@@ -110,12 +110,12 @@ def partial_icp(
     initial=None,
     score_rate: float | None = None,
     score_pairs: int | None = None,
-    tolerance: float = 1e-5,
+    tolerance: float = 1e-3,
     step_tolerance: float = 1e-7,
     overlap_range: tuple[float, float] = (0.4, 1.0),
     overlap_lambda: float = 2.0,
     max_rms: float | None = None,
-    coarse_points: int | None = 150,
+    coarse_points: int | None = 1000,
 ) -> IcpResult:
     """Match ``points`` (N, 3) onto ``surface`` by partial ICP; see the module docstring.
 
