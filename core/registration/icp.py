@@ -67,6 +67,10 @@ _AUTO_MARGIN = 0.2  # auto overlap: exact distances for this x n more pairs than
 _COARSE_TRIM = 0.9  # the coarse subsample keeps this x a fixed p-rate (see _coarse_rate)
 _COARSE_STOP = 0.02  # coarse steps stop below this x the surface's cover (about 0.03 mm on a scan)
 _REJECT_SIGMAS = 2.5  # pairs beyond this many robust sigmas do not steer (see _steering)
+_NO_OVERLAP_GAIN = 0.05  # above max_rms, a step must lower E by this fraction or the match stops
+_SIDEWAYS_COS = 0.3  # a border pair steers unless its residual is within 17.5 deg of the surface
+_REJECT_FLOOR = 0.25  # x cover: nearer pairs always steer (see _steering)
+_NEAR = 3.0  # border and far pairs steer while the kept pairs' median distance exceeds this x cover
 
 
 @dataclass(frozen=True)
@@ -196,12 +200,13 @@ def partial_icp(
         ):
             status = "converged"
             break
+        if iteration > 0 and history[-1] > max(limit, (1.0 - _NO_OVERLAP_GAIN) * history[-2]):
+            break  # far from the surface and hardly approaching it: no overlap, decided now
         if iteration == max_iterations - coarse_steps:
             break
-        if iteration == 0 and coarse_steps and history[0] > limit:
-            break  # the coarse steps have settled far from the surface: no overlap, decided now
         normals = surface.face_normals[tri]
-        pairs = _steering(kept, dist, tracker.on_border(), surface.cover)
+        beyond = tracker.on_border() & _sideways(q - closest, normals, dist)
+        pairs = _steering(kept, dist, beyond, surface.cover)
         d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
@@ -214,18 +219,28 @@ def partial_icp(
                    status, history, closest, tri)
 
 
-def _steering(kept, dist, border, floor):
+def _sideways(diff, normals, dist):
+    """(K,) bool: the residuals ``diff`` (K, 3) of length ``dist`` run more along the surface than
+    across it (``normals``): a point beyond a border rather than in front of it."""
+    return np.abs(np.einsum("ij,ij->i", diff, normals)) < _SIDEWAYS_COS * dist
+
+
+def _steering(kept, dist, border, cover):
     """The kept pairs that steer a step (Turk & Levoy 1994; Rusinkiewicz & Levoy 2001): not those
-    whose closest point lies on the surface's open border (beyond it their residual runs along the
-    surface and drags the pose sideways), nor those farther than ``_REJECT_SIGMAS`` robust standard
-    deviations (1.4826 x the median distance) of the others and than ``floor`` (about a triangle:
-    nearer pairs carry the misalignment itself, and point-to-point steps converge slowly without
-    them). E and the kept set are unchanged. Falls back to every kept pair when fewer than 3 remain."""
+    ``border`` marks (closest point on the surface's open border, residual within 17.5 deg of the
+    surface: a point beyond the border, whose pull along the surface drags the pose sideways), nor
+    those farther than ``_REJECT_SIGMAS`` robust standard deviations (1.4826 x the median distance)
+    of the others and than ``_REJECT_FLOOR`` x ``cover`` (nearer pairs carry the misalignment
+    itself; point-to-point steps converge slowly without them). E and the kept set are unchanged.
+    Every kept pair steers while their median distance exceeds ``_NEAR`` x ``cover``: a probe that
+    far off is pulled in as by classic ICP (near pairs alone would leave it stranded)."""
+    if len(kept) < 3 or np.median(dist[kept]) > _NEAR * cover:
+        return kept  # still far off: every pair pulls the probe in, as in classic ICP
     inner = kept[~border[kept]]
     if len(inner) < 3:
         return kept
     d = dist[inner]
-    near = inner[d <= max(_REJECT_SIGMAS * 1.4826 * float(np.median(d)), floor)]
+    near = inner[d <= max(_REJECT_SIGMAS * 1.4826 * float(np.median(d)), _REJECT_FLOOR * cover)]
     return near if len(near) >= 3 else inner
 def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):
     n = len(dist)
@@ -252,7 +267,7 @@ def _result(rotation, translation, dist, kept, score_count, iterations, coarse, 
 def _vertex_steps(points, surface, rotation, translation, select, step_from, budget, stop):
     """At most ``budget`` point-to-plane steps with each point paired to its nearest vertex, the
     residual measured along that vertex's normal (the distance to its tangent plane; beyond a
-    border vertex, the distance to the vertex), border vertices and far pairs not steering
+    border vertex or farther than ``_NEAR`` x cover, the distance to the vertex), border vertices and far pairs not steering
     (``_steering``), until a step moves no point by more than ``stop`` or stops lowering E.
     Returns ``(rotation, translation, steps taken, kept fraction of the last step)``."""
     tree, ids = surface.vertex_tree, surface.vertex_ids
@@ -264,14 +279,20 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
     for taken in range(1, budget + 1):
         q = rigid.apply(points, rotation, translation)
         gap, nearest = tree.query(q)
-        n = normals[nearest]
-        along = np.einsum("ij,ij->i", q - vertices[nearest], n)
+        n, diff = normals[nearest], q - vertices[nearest]
+        along = np.einsum("ij,ij->i", diff, n)
         on_border = border[nearest]
-        dist = np.where(on_border, gap, np.abs(along))
+        # beyond a border vertex or far from the surface: the vertex itself, the residual along
+        # the direction to it (the tangent plane there says little about where the surface is)
+        on_border &= _sideways(diff, n, gap)
+        direct = on_border | (gap > _NEAR * surface.cover)
+        dist = np.where(direct, gap, np.abs(along))
+        target = np.where(direct[:, None], vertices[nearest], q - along[:, None] * n)
+        n = np.where(direct[:, None], diff / np.maximum(gap, 1e-300)[:, None], n)
         kept = select(dist)
         share = len(kept) / len(points)
         pairs = _steering(kept, dist, on_border, surface.cover)
-        d_rot, d_trans = step_from(q, q - along[:, None] * n, dist, n, pairs)
+        d_rot, d_trans = step_from(q, target, dist, n, pairs)
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
         e = _rms(dist[kept])

@@ -6,7 +6,8 @@ import pytest
 
 from facerecon.core.geometry import rigid
 from facerecon.core.registration.icp import partial_icp
-from facerecon.evaluation.probes import partial_probe
+from facerecon.evaluation.probes import partial_probe, sample_surface
+from facerecon.evaluation.scanner import range_scan
 from facerecon.core.geometry.surface import Surface
 from facerecon.core.face.synthetic import FaceExpression, FaceIdentity, synthetic_face
 
@@ -168,6 +169,54 @@ def test_no_overlap_is_reported_not_silent(face, surface):
     # a probe that ends far from the surface under a strict limit is flagged too
     flagged = partial_icp(moved_away(face.vertices) + [0, 0, 3.0], surface, max_iterations=0, max_rms=1.0)
     assert flagged.status == "no_overlap" and not flagged.converged
+
+
+@pytest.fixture(scope="module")
+def wider_probe():
+    """A probe that covers more than the reference: the reference is a range scan of a face seen
+    turned 35 deg (no sides of the nose, no far cheek), the probe 3000 points sampled on the whole
+    face with 0.1 mm noise. About a tenth of the probe lies beyond the scan's border."""
+    face = synthetic_face(n_vertices=4000)
+    view = rigid.apply(np.array([0.0, 0.0, -1.0]), rigid.euler_xyz(10.0, 35.0, 0.0))
+    ref = Surface(*range_scan(face.vertices, face.faces, view_direction=view, spacing=2.0))
+    rng = np.random.default_rng(3)
+    points = sample_surface(face.vertices, face.faces, 3000, rng)[0] + rng.normal(scale=0.1, size=(3000, 3))
+    return moved_away(points), ref, points
+
+
+@pytest.mark.parametrize("p_rate", [1.0, 0.8, "auto"])
+def test_a_probe_covering_more_than_the_reference_is_not_dragged_by_its_border(wider_probe, p_rate):
+    probe, ref, truth = wider_probe
+    result = partial_icp(probe, ref, p_rate=p_rate)
+    rot, trans = errors(result)
+    assert rot < 0.05 and trans < 0.05, (rot, trans)
+    assert result.converged
+    # the border case: many closest points lie on the scan's border, and E stays the exact distance
+    tracker = ref.tracker()
+    _, d, _ = tracker.closest_points(truth)
+    assert tracker.on_border().mean() > 0.08
+    np.testing.assert_allclose(result.distances, ref.closest_points(result.transform(probe))[1], atol=1e-9)
+    assert result.rms == pytest.approx(float(np.sqrt(np.mean(result.distances[result.kept] ** 2))))
+
+
+def test_a_probe_overlapping_nothing_is_decided_early(face, surface):
+    """A sphere around the face (within reach of its box, so it is iterated): reported as no
+    overlap after a few steps rather than after every allowed one."""
+    rng = np.random.default_rng(0)
+    sphere = rng.normal(size=(3000, 3))
+    sphere = 80.0 * sphere / np.linalg.norm(sphere, axis=1, keepdims=True) + face.vertices.mean(axis=0)
+    for p_rate in (1.0, 0.5, "auto"):
+        result = partial_icp(sphere, surface, p_rate=p_rate)
+        assert result.status == "no_overlap" and not result.converged and not result.overlap
+        assert result.iterations <= 10
+        assert np.isfinite(result.distances).all() and result.rms > 0.05 * surface.diagonal
+
+
+def test_a_face_far_off_is_still_pulled_in(face, surface):
+    """150 mm in front of the reference, the border pairs pull the probe in as classic ICP does."""
+    result = partial_icp(face.vertices + [0.0, 0.0, 150.0], surface)
+    assert result.converged and result.rms < 1e-6
+    np.testing.assert_allclose(result.translation, [0.0, 0.0, -150.0], atol=1e-6)
 
 
 @pytest.mark.parametrize(

@@ -206,3 +206,21 @@ def test_tracker_with_exact_count_is_exact_for_the_nearest_points():
         p = p @ rot.T + np.array([0.5, 0.2, 0.1])
     with pytest.raises(ValueError, match="exact_count"):
         tracker.closest_points(p, exact_count=0)
+
+
+def test_border_flags_of_a_grid():
+    """A 5 x 5 vertex grid: 16 border vertices; closest points beyond an edge or a corner lie on the
+    border, those above the inside do not."""
+    x, y = np.meshgrid(np.arange(5.0), np.arange(5.0))
+    v = np.column_stack([x.ravel(), y.ravel(), np.zeros(25)])
+    i = np.arange(25).reshape(5, 5)
+    a, b, c, d = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()
+    s = Surface(v, np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])]))
+    assert s.boundary_vertices.sum() == 16
+    assert not s.boundary_vertices[i[1:-1, 1:-1].ravel()].any()
+    points = np.array([[2.3, 1.6, 1.0], [2.0, 2.0, -0.5], [6.0, 2.2, 0.3], [2.5, -3.0, 1.0], [-1.0, -1.0, 0.0],
+                       [1.0, 1.0, 0.0], [0.0, 2.5, 2.0]])
+    tracker = s.tracker()
+    _, dist, _ = tracker.closest_points(points)
+    np.testing.assert_array_equal(tracker.on_border(), [False, False, True, True, True, False, True])
+    np.testing.assert_allclose(dist, [1.0, 0.5, np.hypot(2.0, 0.3), np.hypot(3.0, 1.0), np.sqrt(2.0), 0.0, 2.0])
