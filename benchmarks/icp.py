@@ -18,7 +18,20 @@ trimming: its maximum correspondence distance is its outlier rejection. The rati
 drops the lifted outliers (8-25 mm off) and most points beyond the reference, and is markedly
 more accurate on the partial case (it still converges from these starts, not from farther ones).
 
-    python benchmarks/icp.py [--runs 5] [--sizes 2000 20000] [--json benchmarks/out/icp.json]
+Scan scenes ("scan-clean", "scan-partial", see ``benchmarks/icp_scenes.py``): a range scan as the
+reference and samples of the whole face as the probe, unequal coverage as in every real pair of
+scans; partial_icp at p = 1, the scene's fixed p < 1 and "auto", against Open3D point-to-plane at
+3, 10 and 15 mm and small_gicp ICP, PLANE_ICP and GICP (2 threads, 10 mm, no downsampling, 20
+neighbours for normals and covariances), on the same data in the same process. Reported: medians
+(and the largest) over the scenes of the rotation / translation error, wall and CPU time with the
+reference's index (our ``Surface``; small_gicp's tree and covariances) built inside the timing
+and without it (Open3D builds its tree inside every call, so its two figures differ only by the
+target cloud's construction), and the ratio of wall time with index to Open3D at 15 mm.
+``--split development`` are the scenes the method was tuned on; the default, ``held-out``, were
+only run for the report.
+
+    python benchmarks/icp.py [--runs 5] [--sizes 2000 20000] [--cases scan-clean scan-partial clean partial]
+        [--split held-out|development] [--scenes 3] [--json benchmarks/out/icp.json]
 """
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa

@@ -360,17 +360,6 @@ class Surface:
         hit = _Query(self, as_points(points)).run()
         return hit.closest(self), np.sqrt(hit.d2), hit.tri
 
-    def approximate_closest_points(self, points):
-        """Cheap stand-in for ``closest_points``: each point's closest point on the triangle of its
-        nearest proxy (one tree query, one triangle per point). Same return values; the distances
-        are upper bounds of the true ones, equal to them for most points within a triangle's size
-        of the surface. For ICP steps while the pose still moves by more than that."""
-        p = as_points(points)
-        _, idx = self._tree.query(p, k=1)
-        tri = self._owner[idx]
-        d2, v, w = _evaluate(p, np.arange(len(p)), self._data, self._degenerate, tri)
-        return self._point_at(tri, v, w), np.sqrt(d2), tri
-
     def closest_points_and_normals(self, points):
         """``closest_points`` plus the smooth normal at each closest point (N, 3): the vertex
         normals interpolated with the closest point's barycentric coordinates."""

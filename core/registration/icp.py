@@ -23,7 +23,7 @@ criterion is scale-free: on residuals that are pure noise along the normal (half
 about 85 %, so it trims a noise tail on top of the true non-overlap. Its choice is exact from the
 smallest distances alone when the criterion of every larger fraction, computed with the unknown
 farther distances set to the largest exact one, cannot beat it; so iterations ask for exact
-distances of 10 % of the points more than were kept last time, and of all only when that fails.
+distances of 20 % of the points more than were kept last time, and of all only when that fails.
 
 No overlap: ICP is a local method. A match whose kept pairs end with an RMS above ``max_rms``
 (default 5 % of the surface's bounding-box diagonal, about 12 mm on a face) is reported with
@@ -33,20 +33,24 @@ diagonal is not iterated at all: it comes back the same way, with the box distan
 bounds of the true ones, so rms and score are large and finite, safe to rank) as ``distances``,
 NaN ``closest`` and ``triangle_ids`` of -1.
 
-Cost: closest points are exact (point to triangle), which costs more the farther a point is from
-the surface. So the first, far-off steps run on a small fixed subsample of the probe (see
-``coarse_points``) with approximate closest points: each point's closest point on the triangle
-of its nearest tree proxy (``Surface.approximate_closest_points``, one tree query; an upper bound
-of the distance, exact for most points within a triangle of the surface). The subsample keeps
-10 % fewer pairs than a fixed ``p_rate``: its share of overlapping points is only about the
-probe's, and pairs from beyond the overlap would put its answer millimetres off. Those steps only
-move the start pose. Every step after them, the stopping tests, E, the kept pairs and every
-reported distance use exact closest points of all points (approximate steps on all points would
-cost about as much: one tree query each, while the exact tracker below needs none once warm);
-while iterating with a fixed ``p_rate`` only the pairs that can be kept get exact distances
-(``ClosestPointTracker`` with ``exact_count``): the others are certainly farther, which is all
-the trimming needs. The iterates are the same as with every distance exact; the distances of the
-final pose are all exact.
+Pairs that steer (``_steering``): E, the kept pairs and every reported distance are exact
+point-to-surface, but a step is computed from the kept pairs less two kinds (Turk & Levoy 1994;
+Rusinkiewicz & Levoy 2001): pairs whose closest point lies on the reference's open border with
+the residual running along the surface (a probe point beyond the border, whose pull drags the
+pose sideways: probe and gallery scans never cover the same region), and pairs farther than 2.5
+robust standard deviations of the others. While the probe is still far off (median kept distance
+above 3 triangle sizes) every kept pair steers, as in classic ICP.
+
+Cost: the first steps pair each point of a fixed subsample (``coarse_points``, the whole of a
+probe of up to twice that size) with its nearest reference vertex (one query of the surface's
+vertex tree) and take point-to-plane steps on the vertex normals, until a step moves the probe by
+less than a fiftieth of a triangle or stops lowering E. Every step after them, the stopping tests,
+E, the kept pairs and every reported distance use exact closest points of all points (the
+tracker of ``core.surface`` keeps each point's candidates between iterations); while iterating
+with a fixed ``p_rate`` only the pairs that can be kept get exact distances (``exact_count``): the
+others are certainly farther, which is all the trimming needs. The distances of the final pose
+are all exact. A match whose E is above ``max_rms`` and falls by less than 5 % in a step stops
+there as ``no_overlap``.
 """
 
 from __future__ import annotations
@@ -130,12 +134,11 @@ def partial_icp(
     changes by at most ``tolerance`` (relative), or when a step moves no probe point by more than
     ``step_tolerance`` x the surface's diagonal.
 
-    ``coarse_points``: a probe of more than twice this many points starts with iterations on a
-    fixed random subsample of that size (larger for small p-rates, so that at least 50 pairs are
-    kept; a p-rate below 1 trimmed 10 % further, same step) and approximate closest points, until
-    a step moves the probe by less than the surface's proxy cover radius (about one triangle) or
-    stops lowering E; the rest of the iterations, the stopping tests, E and every reported array
-    use all points and exact closest points. ``None`` disables it.
+    ``coarse_points``: the first steps run on a fixed random subsample of that size (all points of
+    a probe of at most twice as many; larger for small p-rates, so that at least 50 pairs are kept;
+    a p-rate below 1 trimmed 10 % further on a subsample), paired with nearest vertices (see the
+    module docstring); the rest of the iterations, the stopping tests, E and every reported array
+    use all points and exact closest points. ``None`` disables them.
     """
     p = as_points(points, "probe points", min_count=3)
     if not isinstance(surface, Surface):
