@@ -124,6 +124,7 @@ def partial_icp(
     overlap_lambda: float = 2.0,
     max_rms: float | None = None,
     coarse_points: int | None = 1000,
+    border_pairs_steer: bool = False,
 ) -> IcpResult:
     """Match ``points`` (N, 3) onto ``surface`` by partial ICP; see the module docstring.
 
@@ -139,6 +140,9 @@ def partial_icp(
     a p-rate below 1 trimmed 10 % further on a subsample), paired with nearest vertices (see the
     module docstring); the rest of the iterations, the stopping tests, E and every reported array
     use all points and exact closest points. ``None`` disables them.
+
+    ``border_pairs_steer``: True lets the pairs beyond the reference's border steer too (the far
+    pairs are still rejected), as before border-aware pairs; E and the kept pairs are the same.
     """
     p = as_points(points, "probe points", min_count=3)
     if not isinstance(surface, Surface):
@@ -162,6 +166,10 @@ def partial_icp(
         nowhere = np.full((n, 3), np.nan), np.full(n, -1, dtype=np.int64)
         return _result(rotation, translation, gap, kept, score_count, 0, 0, "no_overlap", [_rms(gap[kept])], *nowhere)
 
+    if not isinstance(border_pairs_steer, (bool, np.bool_)):
+        raise ValueError(f"border_pairs_steer must be True or False, got {border_pairs_steer!r}")
+    sideways = 0.0 if border_pairs_steer else _SIDEWAYS_COS  # 0: no border pair counts as beyond
+
     def step_from(q, closest, dist, normals, pairs):
         if step == "point_to_plane":
             return _point_to_plane_step(q[pairs], closest[pairs], dist[pairs], normals[pairs])
@@ -177,7 +185,7 @@ def partial_icp(
         trim_sub = _selector(coarse_rate, len(subset), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
         rotation, translation, taken, share = _vertex_steps(
             p[subset], surface, rotation, translation, trim_sub.select, step_from, max_iterations,
-            _COARSE_STOP * surface.cover,
+            _COARSE_STOP * surface.cover, sideways,
         )
         coarse_steps += taken
         kept_count = share * n
@@ -208,7 +216,7 @@ def partial_icp(
         if iteration == max_iterations - coarse_steps:
             break
         normals = surface.face_normals[tri]
-        beyond = tracker.on_border() & _sideways(q - closest, normals, dist)
+        beyond = tracker.on_border() & _sideways(q - closest, normals, dist, sideways)
         pairs = _steering(kept, dist, beyond, surface.cover)
         d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
@@ -222,10 +230,10 @@ def partial_icp(
                    status, history, closest, tri)
 
 
-def _sideways(diff, normals, dist):
+def _sideways(diff, normals, dist, cos=_SIDEWAYS_COS):
     """(K,) bool: the residuals ``diff`` (K, 3) of length ``dist`` run more along the surface than
     across it (``normals``): a point beyond a border rather than in front of it."""
-    return np.abs(np.einsum("ij,ij->i", diff, normals)) < _SIDEWAYS_COS * dist
+    return np.abs(np.einsum("ij,ij->i", diff, normals)) < cos * dist
 
 
 def _steering(kept, dist, border, cover):
@@ -267,7 +275,7 @@ def _result(rotation, translation, dist, kept, score_count, iterations, coarse, 
     )
 
 
-def _vertex_steps(points, surface, rotation, translation, select, step_from, budget, stop):
+def _vertex_steps(points, surface, rotation, translation, select, step_from, budget, stop, sideways):
     """At most ``budget`` point-to-plane steps with each point paired to its nearest vertex, the
     residual measured along that vertex's normal (the distance to its tangent plane; beyond a
     border vertex or farther than ``_NEAR`` x cover, the distance to the vertex), border vertices and far pairs not steering
@@ -287,7 +295,7 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
         on_border = border[nearest]
         # beyond a border vertex or far from the surface: the vertex itself, the residual along
         # the direction to it (the tangent plane there says little about where the surface is)
-        on_border &= _sideways(diff, n, gap)
+        on_border &= _sideways(diff, n, gap, sideways)
         direct = on_border | (gap > _NEAR * surface.cover)
         dist = np.where(direct, gap, np.abs(along))
         target = np.where(direct[:, None], vertices[nearest], q - along[:, None] * n)

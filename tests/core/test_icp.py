@@ -235,6 +235,7 @@ def test_a_face_far_off_is_still_pulled_in(face, surface):
         ({"initial": np.eye(3)}, "initial"),
         ({"initial": (2 * np.eye(3), np.zeros(3))}, "rotation"),
         ({"p_rate": "auto", "overlap_range": (0.0, 1.0)}, "overlap_range"),
+        ({"border_pairs_steer": "yes"}, "border_pairs_steer"),
     ],
 )
 def test_bad_options_raise(surface, face, kwargs, message):
