@@ -122,9 +122,13 @@ def _candidate_normals(points: np.ndarray, normals: np.ndarray) -> list[np.ndarr
 
 
 def _register_mirror(points, surface, point, normal, p_rate, iterations):
-    """Mirror ``points`` about the plane and register them onto ``surface``: (result, mirrored)."""
+    """Mirror ``points`` about the plane and register them onto ``surface``: (result, mirrored).
+    The mirror image of a face turned away reaches past the region's border on the hidden side; those
+    pairs steer as before (``border_pairs_steer``): the p-rate trims them, and on turned faces letting
+    them go moved the plane by degrees."""
     mirrored = _mirror(points, point, normal)
-    result = partial_icp(mirrored, surface, p_rate, max_iterations=iterations, score_rate=_SCORE_RATE)
+    result = partial_icp(mirrored, surface, p_rate, max_iterations=iterations, score_rate=_SCORE_RATE,
+                         border_pairs_steer=True)
     return result, mirrored
 
 
@@ -271,7 +275,7 @@ def _search(v, f, through):
     for _, n, first, mirrored in trials[:_FINALISTS]:
         result = partial_icp(
             mirrored, search, _CANDIDATE_P_RATE, max_iterations=_CANDIDATE_ITERATIONS,
-            score_rate=_SCORE_RATE, initial=(first.rotation, first.translation),
+            score_rate=_SCORE_RATE, initial=(first.rotation, first.translation, border_pairs_steer=True),
         )
         finals.append((_symmetry_score(result.distances), n, result, mirrored))
     finals.sort(key=lambda trial: trial[0])

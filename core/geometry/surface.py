@@ -290,10 +290,62 @@ class Surface:
         self._density = density = len(proxies) / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
+        self._vertex_tree = self._vertex_ids = self._boundary_vertex = self._boundary_edge = None
+        self._border_data()  # part of the index: partial ICP reads them on every match
+        self.vertex_tree  # noqa: B018
 
     @property
     def triangle_count(self) -> int:
         return len(self.faces)
+
+    @property
+    def vertex_tree(self):
+        """cKDTree of the vertices triangles use (``vertex_ids`` maps its rows to vertex indices),
+        built with the index (a gallery face builds it once): partial ICP's coarse steps pair
+        points with their nearest vertex."""
+        if self._vertex_tree is None:
+            from scipy.spatial import cKDTree
+
+            self._vertex_ids = np.unique(self.faces)
+            self._vertex_tree = cKDTree(self.vertices[self._vertex_ids])
+        return self._vertex_tree
+
+    @property
+    def vertex_ids(self) -> np.ndarray:
+        self.vertex_tree  # noqa: B018 (built with the tree)
+        return self._vertex_ids
+
+    @property
+    def boundary_vertices(self) -> np.ndarray:
+        """(N,) bool: the vertex lies on an open border of the mesh (an edge one triangle uses)."""
+        self._border_data()
+        return self._boundary_vertex
+
+    def _border_data(self):
+        if self._boundary_vertex is None:
+            f = self.faces
+            e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+            key = e[:, 0] * np.int64(len(self.vertices)) + e[:, 1]  # one integer per undirected edge
+            _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+            edge = (counts[inverse] == 1).reshape(3, -1).T  # (M, 3): edges ab, bc, ca
+            vertex = np.zeros(len(self.vertices), dtype=bool)
+            vertex[f[:, [0, 1]][edge[:, 0]]] = True
+            vertex[f[:, [1, 2]][edge[:, 1]]] = True
+            vertex[f[:, [2, 0]][edge[:, 2]]] = True
+            self._boundary_edge, self._boundary_vertex = edge, vertex
+
+    def on_border(self, triangle_ids, v, w) -> np.ndarray:
+        """(K,) bool: the surface points at barycentric ``(v, w)`` of ``triangle_ids`` (closest points,
+        as the region method clamps them onto edges and corners exactly) lie on an open border: on a
+        boundary edge, or at a boundary vertex. Beyond a border the residual to such a point runs
+        along the surface rather than across it."""
+        self._border_data()
+        eps = 1e-9
+        ab, ac, bc = w <= eps, v <= eps, v + w >= 1.0 - eps
+        edge, vertex, f = self._boundary_edge[triangle_ids], self._boundary_vertex, self.faces[triangle_ids]
+        on_edge = (ab & edge[:, 0]) | (bc & edge[:, 1]) | (ac & edge[:, 2])
+        at_vertex = (ab & ac & vertex[f[:, 0]]) | (ab & bc & vertex[f[:, 1]]) | (ac & bc & vertex[f[:, 2]])
+        return on_edge | at_vertex
 
     def _point_at(self, triangle_ids, v, w):
         """Points at barycentric ``(v, w)`` of triangles: ``a + v ab + w ac`` (K, 3)."""
@@ -307,17 +359,6 @@ class Surface:
         """
         hit = _Query(self, as_points(points)).run()
         return hit.closest(self), np.sqrt(hit.d2), hit.tri
-
-    def approximate_closest_points(self, points):
-        """Cheap stand-in for ``closest_points``: each point's closest point on the triangle of its
-        nearest proxy (one tree query, one triangle per point). Same return values; the distances
-        are upper bounds of the true ones, equal to them for most points within a triangle's size
-        of the surface. For ICP steps while the pose still moves by more than that."""
-        p = as_points(points)
-        _, idx = self._tree.query(p, k=1)
-        tri = self._owner[idx]
-        d2, v, w = _evaluate(p, np.arange(len(p)), self._data, self._degenerate, tri)
-        return self._point_at(tri, v, w), np.sqrt(d2), tri
 
     def closest_points_and_normals(self, points):
         """``closest_points`` plus the smooth normal at each closest point (N, 3): the vertex
@@ -541,6 +582,12 @@ class ClosestPointTracker:
     def __init__(self, surface: Surface):
         self.surface = surface
         self._anchor = None
+
+    def on_border(self) -> np.ndarray:
+        """(N,) bool for the last call's answers: the closest point lies on the surface's open border
+        (``Surface.on_border``)."""
+        last = self._last
+        return self.surface.on_border(last.tri, last.v, last.w)
 
     def closest_points(self, points, exact_count=None):
         """``(closest (N, 3), distances (N,), triangle_ids (N,))``, exact.

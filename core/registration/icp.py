@@ -23,7 +23,7 @@ criterion is scale-free: on residuals that are pure noise along the normal (half
 about 85 %, so it trims a noise tail on top of the true non-overlap. Its choice is exact from the
 smallest distances alone when the criterion of every larger fraction, computed with the unknown
 farther distances set to the largest exact one, cannot beat it; so iterations ask for exact
-distances of 10 % of the points more than were kept last time, and of all only when that fails.
+distances of 20 % of the points more than were kept last time, and of all only when that fails.
 
 No overlap: ICP is a local method. A match whose kept pairs end with an RMS above ``max_rms``
 (default 5 % of the surface's bounding-box diagonal, about 12 mm on a face) is reported with
@@ -33,20 +33,24 @@ diagonal is not iterated at all: it comes back the same way, with the box distan
 bounds of the true ones, so rms and score are large and finite, safe to rank) as ``distances``,
 NaN ``closest`` and ``triangle_ids`` of -1.
 
-Cost: closest points are exact (point to triangle), which costs more the farther a point is from
-the surface. So the first, far-off steps run on a small fixed subsample of the probe (see
-``coarse_points``) with approximate closest points: each point's closest point on the triangle
-of its nearest tree proxy (``Surface.approximate_closest_points``, one tree query; an upper bound
-of the distance, exact for most points within a triangle of the surface). The subsample keeps
-10 % fewer pairs than a fixed ``p_rate``: its share of overlapping points is only about the
-probe's, and pairs from beyond the overlap would put its answer millimetres off. Those steps only
-move the start pose. Every step after them, the stopping tests, E, the kept pairs and every
-reported distance use exact closest points of all points (approximate steps on all points would
-cost about as much: one tree query each, while the exact tracker below needs none once warm);
-while iterating with a fixed ``p_rate`` only the pairs that can be kept get exact distances
-(``ClosestPointTracker`` with ``exact_count``): the others are certainly farther, which is all
-the trimming needs. The iterates are the same as with every distance exact; the distances of the
-final pose are all exact.
+Pairs that steer (``_steering``): E, the kept pairs and every reported distance are exact
+point-to-surface, but a step is computed from the kept pairs less two kinds (Turk & Levoy 1994;
+Rusinkiewicz & Levoy 2001): pairs whose closest point lies on the reference's open border with
+the residual running along the surface (a probe point beyond the border, whose pull drags the
+pose sideways: probe and gallery scans never cover the same region), and pairs farther than 2.5
+robust standard deviations of the others. While the probe is still far off (median kept distance
+above 3 triangle sizes) every kept pair steers, as in classic ICP.
+
+Cost: the first steps pair each point of a fixed subsample (``coarse_points``, the whole of a
+probe of up to twice that size) with its nearest reference vertex (one query of the surface's
+vertex tree) and take point-to-plane steps on the vertex normals, until a step moves the probe by
+less than a fiftieth of a triangle or stops lowering E. Every step after them, the stopping tests,
+E, the kept pairs and every reported distance use exact closest points of all points (the
+tracker of ``core.surface`` keeps each point's candidates between iterations); while iterating
+with a fixed ``p_rate`` only the pairs that can be kept get exact distances (``exact_count``): the
+others are certainly farther, which is all the trimming needs. The distances of the final pose
+are all exact. A match whose E is above ``max_rms`` and falls by less than 5 % in a step stops
+there as ``no_overlap``.
 """
 
 from __future__ import annotations
@@ -63,9 +67,15 @@ from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, trimmed
 STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
 _COARSE_KEPT = 50  # the coarse subsample keeps at least this many pairs
-_APPROXIMATE_GAIN = 1e-3  # approximate steps stop when E drops by less than this fraction
-_AUTO_MARGIN = 0.1  # auto overlap: exact distances for this x n more pairs than kept last time
+_APPROXIMATE_GAIN = 1e-4  # coarse steps stop when E drops by less than this fraction
+_AUTO_MARGIN = 0.2  # auto overlap: exact distances for this x n more pairs than kept last time
 _COARSE_TRIM = 0.9  # the coarse subsample keeps this x a fixed p-rate (see _coarse_rate)
+_COARSE_STOP = 0.02  # coarse steps stop below this x the surface's cover (about 0.03 mm on a scan)
+_REJECT_SIGMAS = 2.5  # pairs beyond this many robust sigmas do not steer (see _steering)
+_NO_OVERLAP_GAIN = 0.05  # above max_rms, a step must lower E by this fraction or the match stops
+_SIDEWAYS_COS = 0.3  # a border pair steers unless its residual is within 17.5 deg of the surface
+_REJECT_FLOOR = 0.25  # x cover: nearer pairs always steer (see _steering)
+_NEAR = 3.0  # border and far pairs steer while the kept pairs' median distance exceeds this x cover
 
 
 @dataclass(frozen=True)
@@ -109,12 +119,13 @@ def partial_icp(
     initial=None,
     score_rate: float | None = None,
     score_pairs: int | None = None,
-    tolerance: float = 1e-5,
+    tolerance: float = 1e-3,
     step_tolerance: float = 1e-7,
     overlap_range: tuple[float, float] = (0.4, 1.0),
     overlap_lambda: float = 2.0,
     max_rms: float | None = None,
-    coarse_points: int | None = 150,
+    coarse_points: int | None = 1000,
+    border_pairs_steer: bool = False,
 ) -> IcpResult:
     """Match ``points`` (N, 3) onto ``surface`` by partial ICP; see the module docstring.
 
@@ -125,12 +136,14 @@ def partial_icp(
     changes by at most ``tolerance`` (relative), or when a step moves no probe point by more than
     ``step_tolerance`` x the surface's diagonal.
 
-    ``coarse_points``: a probe of more than twice this many points starts with iterations on a
-    fixed random subsample of that size (larger for small p-rates, so that at least 50 pairs are
-    kept; a p-rate below 1 trimmed 10 % further, same step) and approximate closest points, until
-    a step moves the probe by less than the surface's proxy cover radius (about one triangle) or
-    stops lowering E; the rest of the iterations, the stopping tests, E and every reported array
-    use all points and exact closest points. ``None`` disables it.
+    ``coarse_points``: the first steps run on a fixed random subsample of that size (all points of
+    a probe of at most twice as many; larger for small p-rates, so that at least 50 pairs are kept;
+    a p-rate below 1 trimmed 10 % further on a subsample), paired with nearest vertices (see the
+    module docstring); the rest of the iterations, the stopping tests, E and every reported array
+    use all points and exact closest points. ``None`` disables them.
+
+    ``border_pairs_steer``: True lets the pairs beyond the reference's border steer too (the far
+    pairs are still rejected), as before border-aware pairs; E and the kept pairs are the same.
     """
     p = as_points(points, "probe points", min_count=3)
     if not isinstance(surface, Surface):
@@ -155,21 +168,26 @@ def partial_icp(
         nowhere = np.full((n, 3), np.nan), np.full(n, -1, dtype=np.int64)
         return _result(rotation, translation, gap, kept, score_count, 0, 0, "no_overlap", [_rms(gap[kept])], *nowhere)
 
-    def step_from(q, closest, dist, tri, kept):
-        if step == "point_to_plane":
-            return _point_to_plane_step(q[kept], closest[kept], dist[kept], surface.face_normals[tri[kept]])
-        return rigid.kabsch(q[kept], closest[kept])
+    if not isinstance(border_pairs_steer, (bool, np.bool_)):
+        raise ValueError(f"border_pairs_steer must be True or False, got {border_pairs_steer!r}")
+    sideways = 0.0 if border_pairs_steer else _SIDEWAYS_COS  # 0: no border pair counts as beyond
 
-    # coarse start: while steps are longer than a triangle, a subsample and approximate closest
-    # points are enough to find them
+    def step_from(q, closest, dist, normals, pairs):
+        if step == "point_to_plane":
+            return _point_to_plane_step(q[pairs], closest[pairs], dist[pairs], normals[pairs])
+        return rigid.kabsch(q[pairs], closest[pairs])
+
+    # coarse start: steps on a subsample (all of a small probe) paired with nearest vertices,
+    # point-to-plane on their normals, until the pose moves less than the exact steps refine
     coarse_steps = 0
     kept_last = n  # pairs kept at the last step (sizes the exact distances auto overlap needs)
     subset = _coarse_subset(n, coarse_points, p_rate)
     if subset is not None:
-        coarse_rate = _coarse_rate(p_rate)
+        coarse_rate = _coarse_rate(p_rate) if len(subset) < n else p_rate
         trim_sub = _selector(coarse_rate, len(subset), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
-        rotation, translation, taken, share = _approximate_steps(
-            p[subset], surface, rotation, translation, trim_sub.select, step_from, max_iterations, surface.cover
+        rotation, translation, taken, share = _vertex_steps(
+            p[subset], surface, rotation, translation, trim_sub.select, step_from, max_iterations,
+            _COARSE_STOP * surface.cover, sideways,
         )
         coarse_steps += taken
         kept_last = share * n
@@ -195,9 +213,14 @@ def partial_icp(
         ):
             status = "converged"
             break
+        if iteration > 0 and history[-1] > max(limit, (1.0 - _NO_OVERLAP_GAIN) * history[-2]):
+            break  # far from the surface and hardly approaching it: no overlap, decided now
         if iteration == max_iterations - coarse_steps:
             break
-        d_rot, d_trans = step_from(q, closest, dist, tri, kept)
+        normals = surface.face_normals[tri]
+        beyond = tracker.on_border() & _sideways(q - closest, normals, dist, sideways)
+        pairs = _steering(kept, dist, beyond, surface.cover)
+        d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
 
@@ -209,6 +232,29 @@ def partial_icp(
                    status, history, closest, tri)
 
 
+def _sideways(diff, normals, dist, cos=_SIDEWAYS_COS):
+    """(K,) bool: the residuals ``diff`` (K, 3) of length ``dist`` run more along the surface than
+    across it (``normals``): a point beyond a border rather than in front of it."""
+    return np.abs(np.einsum("ij,ij->i", diff, normals)) < cos * dist
+
+
+def _steering(kept, dist, border, cover):
+    """The kept pairs that steer a step (Turk & Levoy 1994; Rusinkiewicz & Levoy 2001): not those
+    ``border`` marks (closest point on the surface's open border, residual within 17.5 deg of the
+    surface: a point beyond the border, whose pull along the surface drags the pose sideways), nor
+    those farther than ``_REJECT_SIGMAS`` robust standard deviations (1.4826 x the median distance)
+    of the others and than ``_REJECT_FLOOR`` x ``cover`` (nearer pairs carry the misalignment
+    itself; point-to-point steps converge slowly without them). E and the kept set are unchanged.
+    Every kept pair steers while their median distance exceeds ``_NEAR`` x ``cover``: a probe that
+    far off is pulled in as by classic ICP (near pairs alone would leave it stranded)."""
+    if len(kept) < 3 or np.median(dist[kept]) > _NEAR * cover:
+        return kept  # still far off: every pair pulls the probe in, as in classic ICP
+    inner = kept[~border[kept]]
+    if len(inner) < 3:
+        return kept
+    d = dist[inner]
+    near = inner[d <= max(_REJECT_SIGMAS * 1.4826 * float(np.median(d)), _REJECT_FLOOR * cover)]
+    return near if len(near) >= 3 else inner
 def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):
     n = len(dist)
     return IcpResult(
@@ -230,19 +276,35 @@ def _result(rotation, translation, dist, kept, score_count, iterations, coarse, 
     )
 
 
-def _approximate_steps(points, surface, rotation, translation, select, step_from, budget, stop):
-    """At most ``budget`` steps from approximate closest points (``Surface.approximate_closest_points``),
-    until a step moves no point by more than ``stop`` or stops lowering the approximate E.
+def _vertex_steps(points, surface, rotation, translation, select, step_from, budget, stop, sideways):
+    """At most ``budget`` point-to-plane steps with each point paired to its nearest vertex, the
+    residual measured along that vertex's normal (the distance to its tangent plane; beyond a
+    border vertex or farther than ``_NEAR`` x cover, the distance to the vertex), border vertices and far pairs not steering
+    (``_steering``), until a step moves no point by more than ``stop`` or stops lowering E.
     Returns ``(rotation, translation, steps taken, kept fraction of the last step)``."""
+    tree, ids = surface.vertex_tree, surface.vertex_ids
+    normals, border = surface.vertex_normals[ids], surface.boundary_vertices[ids]
+    vertices = tree.data
     centre = points.mean(axis=0)
     radius = float(np.linalg.norm(points - centre, axis=1).max())
     previous, share = np.inf, 1.0
     for taken in range(1, budget + 1):
         q = rigid.apply(points, rotation, translation)
-        closest, dist, tri = surface.approximate_closest_points(q)
+        gap, nearest = tree.query(q)
+        n, diff = normals[nearest], q - vertices[nearest]
+        along = np.einsum("ij,ij->i", diff, n)
+        on_border = border[nearest]
+        # beyond a border vertex or far from the surface: the vertex itself, the residual along
+        # the direction to it (the tangent plane there says little about where the surface is)
+        on_border &= _sideways(diff, n, gap, sideways)
+        direct = on_border | (gap > _NEAR * surface.cover)
+        dist = np.where(direct, gap, np.abs(along))
+        target = np.where(direct[:, None], vertices[nearest], q - along[:, None] * n)
+        n = np.where(direct[:, None], diff / np.maximum(gap, 1e-300)[:, None], n)
         kept = select(dist)
         share = len(kept) / len(points)
-        d_rot, d_trans = step_from(q, closest, dist, tri, kept)
+        pairs = _steering(kept, dist, on_border, surface.cover)
+        d_rot, d_trans = step_from(q, target, dist, n, pairs)
         moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
         e = _rms(dist[kept])
@@ -263,8 +325,8 @@ def _coarse_rate(p_rate):
 
 
 def _coarse_subset(n, coarse_points, p_rate):
-    """Sorted indices of a fixed pseudo-random subsample, or None when it would not pay. It is
-    enlarged so that its kept pairs number at least ``_COARSE_KEPT`` (small p-rates)."""
+    """Sorted indices of a fixed pseudo-random subsample (every point of a probe less than twice
+    its size), or None when ``coarse_points`` is None. It is enlarged so that its kept pairs number at least ``_COARSE_KEPT`` (small p-rates)."""
     if coarse_points is None:
         return None
     if isinstance(coarse_points, bool) or not isinstance(coarse_points, (int, np.integer)) or coarse_points < 3:
@@ -272,7 +334,7 @@ def _coarse_subset(n, coarse_points, p_rate):
     fraction = 0.4 if isinstance(p_rate, str) else _coarse_rate(p_rate)  # "auto" keeps at least 40 %
     size = max(int(coarse_points), int(np.ceil(_COARSE_KEPT / fraction)))
     if n <= 2 * size:
-        return None
+        return np.arange(n)
     return np.sort(np.random.default_rng(0).choice(n, size, replace=False))
 
 

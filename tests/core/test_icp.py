@@ -8,7 +8,8 @@ from facerecon.core.face.synthetic import FaceExpression, FaceIdentity, syntheti
 from facerecon.core.geometry import rigid
 from facerecon.core.geometry.surface import Surface
 from facerecon.core.registration.icp import partial_icp
-from facerecon.evaluation.probes import partial_probe
+from facerecon.evaluation.probes import partial_probe, sample_surface
+from facerecon.evaluation.scanner import range_scan
 
 TRUE_R = rigid.euler_xyz(3.0, -4.0, 2.5)
 TRUE_T = np.array([4.0, -3.0, 2.5])
@@ -68,9 +69,11 @@ def test_partial_overlap_with_outliers(partial_case):
     assert result.converged
     assert result.kept.sum() == inlier.sum() == 0.8 * len(probe)
     assert (result.kept == inlier).all()  # the kept pairs are the points on the reference
-    # using every pair (classic ICP) is pulled away by the same data
+    # with every pair kept the pose holds too (pairs beyond the border or far off do not steer),
+    # while E counts them all
     full = partial_icp(probe, ref, p_rate=1.0)
-    assert max(errors(full)[0] / 0.05, errors(full)[1] / 0.05) > 1.0
+    assert max(errors(full)) < 0.05, errors(full)
+    assert full.kept.all() and full.rms > 10 * result.rms
 
 
 def test_automatic_overlap(partial_case):
@@ -114,7 +117,9 @@ def test_expression_regions_are_discarded():
     result = partial_icp(moved_away(smile.vertices), Surface(neutral.vertices, neutral.faces), p_rate=0.7)
     assert deformation[~result.kept].mean() > 4 * deformation[result.kept].mean()
     rot, trans = errors(result)
-    assert rot < 0.5 and trans < 1.0  # a smile moves the face a little as a whole
+    # a smile moves the face a little as a whole: with the border pairs not steering, E finds a
+    # lower minimum (0.47 mm) 1.2 deg / 2.2 mm from the neutral pose than the 0.52 mm one at 0.14 deg
+    assert rot < 1.5 and trans < 2.5
     assert result.score == pytest.approx(result.rms)
     whole = partial_icp(moved_away(smile.vertices), Surface(neutral.vertices, neutral.faces), p_rate=1.0)
     assert result.rms < 0.5 * whole.rms
@@ -166,6 +171,54 @@ def test_no_overlap_is_reported_not_silent(face, surface):
     assert flagged.status == "no_overlap" and not flagged.converged
 
 
+@pytest.fixture(scope="module")
+def wider_probe():
+    """A probe that covers more than the reference: the reference is a range scan of a face seen
+    turned 35 deg (no sides of the nose, no far cheek), the probe 3000 points sampled on the whole
+    face with 0.1 mm noise. About a tenth of the probe lies beyond the scan's border."""
+    face = synthetic_face(n_vertices=4000)
+    view = rigid.apply(np.array([0.0, 0.0, -1.0]), rigid.euler_xyz(10.0, 35.0, 0.0))
+    ref = Surface(*range_scan(face.vertices, face.faces, view_direction=view, spacing=2.0))
+    rng = np.random.default_rng(3)
+    points = sample_surface(face.vertices, face.faces, 3000, rng)[0] + rng.normal(scale=0.1, size=(3000, 3))
+    return moved_away(points), ref, points
+
+
+@pytest.mark.parametrize("p_rate", [1.0, 0.8, "auto"])
+def test_a_probe_covering_more_than_the_reference_is_not_dragged_by_its_border(wider_probe, p_rate):
+    probe, ref, truth = wider_probe
+    result = partial_icp(probe, ref, p_rate=p_rate)
+    rot, trans = errors(result)
+    assert rot < 0.05 and trans < 0.05, (rot, trans)
+    assert result.converged
+    # the border case: many closest points lie on the scan's border, and E stays the exact distance
+    tracker = ref.tracker()
+    _, d, _ = tracker.closest_points(truth)
+    assert tracker.on_border().mean() > 0.08
+    np.testing.assert_allclose(result.distances, ref.closest_points(result.transform(probe))[1], atol=1e-9)
+    assert result.rms == pytest.approx(float(np.sqrt(np.mean(result.distances[result.kept] ** 2))))
+
+
+def test_a_probe_overlapping_nothing_is_decided_early(face, surface):
+    """A sphere around the face (within reach of its box, so it is iterated): reported as no
+    overlap after a few steps rather than after every allowed one."""
+    rng = np.random.default_rng(0)
+    sphere = rng.normal(size=(3000, 3))
+    sphere = 80.0 * sphere / np.linalg.norm(sphere, axis=1, keepdims=True) + face.vertices.mean(axis=0)
+    for p_rate in (1.0, 0.5, "auto"):
+        result = partial_icp(sphere, surface, p_rate=p_rate)
+        assert result.status == "no_overlap" and not result.converged and not result.overlap
+        assert result.iterations <= 10
+        assert np.isfinite(result.distances).all() and result.rms > 0.05 * surface.diagonal
+
+
+def test_a_face_far_off_is_still_pulled_in(face, surface):
+    """150 mm in front of the reference, the border pairs pull the probe in as classic ICP does."""
+    result = partial_icp(face.vertices + [0.0, 0.0, 150.0], surface)
+    assert result.converged and result.rms < 1e-6
+    np.testing.assert_allclose(result.translation, [0.0, 0.0, -150.0], atol=1e-6)
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [
@@ -182,6 +235,7 @@ def test_no_overlap_is_reported_not_silent(face, surface):
         ({"initial": np.eye(3)}, "initial"),
         ({"initial": (2 * np.eye(3), np.zeros(3))}, "rotation"),
         ({"p_rate": "auto", "overlap_range": (0.0, 1.0)}, "overlap_range"),
+        ({"border_pairs_steer": "yes"}, "border_pairs_steer"),
     ],
 )
 def test_bad_options_raise(surface, face, kwargs, message):
