@@ -275,7 +275,7 @@ def _search(v, f, through):
     for _, n, first, mirrored in trials[:_FINALISTS]:
         result = partial_icp(
             mirrored, search, _CANDIDATE_P_RATE, max_iterations=_CANDIDATE_ITERATIONS,
-            score_rate=_SCORE_RATE, initial=(first.rotation, first.translation, border_pairs_steer=True),
+            score_rate=_SCORE_RATE, initial=(first.rotation, first.translation), border_pairs_steer=True,
         )
         finals.append((_symmetry_score(result.distances), n, result, mirrored))
     finals.sort(key=lambda trial: trial[0])
