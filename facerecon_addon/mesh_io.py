@@ -36,22 +36,47 @@ def _format(path: Path) -> str:
     return ext
 
 
+def _c_flush():
+    """The C runtime's ``fflush(NULL)``, or a no-op where it cannot be found.
+
+    POSIX: the process's own libc (``CDLL(None)``). Windows has no such handle (``CDLL(None)``
+    raises TypeError there): Blender and Python use the universal CRT, ``ucrtbase``.
+    """
+    import ctypes
+
+    try:
+        fflush = ctypes.CDLL("ucrtbase" if os.name == "nt" else None).fflush
+    except (OSError, AttributeError, TypeError):
+        return lambda: None
+    fflush.argtypes = [ctypes.c_void_p]
+    return lambda: fflush(None)
+
+
 @contextlib.contextmanager
 def _quiet_stdout():
-    """Silence the timing lines Blender's C++ importers print to the process's stdout (fd 1)."""
-    import ctypes
+    """Silence the timing lines Blender's C++ importers print to the process's stdout (fd 1).
+
+    Where fd 1 cannot be duplicated (a GUI process without a console) nothing is silenced.
+    """
     import sys
 
-    libc = ctypes.CDLL(None)
-    sys.stdout.flush()
-    libc.fflush(None)
-    saved = os.dup(1)
+    flush = _c_flush()
+    try:
+        sys.stdout.flush()
+    except (AttributeError, OSError, ValueError):
+        pass
+    flush()
+    try:
+        saved = os.dup(1)
+    except OSError:
+        yield
+        return
     try:
         with open(os.devnull, "w") as null:
             os.dup2(null.fileno(), 1)
         yield
     finally:
-        libc.fflush(None)
+        flush()
         os.dup2(saved, 1)
         os.close(saved)
 

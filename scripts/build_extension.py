@@ -29,6 +29,7 @@ import subprocess
 import sys
 import tempfile
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,26 +37,66 @@ MANIFEST = ROOT / "blender_manifest.toml"
 WHEELS = ROOT / "wheels"
 DIST = ROOT / "dist"
 BUNDLED = ("scipy", "opencv-python-headless")
-PYTHON_VERSION = "3.11"
+
+
+@dataclass(frozen=True)
+class Line:
+    """One Blender line: its Python, the requirements file pinning its wheels, its version range.
+
+    ``blender_max`` is exclusive, as in the manifest; ``None`` means no upper bound.
+    """
+
+    name: str
+    python: str
+    requirements: Path
+    blender_min: str
+    blender_max: str | None
+
+    @property
+    def python_tag(self) -> str:
+        return "cp" + self.python.replace(".", "")
+
+
+# Blender 4.2 - 5.0 run Python 3.11 with numpy 1.26; 5.1 and later run Python 3.13 with numpy 2.
+LINES = (
+    Line("blender4.2-5.0", "3.11", ROOT / "requirements.txt", "4.2.0", "5.1.0"),
+    Line("blender5.1plus", "3.13", ROOT / "requirements-py313.txt", "5.1.0", None),
+)
 
 # pip platform tags per Blender platform, most preferred first. Linux: Blender 4.2+ needs glibc 2.28.
-# macOS: the pinned OpenCV wheels are built for macOS 13, scipy's arm64 ones for 12, so these zips
-# need macOS 13 or newer.
+# macOS: the OpenCV wheels are built for macOS 13 (4.11; 4.14 on arm64) or 14 (4.14 on Intel, the
+# only Intel build of it, hence listed last), scipy's for 10.13 - 12, so the zips need macOS 13, the
+# Intel zip of the 5.1+ line macOS 14.
 PIP_PLATFORMS = {
     "linux-x64": ("manylinux_2_28_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64"),
     "windows-x64": ("win_amd64",),
     "macos-arm64": ("macosx_13_0_arm64", "macosx_12_0_arm64", "macosx_11_0_arm64"),
     "macos-x64": ("macosx_13_0_x86_64", "macosx_12_0_x86_64", "macosx_11_0_x86_64",
-                  "macosx_10_15_x86_64", "macosx_10_14_x86_64", "macosx_10_13_x86_64"),
+                  "macosx_10_15_x86_64", "macosx_10_14_x86_64", "macosx_10_13_x86_64", "macosx_14_0_x86_64"),
 }
+
+
+def line_for_python(version: tuple[int, int] = tuple(sys.version_info[:2])) -> Line:
+    """The line whose Blender runs this Python version."""
+    for line in LINES:
+        if line.python == "{}.{}".format(*version):
+            return line
+    raise BuildError(f"no Blender line runs Python {version[0]}.{version[1]}; "
+                     f"known: {', '.join(l.python for l in LINES)}")
 
 
 class BuildError(RuntimeError):
     """A build step failed; the message says which and why."""
 
 
-def blender_scripts_dir() -> Path:
-    """Blender's ``scripts`` folder inside the installed bpy module (no bpy import needed)."""
+def blender_scripts_dir(python: str | None = None) -> Path:
+    """Blender's ``scripts`` folder inside the bpy module of ``python`` (default: this one), found
+    without importing bpy."""
+    if python is not None and Path(python).resolve() != Path(sys.executable).resolve():
+        out = subprocess.run([python, __file__, "--print-scripts-dir"], capture_output=True, text=True)
+        if out.returncode != 0:
+            raise BuildError(f"{python} has no bpy module:\n{out.stderr.strip()}")
+        return Path(out.stdout.strip())
     spec = importlib.util.find_spec("bpy")
     if spec is not None and spec.submodule_search_locations:
         found = sorted(Path(next(iter(spec.submodule_search_locations))).glob("*/scripts"))
@@ -66,20 +107,21 @@ def blender_scripts_dir() -> Path:
     return Path(bpy.utils.system_resource("SCRIPTS"))
 
 
-def blender_ext(*args: str) -> subprocess.CompletedProcess:
-    """Run Blender's stdlib-only extension tool ``blender_ext.py`` with the official tag list."""
-    scripts = blender_scripts_dir()
+def blender_ext(*args: str, python: str | None = None) -> subprocess.CompletedProcess:
+    """Run Blender's stdlib-only extension tool ``blender_ext.py`` (of ``python``'s bpy) with the
+    official tag list."""
+    scripts = blender_scripts_dir(python)
     tool = scripts / "addons_core" / "bl_pkg" / "cli" / "blender_ext.py"
     tags = scripts / "modules" / "_bpy_internal" / "extensions" / "tags.py"
-    cmd = [sys.executable, str(tool), args[0], "--valid-tags", str(tags), *args[1:]]
+    cmd = [python or sys.executable, str(tool), args[0], "--valid-tags", str(tags), *args[1:]]
     out = subprocess.run(cmd, capture_output=True, text=True)
     if out.returncode != 0 or "FATAL_ERROR" in out.stdout or "ERROR" in out.stderr:
         raise BuildError(f"blender_ext.py {args[0]} failed:\n{out.stdout}{out.stderr}")
     return out
 
 
-def pinned_versions(requirements: Path = ROOT / "requirements.txt") -> dict[str, str]:
-    """``{name: version}`` of the bundled packages, read from the ``==`` pins of requirements.txt."""
+def pinned_versions(requirements: Path = LINES[0].requirements) -> dict[str, str]:
+    """``{name: version}`` of the bundled packages, read from the ``==`` pins of a requirements file."""
     pins = {}
     for line in requirements.read_text().splitlines():
         m = re.match(r"^\s*([A-Za-z0-9_.-]+)\s*==\s*([^\s;#]+)", line)
@@ -87,7 +129,7 @@ def pinned_versions(requirements: Path = ROOT / "requirements.txt") -> dict[str,
             pins[_normalize(m.group(1))] = m.group(2)
     missing = [n for n in BUNDLED if _normalize(n) not in pins]
     if missing:
-        raise BuildError(f"requirements.txt has no '==' pin for {', '.join(missing)}")
+        raise BuildError(f"{requirements.name} has no '==' pin for {', '.join(missing)}")
     return {n: pins[_normalize(n)] for n in BUNDLED}
 
 
@@ -101,46 +143,62 @@ def _wheel_tags(filename: str) -> tuple[str, str, set[str]]:
     return _normalize(parts[0]), parts[1], set(parts[-1].split("."))
 
 
-def find_cached_wheel(name: str, version: str, platform: str, folder: Path = WHEELS) -> Path | None:
-    """The wheel of ``name==version`` for ``platform`` already in ``folder``, if any."""
+def wheel_fits_python(filename: str, python: str) -> bool:
+    """True when the wheel runs on CPython ``python`` ("3.13"): built for it, or a stable-ABI
+    (``abi3``) wheel built for that version or an older 3.x, as Blender decides."""
+    py_tags, abi_tags = (set(t.split(".")) for t in filename[: -len(".whl")].split("-")[-3:-1])
+    major, minor = (int(x) for x in python.split("."))
+    if f"cp{major}{minor}" in py_tags or f"py{major}" in py_tags or f"py{major}{minor}" in py_tags:
+        return True
+    older = [int(t[3:]) for t in py_tags if re.fullmatch(rf"cp{major}\d+", t)]
+    return "abi3" in abi_tags and any(v <= minor for v in older)
+
+
+def find_cached_wheel(name: str, version: str, platform: str, folder: Path = WHEELS,
+                      python: str = LINES[0].python) -> Path | None:
+    """The wheel of ``name==version`` for ``platform`` and CPython ``python`` already in ``folder``."""
     tags = PIP_PLATFORMS[platform]
     hits = []
     for path in folder.glob("*.whl") if folder.is_dir() else ():
         dist, ver, plats = _wheel_tags(path.name)
-        if dist == _normalize(name) and ver == version and plats & set(tags):
+        if dist == _normalize(name) and ver == version and plats & set(tags) and wheel_fits_python(path.name, python):
             rank = min(tags.index(p) for p in plats & set(tags))
             hits.append((rank, path.name, path))
     return min(hits)[2] if hits else None
 
 
-def ensure_wheel(name: str, version: str, platform: str, folder: Path = WHEELS) -> Path:
+def ensure_wheel(name: str, version: str, platform: str, folder: Path = WHEELS,
+                 python: str = LINES[0].python) -> Path:
     """The cached wheel, or the one ``pip download --only-binary=:all:`` picks for ``platform``."""
-    cached = find_cached_wheel(name, version, platform, folder)
+    cached = find_cached_wheel(name, version, platform, folder, python)
     if cached is not None:
         return cached
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=folder, prefix=".download-") as tmp:
         cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:",
-               "--python-version", PYTHON_VERSION, "--implementation", "cp", "--dest", tmp]
+               "--python-version", python, "--implementation", "cp", "--dest", tmp]
         for tag in PIP_PLATFORMS[platform]:
             cmd += ["--platform", tag]
         cmd.append(f"{name}=={version}")
         out = subprocess.run(cmd, capture_output=True, text=True)
         got = list(Path(tmp).glob("*.whl"))
         if out.returncode != 0 or len(got) != 1:
-            raise BuildError(f"pip download {name}=={version} for {platform} failed:\n{out.stderr.strip()}")
+            raise BuildError(f"pip download {name}=={version} for {platform}, Python {python} failed:\n"
+                             f"{out.stderr.strip()}")
         target = folder / got[0].name
         shutil.move(str(got[0]), target)
     return target
 
 
-def platform_wheels(platform: str, folder: Path = WHEELS) -> list[Path]:
-    """The bundled wheels of one platform, downloading the missing ones."""
-    return [ensure_wheel(n, v, platform, folder) for n, v in pinned_versions().items()]
+def platform_wheels(platform: str, line: Line = LINES[0], folder: Path = WHEELS) -> list[Path]:
+    """The bundled wheels of one platform and line, downloading the missing ones."""
+    return [ensure_wheel(n, v, platform, folder, line.python) for n, v in pinned_versions(line.requirements).items()]
 
 
-def manifest_text_with(text: str, wheels: list[str], platforms: list[str] | None = None) -> str:
-    """Manifest ``text`` with its ``wheels`` (and optionally ``platforms``) list replaced."""
+def manifest_text_with(text: str, wheels: list[str], platforms: list[str] | None = None,
+                       line: Line | None = None) -> str:
+    """Manifest ``text`` with its ``wheels`` (and optionally ``platforms`` and the Blender version
+    range of ``line``) replaced."""
     body = "".join(f'\n  "./wheels/{w}",' for w in wheels)
     text, n = re.subn(r"(?ms)^wheels\s*=\s*\[.*?\]", f"wheels = [{body}\n]" if wheels else "wheels = []", text)
     if n != 1:
@@ -150,6 +208,14 @@ def manifest_text_with(text: str, wheels: list[str], platforms: list[str] | None
         text, n = re.subn(r"(?m)^platforms\s*=\s*\[.*?\]", f"platforms = [{listed}]", text)
         if n != 1:
             raise BuildError("blender_manifest.toml has no 'platforms = [...]' line")
+    if line is not None:
+        text = re.sub(r"(?m)^blender_version_max\s*=.*\n", "", text)
+        bound = f'blender_version_min = "{line.blender_min}"'
+        if line.blender_max is not None:
+            bound += f'\nblender_version_max = "{line.blender_max}"'
+        text, n = re.subn(r"(?m)^blender_version_min\s*=.*$", bound, text)
+        if n != 1:
+            raise BuildError("blender_manifest.toml has no 'blender_version_min' line")
     return text
 
 
@@ -165,50 +231,91 @@ def host_platform() -> str:
     return f"{system}-{arch}"
 
 
-def build_single_platform(platform: str, output_dir: Path) -> Path:
-    """A zip for one platform only, built from the working tree (used by the Blender tests).
+def zip_name(line: Line, platform: str, manifest: dict | None = None) -> str:
+    """``facerecon-<version>-<line>-<platform>.zip``, e.g. ``facerecon-0.2.0-blender5.1plus-linux_x64.zip``."""
+    manifest = manifest or read_manifest()
+    return f"{manifest['id']}-{manifest['version']}-{line.name}-{platform.replace('-', '_')}.zip"
 
-    The source is staged in a temporary folder whose manifest lists just this platform and its
-    wheels (symlinked from the cache), so the other platforms' wheels need not be downloaded.
+
+def build_line(line: Line, platforms: list[str], output_dir: Path) -> list[Path]:
+    """The zips of ``line`` for ``platforms``, built from the working tree.
+
+    The source is staged in a temporary folder whose manifest lists these platforms, the line's
+    wheels (symlinked from the cache) and its Blender version range; ``blender_ext.py build
+    --split-platforms`` makes one zip per platform.
     """
-    wheels = platform_wheels(platform)
+    wheels = {p: platform_wheels(p, line) for p in platforms}
     manifest = read_manifest()
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    skip = {".git", ".venv", "wheels", "dist", "build", ".pytest_cache", ".hypothesis"}
+    skip = {".git", "wheels", "dist", "build", ".pytest_cache", ".hypothesis"}
     with tempfile.TemporaryDirectory(prefix="facerecon-stage-") as tmp:
         stage = Path(tmp) / "src"
-        shutil.copytree(ROOT, stage, symlinks=True,
-                        ignore=lambda d, names: [n for n in names if Path(d) == ROOT and n in skip])
+        shutil.copytree(ROOT, stage, symlinks=True, ignore=lambda d, names: [
+            n for n in names if Path(d) == ROOT and (n in skip or n.startswith(".venv"))])
         (stage / "wheels").mkdir()
-        for w in wheels:
-            (stage / "wheels" / w.name).symlink_to(w.resolve())
+        names = sorted({w.name for ws in wheels.values() for w in ws})
+        for ws in wheels.values():
+            for w in ws:
+                if not (stage / "wheels" / w.name).exists():
+                    (stage / "wheels" / w.name).symlink_to(w.resolve())
         (stage / "blender_manifest.toml").write_text(
-            manifest_text_with(MANIFEST.read_text(), [w.name for w in wheels], [platform]))
-        target = output_dir / f"{manifest['id']}-{manifest['version']}-{platform.replace('-', '_')}.zip"
-        blender_ext("build", "--source-dir", str(stage), "--output-filepath", str(target))
-    return target
+            manifest_text_with(MANIFEST.read_text(), names, platforms, line))
+        built = Path(tmp) / "out"
+        built.mkdir()
+        if len(platforms) == 1:
+            blender_ext("build", "--source-dir", str(stage), "--output-filepath", str(built / "one.zip"))
+            made = {platforms[0]: built / "one.zip"}
+        else:
+            blender_ext("build", "--source-dir", str(stage), "--output-dir", str(built), "--split-platforms")
+            made = {p: built / f"{manifest['id']}-{manifest['version']}-{p.replace('-', '_')}.zip" for p in platforms}
+        targets = []
+        for platform, path in made.items():
+            if not path.is_file():
+                raise BuildError(f"blender_ext.py made no zip for {platform}: {sorted(built.glob('*'))}")
+            target = output_dir / zip_name(line, platform, manifest)
+            shutil.move(str(path), target)
+            targets.append(target)
+    return targets
 
 
-def check_install(zip_path: Path) -> str:
-    """Install and enable ``zip_path`` in a fresh bpy process with a throw-away user folder."""
-    program = r"""
-import os, sys, tempfile
+def build_single_platform(platform: str, output_dir: Path, line: Line | None = None) -> Path:
+    """The zip of one platform for ``line`` (default: the line of this Python), used by the Blender tests."""
+    return build_line(line or line_for_python(), [platform], output_dir)[0]
+
+
+CHECK_INSTALL = r"""
+import glob, os, sys, tempfile
 os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="facerecon-check-")
-import bpy, addon_utils
+import bpy
 res = bpy.ops.extensions.package_install_files(filepath=sys.argv[1], repo="user_default", enable_on_install=True)
-mod = "bl_ext.user_default." + sys.argv[2]
-enabled = mod in bpy.context.preferences.addons
-site = os.path.join(bpy.utils.user_resource("EXTENSIONS"), ".local", "lib", "python3.11", "site-packages")
-libs = sorted(n for n in ("scipy", "cv2") if os.path.isdir(os.path.join(site, n)))
-print(res, enabled, hasattr(bpy.types, "FACERECON_PT_main"), ",".join(libs))
-sys.exit(0 if res == {"FINISHED"} and enabled and hasattr(bpy.types, "FACERECON_PT_main") and len(libs) == 2 else 1)
+enabled = "bl_ext.user_default." + sys.argv[2] in bpy.context.preferences.addons
+site = os.path.join(bpy.utils.user_resource("EXTENSIONS"), ".local", "lib",
+                    "python{}.{}".format(*sys.version_info[:2]), "site-packages")
+libs = sorted(os.path.basename(d)[: -len(".dist-info")] for d in glob.glob(os.path.join(site, "*.dist-info")))
+ops = sorted(dir(bpy.ops.facerecon))
+ok = res == {"FINISHED"} and enabled and hasattr(bpy.types, "FACERECON_PT_main") and len(libs) == 2
+print("Blender {} (Python {}.{}): {} enabled={} operators={} wheels={}".format(
+    bpy.app.version_string, *sys.version_info[:2], res, enabled, len(ops), ",".join(libs)))
+sys.exit(0 if ok else 1)
 """
-    out = subprocess.run([sys.executable, "-c", program, str(zip_path), read_manifest()["id"]],
+
+
+def check_install(zip_path: Path, python: str | None = None) -> str:
+    """Install and enable ``zip_path`` in a fresh bpy process (``python``'s) with a throw-away user folder."""
+    out = subprocess.run([python or sys.executable, "-c", CHECK_INSTALL, str(zip_path), read_manifest()["id"]],
                          capture_output=True, text=True)
     if out.returncode != 0:
         raise BuildError(f"installing {zip_path.name} failed:\n{out.stdout}{out.stderr[-2000:]}")
     return out.stdout.strip().splitlines()[-1]
+
+
+def python_version_of(python: str) -> str:
+    out = subprocess.run([python, "-c", "import sys; print('{}.{}'.format(*sys.version_info[:2]))"],
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        raise BuildError(f"cannot run {python}: {out.stderr.strip()}")
+    return out.stdout.strip()
 
 
 def main(argv=None) -> int:
@@ -216,17 +323,26 @@ def main(argv=None) -> int:
     parser.add_argument("--update-manifest", action="store_true",
                         help="rewrite the manifest's wheels list to the downloaded files")
     parser.add_argument("--no-install-check", action="store_true",
-                        help="skip installing this platform's zip into a throw-away Blender user folder")
+                        help="skip installing this platform's zips into throw-away Blender user folders")
+    parser.add_argument("--bpy-python", action="append", default=[], metavar="PYTHON",
+                        help="another interpreter with a bpy module (e.g. .venv313/bin/python): the zips of "
+                             "its line are validated with its blender_ext.py and installed into its bpy")
+    parser.add_argument("--print-scripts-dir", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.print_scripts_dir:
+        print(blender_scripts_dir())
+        return 0
+
+    interpreters = {line_for_python().python: sys.executable}
+    for python in args.bpy_python:
+        interpreters[line_for_python(tuple(int(x) for x in python_version_of(python).split("."))).python] = python
 
     manifest = read_manifest()
     platforms = list(manifest.get("platforms", ()))
-    wanted = []
     for p in platforms:
         if p not in PIP_PLATFORMS:
             raise BuildError(f"no pip platform tags known for manifest platform '{p}'")
-        wanted += [w.name for w in platform_wheels(p)]
-    wanted = sorted(set(wanted))
+    wanted = sorted({w.name for line in LINES for p in platforms for w in platform_wheels(p, line)})
     listed = sorted(os.path.basename(w) for w in manifest.get("wheels", ()))
     if listed != wanted:
         if not args.update_manifest:
@@ -238,20 +354,23 @@ def main(argv=None) -> int:
         print(f"updated {MANIFEST.name}: {len(wanted)} wheels")
 
     DIST.mkdir(exist_ok=True)
-    prefix = f"{manifest['id']}-{manifest['version']}"
-    for old in DIST.glob(f"{prefix}-*.zip"):
+    for old in DIST.glob(f"{manifest['id']}-*.zip"):
         old.unlink()
-    blender_ext("build", "--source-dir", str(ROOT), "--output-dir", str(DIST), "--split-platforms")
-    zips = sorted(DIST.glob(f"{prefix}-*.zip"))
-    if len(zips) != len(platforms):
-        raise BuildError(f"expected {len(platforms)} zips in {DIST}, found {[z.name for z in zips]}")
-    for z in zips:
-        blender_ext("validate", str(z))
-        print(f"{z.relative_to(ROOT)}  {z.stat().st_size / 1e6:6.1f} MB  valid")
-    if not args.no_install_check:
-        mine = DIST / f"{prefix}-{host_platform().replace('-', '_')}.zip"
-        if mine.exists():
-            print(f"installed {mine.name} in a sandboxed bpy: {check_install(mine)}")
+    for line in LINES:
+        python = interpreters.get(line.python)
+        tool = f"blender_ext.py of bpy {blender_scripts_dir(python).parent.name}"
+        print(f"{line.name}: Blender >= {line.blender_min}{f', < {line.blender_max}' if line.blender_max else ''}, "
+              f"Python {line.python}, {', '.join(f'{n} {v}' for n, v in pinned_versions(line.requirements).items())}")
+        for z in build_line(line, platforms, DIST):
+            blender_ext("validate", str(z), python=python)
+            print(f"  {z.relative_to(ROOT)}  {z.stat().st_size / 1e6:6.1f} MB  valid ({tool})")
+        mine = DIST / zip_name(line, host_platform(), manifest)
+        if args.no_install_check or not mine.exists():
+            continue
+        if python is None:
+            print(f"  not installed: no Python {line.python} with bpy given (--bpy-python)")
+            continue
+        print(f"  installed {mine.name} in a sandboxed bpy: {check_install(mine, python)}")
     return 0
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -206,9 +207,15 @@ def _worker_block(probe, indices, scorings, icp_options, warm_start):
 
 
 def pool_context():
-    """fork where the platform has it (the gallery is inherited, no pickling); spawn elsewhere."""
-    methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    """fork on Linux (the gallery is inherited, no pickling); spawn on macOS and Windows.
+
+    macOS offers fork, but its system libraries (Accelerate, which numpy uses there; the
+    Objective-C runtime bpy loads) are not fork-safe, which is why Python starts with spawn there.
+    On Linux fork stays safe after bpy is imported: the workers run numpy/scipy on the inherited
+    data and never call bpy, and glibc's allocator and OpenBLAS reset their locks at fork.
+    """
+    linux = sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("fork" if linux else "spawn")
 
 
 @dataclass(frozen=True)

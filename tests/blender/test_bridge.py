@@ -1,12 +1,13 @@
 """The mesh <-> numpy bridge in real Blender, on the installed extension."""
 
 import os
+import sys
 
 import bpy
 import numpy as np
 import pytest
 
-from helpers import PACKAGE, grid_mesh, install_extension, scene_state, uninstall_extension
+from helpers import PACKAGE, build_extension, grid_mesh, install_extension, scene_state, uninstall_extension
 
 
 def test_new_mesh_positions_and_triangles_round_trip_exactly(empty_scene, bridge):
@@ -211,9 +212,14 @@ def test_every_class_is_registered_and_wheels_are_unpacked(fr):
     for p in panels:
         assert (p.bl_space_type, p.bl_region_type) == ("VIEW_3D", "UI"), p.__name__
         assert p.bl_idname == main_id or getattr(p, "bl_parent_id", "") == main_id, p.__name__
-    site = os.path.join(bpy.utils.user_resource("EXTENSIONS"), ".local", "lib", "python3.11", "site-packages")
+    site = os.path.join(bpy.utils.user_resource("EXTENSIONS"), ".local", "lib",
+                        "python{}.{}".format(*sys.version_info[:2]), "site-packages")
     for package in ("scipy", "cv2"):
         assert os.path.isdir(os.path.join(site, package)), f"bundled wheel {package} not installed"
+    # exactly this Blender line's pinned wheels, not the other line's
+    pins = build_extension.pinned_versions(build_extension.line_for_python().requirements)
+    installed = sorted(d[: -len(".dist-info")] for d in os.listdir(site) if d.endswith(".dist-info"))
+    assert installed == sorted(f"{build_extension._normalize(n)}-{v}" for n, v in pins.items())
 
 
 def test_disable_and_uninstall_unregister_everything(fr, extension_zip):

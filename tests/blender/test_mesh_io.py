@@ -117,3 +117,39 @@ def test_a_vertex_only_mesh_object_on_a_scanner_grid_is_triangulated_when_read(e
     empty_scene.collection.objects.link(obj)
     v, f = bridge.read_mesh(obj)
     assert len(f) == pytest.approx(2 * 39 * 39, rel=0.02) and len(data.polygons) == 0  # the object is untouched
+
+
+@pytest.mark.parametrize("os_name", ["posix", "nt"])
+def test_importer_output_is_silenced_on_every_platform(mesh_io, capfd, monkeypatch, os_name):
+    """What the C++ importers write to fd 1 is hidden, then fd 1 works again. With ``os.name`` =
+    "nt" the Windows branch runs (``ucrtbase`` is absent here, so it falls back to no C flush);
+    ``ctypes.CDLL(None)`` is never called there (it raises TypeError on Windows)."""
+    import ctypes
+    import os
+
+    real_cdll = ctypes.CDLL
+
+    def cdll(name, *args, **kwargs):
+        if os_name == "nt" and name is None:
+            raise TypeError("CDLL(None) is not supported on Windows")
+        return real_cdll(name, *args, **kwargs)
+
+    monkeypatch.setattr(mesh_io.os, "name", os_name)
+    monkeypatch.setattr(ctypes, "CDLL", cdll)
+    capfd.readouterr()
+    with mesh_io._quiet_stdout():
+        os.write(1, b"importer timing line\n")
+    os.write(1, b"after\n")
+    assert capfd.readouterr().out == "after\n"
+
+
+def test_silencing_without_a_usable_stdout_still_runs_the_block(mesh_io, monkeypatch):
+    """A process whose fd 1 cannot be duplicated (a GUI without console) runs the import unsilenced."""
+    def no_dup(fd):
+        raise OSError(9, "Bad file descriptor")
+
+    monkeypatch.setattr(mesh_io.os, "dup", no_dup)
+    ran = []
+    with mesh_io._quiet_stdout():
+        ran.append(True)
+    assert ran == [True]

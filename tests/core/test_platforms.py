@@ -1,0 +1,54 @@
+"""Platform branches, run here with ``sys.platform`` patched: the process-pool start method and a
+spawn pool (what macOS and Windows get) giving the serial answer."""
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from facerecon.core import recognition
+
+SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
+
+
+@pytest.mark.parametrize("platform, method", [("linux", "fork"), ("darwin", "spawn"), ("win32", "spawn")])
+def test_pool_start_method_per_platform(monkeypatch, platform, method):
+    monkeypatch.setattr(recognition.sys, "platform", platform)
+    if platform == "win32":  # Windows has no fork at all
+        monkeypatch.setattr(recognition.multiprocessing, "get_all_start_methods", lambda: ["spawn"])
+    assert recognition.pool_context().get_start_method() == method
+
+
+def test_spawned_workers_give_the_serial_scores(tmp_path):
+    """A spawn pool re-imports the package in each worker (as a script run on macOS / Windows
+    does through ``_bootstrap``) and must score exactly as in-process."""
+    program = tmp_path / "spawn_check.py"
+    program.write_text(textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(SCRIPTS)!r})
+        import _bootstrap  # noqa: F401  (registers the facerecon package, in the workers too)
+        import numpy as np
+        from facerecon.core import recognition
+        from facerecon.core.recognition import Gallery, Matcher, Scoring
+        from facerecon.core.synthetic import random_identity, synthetic_face
+
+        if __name__ == "__main__":
+            sys.platform = "darwin"
+            assert recognition.pool_context().get_start_method() == "spawn"
+            rng = np.random.default_rng(5)
+            faces = [synthetic_face(random_identity(rng), n_vertices=600) for _ in range(3)]
+            gallery = Gallery([(f.vertices, f.faces) for f in faces])
+            probes = [faces[1].vertices + 0.3, faces[2].vertices]
+            options = {{"max_iterations": 5}}
+            with Matcher(gallery, workers=1, icp_options=options) as m:
+                serial = m.scores(probes, [Scoring(0.8)])
+            with Matcher(gallery, workers=2, icp_options=options) as m:
+                pooled = m.scores(probes, [Scoring(0.8)])
+            np.testing.assert_array_equal(serial, pooled)
+            print("spawn ok", serial.shape)
+    """))
+    out = subprocess.run([sys.executable, str(program)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "spawn ok (1, 2, 3)" in out.stdout
