@@ -54,7 +54,9 @@ def main():
     values = np.random.default_rng(0).random(n)
     co = np.empty(n * 3)
     print(f"bridge on {n:,} vertices, {len(f):,} triangles; wall median, wall min, CPU median of {args.runs} runs (ms); "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+          f"load average {os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan'):.1f} "
+          f"on {os.cpu_count()} cores; Blender {bpy.app.version_string}, Python {sys.version.split()[0]}, "
+          f"numpy {np.__version__}")
     for label, matrix in (("identity world matrix", None),
                           ("rotated + translated object", (rigid.euler_xyz(10, 20, 30), [1.0, 2.0, 3.0]))):
         obj = bridge.new_mesh_object(label, v, f)

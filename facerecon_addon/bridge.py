@@ -334,9 +334,9 @@ def new_mesh_object(name: str, vertices, faces, collection=None):
 def new_point_cloud_object(name: str, points, colors=None, radius=0.5, collection=None):
     """A new point-cloud object with a ``radius`` attribute and, given ``colors``, ``fr_color``.
 
-    Blender 5.0 cannot resize a PointCloud from Python, so the points go into a
-    vertices-only mesh that ``object.convert`` turns into a point cloud; custom attributes
-    carry over. ``radius`` is a scalar or (N,) array in mm.
+    Blender 5.1+ fills a PointCloud directly (``PointCloud.resize``). 5.0 cannot resize one from
+    Python, so there the points go into a vertices-only mesh that ``object.convert`` turns into a
+    point cloud; custom attributes carry over. ``radius`` is a scalar or (N,) array in mm.
     """
     from ..core.geometry.mesh import as_points
 
@@ -353,14 +353,21 @@ def new_point_cloud_object(name: str, points, colors=None, radius=0.5, collectio
         if rgba.shape[1] == 3:
             rgba = np.concatenate([rgba, np.ones((len(p), 1), np.float32)], axis=1)
 
-    mesh = _mesh_data(name, p, None)
-    mesh.attributes.new(POINT_RADIUS_ATTRIBUTE, "FLOAT", "POINT").data.foreach_set("value", np.ascontiguousarray(r))
+    if "resize" in bpy.types.PointCloud.bl_rna.functions:
+        data = bpy.data.pointclouds.new(name)
+        data.resize(len(p))
+        data.attributes["position"].data.foreach_set("vector", p.astype(np.float32).ravel())
+    else:
+        data = _mesh_data(name, p, None)
+    data.attributes.new(POINT_RADIUS_ATTRIBUTE, "FLOAT", "POINT").data.foreach_set("value", np.ascontiguousarray(r))
     if rgba is not None:
-        mesh.color_attributes.new(POINT_COLOR_ATTRIBUTE, "FLOAT_COLOR", "POINT").data.foreach_set(
+        data.color_attributes.new(POINT_COLOR_ATTRIBUTE, "FLOAT_COLOR", "POINT").data.foreach_set(
             "color", np.ascontiguousarray(rgba).ravel()
         )
-    obj = _link_new_object(name, mesh, collection)
-    _convert_to_point_cloud(obj)
+    obj = _link_new_object(name, data, collection)
+    if isinstance(data, bpy.types.Mesh):
+        _convert_to_point_cloud(obj)
+    obj.data.name = obj.name
     return obj
 
 

@@ -17,14 +17,15 @@ $FACERECON_CACHE, default ~/.cache/facerecon; an unwritable folder means buildin
 
 import sys, os; sys.path.insert(0, os.path.dirname(os.path.abspath(__file__))); import _bootstrap  # noqa
 
-import resource
 import time
 
 import _cli
 
 
 def _rss_mb() -> float:
-    """Current resident set size in MB (Linux /proc; elsewhere the peak so far)."""
+    """Current resident set size in MB (Linux /proc, Windows working set; elsewhere the peak so far)."""
+    if sys.platform == "win32":
+        return _windows_memory_mb()[0]
     try:
         with open("/proc/self/statm") as fh:
             return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
@@ -34,7 +35,9 @@ def _rss_mb() -> float:
 
 def _peak_mb() -> float:
     """Peak resident size in MB: Linux's VmHWM of this program (ru_maxrss can carry the peak of
-    the process that started it across exec), else ru_maxrss."""
+    the process that started it across exec), Windows' peak working set, else ru_maxrss."""
+    if sys.platform == "win32":
+        return _windows_memory_mb()[1]
     try:
         with open("/proc/self/status") as fh:
             for line in fh:
@@ -42,8 +45,28 @@ def _peak_mb() -> float:
                     return int(line.split()[1]) / 1024
     except (OSError, ValueError):
         pass
+    import resource  # POSIX only
+
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak / 2**20 if sys.platform == "darwin" else peak / 1024
+
+
+def _windows_memory_mb() -> tuple[float, float]:
+    """(working set, peak working set) of this process in MB, from psapi's GetProcessMemoryInfo."""
+    import ctypes
+    from ctypes import wintypes
+
+    class Counters(ctypes.Structure):
+        _fields_ = [("cb", wintypes.DWORD), ("PageFaultCount", wintypes.DWORD)] + [
+            (name, ctypes.c_size_t) for name in (
+                "PeakWorkingSetSize", "WorkingSetSize", "QuotaPeakPagedPoolUsage", "QuotaPagedPoolUsage",
+                "QuotaPeakNonPagedPoolUsage", "QuotaNonPagedPoolUsage", "PagefileUsage", "PeakPagefileUsage")]
+
+    counters = Counters(cb=ctypes.sizeof(Counters))
+    process = ctypes.windll.kernel32.GetCurrentProcess()
+    if not ctypes.windll.psapi.GetProcessMemoryInfo(process, ctypes.byref(counters), counters.cb):
+        raise OSError("GetProcessMemoryInfo failed")
+    return counters.WorkingSetSize / 2**20, counters.PeakWorkingSetSize / 2**20
 
 
 def parse_args(argv):

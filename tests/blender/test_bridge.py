@@ -241,3 +241,29 @@ def test_disable_and_uninstall_unregister_everything(fr, extension_zip):
     # Leave the session as other tests expect it.
     install_extension(extension_zip)
     assert hasattr(bpy.types, "FACERECON_PT_main")
+
+
+_REFUSE = r"""
+import os, sys, tempfile
+os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="facerecon-refuse-")
+import bpy
+bpy.ops.extensions.package_install_files(filepath=sys.argv[1], repo="user_default", enable_on_install=True)
+repo = bpy.utils.user_resource("EXTENSIONS", path="user_default")
+print("INSTALLED" if os.path.isdir(os.path.join(repo, "facerecon")) else "ABSENT",
+      "bl_ext.user_default.facerecon" in bpy.context.preferences.addons)
+"""
+
+
+def test_the_other_lines_zip_is_refused_with_the_version_range(tmp_path):
+    """The zip of the other Blender line does not install here, and Blender says why."""
+    import subprocess
+
+    mine = build_extension.line_for_python()
+    other = next(line for line in build_extension.LINES if line != mine)
+    zip_path = build_extension.build_single_platform(build_extension.host_platform(), tmp_path, other)
+    out = subprocess.run([sys.executable, "-c", _REFUSE, str(zip_path)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "ABSENT False"
+    bound = (f"maximum version ({other.blender_max})" if other.blender_max
+             else f"minimum supported version ({other.blender_min})")
+    assert bound in out.stdout + out.stderr

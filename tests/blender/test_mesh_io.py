@@ -122,20 +122,41 @@ def test_a_vertex_only_mesh_object_on_a_scanner_grid_is_triangulated_when_read(e
 @pytest.mark.parametrize("os_name", ["posix", "nt"])
 def test_importer_output_is_silenced_on_every_platform(mesh_io, capfd, monkeypatch, os_name):
     """What the C++ importers write to fd 1 is hidden, then fd 1 works again. With ``os.name`` =
-    "nt" the Windows branch runs (``ucrtbase`` is absent here, so it falls back to no C flush);
-    ``ctypes.CDLL(None)`` is never called there (it raises TypeError on Windows)."""
+    "nt" the Windows branch runs against a stand-in ``ucrtbase`` (recording its fflush calls):
+    ``ctypes.CDLL(None)``, a TypeError on Windows, is never called there."""
+    import ctypes
+    import os
+    from types import SimpleNamespace
+
+    real_cdll, flushed = ctypes.CDLL, []
+
+    def cdll(name, *args, **kwargs):
+        if os_name == "posix":
+            return real_cdll(name, *args, **kwargs)
+        if name is None:
+            raise TypeError("CDLL(None) is not supported on Windows")
+        assert name == "ucrtbase"
+        return SimpleNamespace(fflush=lambda stream: flushed.append(stream))
+
+    monkeypatch.setattr(ctypes, "CDLL", cdll)
+    monkeypatch.setattr(mesh_io.os, "name", os_name)
+    capfd.readouterr()
+    with mesh_io._quiet_stdout():
+        os.write(1, b"importer timing line\n")
+    monkeypatch.undo()
+    os.write(1, b"after\n")
+    assert capfd.readouterr().out == "after\n"
+    assert flushed == ([None, None] if os_name == "nt" else [])
+
+
+def test_without_a_c_runtime_the_output_is_still_silenced(mesh_io, capfd, monkeypatch):
     import ctypes
     import os
 
-    real_cdll = ctypes.CDLL
+    def missing(name, *args, **kwargs):
+        raise OSError(f"{name}: cannot open shared object file")
 
-    def cdll(name, *args, **kwargs):
-        if os_name == "nt" and name is None:
-            raise TypeError("CDLL(None) is not supported on Windows")
-        return real_cdll(name, *args, **kwargs)
-
-    monkeypatch.setattr(mesh_io.os, "name", os_name)
-    monkeypatch.setattr(ctypes, "CDLL", cdll)
+    monkeypatch.setattr(ctypes, "CDLL", missing)
     capfd.readouterr()
     with mesh_io._quiet_stdout():
         os.write(1, b"importer timing line\n")

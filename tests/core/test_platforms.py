@@ -52,3 +52,30 @@ def test_spawned_workers_give_the_serial_scores(tmp_path):
     out = subprocess.run([sys.executable, str(program)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "spawn ok (1, 2, 3)" in out.stdout
+
+
+def test_photo_script_reports_memory_on_windows_without_the_resource_module(monkeypatch):
+    """``resource`` is POSIX-only: the script imports without it, and on Windows the memory figures
+    come from psapi's GetProcessMemoryInfo (a stand-in here; the real call is unverified off Windows)."""
+    import ctypes
+    import importlib
+    from types import SimpleNamespace
+
+    monkeypatch.setitem(sys.modules, "resource", None)  # import resource -> ImportError
+    sys.modules.pop("photo_to_points", None)
+    script = importlib.import_module("photo_to_points")
+    calls = []
+
+    def memory_info(process, counters, size):
+        calls.append((process, size))
+        counters._obj.WorkingSetSize, counters._obj.PeakWorkingSetSize = 300 * 2**20, 450 * 2**20
+        return 1
+
+    monkeypatch.setattr(ctypes, "windll", SimpleNamespace(
+        kernel32=SimpleNamespace(GetCurrentProcess=lambda: -1),
+        psapi=SimpleNamespace(GetProcessMemoryInfo=memory_info)), raising=False)
+    monkeypatch.setattr(script.sys, "platform", "win32")
+    assert (script._rss_mb(), script._peak_mb()) == (300.0, 450.0)
+    assert calls[0][0] == -1 and calls[0][1] >= 40
+    monkeypatch.setattr(script.sys, "platform", "linux")
+    assert script._peak_mb() > 0  # /proc on Linux, no resource module needed
