@@ -29,7 +29,7 @@ venv313: $(STAMP313)
 
 $(STAMP): requirements.txt
 	@if [ -z "$(PYTHON311)" ]; then \
-	  echo "error: Python 3.11 is missing (Blender 4.2 - 5.0 run 3.11; needed for bpy 5.0.1): install it (e.g. pyenv install 3.11) or pass PYTHON311=/path/to/python3.11" >&2; exit 1; fi
+	  echo "error: Python 3.11 is missing (Blender 4.2 - 5.0 run Python 3.11; bpy 5.0.1 needs it): install it (e.g. pyenv install 3.11) or pass PYTHON311=/path/to/python3.11" >&2; exit 1; fi
 	@$(PYTHON311) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else 1)' || \
 	  { echo "error: $(PYTHON311) is not Python 3.11" >&2; exit 1; }
 	$(PYTHON311) -m venv $(VENV)
@@ -39,7 +39,7 @@ $(STAMP): requirements.txt
 
 $(STAMP313): requirements-py313.txt
 	@if [ -z "$(PYTHON313)" ]; then \
-	  echo "error: Python 3.13 is missing (Blender 5.1+ run 3.13; needed for bpy 5.2.3): install it (e.g. pyenv install 3.13) or pass PYTHON313=/path/to/python3.13" >&2; exit 1; fi
+	  echo "error: Python 3.13 is missing (Blender 5.1 and later run Python 3.13; bpy 5.2.3 needs it): install it (e.g. pyenv install 3.13) or pass PYTHON313=/path/to/python3.13" >&2; exit 1; fi
 	@$(PYTHON313) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 13) else 1)' || \
 	  { echo "error: $(PYTHON313) is not Python 3.13" >&2; exit 1; }
 	$(PYTHON313) -m venv $(VENV313)
@@ -47,8 +47,10 @@ $(STAMP313): requirements-py313.txt
 	$(PY313) -m pip install --quiet -r requirements-py313.txt
 	@touch $(STAMP313)
 
-# Core and Blender tests on both lines.
-test: test311 test313
+# Core and Blender tests on both lines, the two lines side by side (one core each); each line's
+# output is printed in one piece when it ends.
+test:
+	@$(MAKE) --no-print-directory --output-sync=target -j2 test311 test313
 
 test311: venv311
 	$(PY) -m pytest -q tests/core
