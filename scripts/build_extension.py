@@ -1,19 +1,26 @@
-"""Build the installable extension: one zip per platform, with its scipy and OpenCV wheels.
+"""Build the installable extension: one zip per Blender line and platform, with its scipy and OpenCV wheels.
 
-    python scripts/build_extension.py            # = make extension
+    python scripts/build_extension.py [--bpy-python .venv313/bin/python]   # = make extension
     python scripts/build_extension.py --update-manifest
 
-Steps: ``pip download --only-binary=:all:`` the scipy and opencv-python-headless versions pinned in
-``requirements.txt`` for every platform of the manifest (CPython 3.11, Blender 4.2 - 5.0) into
-``wheels/`` (kept as a cache; a wheel already there is not fetched again), check that the manifest's
-``wheels = [...]`` list names exactly those files (``--update-manifest`` rewrites it), build
-``dist/facerecon-<version>-<platform>.zip`` with Blender's own ``blender_ext.py build
---split-platforms``, validate every zip with ``blender_ext.py validate`` and install the zip of this
-machine's platform into a throw-away Blender user folder to prove it enables.
+Two lines (``LINES``): Blender 4.2 - 5.0 (CPython 3.11, numpy 1.26, pins in ``requirements.txt``)
+and Blender 5.1 and later (CPython 3.13, numpy 2, pins in ``requirements-py313.txt``). Steps:
+``pip download --only-binary=:all:`` the pinned scipy and opencv-python-headless of each line for
+every platform of the manifest into ``wheels/`` (kept as a cache; a wheel already there is not
+fetched again), check that the manifest's ``wheels = [...]`` list names exactly those files
+(``--update-manifest`` rewrites it), build ``dist/facerecon-<version>-<line>-<platform>.zip`` with
+Blender's own ``blender_ext.py build --split-platforms`` from a staged copy whose manifest holds
+the line's wheels and ``blender_version_min/max``, validate every zip with ``blender_ext.py
+validate`` (of the line's bpy when its interpreter is given) and install this machine's zip of
+each line into a throw-away Blender user folder of that line's bpy to prove it enables.
+
+One zip per line, not one holding both: Blender picks wheels by their Python tag, but both
+OpenCV wheels are abi3 (any CPython 3) and Blender then keeps the newest version, so a combined
+zip would put OpenCV 4.14 (built for numpy 2) into Blender 4.2 - 5.0 as well.
 
 The manifest's wheel list is committed, not generated at build time: the versions are pinned and
 pip's choice for a pinned version and a fixed platform-tag list is fixed, so the list is
-reproducible and a reader of the manifest sees what the zip carries. numpy is Blender's own and is
+reproducible and a reader of the manifest sees what the zips carry. numpy is Blender's own and is
 never bundled.
 """
 

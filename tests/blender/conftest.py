@@ -4,8 +4,9 @@
 installing, enabling and uninstalling never touch the developer's own Blender configuration.
 
 The zip is built from the working tree with Blender's own ``blender_ext.py build`` for this
-machine's platform only, with the real bundled wheels (scipy, opencv-python-headless for
-CPython 3.11): ``pip download --only-binary=:all:`` fetches them into ``wheels/`` the first time
+machine's platform and the Blender line of this Python (3.11: Blender 4.2 - 5.0, 3.13: 5.1+), with
+the line's real bundled wheels (scipy, opencv-python-headless):
+``pip download --only-binary=:all:`` fetches them into ``wheels/`` the first time
 (the same cache ``make extension`` uses) and later sessions reuse them, so build + install
 take about 4 s. Installing unpacks the wheels into the extension's private site-packages as on
 a user's machine. In this venv the same pinned scipy/cv2 are importable anyway, so a test checks
