@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from facerecon.core import recognition
+from facerecon.core.recognition import recognition
 
 SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
 
@@ -30,9 +30,9 @@ def test_spawned_workers_give_the_serial_scores(tmp_path):
         sys.path.insert(0, {str(SCRIPTS)!r})
         import _bootstrap  # noqa: F401  (registers the facerecon package, in the workers too)
         import numpy as np
-        from facerecon.core import recognition
-        from facerecon.core.recognition import Gallery, Matcher, Scoring
-        from facerecon.core.synthetic import random_identity, synthetic_face
+        from facerecon.core.recognition import recognition
+        from facerecon.core.recognition.recognition import Gallery, Matcher, Scoring
+        from facerecon.core.face.synthetic import random_identity, synthetic_face
 
         if __name__ == "__main__":
             sys.platform = "darwin"
