@@ -1,12 +1,13 @@
 """The mesh <-> numpy bridge in real Blender, on the installed extension."""
 
 import os
+import sys
 
 import bpy
 import numpy as np
 import pytest
 
-from helpers import PACKAGE, grid_mesh, install_extension, scene_state, uninstall_extension
+from helpers import PACKAGE, build_extension, grid_mesh, install_extension, scene_state, uninstall_extension
 
 
 def test_new_mesh_positions_and_triangles_round_trip_exactly(empty_scene, bridge):
@@ -211,9 +212,14 @@ def test_every_class_is_registered_and_wheels_are_unpacked(fr):
     for p in panels:
         assert (p.bl_space_type, p.bl_region_type) == ("VIEW_3D", "UI"), p.__name__
         assert p.bl_idname == main_id or getattr(p, "bl_parent_id", "") == main_id, p.__name__
-    site = os.path.join(bpy.utils.user_resource("EXTENSIONS"), ".local", "lib", "python3.11", "site-packages")
+    site = os.path.join(bpy.utils.user_resource("EXTENSIONS"), ".local", "lib",
+                        "python{}.{}".format(*sys.version_info[:2]), "site-packages")
     for package in ("scipy", "cv2"):
         assert os.path.isdir(os.path.join(site, package)), f"bundled wheel {package} not installed"
+    # exactly this Blender line's pinned wheels, not the other line's
+    pins = build_extension.pinned_versions(build_extension.line_for_python().requirements)
+    installed = sorted(d[: -len(".dist-info")] for d in os.listdir(site) if d.endswith(".dist-info"))
+    assert installed == sorted(f"{build_extension._normalize(n)}-{v}" for n, v in pins.items())
 
 
 def test_disable_and_uninstall_unregister_everything(fr, extension_zip):
@@ -235,3 +241,29 @@ def test_disable_and_uninstall_unregister_everything(fr, extension_zip):
     # Leave the session as other tests expect it.
     install_extension(extension_zip)
     assert hasattr(bpy.types, "FACERECON_PT_main")
+
+
+_REFUSE = r"""
+import os, sys, tempfile
+os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="facerecon-refuse-")
+import bpy
+bpy.ops.extensions.package_install_files(filepath=sys.argv[1], repo="user_default", enable_on_install=True)
+repo = bpy.utils.user_resource("EXTENSIONS", path="user_default")
+print("INSTALLED" if os.path.isdir(os.path.join(repo, "facerecon")) else "ABSENT",
+      "bl_ext.user_default.facerecon" in bpy.context.preferences.addons)
+"""
+
+
+def test_the_other_lines_zip_is_refused_with_the_version_range(tmp_path):
+    """The zip of the other Blender line does not install here, and Blender says why."""
+    import subprocess
+
+    mine = build_extension.line_for_python()
+    other = next(line for line in build_extension.LINES if line != mine)
+    zip_path = build_extension.build_single_platform(build_extension.host_platform(), tmp_path, other)
+    out = subprocess.run([sys.executable, "-c", _REFUSE, str(zip_path)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "ABSENT False"
+    bound = (f"maximum version ({other.blender_max})" if other.blender_max
+             else f"minimum supported version ({other.blender_min})")
+    assert bound in out.stdout + out.stderr

@@ -117,3 +117,60 @@ def test_a_vertex_only_mesh_object_on_a_scanner_grid_is_triangulated_when_read(e
     empty_scene.collection.objects.link(obj)
     v, f = bridge.read_mesh(obj)
     assert len(f) == pytest.approx(2 * 39 * 39, rel=0.02) and len(data.polygons) == 0  # the object is untouched
+
+
+@pytest.mark.parametrize("os_name", ["posix", "nt"])
+def test_importer_output_is_silenced_on_every_platform(mesh_io, capfd, monkeypatch, os_name):
+    """What the C++ importers write to fd 1 is hidden, then fd 1 works again. With ``os.name`` =
+    "nt" the Windows branch runs against a stand-in ``ucrtbase`` (recording its fflush calls):
+    ``ctypes.CDLL(None)``, a TypeError on Windows, is never called there."""
+    import ctypes
+    import os
+    from types import SimpleNamespace
+
+    real_cdll, flushed = ctypes.CDLL, []
+
+    def cdll(name, *args, **kwargs):
+        if os_name == "posix":
+            return real_cdll(name, *args, **kwargs)
+        if name is None:
+            raise TypeError("CDLL(None) is not supported on Windows")
+        assert name == "ucrtbase"
+        return SimpleNamespace(fflush=lambda stream: flushed.append(stream))
+
+    monkeypatch.setattr(ctypes, "CDLL", cdll)
+    monkeypatch.setattr(mesh_io.os, "name", os_name)
+    capfd.readouterr()
+    with mesh_io._quiet_stdout():
+        os.write(1, b"importer timing line\n")
+    monkeypatch.undo()
+    os.write(1, b"after\n")
+    assert capfd.readouterr().out == "after\n"
+    assert flushed == ([None, None] if os_name == "nt" else [])
+
+
+def test_without_a_c_runtime_the_output_is_still_silenced(mesh_io, capfd, monkeypatch):
+    import ctypes
+    import os
+
+    def missing(name, *args, **kwargs):
+        raise OSError(f"{name}: cannot open shared object file")
+
+    monkeypatch.setattr(ctypes, "CDLL", missing)
+    capfd.readouterr()
+    with mesh_io._quiet_stdout():
+        os.write(1, b"importer timing line\n")
+    os.write(1, b"after\n")
+    assert capfd.readouterr().out == "after\n"
+
+
+def test_silencing_without_a_usable_stdout_still_runs_the_block(mesh_io, monkeypatch):
+    """A process whose fd 1 cannot be duplicated (a GUI without console) runs the import unsilenced."""
+    def no_dup(fd):
+        raise OSError(9, "Bad file descriptor")
+
+    monkeypatch.setattr(mesh_io.os, "dup", no_dup)
+    ran = []
+    with mesh_io._quiet_stdout():
+        ran.append(True)
+    assert ran == [True]
