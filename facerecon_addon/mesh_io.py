@@ -20,6 +20,7 @@ import bpy
 import numpy as np
 
 from ..core.geometry.point_text import FORMATS as TEXT_POINT_FORMATS
+from ..core.mesh_file_check import check_mesh_file
 from . import bridge
 
 FORMATS = (".ply", ".obj", ".stl")
@@ -93,7 +94,8 @@ def load_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     groups) are merged. Point clouds (a vertex-only PLY, or a text file of ``POINT_FORMATS``) are
     triangulated as range images when their points lie on a scanner's grid (``core.geometry.range_image``);
     :func:`load_scan` also says which it was. OSError when the file cannot be read, ValueError when it
-    holds no triangle mesh and no range image.
+    holds no triangle mesh and no range image, or numbers the importer would change
+    (``core.mesh_file_check``: non-finite coordinates, PLY faces out of range).
     """
     scan = load_scan(path)
     return scan.vertices, scan.faces
@@ -123,6 +125,7 @@ def load_scan(path) -> Scan:
         from ..core.geometry.point_text import read_point_text
 
         return _range_scan(path, read_point_text(path))
+    check_mesh_file(path)  # what the importers would silently change (NaN -> 0, dropped faces)
     importer = {".ply": bpy.ops.wm.ply_import, ".obj": bpy.ops.wm.obj_import, ".stl": bpy.ops.wm.stl_import}[ext]
     with _scene_kept():
         before = set(bpy.data.objects)
