@@ -189,6 +189,9 @@ def _clean_scan(vertices, faces):
 def _check_scale(Y, X, method):
     size_y = float(np.sqrt(np.mean(np.sum((Y - Y.mean(0)) ** 2, axis=1))))
     size_x = float(np.sqrt(np.mean(np.sum((X - X.mean(0)) ** 2, axis=1))))
+    for size, name in ((size_y, "reference"), (size_x, "scan")):
+        if not size > 0:
+            raise ValueError(f"all vertices of the {name} coincide: it has no extent to register")
     if method == "icp" and not 0.5 < size_x / size_y < 2.0:
         raise ValueError(
             f"scan is {size_x / size_y:.3g} times the size of the reference: ICP has no scale, so the "

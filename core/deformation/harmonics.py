@@ -49,6 +49,9 @@ WEIGHTS = ("symmetric", "cotangent", "uniform", "distance")
 # Above this share of the vertex count, a dense eigensolver is faster than Lanczos.
 _DENSE_FRACTION = 0.2
 _DENSE_MAX_VERTICES = 600
+# The dense solver holds about four N x N float64 matrices (stiffness, mass, LAPACK's copies);
+# above this it is refused rather than let a large scan exhaust the memory.
+_DENSE_MAX_BYTES = 2 * 2**30
 
 
 def _corner_cotangents(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -217,16 +220,25 @@ def manifold_harmonics(vertices, faces, count: int, weight: str = "symmetric") -
     ``count < N``, and is slower there). Raises ValueError when ``count`` exceeds the vertex
     count or the mesh cannot carry a Laplacian.
     """
-    K, M = laplacian(vertices, faces, weight)
-    n = K.shape[0]
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer, float, np.floating)) \
+            or not float(count).is_integer():
+        raise ValueError(f"the number of bases must be a whole number, got {count!r}")
     count = int(count)
     if count < 1:
         raise ValueError(f"the number of bases must be at least 1, got {count}")
+    K, M = laplacian(vertices, faces, weight)
+    n = K.shape[0]
     if count > n:
         raise ValueError(f"{count} bases requested, but a mesh of {n} vertices has only {n}")
     mass = M.diagonal().copy()
     components, _ = connected_components(np.asarray(faces), n)
-    if count >= _DENSE_FRACTION * n or n <= _DENSE_MAX_VERTICES:
+    dense = count >= _DENSE_FRACTION * n or n <= _DENSE_MAX_VERTICES
+    if dense and 4 * 8 * n * n > _DENSE_MAX_BYTES:
+        raise ValueError(
+            f"{count} bases of a {n}-vertex mesh need the dense eigensolver (about {4 * 8 * n * n / 1e9:.1f} GB "
+            f"of memory): use fewer than {int(np.ceil(_DENSE_FRACTION * n))} bases (the sparse solver) "
+            f"or a simplified mesh")
+    if dense:
         vals, vecs = scipy.linalg.eigh(K.toarray(), np.diag(mass), subset_by_index=[0, count - 1])
     else:
         # Lanczos can miss copies of a repeated eigenvalue (symmetric meshes): ask for a few

@@ -51,7 +51,12 @@ def read_point_ply(path) -> tuple[np.ndarray, np.ndarray]:
     header = blob[:end].decode("ascii", "replace").splitlines()
     if "format binary_little_endian 1.0" not in header:
         raise ValueError(f"{path}: only binary little-endian PLY point clouds are read here")
-    count = next(int(line.split()[2]) for line in header if line.startswith("element vertex"))
-    data = np.frombuffer(blob, dtype=_DTYPE, count=count, offset=end + len(b"end_header\n"))
+    counts = [line.split() for line in header if line.startswith("element vertex")]
+    if len(counts) != 1 or len(counts[0]) != 3 or not counts[0][2].isdigit():
+        raise ValueError(f"{path}: the PLY header has no 'element vertex COUNT' line")
+    count, offset = int(counts[0][2]), end + len(b"end_header\n")
+    if len(blob) - offset < count * _DTYPE.itemsize:
+        raise ValueError(f"{path}: the file is shorter than its {count} points (truncated)")
+    data = np.frombuffer(blob, dtype=_DTYPE, count=count, offset=offset)
     points = np.c_[data["x"], data["y"], data["z"]].astype(np.float64)
     return points, np.c_[data["red"], data["green"], data["blue"]]

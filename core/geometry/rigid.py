@@ -103,7 +103,13 @@ def kabsch(source: np.ndarray, target: np.ndarray, weights=None, with_scale: boo
     q = np.asarray(target, dtype=np.float64)
     if p.shape != q.shape or p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"kabsch needs two (N, 3) arrays of equal shape, got {p.shape} and {q.shape}")
+    if not (np.isfinite(p).all() and np.isfinite(q).all()):
+        raise ValueError("kabsch needs finite points (NaN or infinite coordinates given)")
     w = np.ones(len(p)) if weights is None else np.asarray(weights, dtype=np.float64)
+    if w.shape != (len(p),):
+        raise ValueError(f"kabsch weights must have shape ({len(p)},), got {w.shape}")
+    if not np.isfinite(w).all() or (w < 0).any():
+        raise ValueError("kabsch weights must be finite and non-negative")
     total = w.sum()
     if len(p) < 3 or total <= 0:
         raise ValueError("kabsch needs at least 3 weighted point pairs")

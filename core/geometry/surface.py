@@ -56,6 +56,11 @@ def closest_on_triangles(points, a, b, c):
     repeated vertices) are handled as the union of their edges.
     """
     p, a, b, c = (np.asarray(x, dtype=np.float64) for x in (points, a, b, c))
+    if not (p.ndim == 2 and p.shape[1] == 3 and p.shape == a.shape == b.shape == c.shape):
+        raise ValueError(f"points and triangle corners must be (K, 3) arrays of one shape, got "
+                         f"{p.shape}, {a.shape}, {b.shape}, {c.shape}")
+    if not all(np.isfinite(x).all() for x in (p, a, b, c)):
+        raise ValueError("points and triangle corners must be finite (NaN or infinite coordinates given)")
     data = _triangle_data(a, b, c)
     every = np.arange(len(p))
     d2, v, w = _evaluate(p, every, data, _degenerate(data), every)

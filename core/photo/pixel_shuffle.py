@@ -19,6 +19,7 @@ The whole order is computed vectorised, a block of passes at a time, and cached 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -76,6 +77,52 @@ _PASSES_PER_BLOCK = 32  # passes (values of x) computed at once: temporaries of 
 @lru_cache(maxsize=16)
 def _cached_order(width: int, height: int) -> np.ndarray:
     params = shuffle_parameters(width, height)
+    if _NARROW_FACTOR * min(width, height) < params.side:
+        order = _order_along_narrow_side(width, height, params)
+    else:
+        order = _order_by_passes(width, height, params)
+    order.flags.writeable = False
+    return order
+
+
+_NARROW_FACTOR = 4  # a narrow-side candidate costs about this many torus points
+
+
+def _order_along_narrow_side(width: int, height: int, params: ShuffleParameters) -> np.ndarray:
+    """The same order for an image much narrower than the torus (400 x 100,000: N^2 is 400 times
+    W H), in N x min(W, H) steps instead of N^2: in pass x the narrow coordinate
+    u = (a x + b y) mod N takes each value u < L for the g = gcd(b, N) places
+    y = y0 + k N / g (k < g) with y0 = (b / g)^-1 (u - a x) / g mod N / g, and only
+    u = a x (mod g) occurs; the other coordinate then decides which of them lie in the image."""
+    side = params.side
+    rows = height <= width
+    (a, b), (c, d) = params.matrix if rows else params.matrix[::-1]
+    narrow, other = (height, width) if rows else (width, height)
+    g = math.gcd(b, side)
+    reduced = side // g
+    inverse = pow(b // g, -1, reduced) if reduced > 1 else 0
+    per_pass = -(-narrow // g)  # values of u per residue class
+    k = np.arange(g, dtype=np.int64) * reduced
+    block = max(1, 2**20 // (per_pass * g))
+    parts = []
+    for start in range(0, side, block):
+        x = np.arange(start, min(start + block, side), dtype=np.int64)[:, None]
+        u = (a * x) % g + g * np.arange(per_pass, dtype=np.int64)  # (B, per_pass)
+        y0 = (inverse * (((u - a * x) // g) % reduced)) % reduced
+        y = (y0[:, :, None] + k).reshape(len(x), -1)  # (B, per_pass * g)
+        u = np.repeat(u, g, axis=1)
+        v = (c * x + d * y) % side
+        inside = (u < narrow) & (v < other)
+        xs = np.broadcast_to(x, y.shape)[inside]
+        key = (xs - start) * side + y[inside]
+        sel = np.argsort(key)  # distinct keys: pass, then place in the pass
+        u, v = u[inside][sel], v[inside][sel]
+        parts.append(u * width + v if rows else v * width + u)
+    return np.concatenate(parts)
+
+
+def _order_by_passes(width: int, height: int, params: ShuffleParameters) -> np.ndarray:
+    """The order pass by pass over the whole N x N torus, skipping points outside the image."""
     side = params.side
     (m00, m01), (m10, m11) = params.matrix
     # |M_ab| < N and x, y < N, so every sum stays below 2 N^2: int32 is exact up to N = 32,000
@@ -93,7 +140,6 @@ def _cached_order(width: int, height: int) -> np.ndarray:
         block = i[inside].astype(np.int64) * width + j[inside]
         order[filled:filled + len(block)] = block
         filled += len(block)
-    order.flags.writeable = False
     return order
 
 

@@ -65,10 +65,17 @@ def as_probe(points, name: str = "probe") -> np.ndarray:
 def trimmed_rms(distances: np.ndarray, rate) -> float:
     """RMS of the smallest ``round(rate * N)`` (at least 1) of ``distances``, the count
     ``partial_icp`` uses for its ``score_rate``; ``SINGLE_PAIR`` -> the smallest distance."""
-    d = np.asarray(distances, dtype=np.float64)
+    d = np.asarray(distances, dtype=np.float64).ravel()
+    if len(d) == 0:
+        raise ValueError("trimmed_rms needs at least one distance, got none")
+    if not np.isfinite(d).all():
+        raise ValueError("trimmed_rms needs finite distances (NaN or infinite given)")
     if rate == SINGLE_PAIR:
         return float(d.min())
-    k = max(1, int(round(float(rate) * len(d))))
+    rate = check_p_rate(rate, "rate")
+    if rate == "auto":
+        raise ValueError("trimmed_rms needs a rate in (0, 1] or SINGLE_PAIR, got 'auto'")
+    k = max(1, int(round(rate * len(d))))
     part = np.partition(d, k - 1)[:k] if k < len(d) else d
     return float(np.sqrt(np.mean(part * part)))
 

@@ -259,7 +259,7 @@ def _iterate(X, Y, *, rigid, with_scale, nonrigid, w, beta, lam, rank, max_itera
              memory_mb, initial=None, min_sigma=0.0):
     """The EM as a generator: yields ``(iteration, sigma2)`` after each iteration, returns the result."""
     X, Y = _check(X, Y, w, max_iterations)
-    if nonrigid and (beta <= 0 or lam <= 0):
+    if nonrigid and not (0 < beta < np.inf and 0 < lam < np.inf):
         raise ValueError(f"beta and lambda must be positive, got beta={beta}, lambda={lam}")
     Xn, cx, rx = _normalise(X)
     Yn, cy, ry = _normalise(Y)
