@@ -12,6 +12,7 @@ README, for Surrey its ``happiness``, ``surprise`` and ``sadness`` blendshapes.
 
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -177,38 +178,72 @@ def _npz_path(path) -> Path:
     return p
 
 
+def _check_model_arrays(p, mean, basis, deltas, names, tris) -> None:
+    """ValueError naming what is wrong: shapes, NaN/inf values, triangle indices, empty arrays."""
+    if mean.ndim != 2 or mean.shape[1] != 3 or len(mean) < 3:
+        raise ValueError(f"{p}: the mean shape must be (N, 3) with N >= 3, got {mean.shape}")
+    if basis.ndim != 3 or deltas.ndim != 3 or basis.shape[1:] != mean.shape or deltas.shape[1:] != mean.shape \
+            or len(names) != len(deltas):
+        raise ValueError(f"{p}: model arrays have inconsistent shapes (mean {mean.shape}, identity {basis.shape}, "
+                         f"expressions {deltas.shape}, {len(names)} expression names)")
+    for what, arr in (("mean", mean), ("identity basis", basis), ("expression deltas", deltas)):
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        if bad:
+            raise ValueError(f"{p}: the {what} has {bad} NaN or infinite value(s)")
+    if tris.ndim != 2 or tris.shape[1] != 3 or len(tris) == 0 or not np.issubdtype(tris.dtype, np.integer):
+        raise ValueError(f"{p}: triangles must be a non-empty (M, 3) integer array, got {tris.shape} {tris.dtype}")
+    if tris.min() < 0 or tris.max() >= len(mean):
+        raise ValueError(f"{p}: triangles index vertices {int(tris.min())}..{int(tris.max())}, "
+                         f"but the mean has {len(mean)} vertices (0..{len(mean) - 1})")
+
+
+def _read_arrays(p, data):
+    """The model's arrays from an open .npz: (kind, classes, landmarks, mean, basis, deltas, names, triangles)."""
+    keys = set(data.files)
+    if "expression_names" not in keys:
+        raise ValueError(f"{p} is not a known face model: it lacks 'expression_names' (holds {sorted(keys)})")
+    if {"mean", "identity_deltas", "expression_deltas", "triangles"} <= keys:
+        name, basis = "ict", data["identity_deltas"].astype(np.float64)
+        classes = _ICT_CLASSES
+        landmarks = data["landmarks68"].astype(np.int64) if "landmarks68" in keys else None
+    elif {"mean", "identity_basis", "identity_eigenvalues", "expression_deltas", "triangles"} <= keys:
+        name, classes, landmarks = "surrey", _SURREY_CLASSES, None
+        sd = np.sqrt(np.clip(data["identity_eigenvalues"].astype(np.float64), 0.0, None))
+        basis = data["identity_basis"].astype(np.float64) * sd[:, None, None]
+    else:
+        raise ValueError(
+            f"{p} is not a known face model (ICT or Surrey): it holds arrays {sorted(keys)}"
+        )
+    mean = data["mean"].astype(np.float64)
+    deltas = data["expression_deltas"].astype(np.float64)
+    names = tuple(str(n) for n in np.atleast_1d(data["expression_names"]))
+    tris = data["triangles"]
+    return name, classes, landmarks, mean, basis, deltas, names, tris
+
+
 def load_face_model(path) -> FaceModel:
     """Load the ICT or Surrey model from its .npz file (or the folder holding it); the kind is
     detected from the arrays. Raises FileNotFoundError / ValueError with the reason."""
     p = _npz_path(path)
     try:
         data = np.load(p, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{p} is not a readable .npz file: {exc}") from exc
-    keys = set(data.files)
-    with data:
-        if {"mean", "identity_deltas", "expression_deltas", "triangles"} <= keys:
-            name, basis = "ict", data["identity_deltas"].astype(np.float64)
-            classes = _ICT_CLASSES
-            landmarks = data["landmarks68"].astype(np.int64) if "landmarks68" in keys else None
-        elif {"mean", "identity_basis", "identity_eigenvalues", "expression_deltas", "triangles"} <= keys:
-            name, classes, landmarks = "surrey", _SURREY_CLASSES, None
-            sd = np.sqrt(np.clip(data["identity_eigenvalues"].astype(np.float64), 0.0, None))
-            basis = data["identity_basis"].astype(np.float64) * sd[:, None, None]
-        else:
-            raise ValueError(
-                f"{p} is not a known face model (ICT or Surrey): it holds arrays {sorted(keys)}"
-            )
-        mean = data["mean"].astype(np.float64)
-        deltas = data["expression_deltas"].astype(np.float64)
-        names = tuple(str(n) for n in data["expression_names"])
-        tris = data["triangles"].astype(np.int64)
-    if basis.shape[1:] != mean.shape or deltas.shape[1:] != mean.shape or len(names) != len(deltas):
-        raise ValueError(f"{p}: model arrays have inconsistent shapes")
+    except (OSError, ValueError, EOFError) as exc:
+        raise ValueError(f"{p} is not a readable .npz file: {exc or 'empty file'}") from None
+    if not hasattr(data, "files"):  # a plain .npy array saved under .npz
+        raise ValueError(f"{p} is not a face model: it holds one array, not the model's named arrays")
+    try:
+        with data:
+            name, classes, landmarks, mean, basis, deltas, names, tris = _read_arrays(p, data)
+    except (KeyError, IndexError, EOFError, OSError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{p}: the model's arrays cannot be read ({type(exc).__name__}: {exc})") from None
+    _check_model_arrays(p, mean, basis, deltas, names, tris)
+    tris = tris.astype(np.int64)
     missing = {s for c in classes.values() for s in c} - set(names)
     if missing:
         raise ValueError(f"{p}: expression blendshapes {sorted(missing)} are missing")
     midline = np.abs(mean[:, 0]) < 2.0
+    if not midline.any():
+        raise ValueError(f"{p}: no vertex of the mean lies within 2 mm of the midline x = 0: not a face model in mm")
     tip = int(np.flatnonzero(midline)[np.argmax(mean[midline, 2])])
     return FaceModel(
         name=name,

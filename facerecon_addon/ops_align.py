@@ -199,8 +199,11 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
         from . import bridge
         from ..core.face.align import align_face
 
+        from ..core.geometry.mesh import check_millimetres
+
         settings = _settings(context)
         v, f = bridge.read_mesh(obj)
+        check_millimetres(v, f"'{obj.name}'")
         return align_face(v, f, tilt_deg=settings.tilt, segment=settings.segment)
 
     def apply(self, context, results):

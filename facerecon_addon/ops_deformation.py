@@ -90,11 +90,14 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
         """(reference name, scan name, progress generator) or a ValueError."""
         from . import bridge
         from ..core.deformation import deformation
+        from ..core.geometry.mesh import check_millimetres
 
         reference, scan = inputs.active_and_other_mesh(context, "reference", "scan")
         ref_v, ref_f = bridge.read_mesh(reference)
         inputs.same_vertex_count(reference, len(ref_v), "reference")
         scan_v, scan_f = bridge.read_mesh(scan)
+        for obj, v in ((reference, ref_v), (scan, scan_v)):
+            check_millimetres(v, f"'{obj.name}'")
         s = _settings(context)
         steps = deformation.iter_recover_deformation(
             ref_v, ref_f, scan_v, scan_f, method=s.method, bases=s.bases, weight=s.weight, beta=s.beta,

@@ -66,6 +66,7 @@ class FACERECON_OT_identify(modal_job.ModalJob, inputs.ObjectModeOperator, bpy.t
     def _prepare(self, context):
         """(probe name, probe points, gallery names, matcher, scoring) or a ValueError."""
         from . import bridge
+        from ..core.geometry.mesh import check_millimetres
         from ..core.recognition.recognition import Gallery, Matcher, Scoring, as_probe
 
         settings = _settings(context)
@@ -77,10 +78,12 @@ class FACERECON_OT_identify(modal_job.ModalJob, inputs.ObjectModeOperator, bpy.t
         if not members:
             raise ValueError(f"The gallery collection '{collection.name}' holds no mesh (besides the probe)")
         points = as_probe(bridge.read_positions(probe), f"Probe '{probe.name}'")
+        check_millimetres(points, f"Probe '{probe.name}'")
         meshes = []
         for obj in members:
             try:
                 meshes.append(bridge.read_mesh(obj))
+                check_millimetres(meshes[-1][0], "it")
             except ValueError as exc:
                 raise ValueError(f"Gallery mesh '{obj.name}': {exc}") from None
         names = [o.name for o in members]

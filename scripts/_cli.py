@@ -46,6 +46,60 @@ class ArgumentParser(argparse.ArgumentParser):
         fail(f"{self.prog}: error: {message} (see --help)")
 
 
+def finite_float(text: str) -> float:
+    """argparse ``type`` for a float that must be finite: ``nan`` and ``inf`` would pass every
+    ``<= 0`` check and fail much later, blaming the data."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def check_output(path, what: str, extensions=None, image: bool = False) -> None:
+    """ValueError/OSError now when ``path`` could not be written at the end of the work: a wrong
+    extension (``extensions``, or one OpenCV cannot write for ``image``), a folder in its place,
+    or no permission to write it or to create it in its nearest existing folder. Creates nothing;
+    ``-`` (stdout) and None pass."""
+    if path is None or str(path) == "-":
+        return
+    p = Path(path)
+    if extensions is not None and p.suffix.lower() not in extensions:
+        raise ValueError(f"{what} {p} must end in {' or '.join(extensions)}")
+    if image:
+        import cv2
+
+        if not p.suffix or not cv2.haveImageWriter(str(p)):
+            raise ValueError(f"{what} {p}: OpenCV cannot write '{p.suffix or '(no extension)'}' images; use .png")
+    if p.is_dir():
+        raise IsADirectoryError(f"{what} {p} is a folder, not a file")
+    if p.exists():
+        if not os.access(p, os.W_OK):
+            raise PermissionError(f"{what} {p} is not writable")
+        return
+    parent = p.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise NotADirectoryError(f"{what} {p}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise PermissionError(f"{what} {p}: the folder {parent} is not writable")
+
+
+def check_output_folder(path, what: str) -> None:
+    """Like :func:`check_output` for a folder the script creates (or writes into)."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise NotADirectoryError(f"{what} {p} is a file, not a folder")
+    if p.is_dir():
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise PermissionError(f"{what} {p} is not writable")
+        return
+    check_output(p, what)
+
+
 def fail(message: str, code: int = 2):
     """Print ``message`` as one line on stderr and exit with ``code``."""
     print(" ".join(str(message).split()), file=sys.stderr)

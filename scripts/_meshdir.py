@@ -22,8 +22,31 @@ def mesh_files(folder, what: str = "folder") -> list[Path]:
     return files
 
 
-def read_meshes(files) -> list:
-    """``[(vertices, faces), ...]`` of ``files``; a ValueError names the file that failed."""
-    from facerecon.facerecon_addon.mesh_io import load_mesh
+def read_scans(files) -> list:
+    """``[mesh_io.Scan, ...]`` of ``files``, each a face in millimetres
+    (``core.geometry.mesh.check_millimetres``); a ValueError names the file that failed."""
+    from facerecon.core.geometry.mesh import check_millimetres
+    from facerecon.facerecon_addon.mesh_io import load_scan
 
-    return [load_mesh(f) for f in files]
+    scans = []
+    for f in files:
+        scans.append(load_scan(f))
+        check_millimetres(scans[-1].vertices, Path(f).name)
+    return scans
+
+
+def read_meshes(files) -> list:
+    """``[(vertices, faces), ...]`` of :func:`read_scans`."""
+    return [(s.vertices, s.faces) for s in read_scans(files)]
+
+
+def distinct_stems(files, what: str = "inputs") -> None:
+    """ValueError when two of ``files`` share a name without extension (``a/p0.ply`` and
+    ``b/p0.ply``, ``good.ply`` and ``good.obj``): their outputs, named after the stem, would
+    overwrite each other. Checked before any work."""
+    seen = {}
+    for f in map(Path, files):
+        if f.stem in seen:
+            raise ValueError(f"{what} {seen[f.stem]} and {f} share the name '{f.stem}', and their outputs "
+                             f"would overwrite each other: rename one")
+        seen[f.stem] = f

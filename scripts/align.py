@@ -16,7 +16,9 @@ The JSON holds, per input and in THE INPUT FILE'S COORDINATES: the nose tip, nos
 plane (point, unit normal = the canonical +x), the 4x4 transform input -> canonical (column
 vectors: ``c = M @ [x, y, z, 1]``), the symmetry residual and overlap, whether the residual is high
 enough to deserve a look, and the timing. An input that is not a face is listed with its reason;
-the script then exits 2 after writing the JSON.
+the script then exits 2 after writing the JSON. Two inputs with the same name without extension
+(``a/p0.ply`` and ``b/p0.ply``) are refused before any work, as are an output that could not be
+written, an unreadable file and a mesh whose size is not that of a face in millimetres.
 """
 
 import sys, os; sys.path.insert(0, os.path.dirname(os.path.abspath(__file__))); import _bootstrap  # noqa
@@ -39,12 +41,12 @@ def parse_args(argv):
     p.add_argument("--json", required=True, help="write landmarks, plane, transform and timing here")
     p.add_argument("--crop", action="store_true", help="keep only the face inside the crop cylinder")
     p.add_argument("--decimate", type=int, metavar="N", help="simplify the output to about N vertices")
-    p.add_argument("--ellipse", type=float, nargs=4, metavar=("X1", "Y1", "A", "B"),
+    p.add_argument("--ellipse", type=_cli.finite_float, nargs=4, metavar=("X1", "Y1", "A", "B"),
                    default=[DEFAULT_ELLIPSE[k] for k in ("x1", "y1", "a", "b")],
                    help="crop cylinder (x-X1)^2/A^2 + (y-Y1)^2/B^2 <= 1, mm (default 0 20 60 80)")
-    p.add_argument("--tilt", type=float, default=DEFAULT_TILT_DEG, help="turn about x after alignment, degrees (default 20)")
+    p.add_argument("--tilt", type=_cli.finite_float, default=DEFAULT_TILT_DEG, help="turn about x after alignment, degrees (default 20)")
     p.add_argument("--no-segment", action="store_true", help="the inputs are faces only: skip the raw-scan segmentation")
-    p.add_argument("--max-residual", type=float, default=MAX_RESIDUAL_MM,
+    p.add_argument("--max-residual", type=_cli.finite_float, default=MAX_RESIDUAL_MM,
                    help=f"symmetry residual (mm) above which an input is not taken for a face (default {MAX_RESIDUAL_MM})")
     args = p.parse_args(argv)
     if args.decimate is not None and args.decimate < 4:
@@ -87,11 +89,16 @@ def align_one(vertices, faces, args) -> tuple[dict, object, object]:
 
 def main(argv):
     args = parse_args(argv)
-    from facerecon.facerecon_addon.mesh_io import load_scan, save_mesh
+    import _meshdir
+    from facerecon.facerecon_addon.mesh_io import save_mesh
 
+    # everything that can fail does so before any work: outputs, names, files, units
+    _cli.check_output_folder(args.out, "--out")
+    _cli.check_output(args.json, "--json")
+    _meshdir.distinct_stems(args.inputs)
+    meshes = list(zip(map(Path, args.inputs), _meshdir.read_scans(args.inputs)))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    meshes = [(Path(p), load_scan(p)) for p in args.inputs]  # a bad file fails before any work
     results, refused = [], []
     suffix = "_face" if args.crop else "_aligned"
     for path, scan in meshes:

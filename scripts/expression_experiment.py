@@ -50,7 +50,7 @@ def parse_args(argv):
     p.add_argument("--model", help="face model to generate the database from (same as --data MODEL)")
     p.add_argument("--subjects", type=int, default=40, help="generated subjects (default 40)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--identity-scale", type=float, default=1.0,
+    p.add_argument("--identity-scale", type=_cli.finite_float, default=1.0,
                    help="factor on the generated identity coefficients (< 1: look-alike subjects)")
     p.add_argument("--prepare", choices=("align", "truth", "none", "align+crop"),
                    help="generated scans: align (default) | truth; mesh folders: none (default) | align | align+crop")
@@ -58,7 +58,7 @@ def parse_args(argv):
                    help="comma-separated p-rates (default: the paper's twelve)")
     p.add_argument("--no-single-pair", action="store_true", help="skip the single-best-pair score")
     p.add_argument("--cold-start", action="store_true", help="start every p-rate from the canonical alignment")
-    p.add_argument("--tolerance", type=float, default=1e-4, help="ICP stop: relative change of E (default 1e-4)")
+    p.add_argument("--tolerance", type=_cli.finite_float, default=1e-4, help="ICP stop: relative change of E (default 1e-4)")
     p.add_argument("--max-iterations", type=int, default=50)
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     p.add_argument("--json", required=True, help="write the tables here")
@@ -262,8 +262,19 @@ def _plot(path, result):
     _plot.save_side_by_side(path, [a, b, c])
 
 
+def check_outputs(args) -> None:
+    """Every output path, before hours of work: writable, and the extensions numpy and OpenCV keep
+    (``np.savez_compressed`` would append .npz to any other name)."""
+    _cli.check_output(args.json, "--json")
+    _cli.check_output(args.plot, "--plot", image=True)
+    _cli.check_output(args.npz, "--npz", (".npz",))
+    if args.save_scans:
+        _cli.check_output_folder(args.save_scans, "--save-scans")
+
+
 def main(argv):
     args = parse_args(argv)
+    check_outputs(args)
     from facerecon.evaluation.expression_experiment import run_experiment
 
     t0 = time.perf_counter()

@@ -16,12 +16,17 @@ on all, depth-image registration on the best 15 %, the full match on the best fe
 each ranking entry then says which stage scored it.
 
 The JSON holds, per probe file, the gallery files ranked best first with their scores, and the
-time of each step; ``--csv`` writes the probe x gallery score matrix.
+time of each step; ``--csv`` writes the probe x gallery score matrix. With ICP, every fully matched
+entry also has the run's ``status`` (converged / max_iterations / no_overlap), ``kept_share`` (of
+the pairs) and ``overlap`` (share of probe points within 2 mm of that face at the final pose); a
+probe that overlaps no gallery face (``core.recognition.Ranking.not_a_face``: a sphere, a plane) is
+flagged ``not_a_face`` in the JSON and on stderr, and the script exits 2 after writing its files.
 """
 
 import sys, os; sys.path.insert(0, os.path.dirname(os.path.abspath(__file__))); import _bootstrap  # noqa
 
 import csv
+import sys
 import time
 
 import numpy as np
@@ -29,8 +34,8 @@ import numpy as np
 import _cli
 import _meshdir
 
-from facerecon.core.recognition.recognition import (PREPARE_MODES, PREPARE_VERTICES, Pruning, Scoring,
-                                                    check_p_rate, prepare_face)
+from facerecon.core.recognition.recognition import (MIN_FACE_OVERLAP, OVERLAP_MM, PREPARE_MODES, PREPARE_VERTICES,
+                                                    Pruning, Scoring, check_p_rate, prepare_face)
 
 METHODS = ("partial-icp", "icp", "pca")
 STAGE_NAMES = ("prefilter", "registered", "full")  # core.recognition.recognition PREFILTER, REGISTERED, FULL
@@ -101,6 +106,8 @@ def _icp_rankings(args, gallery, probes):
 
 def main(argv):
     args = parse_args(argv)
+    _cli.check_output(args.json, "--json")  # before any work
+    _cli.check_output(args.csv, "--csv")
     t0 = time.perf_counter()
     gallery_files, gallery = _load(args.gallery, "gallery", args.prepare, args.vertices)
     probe_files, probes = _load(args.probes, "probes", args.prepare, args.vertices)
@@ -108,6 +115,7 @@ def main(argv):
 
     t0 = time.perf_counter()
     extra = {}
+    rankings = None
     if args.method == "pca":
         scores, extra = _pca_scores(gallery, probes)
         per_probe = [None] * len(probes)
@@ -122,7 +130,7 @@ def main(argv):
     t_match = time.perf_counter() - t0
 
     names = [f.name for f in gallery_files]
-    results = []
+    results, not_faces = [], []
     for i, path in enumerate(probe_files):
         order = orders[i]
         ranking = [{"gallery": names[j], "score": float(scores[i, j])} for j in order]
@@ -130,6 +138,13 @@ def main(argv):
             for item, j in zip(ranking, order):
                 item["stage"] = STAGE_NAMES[int(stages[i][j])]
         entry = {"probe": path.name, "best": names[order[0]], "ranking": ranking}
+        if rankings is not None:
+            _match_details(entry, rankings[i], order)
+            if entry["not_a_face"]:
+                not_faces.append(path.name)
+                print(f"{path.name}: not a face like the gallery's: at most {100 * entry['max_overlap']:.0f} % of "
+                      f"its points come within {OVERLAP_MM:g} mm of any gallery face (under "
+                      f"{100 * MIN_FACE_OVERLAP:.0f} %); its ranking means nothing", file=sys.stderr)
         if per_probe[i] is not None:
             entry["seconds"] = per_probe[i]
         results.append(entry)
@@ -155,7 +170,19 @@ def main(argv):
             writer.writerow(["probe"] + names)
             for path, row in zip(probe_files, scores):
                 writer.writerow([path.name] + [f"{x:.6g}" for x in row])
+    if not_faces:
+        raise ValueError(f"{len(not_faces)} of {len(probe_files)} probes overlap no gallery face; {not_faces[0]} first")
     return 0
+
+
+def _match_details(entry, ranking, order):
+    """Each fully matched entry's ICP status, kept share and overlap; the probe's not-a-face flag."""
+    for item, j in zip(entry["ranking"], order):
+        if ranking.status[j] >= 0:
+            item.update(status=ranking.status_name(j), kept_share=float(ranking.kept[j]),
+                        overlap=float(ranking.overlap[j]))
+    entry["max_overlap"] = float(np.nanmax(ranking.overlap))
+    entry["not_a_face"] = ranking.not_a_face
 
 
 if __name__ == "__main__":

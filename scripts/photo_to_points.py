@@ -55,16 +55,16 @@ def parse_args(argv):
     p.add_argument("--out", required=True, help="output point cloud, .ply")
     p.add_argument("--mode", choices=MODES, default="prior", help="depth mode (default: prior)")
     p.add_argument("--cell-size", type=int, default=1, help="keep one pixel in C*C (default 1: all)")
-    p.add_argument("--scale", type=float, default=1.0)
-    p.add_argument("--rotate", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
+    p.add_argument("--scale", type=_cli.finite_float, default=1.0)
+    p.add_argument("--rotate", type=_cli.finite_float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
                    help="rotation in degrees about x, y, z")
-    p.add_argument("--strength", type=float, default=photo.DEFAULT_STRENGTH, help="depth strength in mm")
+    p.add_argument("--strength", type=_cli.finite_float, default=photo.DEFAULT_STRENGTH, help="depth strength in mm")
     p.add_argument("--normalize", action="store_true", help="stretch the face's brightness to 0..1 first")
     p.add_argument("--no-refine", action="store_true",
                    help="prior mode: skip the per-pixel shading refinement (about 40 %% less time, less accurate)")
-    p.add_argument("--margin", type=float, default=photo.DEFAULT_MARGIN,
+    p.add_argument("--margin", type=_cli.finite_float, default=photo.DEFAULT_MARGIN,
                    help=f"crop margin around the face box, in box widths per side (default {photo.DEFAULT_MARGIN})")
-    p.add_argument("--box", type=float, nargs=4, metavar=("X", "Y", "W", "H"),
+    p.add_argument("--box", type=_cli.finite_float, nargs=4, metavar=("X", "Y", "W", "H"),
                    help="face box in pixels (skips face detection)")
     p.add_argument("--prior-mesh", help="mesh (.ply/.obj/.stl, canonical frame, mm) used as the face prior")
     p.add_argument("--depth-map", help="also save the 400 x 320 depth map (mm, NaN off the face) as .npy")
@@ -95,6 +95,8 @@ def main(argv):
     from facerecon.core.geometry.point_ply import write_point_ply
 
     args = parse_args(argv)
+    for path, what in ((args.out, "--out"), (args.depth_map, "--depth-map"), (args.json, "--json")):
+        _cli.check_output(path, what)  # before any work
     if args.mode == "prior":
         photo_prior.CACHE_DIR = _cache_dir()
     times = {}
@@ -105,7 +107,7 @@ def main(argv):
     if args.box is None:
         box = photo.largest_face(loaded.grey8()) / loaded.scale
     else:
-        box = np.asarray(args.box, dtype=float)
+        box = np.asarray(args.box, dtype=_cli.finite_float)
     times["detect_ms"] = (time.perf_counter() - t) * 1000
     prior = None
     if args.prior_mesh:

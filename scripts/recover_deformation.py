@@ -14,7 +14,11 @@ for the reference). Per scan, written to ``--out``:
 
 The JSON holds per scan the similarity (scale, rotation matrix and angle, translation), the
 metrics (repetition rate, distance error to the scan surface along the normal), the field's RMS
-and maximum, the EM iterations and the time. The distance error here has no ground truth, so only
+and maximum, the EM iterations, the time and ``placed_gap`` (``core.deformation.deformation.check_plausible``:
+how far the reference placed by the similarity alone lies from the scan, a share of its radius).
+A scan over ``max_placed_gap`` (not the same kind of surface: a face onto a sphere or a plane) gets
+no files, is listed with its reason, and the script exits 2 after writing the JSON. Two scans with
+the same name without extension are refused before any work. The distance error here has no ground truth, so only
 its part along the scan normal is observable (``core.deformation.deformation``).
 """
 
@@ -42,9 +46,9 @@ def parse_args(argv):
                    help=f"low-frequency bases S of cpd-mm (default {deformation.DEFAULT_BASES})")
     p.add_argument("--weight", choices=WEIGHTS, default="symmetric", help="Laplacian weight (default symmetric)")
     p.add_argument("--method", choices=deformation.METHODS, default="cpd-mm")
-    p.add_argument("--beta", type=float, default=0.5, help="field kernel width, fraction of the reference size")
-    p.add_argument("--lambda", dest="lam", type=float, default=10.0, help="field regularisation (default 10)")
-    p.add_argument("--outliers", type=float, default=0.1, help="uniform outlier weight w (default 0.1)")
+    p.add_argument("--beta", type=_cli.finite_float, default=0.5, help="field kernel width, fraction of the reference size")
+    p.add_argument("--lambda", dest="lam", type=_cli.finite_float, default=10.0, help="field regularisation (default 10)")
+    p.add_argument("--outliers", type=_cli.finite_float, default=0.1, help="uniform outlier weight w (default 0.1)")
     p.add_argument("--max-iterations", type=int, default=150)
     args = p.parse_args(argv)
     if args.bases < 1:
@@ -53,20 +57,25 @@ def parse_args(argv):
         p.error(f"--max-iterations must be >= 1, got {args.max_iterations}")
     if not 0 <= args.outliers < 1:
         p.error(f"--outliers must be in [0, 1), got {args.outliers}")
-    if args.beta <= 0 or args.lam <= 0:
+    if not (args.beta > 0 and args.lam > 0):
         p.error("--beta and --lambda must be > 0")
     return args
 
 
 def main(argv):
     args = parse_args(argv)
-    from facerecon.facerecon_addon.mesh_io import load_mesh, save_mesh
+    import _meshdir
+    from facerecon.facerecon_addon.mesh_io import save_mesh
 
+    # everything that can fail does so before any work: outputs, names, files, units
+    _cli.check_output_folder(args.out, "--out")
+    _cli.check_output(args.json, "--json")
+    _meshdir.distinct_stems(args.scan, "scans")
+    (ref_v, ref_f), *scan_meshes = _meshdir.read_meshes([args.reference, *args.scan])
+    scans = list(zip(map(Path, args.scan), scan_meshes))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    ref_v, ref_f = load_mesh(args.reference)
-    scans = [(Path(s), load_mesh(s)) for s in args.scan]  # read all first: a bad file fails before any work
-    results = []
+    results, refused = [], []
     for path, (scan_v, scan_f) in scans:
         t0 = time.perf_counter()
         try:
@@ -76,6 +85,14 @@ def main(argv):
         except ValueError as exc:
             raise ValueError(f"{path.name}: {exc}") from None
         seconds = time.perf_counter() - t0
+        try:
+            gap = deformation.check_plausible(res, ref_v, scan_v, scan_f)
+        except ValueError as exc:  # a field that bends one shape into another: no files, listed, exit 2
+            refused.append(f"{path.name}: {exc}")
+            print(refused[-1], file=sys.stderr)
+            results.append({"scan": str(path), "vertices": len(scan_v), "error": str(exc),
+                            "placed_gap": deformation.placed_gap(res, ref_v, scan_v, scan_f)})
+            continue
         err = deformation.distance_error(res.reconstructed_scan, scan_v, scan_f)
         stem = path.stem
         save_mesh(out / f"{stem}_deformation.ply", ref_v, ref_f,
@@ -91,6 +108,7 @@ def main(argv):
             "deformation_rms_mm": float(np.sqrt(np.mean(res.magnitude**2))),
             "deformation_max_mm": float(res.magnitude.max()),
             "iterations": res.iterations, "converged": res.converged, "seconds": seconds,
+            "placed_gap": gap,
             "files": {"ply": str(out / f"{stem}_deformation.ply"), "npy": str(out / f"{stem}_deformation.npy"),
                       "reconstructed": str(out / f"{stem}_reconstructed.ply")},
         })
@@ -99,7 +117,10 @@ def main(argv):
     _cli.write_json(args.json, {
         "reference": args.reference, "reference_vertices": len(ref_v), "method": args.method,
         "bases": args.bases if args.method == "cpd-mm" else None, "weight": args.weight,
-        "beta": args.beta, "lambda": args.lam, "outliers": args.outliers, "scans": results})
+        "beta": args.beta, "lambda": args.lam, "outliers": args.outliers,
+        "max_placed_gap": deformation.MAX_PLACED_GAP, "scans": results})
+    if refused:
+        raise ValueError(f"{len(refused)} of {len(scans)} scans refused; {refused[0]}")
     return 0
 
 

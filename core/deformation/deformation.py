@@ -49,6 +49,7 @@ from ..geometry.mesh import remove_unreferenced, validate_mesh
 METHODS = ("cpd-mm", "cpd", "icp")
 DEFAULT_BASES = 30
 # scan pieces with fewer vertices than this share are dropped as clutter before filtering
+MAX_PLACED_GAP = 0.1  # see ``check_plausible``
 MIN_PIECE_FRACTION = 0.02
 
 
@@ -269,6 +270,35 @@ def iter_recover_deformation(
         reconstructed_scan=rigid.apply(recon, R, t, s), correspondence=kept[corr],
         repetition_rate=repetition_rate(corr, len(X)), iterations=int(iterations), converged=bool(converged),
     )
+
+
+def placed_gap(result: DeformationResult, reference_vertices, scan_vertices, scan_faces) -> float:
+    """Median distance from the reference, moved by the found similarity alone (no field), to the
+    scan surface, as a share of the reference's RMS radius: how far the two surfaces are apart
+    before the field bends one onto the other."""
+    from ..geometry.surface import Surface
+
+    y = np.asarray(reference_vertices, dtype=np.float64)
+    placed = rigid.apply(y, result.rotation, result.translation, result.scale)
+    _, dist, _ = Surface(scan_vertices, scan_faces).closest_points(placed)
+    radius = float(np.sqrt(np.mean(np.sum((y - y.mean(axis=0)) ** 2, axis=1))))
+    return float(np.median(dist)) / (result.scale * radius)  # scan units over the placed radius
+
+
+def check_plausible(result: DeformationResult, reference_vertices, scan_vertices, scan_faces) -> float:
+    """``placed_gap``, or a ValueError when it exceeds ``MAX_PLACED_GAP``: the field then does not
+    describe a face changing its shape but one surface bent onto another (a face onto a sphere
+    or a plane: CPD fits it all the same, with a field of 40 mm). Two faces, even of different
+    people with expressions, stay within 0.04 (median 2.4 mm for a 64 mm RMS radius); a face
+    onto a sphere or plane gives 0.2-0.25."""
+    gap = placed_gap(result, reference_vertices, scan_vertices, scan_faces)
+    if gap > MAX_PLACED_GAP:
+        raise ValueError(
+            f"the scan does not look like the reference's kind of surface: placed by the found similarity, "
+            f"the reference lies a median {100 * gap:.0f} % of its radius from the scan (a face onto a face "
+            f"stays under {100 * MAX_PLACED_GAP:.0f} %), so the {float(np.sqrt(np.mean(result.magnitude ** 2))):.1f} mm "
+            f"RMS field would bend one shape into another")
+    return gap
 
 
 def _registration(X, Y, cpd_args, done):

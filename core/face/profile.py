@@ -109,6 +109,17 @@ def _ordered_chain(adj, degree, members: np.ndarray, points: np.ndarray) -> np.n
     return chain
 
 
+def _split_at_gaps(polyline: np.ndarray, max_gap: float) -> list[np.ndarray]:
+    """``polyline`` cut at segments longer than ``max_gap``: a section through a triangle that
+    spans more than a gap (a stray vertex far off) is no measured surface, and its length would
+    set the resampled profile's size. Pieces of one point are dropped."""
+    long_ = np.flatnonzero(np.linalg.norm(np.diff(polyline, axis=0), axis=1) > max_gap)
+    if len(long_) == 0:
+        return [polyline]
+    parts = np.split(polyline, long_ + 1)
+    return [p for p in parts if len(p) > 1]
+
+
 def polyline_length(polyline: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(polyline, axis=0), axis=1).sum())
 
@@ -122,7 +133,7 @@ def central_profile(vertices, faces, point, normal, anchor=None, max_gap: float 
     A closed loop (a complete head) is opened at the point farthest from ``anchor``.
     Raises ValueError when the plane misses the surface.
     """
-    pieces = plane_section(vertices, faces, point, normal)
+    pieces = [part for p in plane_section(vertices, faces, point, normal) for part in _split_at_gaps(p, max_gap)]
     if not pieces:
         raise ValueError("could not find a face: the symmetry plane does not cut the surface")
     if anchor is None:

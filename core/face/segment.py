@@ -36,6 +36,7 @@ _MAX_SPREAD = 0.5  # neighbourhood centroid offset (x radius) above which a samp
 _MIN_CLOSE = 5  # samples needed within _SMOOTH_MM for a score (lone outliers get none)
 _MAX_NEIGHBOURS = 96
 _MIN_PIECE_SHARE = 0.02  # pieces with less area than this share are outliers
+_MAX_EDGE_FACTOR = 50.0  # a triangle with an edge this many times the median edge is not measured surface
 _SEPARATION_MM = 40.0  # distinct nose-tip candidates are at least this far apart
 _SPIKE_MIN_MM = 2.0  # a vertex this far (at least) off its neighbours' mean along the normal ...
 _SPIKE_FACTOR = 6.0  # ... and this many times the median such offset is a spike
@@ -64,12 +65,19 @@ class Segment:
 
 
 def clean_pieces(vertices, faces) -> np.ndarray:
-    """Face mask (M,) keeping the pieces of the mesh holding at least 2% of its area each."""
+    """Face mask (M,) keeping the pieces of the mesh holding at least 2% of its area each.
+
+    Triangles with an edge over ``_MAX_EDGE_FACTOR`` times the median edge length are dropped
+    first: a stray vertex far off (a scanner's outlier, a corrupted coordinate) makes its
+    triangles huge, and their area would outweigh the face itself, their length the profiles.
+    """
     v, f = validate_mesh(vertices, faces, "scan")
-    _, labels = vertex_components(f, len(v))
-    areas = np.bincount(labels[f[:, 0]], weights=face_areas(v, f), minlength=labels.max() + 1)
+    longest = np.max([np.linalg.norm(v[f[:, k]] - v[f[:, (k + 1) % 3]], axis=1) for k in range(3)], axis=0)
+    sane = longest <= _MAX_EDGE_FACTOR * max(float(np.median(longest)), np.finfo(float).tiny)
+    _, labels = vertex_components(f[sane], len(v))
+    areas = np.bincount(labels[f[:, 0]], weights=face_areas(v, f) * sane, minlength=labels.max() + 1)
     big = areas >= _MIN_PIECE_SHARE * areas.sum()
-    return big[labels[f[:, 0]]]
+    return sane & big[labels[f[:, 0]]]
 
 
 def despike(vertices, faces, rounds: int = 2) -> np.ndarray:
@@ -167,11 +175,15 @@ def nose_candidates(vertices, faces, max_candidates: int = 3) -> NoseCandidates:
 
 def _voxel_sample(v: np.ndarray, candidates: np.ndarray, cell: float) -> np.ndarray:
     """One vertex of ``candidates`` per occupied voxel of size ``cell`` (the first one, in order)."""
-    cells = np.floor(v[candidates] / cell).astype(np.int64)
+    cells = np.floor(v[candidates] / cell)
     cells -= cells.min(axis=0)
     size = cells.max(axis=0) + 1
-    keys = (cells[:, 0] * size[1] + cells[:, 1]) * size[2] + cells[:, 2]
-    _, first = np.unique(keys, return_index=True)
+    if np.prod(size) < 2.0**62:  # one int64 key per voxel
+        c = cells.astype(np.int64)
+        keys = (c[:, 0] * int(size[1]) + c[:, 1]) * int(size[2]) + c[:, 2]
+        _, first = np.unique(keys, return_index=True)
+    else:  # cells spread too far for one key (a stray vertex): unique rows
+        _, first = np.unique(cells, axis=0, return_index=True)
     return candidates[np.sort(first)]
 
 

@@ -23,6 +23,34 @@ def as_points(points, name: str = "points", min_count: int = 1) -> np.ndarray:
     return arr
 
 
+FACE_SIZE_MM = (150.0, 300.0)  # how far a face (forehead to chin, cheek to cheek) spans
+_METRES_BELOW = 5.0  # a face (0.15-0.3) or a whole body (2) in metres
+_MICROMETRES_ABOVE = 20_000.0
+
+
+def check_millimetres(vertices, name: str = "mesh") -> float:
+    """The mesh's extent (the largest 1st-99th percentile range of a coordinate, so a few stray
+    vertices do not count) when it fits a face measured in millimetres; else a ValueError saying
+    which unit the size looks like (metres or 1/1000 mm): one unit here is one millimetre.
+
+    The scripts and operators call it on every face they are given; the algorithms' own limits
+    (sphere radii, ICP's overlap, the crop ellipse) are in millimetres.
+    """
+    v = as_points(vertices, f"{name} vertices")
+    lo, hi = np.percentile(v, [1.0, 99.0], axis=0)
+    extent = float(np.max(hi - lo))
+    span = f"{FACE_SIZE_MM[0]:g}-{FACE_SIZE_MM[1]:g} mm"
+    if extent < _METRES_BELOW:
+        raise ValueError(
+            f"{name} is {extent:.3g} units across, where a face spans about {span}: its size looks like "
+            f"metres. One unit here is one millimetre; scale the mesh by 1000 first")
+    if extent > _MICROMETRES_ABOVE:
+        raise ValueError(
+            f"{name} is {extent:.3g} units across, where a face spans about {span}: its size looks like "
+            f"1/1000 mm (micrometres). One unit here is one millimetre; scale the mesh by 0.001 first")
+    return extent
+
+
 def validate_mesh(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.ndarray]:
     """Checked copies of a triangle mesh: finite (N, 3) float64 vertices, (M, 3) int64 faces.
 

@@ -117,6 +117,8 @@ def _read_file(path: str, max_side: int):
     if os.path.getsize(path) == 0:
         raise ValueError(f"image file is empty: {path}")
     header = image_header(path)
+    if header is not None and header[0] == "png":
+        _check_png_complete(path)  # else libpng prints "Read Error" on stderr before OpenCV gives up
     flags = cv2.IMREAD_UNCHANGED
     factor = 1
     if header is not None and not header[3]:
@@ -138,6 +140,22 @@ def _read_file(path: str, max_side: int):
     if abs(decoded[0] * factor - header[1]) > factor:  # EXIF turned it by 90 degrees
         source_size = (header[2], header[1])
     return data, source_size, decoded[0] / source_size[0]
+
+
+def _check_png_complete(path: str) -> None:
+    """ValueError when the PNG's chunks run past the end of the file or it has no IEND chunk
+    (a truncated download or copy); reads only the chunk headers."""
+    size = os.path.getsize(path)
+    with open(path, "rb") as fh:
+        at = 8
+        while at + 8 <= size:
+            fh.seek(at)
+            length, kind = struct.unpack(">I4s", fh.read(8))
+            at += 12 + length
+            if kind == b"IEND":
+                return
+        raise ValueError(f"truncated PNG: {path} ends after {size} bytes, inside its image data "
+                         f"(a chunk needs {at - size} more); the file is incomplete")
 
 
 def _checked_array(source) -> np.ndarray:

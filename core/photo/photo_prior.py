@@ -275,14 +275,20 @@ def skin_pixels(rgb: np.ndarray) -> np.ndarray:
     A broad box in normalised r-g chromaticity, and at least 45 % of the median brightness of
     such pixels: it drops grey or coloured backgrounds, hair, brows, eyes and teeth. The
     chromaticity bounds are compared as ``R > 0.36 * (R + G + B)`` etc.: no division, float32.
+    A greyscale photo (99 % of its pixels within 1 % of grey) has no chromaticity to go by: there
+    the brightness bounds alone decide.
     """
     import cv2
 
     red, green, blue = cv2.split(np.ascontiguousarray(rgb, dtype=np.float32))
     total = red + green + blue
     total += np.float32(1e-6)
-    skin = (red > 0.36 * total) & (red < 0.60 * total) & (green > 0.26 * total) & (green < 0.37 * total)
-    skin &= total > 0.15
+    spread = np.abs(red - green) + np.abs(green - blue)
+    if np.mean(spread <= 0.01 * np.float32(total.max())) > 0.99:  # greyscale
+        skin = total > 0.15
+    else:
+        skin = (red > 0.36 * total) & (red < 0.60 * total) & (green > 0.26 * total) & (green < 0.37 * total)
+        skin &= total > 0.15
     if skin.any():  # brows, beard stubble and dark make-up have skin-like chroma but far less light
         skin &= total > 0.45 * np.median(total[skin])
     return skin

@@ -33,13 +33,15 @@ import numpy as np
 
 from ..geometry.depth_image import DepthGrid, depth_image, sample_depth
 from ..registration.depth_registration import depth_stack, register_to_depth
-from ..registration.icp import partial_icp
+from ..registration.icp import STATUSES, partial_icp
 from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
 
 DEPTH_GRID = DepthGrid(-70.0, 70.0, -70.0, 110.0, 2.0)  # the crop ellipse with 10 mm to spare
 PAPER_P_RATES = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0)
 SINGLE_PAIR = "single"  # score_rate: E from the single best pair
+OVERLAP_MM = 2.0  # a probe point this close to the gallery surface at the final pose overlaps it
+MIN_FACE_OVERLAP = 0.25  # a probe overlapping no gallery face by this share is not a face
 
 
 def check_p_rate(p_rate, name: str = "p_rate"):
@@ -169,15 +171,20 @@ def _trim(p_rate) -> float:
     return 0.5 if p_rate == "auto" else float(p_rate)
 
 
-def match_scores(probe: np.ndarray, surfaces, scorings, icp_options=None, warm_start: bool = False) -> np.ndarray:
+def match_scores(probe: np.ndarray, surfaces, scorings, icp_options=None, warm_start: bool = False,
+                 details: bool = False):
     """(len(scorings), len(surfaces)) scores of one probe against each surface.
 
     One ``partial_icp`` run per distinct p-rate and surface; every scoring with that p-rate reads
-    its E from that run. ``warm_start``: see the module docstring.
+    its E from that run. ``warm_start``: see the module docstring. ``details``: also return the
+    run's status (index into ``core.icp.STATUSES``, int8), its kept share of the pairs and its
+    overlap (share of probe points within ``OVERLAP_MM`` of the surface), each of the same shape.
     """
     icp_options = dict(icp_options or {})
     first_initial = icp_options.pop("initial", None)
     out = np.empty((len(scorings), len(surfaces)))
+    status = np.empty(out.shape, dtype=np.int8)
+    kept, overlap = np.empty(out.shape), np.empty(out.shape)
     by_rate: dict = {}
     for k, s in enumerate(scorings):
         by_rate.setdefault(s.p_rate, []).append(k)
@@ -191,7 +198,10 @@ def match_scores(probe: np.ndarray, surfaces, scorings, icp_options=None, warm_s
                 initial = (result.rotation, result.translation)
             for k in by_rate[p_rate]:
                 out[k, j] = scorings[k].score(result)
-    return out
+                status[k, j] = STATUSES.index(result.status)
+                kept[k, j] = result.p_rate_used
+                overlap[k, j] = float(np.mean(result.distances <= OVERLAP_MM))
+    return (out, status, kept, overlap) if details else out
 
 
 # --- process pool ----------------------------------------------------------------------------
@@ -208,8 +218,8 @@ def _worker_ready() -> int:
     return len(_WORKER_SURFACES)
 
 
-def _worker_block(probe, indices, scorings, icp_options, warm_start):
-    return match_scores(probe, [_WORKER_SURFACES[i] for i in indices], scorings, icp_options, warm_start)
+def _worker_block(probe, indices, scorings, icp_options, warm_start, details=False):
+    return match_scores(probe, [_WORKER_SURFACES[i] for i in indices], scorings, icp_options, warm_start, details)
 
 
 def pool_context():
@@ -225,13 +235,34 @@ class Ranking:
     ``scores`` (G,) in gallery order (lower = better); ``stage`` (G,) which stage of a pruned
     ranking scored each entry (``FULL`` for all without pruning); ``order`` (G,) gallery indices
     best first: fully matched entries by score, then the registered ones, then the prefiltered ones;
-    ``seconds`` wall time.
+    ``seconds`` wall time. Of each fully matched entry (NaN / -1 for the others): ``status`` (G,)
+    index into ``core.icp.STATUSES``, ``kept`` (G,) the kept share of the pairs, ``overlap`` (G,)
+    the share of probe points within ``OVERLAP_MM`` of that face at the final pose.
     """
 
     scores: np.ndarray
     stage: np.ndarray
     order: np.ndarray
     seconds: float
+    status: np.ndarray | None = None
+    kept: np.ndarray | None = None
+    overlap: np.ndarray | None = None
+
+    def status_name(self, j: int) -> str | None:
+        """"converged", "max_iterations", "no_overlap", or None when entry ``j`` was not matched."""
+        return None if self.status is None or self.status[j] < 0 else STATUSES[int(self.status[j])]
+
+    @property
+    def not_a_face(self) -> bool:
+        """True when the probe overlaps none of the matched gallery faces (all ``no_overlap``, or
+        under ``MIN_FACE_OVERLAP`` of its points near each): a sphere or a plane, not a face."""
+        if self.status is None:
+            return False
+        matched = self.status >= 0
+        if not matched.any():
+            return False
+        none = np.all(self.status[matched] == STATUSES.index("no_overlap"))
+        return bool(none or np.max(self.overlap[matched]) < MIN_FACE_OVERLAP)
 
     @property
     def best(self) -> int:
@@ -319,11 +350,13 @@ class Matcher:
             )
         return self._pool
 
-    def iter_blocks(self, probes, scorings, indices=None, icp_options=None, chunk: int | None = None):
+    def iter_blocks(self, probes, scorings, indices=None, icp_options=None, chunk: int | None = None,
+                    details: bool = False):
         """Yield ``(probe_index, gallery_indices, block (K, len))`` as blocks finish.
 
         ``indices`` restricts the gallery (default: all of it); ``chunk`` gallery faces per task
         (default: about 4 tasks per worker and probe; 1 in-process so progress is smooth).
+        ``details``: the block is ``match_scores``'s tuple (scores, status, kept, overlap).
         """
         probes = [as_probe(p, f"probe {i}") for i, p in enumerate(probes)]
         scorings = tuple(scorings)
@@ -338,10 +371,11 @@ class Matcher:
             surfaces = self.gallery.surfaces
             for i, probe in enumerate(probes):
                 for sl in slices:
-                    yield i, sl, match_scores(probe, [surfaces[j] for j in sl], scorings, options, self.warm_start)
+                    yield i, sl, match_scores(probe, [surfaces[j] for j in sl], scorings, options, self.warm_start,
+                                              details)
             return
         pool = self._get_pool()
-        futures = {pool.submit(_worker_block, probe, sl, scorings, options, self.warm_start): (i, sl)
+        futures = {pool.submit(_worker_block, probe, sl, scorings, options, self.warm_start, details): (i, sl)
                    for i, probe in enumerate(probes) for sl in slices}
         try:
             from concurrent.futures import as_completed
@@ -368,10 +402,11 @@ class Matcher:
         probe = as_probe(probe)
         g = len(self.gallery)
         stage = np.full(g, FULL, dtype=np.int8)
+        status = np.full(g, -1, dtype=np.int8)
+        kept, overlap = np.full(g, np.nan), np.full(g, np.nan)
         shortlist, candidates = pruning.counts(g) if pruning is not None else (g, g)
-        if candidates >= g:
-            scores = self.scores([probe], [scoring])[0, 0]
-        else:
+        best = np.arange(g)
+        if candidates < g:
             subset = probe[np.random.default_rng(0).permutation(len(probe))[: max(3, pruning.points)]]
             scores = self.gallery.prefilter_scores(subset, scoring.p_rate)
             stage[:] = PREFILTER
@@ -379,11 +414,14 @@ class Matcher:
             scores[short] = self.gallery.registered_scores(subset, scoring.p_rate, short, pruning.iterations)
             stage[short] = REGISTERED
             best = short[np.argsort(scores[short], kind="stable")[:candidates]]
-            for _, sl, block in self.iter_blocks([probe], [scoring], indices=best):
-                scores[sl] = block[0]
             stage[best] = FULL
+        else:
+            scores = np.full(g, np.nan)
+        for _, sl, (block, st, kp, ov) in self.iter_blocks([probe], [scoring], indices=best, details=True):
+            scores[sl], status[sl], kept[sl], overlap[sl] = block[0], st[0], kp[0], ov[0]
         order = np.lexsort((scores, -stage))
-        return Ranking(scores=scores, stage=stage, order=order, seconds=time.perf_counter() - start)
+        return Ranking(scores=scores, stage=stage, order=order, seconds=time.perf_counter() - start,
+                       status=status, kept=kept, overlap=overlap)
 
 
 PREPARE_MODES = ("none", "align", "align+crop")
