@@ -13,6 +13,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -61,8 +62,9 @@ def finite_float(text: str) -> float:
 def check_output(path, what: str, extensions=None, image: bool = False) -> None:
     """ValueError/OSError now when ``path`` could not be written at the end of the work: a wrong
     extension (``extensions``, or one OpenCV cannot write for ``image``), a folder in its place,
-    or no permission to write it or to create it in its nearest existing folder. Creates nothing;
-    ``-`` (stdout) and None pass."""
+    or no permission to write it or to create it in its nearest existing folder (tried with a
+    temporary file there, removed at once: permissions alone say nothing for root or a read-only
+    disk). ``-`` (stdout) and None pass."""
     if path is None or str(path) == "-":
         return
     p = Path(path)
@@ -76,16 +78,29 @@ def check_output(path, what: str, extensions=None, image: bool = False) -> None:
     if p.is_dir():
         raise IsADirectoryError(f"{what} {p} is a folder, not a file")
     if p.exists():
-        if not os.access(p, os.W_OK):
-            raise PermissionError(f"{what} {p} is not writable")
+        try:
+            with open(p, "ab"):  # append mode, nothing written: the file stays as it is
+                pass
+        except OSError as exc:
+            raise PermissionError(f"{what} {p} is not writable ({exc.strerror})") from None
         return
     parent = p.absolute().parent
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir():
         raise NotADirectoryError(f"{what} {p}: {parent} is a file, not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise PermissionError(f"{what} {p}: the folder {parent} is not writable")
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as exc:
+        raise PermissionError(f"{what} {p}: nothing can be written in {parent} ({exc.strerror})") from None
+
+
+def with_folder(path) -> Path:
+    """``path``, its folder created first (``check_output`` lets outputs name folders to create)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    return p
 
 
 def check_output_folder(path, what: str) -> None:
@@ -94,8 +109,7 @@ def check_output_folder(path, what: str) -> None:
     if p.exists() and not p.is_dir():
         raise NotADirectoryError(f"{what} {p} is a file, not a folder")
     if p.is_dir():
-        if not os.access(p, os.W_OK | os.X_OK):
-            raise PermissionError(f"{what} {p} is not writable")
+        check_output(p / "_", what)
         return
     check_output(p, what)
 

@@ -324,9 +324,9 @@ def main(argv):
     }
     _cli.write_json(args.json, report)
     if args.plot:
-        _plot(args.plot, result)
+        _plot(_cli.with_folder(args.plot), result)
     if args.npz:
-        np.savez_compressed(args.npz, scores=result.scores, pca_scores=result.pca_scores, labels=np.array(result.labels),
+        np.savez_compressed(_cli.with_folder(args.npz), scores=result.scores, pca_scores=result.pca_scores, labels=np.array(result.labels),
                             probes=np.array([names[i] for i in result.probe_index]),
                             gallery=np.array([names[i] for i in result.gallery_index]))
     return 0

@@ -165,7 +165,7 @@ def main(argv):
     }
     _cli.write_json(args.json, report)
     if args.csv:
-        with open(args.csv, "w", newline="") as fh:
+        with open(_cli.with_folder(args.csv), "w", newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(["probe"] + names)
             for path, row in zip(probe_files, scores):

@@ -122,9 +122,9 @@ def main(argv):
                                   refine=not args.no_refine)
     times["crop_depth_points_ms"] = (time.perf_counter() - t) * 1000
     t = time.perf_counter()
-    write_point_ply(args.out, cloud.points, cloud.colors)
+    write_point_ply(_cli.with_folder(args.out), cloud.points, cloud.colors)
     if args.depth_map:
-        np.save(args.depth_map, cloud.depth)
+        np.save(_cli.with_folder(args.depth_map), cloud.depth)
     times["write_ms"] = (time.perf_counter() - t) * 1000
     times["total_ms"] = (time.perf_counter() - t0) * 1000
     peak = _peak_mb()

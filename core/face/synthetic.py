@@ -494,3 +494,24 @@ def _lip_bridges(faces, x, y, disp, geo: _Geometry, spacing: float) -> np.ndarra
     dy = disp[:, 1][faces]
     opened = (dy.max(axis=1) - dy.min(axis=1)) > 0.35 * spacing
     return straddle & in_mouth & opened
+
+
+def sphere_mesh(radius: float = 80.0, n: int = 22, center=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """A triangulated sphere without its two polar caps (``n`` rings of ``2n`` vertices), mm:
+    a surface that is not a face, for checks that must refuse one."""
+    th, ph = np.meshgrid(np.linspace(0.1, np.pi - 0.1, n), np.linspace(0, 2 * np.pi, 2 * n, endpoint=False),
+                         indexing="ij")
+    v = radius * np.c_[(np.sin(th) * np.cos(ph)).ravel(), (np.sin(th) * np.sin(ph)).ravel(), np.cos(th).ravel()]
+    i = np.arange(n * 2 * n).reshape(n, 2 * n)
+    j = np.roll(i, -1, axis=1)
+    a, b, c, d = i[:-1].ravel(), j[:-1].ravel(), j[1:].ravel(), i[1:].ravel()
+    return v + np.asarray(center, dtype=np.float64), np.r_[np.c_[a, b, c], np.c_[a, c, d]]
+
+
+def plane_mesh(size: float = 200.0, n: int = 30, z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """A flat square ``size`` mm wide at height ``z``, ``n`` x ``n`` vertices: not a face either."""
+    x, y = np.meshgrid(np.linspace(-size / 2, size / 2, n), np.linspace(-size / 2, size / 2, n))
+    v = np.c_[x.ravel(), y.ravel(), np.full(n * n, float(z))]
+    i = np.arange(n * n).reshape(n, n)
+    a, b, c, d = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()
+    return v, np.r_[np.c_[a, b, c], np.c_[a, c, d]]

@@ -10,8 +10,12 @@ from __future__ import annotations
 import numpy as np
 
 
+MAX_COORDINATE = 1e50  # beyond, the fourth powers geometry needs (areas squared) overflow float64
+
+
 def as_points(points, name: str = "points", min_count: int = 1) -> np.ndarray:
-    """``points`` as a finite (N, 3) float64 array, or a ValueError naming what is wrong."""
+    """``points`` as a finite (N, 3) float64 array with coordinates within ``MAX_COORDINATE``,
+    or a ValueError naming what is wrong."""
     arr = np.asarray(points, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
@@ -20,6 +24,10 @@ def as_points(points, name: str = "points", min_count: int = 1) -> np.ndarray:
     if not np.isfinite(arr).all():
         bad = int((~np.isfinite(arr)).any(axis=1).sum())
         raise ValueError(f"{name} has {bad} point(s) with NaN or infinite coordinates")
+    if arr.size and np.abs(arr).max() > MAX_COORDINATE:
+        bad = int((np.abs(arr) > MAX_COORDINATE).any(axis=1).sum())
+        raise ValueError(f"{name} has {bad} point(s) with coordinates beyond {MAX_COORDINATE:g} in size: "
+                         f"no scan spans that far, and products of such numbers overflow")
     return arr
 
 

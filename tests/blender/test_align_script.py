@@ -110,3 +110,30 @@ def test_a_real_scanner_point_cloud_is_triangulated_aligned_and_cropped(tmp_path
     assert entry["input_kind"] == "range image" and entry["faces"] > 1.7 * entry["vertices"]
     assert entry["symmetry_residual_mm"] < 1.5
     assert 1800 <= read_ply_vertex_count(Path(entry["output"])) <= 2200
+
+
+def test_same_stems_and_unwritable_outputs_are_refused_before_any_work(scans, tmp_path):
+    root, _ = scans
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    for folder in ("a", "b"):
+        (tmp_path / folder / "p0.obj").write_text((root / "a.obj").read_text())
+    (tmp_path / "p0.ply").write_bytes(b"")  # same stem as p0.obj, another extension
+    (tmp_path / "file").write_text("x")
+    for inputs, json_path, words in (
+        ((tmp_path / "a" / "p0.obj", tmp_path / "b" / "p0.obj"), tmp_path / "r.json", "share the name 'p0'"),
+        ((tmp_path / "a" / "p0.obj", tmp_path / "p0.ply"), tmp_path / "r.json", "share the name 'p0'"),
+        ((root / "a.obj",), tmp_path / "file" / "r.json", "is a file, not a folder"),
+    ):
+        out = run(*inputs, "--out", tmp_path / "out", "--json", json_path)
+        assert out.returncode == 2 and words in out.stderr and len(out.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "out").exists() and not (tmp_path / "r.json").exists()
+
+
+@pytest.mark.parametrize("factor, unit", [(0.001, "metres"), (1000.0, "1/1000 mm")])
+def test_a_face_in_other_units_is_named(tmp_path, factor, unit):
+    face = synthetic_face(n_vertices=1500)
+    write_obj(tmp_path / "f.obj", face.vertices * factor, face.faces)
+    out = run(tmp_path / "f.obj", "--out", tmp_path / "out", "--json", tmp_path / "r.json")
+    assert out.returncode == 2 and f"looks like {unit}" in out.stderr and "one millimetre" in out.stderr
+    assert not (tmp_path / "out").exists()

@@ -248,3 +248,18 @@ def test_modal_job_escape_cancels_before_finishing(fr):
     assert state == {"CANCELLED"} and failing.reports[-1] == ({"ERROR"}, "bad step")
     assert failing.execute(_Context()) == {"CANCELLED"}
     assert _job_operator(fr).execute(_Context()) == {"FINISHED"}
+
+
+def test_script_refuses_nan_parameters_and_scans_of_one_name_before_any_work(tmp_path, core):
+    face = core["synthetic"].synthetic_face(n_vertices=400)
+    _write_obj(tmp_path / "ref.obj", face.vertices, face.faces)
+    (tmp_path / "a").mkdir()
+    for scan in ("scan.obj", "a/scan.obj"):
+        _write_obj(tmp_path / scan, face.vertices, face.faces)
+    common = ("--reference", tmp_path / "ref.obj", "--out", tmp_path / "out", "--json", tmp_path / "r.json")
+    for extra, words in ((("--scan", tmp_path / "scan.obj", "--beta", "nan"), "finite number"),
+                         (("--scan", tmp_path / "scan.obj", "--lambda", "nan"), "finite number"),
+                         (("--scan", tmp_path / "scan.obj", tmp_path / "a" / "scan.obj"), "share the name 'scan'")):
+        run = _run_script(*common, *extra)
+        assert run.returncode == 2 and words in run.stderr and len(run.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "out").exists() and not (tmp_path / "r.json").exists()

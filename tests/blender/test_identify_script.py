@@ -109,3 +109,30 @@ def test_bad_arguments_and_folders_exit_2_with_one_line(folders, tmp_path):
     out = run("--gallery", tmp_path / "nowhere", "--probes", folders / "probes", "--json", tmp_path / "r.json")
     assert out.returncode == 2 and "no such folder" in out.stderr
     assert not (tmp_path / "r.json").exists()
+
+
+def test_each_match_has_its_status_and_a_plane_probe_is_flagged_not_a_face(folders, tmp_path):
+    from facerecon.core.synthetic import plane_mesh
+
+    probes = tmp_path / "probes"
+    probes.mkdir()
+    write_obj(probes / "plane.obj", *plane_mesh(n=25, z=-20))
+    (probes / "smile.obj").write_text((folders / "probes" / "a_smile.obj").read_text())
+    out = run("--gallery", folders / "gallery", "--probes", probes, "--max-iterations", "30",
+              "--json", tmp_path / "r.json", "--csv", tmp_path / "s.csv")
+    assert out.returncode == 2
+    assert out.stderr.startswith("plane.obj: not a face") and (tmp_path / "s.csv").exists()
+    report = {p["probe"]: p for p in json.loads((tmp_path / "r.json").read_text())["probes"]}
+    assert report["plane.obj"]["not_a_face"] and not report["smile.obj"]["not_a_face"]
+    assert report["smile.obj"]["best"] == "person1.obj"
+    for entry in report["smile.obj"]["ranking"]:
+        assert entry["status"] in ("converged", "max_iterations", "no_overlap")
+        assert entry["kept_share"] == pytest.approx(0.5, abs=0.01) and 0 <= entry["overlap"] <= 1
+    assert report["smile.obj"]["ranking"][0]["overlap"] > 0.5 > report["plane.obj"]["max_overlap"]
+
+
+def test_unwritable_outputs_are_refused_before_any_work(folders, tmp_path):
+    (tmp_path / "file").write_text("x")
+    out = run("--gallery", folders / "gallery", "--probes", folders / "probes", "--json", tmp_path / "r.json",
+              "--csv", tmp_path / "file" / "s.csv")
+    assert out.returncode == 2 and "--csv" in out.stderr and not (tmp_path / "r.json").exists()

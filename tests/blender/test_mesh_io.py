@@ -117,3 +117,35 @@ def test_a_vertex_only_mesh_object_on_a_scanner_grid_is_triangulated_when_read(e
     empty_scene.collection.objects.link(obj)
     v, f = bridge.read_mesh(obj)
     assert len(f) == pytest.approx(2 * 39 * 39, rel=0.02) and len(data.polygons) == 0  # the object is untouched
+
+
+def _patched(path, offset, data):
+    blob = bytearray(path.read_bytes())
+    blob[offset:offset + len(data)] = data
+    path.write_bytes(bytes(blob))
+
+
+@pytest.mark.parametrize("ext", [".ply", ".obj", ".stl"])
+def test_a_nan_coordinate_in_the_file_is_refused_not_read_as_zero(empty_scene, mesh_io, tmp_path, ext):
+    v, f = _asymmetric_mesh()
+    path = tmp_path / f"face{ext}"
+    mesh_io.save_mesh(path, v, f)
+    if ext == ".obj":
+        path.write_text(path.read_text().replace("\nv ", "\nv nan 0 0 #", 1))
+    else:
+        start = path.read_bytes().index(b"end_header\n") + 11 if ext == ".ply" else 84 + 12
+        _patched(path, start, np.array([np.nan, np.inf], "<f4").tobytes())
+    before = scene_state()
+    with pytest.raises(ValueError, match=r"face\S* (1|2) vertex coordinate value\(s\) in the file are NaN or infinite"):
+        mesh_io.load_mesh(path)
+    assert scene_state() == before
+
+
+def test_binary_ply_faces_out_of_range_are_refused_not_dropped(empty_scene, mesh_io, tmp_path):
+    v, f = _asymmetric_mesh()
+    path = tmp_path / "face.ply"
+    mesh_io.save_mesh(path, v, f)
+    start = path.read_bytes().index(b"end_header\n") + 11 + 12 * len(v)
+    _patched(path, start + 1 + 4, np.uint32(len(v) + 3).tobytes())  # first face, second corner
+    with pytest.raises(ValueError, match=r"1 face\(s\) in the file index vertices outside"):
+        mesh_io.load_mesh(path)

@@ -106,3 +106,34 @@ def test_write_json_converts_numpy_dataclasses_and_non_finite(tmp_path):
         "counts": [0, 1, 2], "flag": True, "nan": None, "values": [1.0, None],
         "path": str(tmp_path), "7": [1, 2],
     }
+
+
+@pytest.mark.parametrize("text", ["nan", "inf", "-inf", "NaN"])
+def test_finite_float_refuses_nan_and_inf(text):
+    import argparse
+
+    with pytest.raises(argparse.ArgumentTypeError, match="finite number"):
+        _cli.finite_float(text)
+    assert _cli.finite_float("2.5") == 2.5
+
+
+def test_check_output_finds_what_could_not_be_written_later(tmp_path):
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "folder").mkdir()
+    _cli.check_output(tmp_path / "new" / "deeper" / "r.json", "--json")  # folders to be created: fine
+    _cli.check_output("-", "--json")
+    _cli.check_output(None, "--csv")
+    assert not (tmp_path / "new").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["file", "folder"]
+    with pytest.raises(NotADirectoryError, match="is a file, not a folder"):
+        _cli.check_output(tmp_path / "file" / "r.json", "--json")
+    with pytest.raises(IsADirectoryError, match="is a folder"):
+        _cli.check_output(tmp_path / "folder", "--json")
+    with pytest.raises(ValueError, match="must end in .npz"):
+        _cli.check_output(tmp_path / "scores.dat", "--npz", (".npz",))
+    with pytest.raises(ValueError, match="OpenCV cannot write '.xyz'"):
+        _cli.check_output(tmp_path / "fig.xyz", "--plot", image=True)
+    _cli.check_output(tmp_path / "fig.png", "--plot", image=True)
+    with pytest.raises(NotADirectoryError):
+        _cli.check_output_folder(tmp_path / "file", "--out")
+    _cli.check_output_folder(tmp_path / "folder", "--out")
+    assert (tmp_path / "file").read_text() == "x" and list((tmp_path / "folder").iterdir()) == []

@@ -165,3 +165,16 @@ def test_transfer_points_follows_the_mesh(face):
     moved = deformation.transfer_points(mids, V, F, V + field)
     expected = ((V + field)[F[:10, 0]] + (V + field)[F[:10, 1]] + (V + field)[F[:10, 2]]) / 3
     np.testing.assert_allclose(moved, expected, atol=1e-9)
+
+
+def test_a_face_bent_onto_a_sphere_or_a_plane_is_refused_a_face_onto_a_face_is_not():
+    ref = synthetic.synthetic_face(n_vertices=300)
+    other = synthetic.synthetic_face(synthetic.random_identity(np.random.default_rng(4)),
+                                     synthetic.FaceExpression(smile=0.8), n_vertices=500)
+    options = dict(method="cpd", max_iterations=10)
+    res = deformation.recover_deformation(ref.vertices, ref.faces, other.vertices, other.faces, **options)
+    assert deformation.check_plausible(res, ref.vertices, other.vertices, other.faces) < deformation.MAX_PLACED_GAP
+    for v, f in (synthetic.sphere_mesh(n=12, center=(0, 0, -80)), synthetic.plane_mesh(n=16, z=-20)):
+        res = deformation.recover_deformation(ref.vertices, ref.faces, v, f, **options)
+        with pytest.raises(ValueError, match="does not look like the reference's kind of surface"):
+            deformation.check_plausible(res, ref.vertices, v, f)

@@ -123,3 +123,40 @@ def test_ict_face_region_drops_ears_and_neck(ict):
     np.testing.assert_array_equal(face[tip], 0.0)
     with pytest.raises(ValueError, match="region"):
         ict.face(region="ears")
+
+
+def _model_arrays(n=10):
+    rng = np.random.default_rng(0)
+    mean = rng.normal(0, 40, (n, 3))
+    mean[0] = [0.0, 0.0, 100.0]
+    return dict(mean=mean, identity_deltas=rng.normal(size=(2, n, 3)), expression_deltas=rng.normal(size=(1, n, 3)),
+                expression_names=np.array(["jawOpen"]), triangles=np.array([[0, 1, 2], [2, 3, 4]]))
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda a: a["triangles"].__setitem__((1, 1), -1), r"triangles index vertices -1\.\.4"),
+    (lambda a: a["triangles"].__setitem__((1, 1), 10), r"triangles index vertices 0\.\.10, but the mean has 10"),
+    (lambda a: a["mean"].__setitem__((3, 1), np.nan), "mean has 1 NaN"),
+    (lambda a: a["identity_deltas"].__setitem__((0, 3, 1), np.inf), "identity basis has 1 NaN or infinite"),
+    (lambda a: a.pop("expression_names"), "lacks 'expression_names'"),
+    (lambda a: a.pop("triangles"), "not a known face model"),
+    (lambda a: a.__setitem__("mean", np.zeros((0, 3))), r"mean shape must be \(N, 3\)"),
+    (lambda a: a.__setitem__("triangles", np.zeros((0, 3), int)), "non-empty"),
+    (lambda a: a.__setitem__("expression_names", np.array(["a", "b"])), "inconsistent shapes"),
+])
+def test_a_broken_model_file_is_refused_with_the_reason(tmp_path, change, message):
+    arrays = _model_arrays()
+    change(arrays)
+    np.savez(tmp_path / "m.npz", **arrays)
+    with pytest.raises(ValueError, match=message):
+        load_face_model(tmp_path / "m.npz")
+
+
+def test_an_empty_or_one_array_model_file_is_a_value_error(tmp_path):
+    (tmp_path / "empty.npz").write_bytes(b"")
+    with pytest.raises(ValueError, match="not a readable .npz"):
+        load_face_model(tmp_path / "empty.npz")
+    np.save(tmp_path / "array.npy", np.zeros(3))
+    (tmp_path / "array.npy").rename(tmp_path / "array.npz")
+    with pytest.raises(ValueError, match="one array"):
+        load_face_model(tmp_path / "array.npz")

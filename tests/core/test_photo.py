@@ -345,3 +345,16 @@ def test_srgb_conversions_round_trip():
     x = np.linspace(0, 1, 101, dtype=np.float32)
     np.testing.assert_allclose(linear_to_srgb(srgb_to_linear(x)), x, atol=1e-5)
     assert srgb_to_linear(np.float32(0.5)) == pytest.approx(0.2140, abs=1e-4)
+
+
+@pytest.mark.parametrize("mode", photo_depth.MODES)
+def test_a_greyscale_photo_works_in_every_mode_like_its_colour_original(astronaut, mode):
+    import cv2
+
+    grey = cv2.cvtColor(astronaut, cv2.COLOR_RGB2GRAY)
+    colour = photo.photo_to_points(astronaut, mode=mode, cell_size=2)
+    got = photo.photo_to_points(grey, mode=mode, cell_size=2)
+    assert len(got.points) > 0.8 * len(colour.points)
+    both = np.isfinite(got.depth) & np.isfinite(colour.depth)
+    assert both.sum() > 0.8 * np.isfinite(colour.depth).sum()
+    assert np.corrcoef(got.depth[both], colour.depth[both])[0, 1] > 0.8

@@ -98,3 +98,34 @@ def test_ply_round_trip(tmp_path):
     np.testing.assert_allclose(q, p, rtol=1e-6, atol=1e-4)
     np.testing.assert_array_equal(c8, np.rint(c * 255).astype(np.uint8))
     assert (tmp_path / "p.ply").read_bytes().startswith(b"ply\nformat binary_little_endian 1.0\n")
+
+
+def test_a_truncated_png_is_refused_without_decoder_noise(photo_png, tmp_path):
+    blob = photo_png.read_bytes()
+    (tmp_path / "cut.png").write_bytes(blob[: len(blob) // 2])
+    res = _run(tmp_path / "cut.png", "--out", tmp_path / "x.ply", env_cache=tmp_path)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [res.stderr.strip()] and "truncated PNG" in res.stderr
+    assert "libpng" not in res.stderr and not (tmp_path / "x.ply").exists()
+
+
+def test_unwritable_outputs_are_found_before_any_work(photo_png, tmp_path):
+    (tmp_path / "file").write_text("a file, not a folder")
+    for option in ("--depth-map", "--json"):
+        target = tmp_path / "file" / ("d.npy" if option == "--depth-map" else "r.json")
+        res = _run(photo_png, "--out", tmp_path / "x.ply", option, target, env_cache=tmp_path)
+        assert res.returncode == 2 and "is a file, not a folder" in res.stderr
+        assert not (tmp_path / "x.ply").exists()
+
+
+def test_nan_arguments_are_refused(photo_png, tmp_path):
+    res = _run(photo_png, "--out", tmp_path / "x.ply", "--strength", "nan", env_cache=tmp_path)
+    assert res.returncode == 2 and "finite number" in res.stderr
+
+
+def test_outputs_in_folders_yet_to_be_made_are_written(photo_png, tmp_path):
+    out, depth = tmp_path / "new" / "x.ply", tmp_path / "other" / "d.npy"
+    res = _run(photo_png, "--out", out, "--depth-map", depth, "--mode", "brightness", "--cell-size", "4",
+               env_cache=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert out.stat().st_size > 0 and np.load(depth).shape == (400, 320)

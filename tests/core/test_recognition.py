@@ -161,3 +161,18 @@ def test_warm_start_chains_each_p_rate_from_the_previous_transform(gallery, face
     for (_, previous, _), (_, _, initial) in zip(results[:2], results[1:3]):
         np.testing.assert_array_equal(initial[0], previous.rotation)
         np.testing.assert_array_equal(initial[1], previous.translation)
+
+
+def test_each_match_carries_its_status_kept_share_and_overlap_and_a_plane_is_not_a_face(gallery, faces):
+    from facerecon.core.icp import STATUSES
+    from facerecon.core.synthetic import plane_mesh
+
+    _, neutral, _ = faces
+    with Matcher(gallery, icp_options={"max_iterations": 30}) as m:
+        face = m.rank(neutral[0], Scoring(0.5))
+        plane = m.rank(plane_mesh(z=-20)[0], Scoring(0.5))
+    assert face.status_name(face.best) == "converged" and face.best == 0
+    np.testing.assert_allclose(face.kept, 0.5, atol=0.01)
+    assert face.overlap[0] > 0.6 and not face.not_a_face
+    assert all(plane.status_name(j) in STATUSES for j in range(N_IDENTITIES))
+    assert plane.overlap.max() < recognition.MIN_FACE_OVERLAP and plane.not_a_face
