@@ -142,9 +142,9 @@ def main(argv):
             _match_details(entry, rankings[i], order)
             if entry["not_a_face"]:
                 not_faces.append(path.name)
-                print(f"{path.name}: not a face like the gallery's: at most {100 * entry['max_overlap']:.0f} % of "
-                      f"its points come within {OVERLAP_MM:g} mm of any gallery face (under "
-                      f"{100 * MIN_FACE_OVERLAP:.0f} %); its ranking means nothing", file=sys.stderr)
+                print(f"{path.name}: overlaps no gallery face: at most {100 * entry['max_overlap']:.0f} % of its "
+                      f"points come within {OVERLAP_MM:g} mm of one (under {100 * MIN_FACE_OVERLAP:.0f} %); not a face, "
+                      f"or not in the gallery's frame: its ranking means nothing", file=sys.stderr)
         if per_probe[i] is not None:
             entry["seconds"] = per_probe[i]
         results.append(entry)

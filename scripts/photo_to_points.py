@@ -107,7 +107,7 @@ def main(argv):
     if args.box is None:
         box = photo.largest_face(loaded.grey8()) / loaded.scale
     else:
-        box = np.asarray(args.box, dtype=_cli.finite_float)
+        box = np.asarray(args.box, dtype=float)
     times["detect_ms"] = (time.perf_counter() - t) * 1000
     prior = None
     if args.prior_mesh:

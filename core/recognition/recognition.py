@@ -41,7 +41,10 @@ DEPTH_GRID = DepthGrid(-70.0, 70.0, -70.0, 110.0, 2.0)  # the crop ellipse with 
 PAPER_P_RATES = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0)
 SINGLE_PAIR = "single"  # score_rate: E from the single best pair
 OVERLAP_MM = 2.0  # a probe point this close to the gallery surface at the final pose overlaps it
-MIN_FACE_OVERLAP = 0.25  # a probe overlapping no gallery face by this share is not a face
+# A probe overlapping no gallery face by this share is not a face (or not in the gallery's frame).
+# Measured with p = 0.5: ICT faces of other people, smiling or surprised, overlap 0.44-0.66 (the
+# same person 0.72-1.0); a sphere or a plane 0.03-0.13 (procedural gallery faces).
+MIN_FACE_OVERLAP = 0.25
 
 
 def check_p_rate(p_rate, name: str = "p_rate"):

@@ -121,7 +121,7 @@ def test_each_match_has_its_status_and_a_plane_probe_is_flagged_not_a_face(folde
     out = run("--gallery", folders / "gallery", "--probes", probes, "--max-iterations", "30",
               "--json", tmp_path / "r.json", "--csv", tmp_path / "s.csv")
     assert out.returncode == 2
-    assert out.stderr.startswith("plane.obj: not a face") and (tmp_path / "s.csv").exists()
+    assert out.stderr.startswith("plane.obj: overlaps no gallery face") and (tmp_path / "s.csv").exists()
     report = {p["probe"]: p for p in json.loads((tmp_path / "r.json").read_text())["probes"]}
     assert report["plane.obj"]["not_a_face"] and not report["smile.obj"]["not_a_face"]
     assert report["smile.obj"]["best"] == "person1.obj"
