@@ -198,7 +198,6 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
     def plan(self, context, obj):
         from . import bridge
         from ..core.face.align import align_face
-
         from ..core.geometry.mesh import check_millimetres
 
         settings = _settings(context)
@@ -287,9 +286,11 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
         from ..core.geometry import rigid
         from ..core.face.align import align_face
         from ..core.face.crop import crop_face
+        from ..core.geometry.mesh import check_millimetres
 
         settings = _settings(context)
         local, f = _local_mesh(obj)
+        check_millimetres(local, f"'{obj.name}'")
         m = canonical_matrix(obj)
         if m is None:  # not aligned yet: align on the fly
             world = bridge.world_matrix(obj)

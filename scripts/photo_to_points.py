@@ -111,9 +111,11 @@ def main(argv):
     times["detect_ms"] = (time.perf_counter() - t) * 1000
     prior = None
     if args.prior_mesh:
+        from facerecon.core.geometry.mesh import check_millimetres
         from facerecon.facerecon_addon.mesh_io import load_mesh
 
         prior = load_mesh(args.prior_mesh)
+        check_millimetres(prior[0], os.path.basename(args.prior_mesh))
     t = time.perf_counter()
     geometry = photo.crop_geometry(box, args.margin)
     cloud = photo.cloud_from_crop(photo.crop_image(loaded, geometry), geometry, mode=args.mode,

@@ -168,3 +168,12 @@ def test_registered_undoable_and_in_the_panel(fr):
     settings = bpy.context.scene.facerecon_align
     assert (settings.x1, settings.y1, settings.a, settings.b) == (0.0, 20.0, 60.0, 80.0)
     assert settings.tilt == pytest.approx(20.0)
+
+
+def test_a_face_in_metres_is_refused_with_the_unit(empty_scene, bridge, core):
+    face = core["synthetic"].synthetic_face(n_vertices=1200)
+    obj = bridge.new_mesh_object("FaceInMetres", face.vertices / 1000.0, face.faces)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    _fails(bpy.ops.facerecon.align_face, "looks like metres")
+    _fails(bpy.ops.facerecon.crop_face, "looks like metres")
