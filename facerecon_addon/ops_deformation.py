@@ -102,15 +102,20 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
         steps = deformation.iter_recover_deformation(
             ref_v, ref_f, scan_v, scan_f, method=s.method, bases=s.bases, weight=s.weight, beta=s.beta,
             lam=s.lam, w=s.outliers, max_iterations=s.max_iterations)
-        return reference.name, scan.name, steps
+        return reference.name, scan.name, steps, (ref_v, scan_v, scan_f)
 
     def _steps(self, job):
-        """Yield the fraction done; the result ends up in ``self._result``."""
+        """Yield the fraction done; the result ends up in ``self._result``. A field that bends the
+        reference into another kind of surface (``core.deformation.check_plausible``) is a
+        ValueError: the operator cancels and writes nothing."""
+        from ..core import deformation
+
         steps = job[2]
         while True:
             try:
                 fraction = next(steps)
             except StopIteration as stop:
+                deformation.check_plausible(stop.value, *job[3])
                 self._result = stop.value
                 return
             yield fraction
@@ -121,7 +126,7 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
         from . import bridge
         from ..core.geometry import colormap, rigid
 
-        ref_name, scan_name, _ = job
+        ref_name, scan_name = job[:2]
         res = self._result
         s = _settings(context)
         reference = bpy.data.objects[ref_name]
