@@ -1,11 +1,12 @@
 """Broken files and arguments through the scripts: exit code, first stderr line, files left.
 
-    python benchmarks/bad_input.py [--keep DIR] [--only WORD]
+    python benchmarks/bad_input.py [--keep DIR] [--only WORD] [--scripts DIR]
 
 Every case of issue 14 (wrong results with exit 0, lost files, tracebacks and wrong messages) is
 built in a temporary folder from a procedural face (``core.synthetic``; no shared data needed) and
 run as a user would run it, one subprocess per case. Prints a Markdown table: the case, the
 command, the exit code, the first line on stderr and the files the run left in its output folder.
+``--scripts`` runs another checkout's scripts on the same inputs (the table before a change).
 """
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
@@ -178,6 +179,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keep", help="build the inputs in this folder and keep it")
     parser.add_argument("--only", help="run only the cases whose name contains this")
+    parser.add_argument("--scripts", default=str(SCRIPTS), help="the scripts folder to run (default: this checkout's)")
     args = parser.parse_args()
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="facerecon-bad-input-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -189,7 +191,8 @@ def main():
             continue
         shutil.rmtree(work / "out", ignore_errors=True)
         t0 = time.perf_counter()
-        run = subprocess.run([sys.executable, str(SCRIPTS / argv[0]), *argv[1:]], capture_output=True, text=True)
+        run = subprocess.run([sys.executable, str(Path(args.scripts) / argv[0]), *argv[1:]], capture_output=True,
+                             text=True)
         seconds = time.perf_counter() - t0
         first = next((line for line in run.stderr.splitlines() if line.strip()), "")
         left = sorted(p.name for p in (work / "out").iterdir()) if (work / "out").is_dir() else []
