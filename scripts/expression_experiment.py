@@ -127,6 +127,7 @@ def _from_folder(args):
     from facerecon.core.recognition.recognition import prepare_face
 
     files = _meshdir.mesh_files(args.source, "data")
+    _meshdir.distinct_stems(files, "scans")  # one scan per SUBJECT_EXPRESSION_TAKE (and --save-scans name)
     labels = []
     for f in files:
         try:
