@@ -46,6 +46,7 @@ def build_inputs(work: Path) -> dict:
     """Every input file of the table, written into ``work``; returns named paths."""
     import cv2
 
+    from facerecon.core import face_model
     from facerecon.core.synthetic import FaceExpression, plane_mesh, random_identity, sphere_mesh, synthetic_face
     from facerecon.facerecon_addon.mesh_io import save_mesh
 
@@ -94,16 +95,21 @@ def build_inputs(work: Path) -> dict:
     save_mesh(work / "ref.ply", ref.vertices, ref.faces)
     save_mesh(work / "sphere.ply", *sphere_mesh(n=18, center=(0, 0, -80)))
     save_mesh(work / "plane.ply", *plane_mesh(n=24, z=-20))
-    # face models
-    np.savez(work / "neg_triangles.npz", mean=v, identity_deltas=np.zeros((1, len(v), 3)),
-             expression_deltas=np.zeros((1, len(v), 3)), expression_names=np.array(["jawOpen"]),
-             triangles=np.where(np.arange(len(f))[:, None] == 0, -1, f))
-    np.savez(work / "nan_mean.npz", mean=np.where(np.arange(len(v))[:, None] == 3, np.nan, v),
-             identity_deltas=np.zeros((1, len(v), 3)), expression_deltas=np.zeros((1, len(v), 3)),
-             expression_names=np.array(["jawOpen"]), triangles=f)
+    # face models: ICT-like files (the blendshapes its expression classes need), one flaw each
+    names = sorted({s for weights in face_model._ICT_CLASSES.values() for s in weights})
+    model = dict(mean=v, identity_deltas=np.zeros((1, len(v), 3)), expression_names=np.array(names),
+                 expression_deltas=np.zeros((len(names), len(v), 3)), triangles=f)
+    np.savez(work / "neg_triangles.npz", **{**model, "triangles": np.where(np.arange(len(f))[:, None] == 0, -1, f)})
+    np.savez(work / "nan_mean.npz", **{**model, "mean": np.where(np.arange(len(v))[:, None] == 3, np.nan, v)})
     (work / "empty.npz").write_bytes(b"")
-    np.savez(work / "no_names.npz", mean=v, identity_deltas=np.zeros((1, len(v), 3)),
-             expression_deltas=np.zeros((1, len(v), 3)), triangles=f)
+    np.savez(work / "no_names.npz", **{k: a for k, a in model.items() if k != "expression_names"})
+    # a small expression-experiment folder: two people, neutral twice and smiling once
+    (work / "expr").mkdir(exist_ok=True)
+    for s, seed in (("s01", 11), ("s02", 12)):
+        person = random_identity(np.random.default_rng(seed))
+        for name, expression in (("neutral_1", None), ("neutral_2", None), ("smile_1", FaceExpression(smile=0.8))):
+            scan = synthetic_face(person, expression, n_vertices=600)
+            save_mesh(work / "expr" / f"{s}_{name}.ply", scan.vertices, scan.faces)
     # photos
     photo = sorted((ROOT.parent / "shared" / "data" / "real_photos").glob("*.jpg"))
     if photo:
@@ -152,11 +158,11 @@ def cases(w: Path):
         ("align, unwritable --json", ["align.py", str(w / "good.ply"), "--out", out, "--json", unwritable]),
         ("identify, unwritable --csv", ["identify.py", "--gallery", str(w / "gallery"), "--probes",
                                         str(w / "probe_face"), *js, "--csv", unwritable]),
-        ("expression_experiment, unwritable --npz", ["expression_experiment.py", "--data", str(w / "gallery"),
+        ("expression_experiment, unwritable --npz", ["expression_experiment.py", "--data", str(w / "expr"),
                                                      *js, "--npz", str(w / "a_file.txt" / "s.npz")]),
-        ("expression_experiment, --npz without .npz", ["expression_experiment.py", "--data", str(w / "gallery"),
+        ("expression_experiment, --npz without .npz", ["expression_experiment.py", "--data", str(w / "expr"),
                                                        *js, "--npz", str(w / "out" / "scores.dat")]),
-        ("expression_experiment, --plot out.xyz", ["expression_experiment.py", "--data", str(w / "gallery"),
+        ("expression_experiment, --plot out.xyz", ["expression_experiment.py", "--data", str(w / "expr"),
                                                    *js, "--plot", str(w / "out" / "fig.xyz")]),
         ("photo_to_points, unwritable --depth-map", ["photo_to_points.py", str(w / "grey.jpg"), "--out",
                                                      str(w / "out" / "p.ply"), "--depth-map",
@@ -184,7 +190,7 @@ def main():
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="facerecon-bad-input-"))
     work.mkdir(parents=True, exist_ok=True)
     build_inputs(work)
-    print("| case | command | exit | first stderr line | files left in the output folder |")
+    print("| case | command | exit | first stderr line (and the last, when a failing run wrote more) | files left in the output folder |")
     print("|---|---|---|---|---|")
     for name, argv in cases(work):
         if args.only and args.only not in name:
@@ -194,10 +200,13 @@ def main():
         run = subprocess.run([sys.executable, str(Path(args.scripts) / argv[0]), *argv[1:]], capture_output=True,
                              text=True)
         seconds = time.perf_counter() - t0
-        first = next((line for line in run.stderr.splitlines() if line.strip()), "")
+        lines = [line for line in run.stderr.splitlines() if line.strip()]
+        first = lines[0] if lines else ""
+        if len(lines) > 1 and run.returncode:  # progress lines first: the reason is the last line
+            first += f" ... last: {lines[-1]}"
         left = sorted(p.name for p in (work / "out").iterdir()) if (work / "out").is_dir() else []
         shown = " ".join(a.replace(str(work) + "/", "") for a in argv)
-        print(f"| {name} | `{shown}` | {run.returncode} | {first[:220].replace('|', '/')} | "
+        print(f"| {name} | `{shown}` | {run.returncode} | {first[:400].replace('|', '/')} | "
               f"{', '.join(left) or '-'} ({seconds:.0f} s) |", flush=True)
     if not args.keep:
         shutil.rmtree(work, ignore_errors=True)
