@@ -46,8 +46,8 @@ def build_inputs(work: Path) -> dict:
     """Every input file of the table, written into ``work``; returns named paths."""
     import cv2
 
-    from facerecon.core import face_model
-    from facerecon.core.synthetic import FaceExpression, plane_mesh, random_identity, sphere_mesh, synthetic_face
+    from facerecon.core.face.synthetic import FaceExpression, plane_mesh, random_identity, sphere_mesh, synthetic_face
+    from facerecon.evaluation import face_model
     from facerecon.facerecon_addon.mesh_io import save_mesh
 
     p = {}

@@ -20,7 +20,7 @@ import bpy
 import numpy as np
 
 from ..core.geometry.point_text import FORMATS as TEXT_POINT_FORMATS
-from ..core.mesh_file_check import check_mesh_file
+from ..core.geometry.mesh_file_check import check_mesh_file
 from . import bridge
 
 FORMATS = (".ply", ".obj", ".stl")
@@ -95,7 +95,7 @@ def load_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     triangulated as range images when their points lie on a scanner's grid (``core.geometry.range_image``);
     :func:`load_scan` also says which it was. OSError when the file cannot be read, ValueError when it
     holds no triangle mesh and no range image, or numbers the importer would change
-    (``core.mesh_file_check``: non-finite coordinates, PLY faces out of range).
+    (``core.geometry.mesh_file_check``: non-finite coordinates, PLY faces out of range).
     """
     scan = load_scan(path)
     return scan.vertices, scan.faces

@@ -106,7 +106,7 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
 
     def _steps(self, job):
         """Yield the fraction done; the result ends up in ``self._result``. A field that bends the
-        reference into another kind of surface (``core.deformation.check_plausible``) is a
+        reference into another kind of surface (``core.deformation.deformation.check_plausible``) is a
         ValueError: the operator cancels and writes nothing."""
         from ..core import deformation
 

@@ -19,7 +19,7 @@ The JSON holds, per probe file, the gallery files ranked best first with their s
 time of each step; ``--csv`` writes the probe x gallery score matrix. With ICP, every fully matched
 entry also has the run's ``status`` (converged / max_iterations / no_overlap), ``kept_share`` (of
 the pairs) and ``overlap`` (share of probe points within 2 mm of that face at the final pose); a
-probe that overlaps no gallery face (``core.recognition.Ranking.not_a_face``: a sphere, a plane) is
+probe that overlaps no gallery face (``core.recognition.recognition.Ranking.not_a_face``: a sphere, a plane) is
 flagged ``not_a_face`` in the JSON and on stderr, and the script exits 2 after writing its files.
 """
 

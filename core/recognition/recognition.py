@@ -180,7 +180,7 @@ def match_scores(probe: np.ndarray, surfaces, scorings, icp_options=None, warm_s
 
     One ``partial_icp`` run per distinct p-rate and surface; every scoring with that p-rate reads
     its E from that run. ``warm_start``: see the module docstring. ``details``: also return the
-    run's status (index into ``core.icp.STATUSES``, int8), its kept share of the pairs and its
+    run's status (index into ``core.registration.icp.STATUSES``, int8), its kept share of the pairs and its
     overlap (share of probe points within ``OVERLAP_MM`` of the surface), each of the same shape.
     """
     icp_options = dict(icp_options or {})
@@ -239,7 +239,7 @@ class Ranking:
     ranking scored each entry (``FULL`` for all without pruning); ``order`` (G,) gallery indices
     best first: fully matched entries by score, then the registered ones, then the prefiltered ones;
     ``seconds`` wall time. Of each fully matched entry (NaN / -1 for the others): ``status`` (G,)
-    index into ``core.icp.STATUSES``, ``kept`` (G,) the kept share of the pairs, ``overlap`` (G,)
+    index into ``core.registration.icp.STATUSES``, ``kept`` (G,) the kept share of the pairs, ``overlap`` (G,)
     the share of probe points within ``OVERLAP_MM`` of that face at the final pose.
     """
 

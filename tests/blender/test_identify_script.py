@@ -112,7 +112,7 @@ def test_bad_arguments_and_folders_exit_2_with_one_line(folders, tmp_path):
 
 
 def test_each_match_has_its_status_and_a_plane_probe_is_flagged_not_a_face(folders, tmp_path):
-    from facerecon.core.synthetic import plane_mesh
+    from facerecon.core.face.synthetic import plane_mesh
 
     probes = tmp_path / "probes"
     probes.mkdir()

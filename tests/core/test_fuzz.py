@@ -17,13 +17,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from facerecon.core import cpd, deformation, harmonics, mesh, pixel_shuffle, point_ply, profile, recognition, rigid
-from facerecon.core import segment, simplify
-from facerecon.core.align import align_face
-from facerecon.core.icp import partial_icp
-from facerecon.core.mesh_file_check import check_mesh_file
-from facerecon.core.surface import Surface, closest_on_triangles
-from facerecon.core.synthetic import synthetic_face
+from facerecon.core.deformation import deformation, harmonics
+from facerecon.core.face import profile, segment
+from facerecon.core.geometry import mesh, point_ply, rigid, simplify
+from facerecon.core.photo import pixel_shuffle
+from facerecon.core.recognition import recognition
+from facerecon.core.registration import cpd
+from facerecon.core.face.align import align_face
+from facerecon.core.registration.icp import partial_icp
+from facerecon.core.geometry.mesh_file_check import check_mesh_file
+from facerecon.core.geometry.surface import Surface, closest_on_triangles
+from facerecon.core.face.synthetic import synthetic_face
 
 FUZZ = settings(max_examples=40, deadline=timedelta(seconds=5), derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from facerecon.core.mesh_file_check import check_mesh_file
+from facerecon.core.geometry.mesh_file_check import check_mesh_file
 
 V = np.array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [10, 10, 1.0]])
 F = np.array([[0, 1, 2], [1, 3, 2]])

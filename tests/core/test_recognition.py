@@ -164,8 +164,8 @@ def test_warm_start_chains_each_p_rate_from_the_previous_transform(gallery, face
 
 
 def test_each_match_carries_its_status_kept_share_and_overlap_and_a_plane_is_not_a_face(gallery, faces):
-    from facerecon.core.icp import STATUSES
-    from facerecon.core.synthetic import plane_mesh
+    from facerecon.core.face.synthetic import plane_mesh
+    from facerecon.core.registration.icp import STATUSES
 
     _, neutral, _ = faces
     with Matcher(gallery, icp_options={"max_iterations": 30}) as m:
