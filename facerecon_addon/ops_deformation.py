@@ -96,8 +96,7 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
         ref_v, ref_f = bridge.read_mesh(reference)
         inputs.same_vertex_count(reference, len(ref_v), "reference")
         scan_v, scan_f = bridge.read_mesh(scan)
-        for obj, v in ((reference, ref_v), (scan, scan_v)):
-            check_millimetres(v, f"'{obj.name}'")
+        check_millimetres(ref_v, f"'{reference.name}'")  # the scan may be in other units: CPD finds the scale
         s = _settings(context)
         steps = deformation.iter_recover_deformation(
             ref_v, ref_f, scan_v, scan_f, method=s.method, bases=s.bases, weight=s.weight, beta=s.beta,

@@ -22,22 +22,23 @@ def mesh_files(folder, what: str = "folder") -> list[Path]:
     return files
 
 
-def read_scans(files) -> list:
-    """``[mesh_io.Scan, ...]`` of ``files``, each a face in millimetres
-    (``core.geometry.mesh.check_millimetres``); a ValueError names the file that failed."""
+def read_scans(files, millimetres: bool = True) -> list:
+    """``[mesh_io.Scan, ...]`` of ``files``, each a face in millimetres (``millimetres``:
+    ``core.geometry.mesh.check_millimetres``); a ValueError names the file that failed."""
     from facerecon.core.geometry.mesh import check_millimetres
     from facerecon.facerecon_addon.mesh_io import load_scan
 
     scans = []
     for f in files:
         scans.append(load_scan(f))
-        check_millimetres(scans[-1].vertices, Path(f).name)
+        if millimetres:
+            check_millimetres(scans[-1].vertices, Path(f).name)
     return scans
 
 
-def read_meshes(files) -> list:
+def read_meshes(files, millimetres: bool = True) -> list:
     """``[(vertices, faces), ...]`` of :func:`read_scans`."""
-    return [(s.vertices, s.faces) for s in read_scans(files)]
+    return [(s.vertices, s.faces) for s in read_scans(files, millimetres)]
 
 
 def distinct_stems(files, what: str = "inputs") -> None:

@@ -71,8 +71,9 @@ def main(argv):
     _cli.check_output_folder(args.out, "--out")
     _cli.check_output(args.json, "--json")
     _meshdir.distinct_stems(args.scan, "scans")
-    (ref_v, ref_f), *scan_meshes = _meshdir.read_meshes([args.reference, *args.scan])
-    scans = list(zip(map(Path, args.scan), scan_meshes))
+    ref_v, ref_f = _meshdir.read_meshes([args.reference])[0]
+    # the scans may be in other units: cpd-mm and cpd estimate the scale (ICP refuses a mismatch)
+    scans = list(zip(map(Path, args.scan), _meshdir.read_meshes(args.scan, millimetres=False)))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results, refused = [], []
