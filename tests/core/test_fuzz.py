@@ -202,10 +202,16 @@ def test_manifold_harmonics(m, count):
         only_value_error(harmonics.manifold_harmonics, m[0], m[1], count, weight)
 
 
+@pytest.fixture(scope="module")
+def small_face():
+    sf = synthetic_face(n_vertices=200)
+    return sf.vertices, sf.faces
+
+
 @FEW
 @given(meshes, st.sampled_from(deformation.METHODS))
-def test_recover_deformation_of_degenerate_references(face, m, method):
-    v, f = face
+def test_recover_deformation_of_degenerate_references(small_face, m, method):
+    v, f = small_face
     only_value_error(deformation.recover_deformation, m[0], m[1], v, f, method=method, bases=3, max_iterations=3)
     only_value_error(deformation.recover_deformation, v, f, m[0], m[1], method=method, bases=3, max_iterations=3)
 
