@@ -107,7 +107,7 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
         """Yield the fraction done; the result ends up in ``self._result``. A field that bends the
         reference into another kind of surface (``core.deformation.deformation.check_plausible``) is a
         ValueError: the operator cancels and writes nothing."""
-        from ..core import deformation
+        from ..core.deformation import deformation
 
         steps = job[2]
         while True:

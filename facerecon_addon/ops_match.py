@@ -59,7 +59,7 @@ class FACERECON_OT_match_faces(inputs.ObjectModeOperator, bpy.types.Operator):
         from . import bridge
         from ..core.geometry import colormap, rigid
         from ..core.registration.icp import partial_icp
-        from ..core.geometry.mesh import check_millimetres
+        from ..core.geometry.mesh import as_points, check_millimetres
         from ..core.geometry.surface import Surface
 
         settings = _settings(context)
@@ -69,7 +69,7 @@ class FACERECON_OT_match_faces(inputs.ObjectModeOperator, bpy.types.Operator):
             points = bridge.read_positions(probe)
             inputs.same_vertex_count(probe, len(points), "probe")
             check_millimetres(ref_v, f"Reference '{reference.name}'")
-            check_millimetres(points, f"Probe '{probe.name}'")
+            check_millimetres(as_points(points, f"Probe '{probe.name}'", min_count=3), f"Probe '{probe.name}'")
             surface = Surface(ref_v, ref_f)
             result = partial_icp(points, surface, icp_settings.p_rate(settings), **icp_settings.options(settings))
         except ValueError as exc:

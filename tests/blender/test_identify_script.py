@@ -105,7 +105,7 @@ def test_bad_arguments_and_folders_exit_2_with_one_line(folders, tmp_path):
     assert out.returncode == 2 and "face.obj" in out.stderr and out.stderr.count("\n") == 1
     (tmp_path / "empty").mkdir()
     out = run("--gallery", tmp_path / "empty", "--probes", folders / "probes", "--json", tmp_path / "r.json")
-    assert out.returncode == 2 and "holds no mesh files" in out.stderr and out.stderr.count("\n") == 1
+    assert out.returncode == 2 and "holds no mesh or point files" in out.stderr and out.stderr.count("\n") == 1
     out = run("--gallery", tmp_path / "nowhere", "--probes", folders / "probes", "--json", tmp_path / "r.json")
     assert out.returncode == 2 and "no such folder" in out.stderr
     assert not (tmp_path / "r.json").exists()
