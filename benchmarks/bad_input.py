@@ -186,6 +186,8 @@ def main():
     parser.add_argument("--keep", help="build the inputs in this folder and keep it")
     parser.add_argument("--only", help="run only the cases whose name contains this")
     parser.add_argument("--scripts", default=str(SCRIPTS), help="the scripts folder to run (default: this checkout's)")
+    parser.add_argument("--timeout", type=float, default=600.0,
+                        help="seconds before a run is stopped and reported as still working (default 600)")
     args = parser.parse_args()
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="facerecon-bad-input-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -197,8 +199,12 @@ def main():
             continue
         shutil.rmtree(work / "out", ignore_errors=True)
         t0 = time.perf_counter()
-        run = subprocess.run([sys.executable, str(Path(args.scripts) / argv[0]), *argv[1:]], capture_output=True,
-                             text=True)
+        try:
+            run = subprocess.run([sys.executable, str(Path(args.scripts) / argv[0]), *argv[1:]], capture_output=True,
+                                 text=True, timeout=args.timeout)
+        except subprocess.TimeoutExpired as stopped:
+            err = stopped.stderr.decode() if isinstance(stopped.stderr, bytes) else (stopped.stderr or "")
+            run = subprocess.CompletedProcess(argv, f"still working after {args.timeout:g} s, stopped", "", err)
         seconds = time.perf_counter() - t0
         lines = [line for line in run.stderr.splitlines() if line.strip()]
         first = lines[0] if lines else ""
