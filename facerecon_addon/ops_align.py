@@ -176,10 +176,12 @@ class FACERECON_OT_align_face(_EachSelectedFace, bpy.types.Operator):
 
     def plan(self, context, obj):
         from ..core.face.align import align_face
+        from ..core.geometry.mesh import check_millimetres
         from . import bridge
 
         settings = _settings(context)
         v, f = bridge.read_mesh(obj)
+        check_millimetres(v, f"'{obj.name}'")
         return align_face(v, f, tilt_deg=settings.tilt, segment=settings.segment)
 
     def apply(self, context, results):
@@ -236,10 +238,12 @@ class FACERECON_OT_crop_face(_EachSelectedFace, bpy.types.Operator):
         from ..core.face.align import align_face
         from ..core.face.crop import crop_face
         from ..core.geometry import rigid
+        from ..core.geometry.mesh import check_millimetres
         from . import bridge
 
         settings = _settings(context)
         local, f = bridge.read_local_mesh(obj)
+        check_millimetres(local, f"'{obj.name}'")
         m = canonical_matrix(obj)
         if m is None:  # not aligned yet: align on the fly
             world = bridge.world_matrix(obj)

@@ -92,25 +92,32 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
     def _prepare(self, context):
         """(reference name, scan name, progress generator) or a ValueError."""
         from ..core.deformation import deformation
+        from ..core.geometry.mesh import check_millimetres
         from . import bridge
 
         reference, scan = inputs.active_and_other_mesh(context, "reference", "scan")
         ref_v, ref_f = bridge.read_mesh(reference)
         inputs.same_vertex_count(reference, len(ref_v), "reference")
         scan_v, scan_f = bridge.read_mesh(scan)
+        check_millimetres(ref_v, f"'{reference.name}'")  # the scan may be in other units: CPD finds the scale
         s = _settings(context)
         steps = deformation.iter_recover_deformation(
             ref_v, ref_f, scan_v, scan_f, method=s.method, bases=s.bases, weight=s.weight, beta=s.beta,
             lam=s.lam, w=s.outliers, max_iterations=s.max_iterations)
-        return reference.name, scan.name, steps
+        return reference.name, scan.name, steps, (ref_v, scan_v, scan_f)
 
     def _steps(self, job):
-        """Yield the fraction done; the result ends up in ``self._result``."""
+        """Yield the fraction done; the result ends up in ``self._result``. A field that bends the
+        reference into another kind of surface (``core.deformation.deformation.check_plausible``) is a
+        ValueError: the operator cancels and writes nothing."""
+        from ..core.deformation import deformation
+
         steps = job[2]
         while True:
             try:
                 fraction = next(steps)
             except StopIteration as stop:
+                deformation.check_plausible(stop.value, *job[3])
                 self._result = stop.value
                 return
             yield fraction
@@ -121,7 +128,7 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
         from ..core.geometry import colormap, rigid
         from . import bridge
 
-        ref_name, scan_name, _ = job
+        ref_name, scan_name = job[:2]
         res = self._result
         s = _settings(context)
         reference = bpy.data.objects[ref_name]

@@ -13,6 +13,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,73 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def error(self, message):
         fail(f"{self.prog}: error: {message} (see --help)")
+
+
+def finite_float(text: str) -> float:
+    """argparse ``type`` for a float that must be finite: ``nan`` and ``inf`` would pass every
+    ``<= 0`` check and fail much later, blaming the data."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def check_output(path, what: str, extensions=None, image: bool = False) -> None:
+    """ValueError/OSError now when ``path`` could not be written at the end of the work: a wrong
+    extension (``extensions``, or one OpenCV cannot write for ``image``), a folder in its place,
+    or no permission to write it or to create it in its nearest existing folder (tried with a
+    temporary file there, removed at once: permissions alone say nothing for root or a read-only
+    disk). ``-`` (stdout) and None pass."""
+    if path is None or str(path) == "-":
+        return
+    p = Path(path)
+    if extensions is not None and p.suffix.lower() not in extensions:
+        raise ValueError(f"{what} {p} must end in {' or '.join(extensions)}")
+    if image:
+        import cv2
+
+        if not p.suffix or not cv2.haveImageWriter(str(p)):
+            raise ValueError(f"{what} {p}: OpenCV cannot write '{p.suffix or '(no extension)'}' images; use .png")
+    if p.is_dir():
+        raise IsADirectoryError(f"{what} {p} is a folder, not a file")
+    if p.exists():
+        try:
+            with open(p, "ab"):  # append mode, nothing written: the file stays as it is
+                pass
+        except OSError as exc:
+            raise PermissionError(f"{what} {p} is not writable ({exc.strerror})") from None
+        return
+    parent = p.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise NotADirectoryError(f"{what} {p}: {parent} is a file, not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as exc:
+        raise PermissionError(f"{what} {p}: nothing can be written in {parent} ({exc.strerror})") from None
+
+
+def with_folder(path) -> Path:
+    """``path``, its folder created first (``check_output`` lets outputs name folders to create)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def check_output_folder(path, what: str) -> None:
+    """Like :func:`check_output` for a folder the script creates (or writes into)."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise NotADirectoryError(f"{what} {p} is a file, not a folder")
+    if p.is_dir():
+        check_output(p / "_", what)
+        return
+    check_output(p, what)
 
 
 def fail(message: str, code: int = 2):

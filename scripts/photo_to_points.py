@@ -78,16 +78,16 @@ def parse_args(argv):
     p.add_argument("--out", required=True, help="output point cloud, .ply")
     p.add_argument("--mode", choices=MODES, default="prior", help="depth mode (default: prior)")
     p.add_argument("--cell-size", type=int, default=1, help="keep one pixel in C*C (default 1: all)")
-    p.add_argument("--scale", type=float, default=1.0)
-    p.add_argument("--rotate", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
+    p.add_argument("--scale", type=_cli.finite_float, default=1.0)
+    p.add_argument("--rotate", type=_cli.finite_float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
                    help="rotation in degrees about x, y, z")
-    p.add_argument("--strength", type=float, default=photo.DEFAULT_STRENGTH, help="depth strength in mm")
+    p.add_argument("--strength", type=_cli.finite_float, default=photo.DEFAULT_STRENGTH, help="depth strength in mm")
     p.add_argument("--normalize", action="store_true", help="stretch the face's brightness to 0..1 first")
     p.add_argument("--no-refine", action="store_true",
                    help="prior mode: skip the per-pixel shading refinement (about 40 %% less time, less accurate)")
-    p.add_argument("--margin", type=float, default=photo.DEFAULT_MARGIN,
+    p.add_argument("--margin", type=_cli.finite_float, default=photo.DEFAULT_MARGIN,
                    help=f"crop margin around the face box, in box widths per side (default {photo.DEFAULT_MARGIN})")
-    p.add_argument("--box", type=float, nargs=4, metavar=("X", "Y", "W", "H"),
+    p.add_argument("--box", type=_cli.finite_float, nargs=4, metavar=("X", "Y", "W", "H"),
                    help="face box in pixels (skips face detection)")
     p.add_argument("--prior-mesh", help="mesh (.ply/.obj/.stl, canonical frame, mm) used as the face prior")
     p.add_argument("--depth-map", help="also save the 400 x 320 depth map (mm, NaN off the face) as .npy")
@@ -118,6 +118,8 @@ def main(argv):
     from facerecon.core.photo.photo_image import load_photo
 
     args = parse_args(argv)
+    for path, what in ((args.out, "--out"), (args.depth_map, "--depth-map"), (args.json, "--json")):
+        _cli.check_output(path, what)  # before any work
     times = {}
     t0 = time.perf_counter()
     loaded = load_photo(args.image)
@@ -130,9 +132,11 @@ def main(argv):
     times["detect_ms"] = (time.perf_counter() - t) * 1000
     prior = None
     if args.prior_mesh:
+        from facerecon.core.geometry.mesh import check_millimetres
         from facerecon.facerecon_addon.mesh_io import load_mesh
 
         prior = load_mesh(args.prior_mesh)
+        check_millimetres(prior[0], os.path.basename(args.prior_mesh))
     t = time.perf_counter()
     geometry = photo.crop_geometry(box, args.margin)
     cloud = photo.cloud_from_crop(photo.crop_image(loaded, geometry), geometry, mode=args.mode,
@@ -141,9 +145,9 @@ def main(argv):
                                   refine=not args.no_refine, cache_dir=_cache_dir() if args.mode == "prior" else None)
     times["crop_depth_points_ms"] = (time.perf_counter() - t) * 1000
     t = time.perf_counter()
-    write_point_ply(args.out, cloud.points, cloud.colors)
+    write_point_ply(_cli.with_folder(args.out), cloud.points, cloud.colors)
     if args.depth_map:
-        np.save(args.depth_map, cloud.depth)
+        np.save(_cli.with_folder(args.depth_map), cloud.depth)
     times["write_ms"] = (time.perf_counter() - t) * 1000
     times["total_ms"] = (time.perf_counter() - t0) * 1000
     peak = _peak_mb()

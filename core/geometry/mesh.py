@@ -12,8 +12,12 @@ import numpy as np
 from ..errors import BadMesh
 
 
+MAX_COORDINATE = 1e50  # beyond, the fourth powers geometry needs (areas squared) overflow float64
+
+
 def as_points(points, name: str = "points", min_count: int = 1) -> np.ndarray:
-    """``points`` as a finite (N, 3) float64 array, or a ValueError naming what is wrong."""
+    """``points`` as a finite (N, 3) float64 array with coordinates within ``MAX_COORDINATE``,
+    or a ValueError naming what is wrong."""
     arr = np.asarray(points, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise BadMesh(f"{name} must have shape (N, 3), got {arr.shape}")
@@ -22,7 +26,39 @@ def as_points(points, name: str = "points", min_count: int = 1) -> np.ndarray:
     if not np.isfinite(arr).all():
         bad = int((~np.isfinite(arr)).any(axis=1).sum())
         raise BadMesh(f"{name} has {bad} point(s) with NaN or infinite coordinates")
+    if arr.size and np.abs(arr).max() > MAX_COORDINATE:
+        bad = int((np.abs(arr) > MAX_COORDINATE).any(axis=1).sum())
+        raise BadMesh(f"{name} has {bad} point(s) with coordinates beyond {MAX_COORDINATE:g} in size: "
+                      f"no scan spans that far, and products of such numbers overflow")
     return arr
+
+
+FACE_SIZE_MM = (150.0, 300.0)  # how far a face (forehead to chin, cheek to cheek) spans
+_METRES_BELOW = 5.0  # a face (0.15-0.3) or a whole body (2) in metres
+_MICROMETRES_ABOVE = 20_000.0
+
+
+def check_millimetres(vertices, name: str = "mesh") -> float:
+    """The mesh's extent (the largest 1st-99th percentile range of a coordinate, so a few stray
+    vertices do not count) when it fits a face measured in millimetres; else a BadMesh (a ValueError) saying
+    which unit the size looks like (metres or 1/1000 mm): one unit here is one millimetre.
+
+    The scripts and operators call it on every face they are given; the algorithms' own limits
+    (sphere radii, ICP's overlap, the crop ellipse) are in millimetres.
+    """
+    v = as_points(vertices, f"{name} vertices")
+    lo, hi = np.percentile(v, [1.0, 99.0], axis=0)
+    extent = float(np.max(hi - lo))
+    span = f"{FACE_SIZE_MM[0]:g}-{FACE_SIZE_MM[1]:g} mm"
+    if extent < _METRES_BELOW:
+        raise BadMesh(
+            f"{name} is {extent:.3g} units across, where a face spans about {span}: its size looks like "
+            f"metres. One unit here is one millimetre; scale the mesh by 1000 first")
+    if extent > _MICROMETRES_ABOVE:
+        raise BadMesh(
+            f"{name} is {extent:.3g} units across, where a face spans about {span}: its size looks like "
+            f"1/1000 mm (micrometres). One unit here is one millimetre; scale the mesh by 0.001 first")
+    return extent
 
 
 def validate_mesh(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.ndarray]:

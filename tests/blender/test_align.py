@@ -185,3 +185,12 @@ def test_a_scanner_point_cloud_as_loose_vertices_is_aligned(empty_scene, bridge,
     assert bpy.ops.facerecon.align_face() == {"FINISHED"}
     tip = np.array(obj["fr_canonical_matrix"]).reshape(4, 4) @ np.r_[face.nose_tip, 1.0]
     assert np.linalg.norm(tip[:3]) < 2.0 and len(obj.data.polygons) == 0
+
+
+def test_a_face_in_metres_is_refused_with_the_unit(empty_scene, bridge, core):
+    face = core["synthetic"].synthetic_face(n_vertices=1200)
+    obj = bridge.new_mesh_object("FaceInMetres", face.vertices / 1000.0, face.faces)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    _fails(bpy.ops.facerecon.align_face, "looks like metres")
+    _fails(bpy.ops.facerecon.crop_face, "looks like metres")

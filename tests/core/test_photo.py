@@ -347,3 +347,16 @@ def test_srgb_conversions_round_trip():
     np.testing.assert_allclose(linear, srgb_to_linear(x.astype(np.float64)), rtol=1e-6)  # one rule, two precisions
     assert srgb_to_linear(np.float32(0.5)) == pytest.approx(0.2140, abs=1e-4)
     np.testing.assert_array_equal(srgb_to_linear([-0.5, 1.5]), [0.0, 1.0])  # clipped to [0, 1]
+
+
+@pytest.mark.parametrize("mode", photo_depth.MODES)
+def test_a_greyscale_photo_works_in_every_mode_like_its_colour_original(astronaut, mode):
+    import cv2
+
+    grey = cv2.cvtColor(astronaut, cv2.COLOR_RGB2GRAY)
+    colour = photo.photo_to_points(astronaut, mode=mode, cell_size=2)
+    got = photo.photo_to_points(grey, mode=mode, cell_size=2)
+    assert len(got.points) > 0.8 * len(colour.points)
+    both = np.isfinite(got.depth) & np.isfinite(colour.depth)
+    assert both.sum() > 0.8 * np.isfinite(colour.depth).sum()
+    assert np.corrcoef(got.depth[both], colour.depth[both])[0, 1] > 0.8

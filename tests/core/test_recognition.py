@@ -180,3 +180,18 @@ def test_align_and_crop_preparation_simplifies_to_the_papers_resolution():
     assert len(full) > 2 * PREPARE_VERTICES
     with pytest.raises(ValueError, match="target_vertices"):
         prepare_face(raw.vertices, raw.faces, "align+crop", 2.5)
+
+
+def test_each_match_carries_its_status_kept_share_and_overlap_and_a_plane_is_not_a_face(gallery, faces):
+    from facerecon.core.face.synthetic import plane_mesh
+    from facerecon.core.registration.icp import STATUSES
+
+    _, neutral, _ = faces
+    with Matcher(gallery, icp_options={"max_iterations": 30}) as m:
+        face = m.rank(neutral[0], Scoring(0.5))
+        plane = m.rank(plane_mesh(z=-20)[0], Scoring(0.5))
+    assert face.status_name(face.best) == "converged" and face.best == 0
+    np.testing.assert_allclose(face.kept, 0.5, atol=0.01)
+    assert face.overlap[0] > 0.6 and not face.not_a_face
+    assert all(plane.status_name(j) in STATUSES for j in range(N_IDENTITIES))
+    assert plane.overlap.max() < recognition.MIN_FACE_OVERLAP and plane.not_a_face
