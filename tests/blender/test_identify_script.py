@@ -15,6 +15,7 @@ import _bootstrap  # noqa: E402,F401
 
 from facerecon.core.face.synthetic import FaceExpression, random_identity, synthetic_face  # noqa: E402
 from facerecon.core.geometry import rigid  # noqa: E402
+from facerecon.core.registration.trim import FACE_P_RATE  # noqa: E402
 from facerecon.evaluation.scanner import range_scan  # noqa: E402
 
 
@@ -127,7 +128,8 @@ def test_each_match_has_its_status_and_a_plane_probe_is_flagged_not_a_face(folde
     assert report["smile.obj"]["best"] == "person1.obj"
     for entry in report["smile.obj"]["ranking"]:
         assert entry["status"] in ("converged", "max_iterations", "no_overlap")
-        assert entry["kept_share"] == pytest.approx(0.5, abs=0.01) and 0 <= entry["overlap"] <= 1
+        assert entry["kept_share"] == pytest.approx(FACE_P_RATE, abs=0.01)  # the default --p-rate
+        assert 0 <= entry["overlap"] <= 1
     assert report["smile.obj"]["ranking"][0]["overlap"] > 0.5 > report["plane.obj"]["max_overlap"]
 
 
