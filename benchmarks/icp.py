@@ -47,11 +47,8 @@ import numpy as np
 
 from facerecon.core.face.synthetic import synthetic_face
 from facerecon.core.geometry import rigid
-<<<<<<< HEAD
-from facerecon.core.geometry.surface import Surface
-=======
 from facerecon.core.geometry.mesh import vertex_normals
->>>>>>> i16
+from facerecon.core.geometry.surface import Surface
 from facerecon.core.registration.icp import partial_icp
 from facerecon.evaluation.probes import partial_probe, sample_surface
 
