@@ -25,7 +25,9 @@ def write_ply(path, v, f, binary=True, order="<", quads=False):
 
 
 def write_obj(path, v, f):
-    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in v] + ["f " + " ".join(str(i + 1) for i in r) for r in f]
+    # float(): numpy 2's repr of a scalar is "np.float64(...)", not a number an OBJ reader parses
+    lines = [f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in v]
+    lines += ["f " + " ".join(str(i + 1) for i in r) for r in f]
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -35,7 +37,7 @@ def write_stl(path, v, f, binary=True):
         tri["v"] = v[f]
         path.write_bytes(b"\0" * 80 + np.uint32(len(f)).tobytes() + tri.tobytes())
         return
-    body = "".join("facet normal 0 0 1\nouter loop\n" + "".join(f"vertex {a!r} {b!r} {c!r}\n" for a, b, c in v[r])
+    body = "".join("facet normal 0 0 1\nouter loop\n" + "".join(f"vertex {float(a)!r} {float(b)!r} {float(c)!r}\n" for a, b, c in v[r])
                    + "endloop\nendfacet\n" for r in f)
     path.write_text(f"solid s\n{body}endsolid s\n")
 
