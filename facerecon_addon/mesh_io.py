@@ -19,12 +19,11 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..core.geometry.point_text import FORMATS as TEXT_POINT_FORMATS
+from ..core.geometry.point_text import FORMATS as POINT_FORMATS  # text point clouds, read only
 from ..core.geometry.mesh_file_check import check_mesh_file
 from . import bridge
 
 FORMATS = (".ply", ".obj", ".stl")
-POINT_FORMATS = TEXT_POINT_FORMATS  # text point clouds (``core.geometry.point_text``), read only
 INPUT_FORMATS = FORMATS + POINT_FORMATS
 ATTRIBUTE_FORMATS = (".ply",)  # formats that keep point attributes; OBJ and STL hold geometry only
 _NO_CONVERSION = dict(forward_axis="Y", up_axis="Z", global_scale=1.0)
