@@ -145,6 +145,23 @@ def painted_albedo(vertices: np.ndarray, marks: FaceMarks) -> np.ndarray:
     return albedo
 
 
+HAIR = np.array([0.10, 0.06, 0.035])
+
+
+def with_hair(albedo: np.ndarray, vertices: np.ndarray, marks: FaceMarks, rng: np.random.Generator) -> np.ndarray:
+    """Hair painted above a wavy hair-line 30-45 mm above the brows and behind the ears' front."""
+    v = np.asarray(vertices, float)
+    brow_y = max(b[:, 1].max() for b in marks.brows)
+    brow_z = min(b[:, 2].min() for b in marks.brows)
+    rise = rng.uniform(30.0, 45.0)
+    phase, wave = rng.uniform(0, 2 * np.pi), rng.uniform(2.0, 6.0)
+    line = brow_y + rise + wave * np.sin(v[:, 0] / 18.0 + phase) - 0.004 * v[:, 0] ** 2
+    hair = (v[:, 1] > line) | ((v[:, 2] < brow_z - 45.0) & (v[:, 1] > brow_y - 10.0))
+    out = np.array(albedo, float, copy=True)
+    out[hair] = HAIR * rng.uniform(0.8, 2.5)
+    return out
+
+
 def with_eyeballs(vertices: np.ndarray, faces: np.ndarray, marks: FaceMarks, radius: float = 11.5):
     """The mesh plus two eyeball spheres behind its eye openings (for models with open eye holes)."""
     vs, fs, n = [vertices], [faces], len(vertices)
@@ -166,13 +183,20 @@ def _key(*arrays, **params) -> str:
 
 def render_face(vertices, faces, albedo, label: str, light_degrees: float = 0.0, width: int = 384,
                 height: int = 480, mm_per_pixel: float = 0.55, centre_xy=(0.0, 0.0), samples: int = 24,
-                out_dir: Path = OUT) -> RenderedFace:
-    """Render (cached) and return the PNG with its true depth; ``light_degrees`` turns the sun about +y."""
+                out_dir: Path = OUT, suns=None, background: float = 0.03) -> RenderedFace:
+    """Render (cached) and return the PNG with its true depth; ``light_degrees`` turns the sun about +y.
+
+    ``suns``: instead, a list of ((x, y, z) Euler rotation in degrees, energy) suns (a sun with
+    rotation 0 shines along -z, onto the face; -30 about x lights it from 30 degrees above);
+    ``background``: the grey world's level, the ambient light.
+    """
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     a = np.asarray(albedo, np.float64)
     params = dict(light=float(light_degrees), w=width, h=height, mm=mm_per_pixel, c=tuple(map(float, centre_xy)),
                   s=samples, v=2)
+    if suns is not None:
+        params.update(suns=repr([(tuple(map(float, r)), float(e)) for r, e in suns]), bg=float(background))
     key = _key(v, f, a, **params)
     out_dir.mkdir(parents=True, exist_ok=True)
     png = out_dir / f"{label}_{key}.png"
@@ -185,11 +209,12 @@ def render_face(vertices, faces, albedo, label: str, light_degrees: float = 0.0,
     truth = depth_image(v, f[front], grid)[::-1]
     assert truth.shape == (height, width), truth.shape
     if not png.exists():
-        _render(v, f, a, png, light_degrees, width, height, mm_per_pixel, centre_xy, samples)
+        _render(v, f, a, png, light_degrees, width, height, mm_per_pixel, centre_xy, samples, suns, background)
     return RenderedFace(path=png, true_depth=truth, mm_per_pixel=mm_per_pixel, label=label)
 
 
-def _render(v, f, albedo, png, light_degrees, width, height, mm_per_pixel, centre_xy, samples):
+def _render(v, f, albedo, png, light_degrees, width, height, mm_per_pixel, centre_xy, samples, suns=None,
+            background=0.03):
     bpy = bpy_module()
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
@@ -219,15 +244,19 @@ def _render(v, f, albedo, png, light_degrees, width, height, mm_per_pixel, centr
     bsdf.inputs["Roughness"].default_value = 0.55
     mesh.materials.append(mat)
 
+    if suns is None:
+        suns = [((0.0, light_degrees, 0.0), 2.2)]
+    rotations = [(tuple(np.radians(r)), e) for r, e in suns]
     render_orthographic(scene, png, camera_location=(centre_xy[0], centre_xy[1], 1000.0), camera_rotation=(0, 0, 0),
-                        ortho_scale=width * mm_per_pixel, sun_rotation=(0.0, np.radians(light_degrees), 0.0),
-                        sun_energy=2.2, background=0.03, samples=samples, size=(width, height))
+                        ortho_scale=width * mm_per_pixel, sun_rotation=rotations[0][0], sun_energy=rotations[0][1],
+                        background=background, samples=samples, size=(width, height), extra_suns=rotations[1:])
 
 
 def render_orthographic(scene, png, camera_location, camera_rotation, ortho_scale, sun_rotation, sun_energy,
-                        background, samples, size):
-    """Add an orthographic camera (``ortho_scale`` mm wide), one sun and a grey world to ``scene``
-    and render it with Cycles on the CPU (Standard view transform) to ``png``."""
+                        background, samples, size, extra_suns=()):
+    """Add an orthographic camera (``ortho_scale`` mm wide), one sun (plus ``extra_suns``, each
+    (rotation, energy)) and a grey world to ``scene`` and render it with Cycles on the CPU
+    (Standard view transform) to ``png``."""
     bpy = bpy_module()
     cam = bpy.data.cameras.new("camera")
     cam.type, cam.sensor_fit = "ORTHO", "HORIZONTAL"
@@ -236,11 +265,12 @@ def render_orthographic(scene, png, camera_location, camera_rotation, ortho_scal
     cam_obj.location, cam_obj.rotation_euler = camera_location, camera_rotation
     scene.collection.objects.link(cam_obj)
     scene.camera = cam_obj
-    sun = bpy.data.lights.new("sun", "SUN")
-    sun.energy = sun_energy
-    sun_obj = bpy.data.objects.new("sun", sun)
-    sun_obj.rotation_euler = sun_rotation
-    scene.collection.objects.link(sun_obj)
+    for k, (rotation, energy) in enumerate([(sun_rotation, sun_energy), *extra_suns]):
+        sun = bpy.data.lights.new(f"sun{k}", "SUN")
+        sun.energy = energy
+        sun_obj = bpy.data.objects.new(f"sun{k}", sun)
+        sun_obj.rotation_euler = rotation
+        scene.collection.objects.link(sun_obj)
     world = bpy.data.worlds.new("world")
     scene.world = world
     if world.node_tree is None:

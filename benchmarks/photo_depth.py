@@ -1,17 +1,21 @@
-"""Accuracy of photo -> depth against the true depth of rendered faces.
+"""Accuracy of photo -> depth against the true depth of rendered faces, on a held-out split.
 
-Faces: procedural (``core.face.synthetic``), ICT and Surrey model faces (``evaluation.face_model``, from
-../shared/data when present), neutral and with expressions, each rendered by Cycles (CPU,
-orthographic front camera) under a frontal sun and a sun turned 30 degrees about the vertical
-axis, with a painted skin albedo (brows, eyes, lips). The pipeline runs on the rendered PNG with
-its own face detection; the true depth is the mesh rasterised on the render's pixels and sampled
-at the crop pixels. Reported per variant, inside the face ellipse: Pearson r, and the RMSE (mm)
-after the least-squares scale and offset that best maps the reconstruction onto the truth.
+Scenes (``_photo_scenes``): ICT heads (ears, neck, eyeballs) and Surrey faces, random identities,
+neutral / smile / sad, a painted albedo with brows, eyes, lips and a hair-line, one sun frontal,
+from above or from the side, random scale and position in a 640 x 800 frame, rendered by Cycles;
+true depth ray-cast per pixel. Two splits with their own seeds, light angles and framings
+(written down in ``_photo_scenes.SPLITS``): ``development`` was looked at while choosing the
+method and its settings, ``held-out`` only for the reported figures.
 
-The procedural faces come from the same generator as the default prior's shape model, so their
-numbers flatter the prior; the ICT and Surrey faces are independent of it.
+The pipeline runs on the PNG with its own detection (face, then eyes). Reported per variant,
+inside the face ellipse of the crop: Pearson r with the true depth, and the RMSE after the
+least-squares scale and offset that best maps the reconstruction onto the truth, in % of the
+true depth range there (max - min). The face-model prior is built from the same two models the
+scenes are drawn from (other identities): the row "other model's prior" builds it from the model
+the scene is not drawn from, the fairer figure for a face neither model has seen.
 
-    .venv/bin/python benchmarks/photo_depth.py [--quick] [--json benchmarks/out/photo_depth.json]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/photo_depth.py [--split held-out] [--limit N]
+        [--json benchmarks/out/photo_depth.json]
 """
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
@@ -26,26 +30,14 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _face_render as fr  # noqa: E402
+import _photo_scenes as ps  # noqa: E402
 
 from facerecon.core.face.synthetic import FaceExpression, random_identity, synthetic_face  # noqa: E402
 from facerecon.core.photo import photo  # noqa: E402
 
 DATA = _bootstrap.SHARED_DATA
 OUT = Path(__file__).resolve().parent / "out"
-
-VARIANTS = {
-    "brightness (thesis)": dict(mode="brightness"),
-    "brightness, normalised": dict(mode="brightness", normalize=True),
-    "smoothed": dict(mode="smoothed"),
-    "prior: box only": dict(mode="prior", fit_shape=False, refine=False),
-    "prior: box + high-pass detail": dict(mode="prior", fit_shape=False, refine=False, detail=1.0),
-    "prior: shading fit": dict(mode="prior", fit_shape=True, refine=False),
-    "prior: fit + refine (default)": dict(mode="prior"),
-    "prior: fit + refine + high-pass": dict(mode="prior", detail=1.0),
-}
-# the same with the box the crop expects, from the known nose position: the error left without detection error
-KNOWN_BOX = ("brightness (thesis)", "prior: box only", "prior: shading fit", "prior: fit + refine (default)")
-
+CACHE = OUT / "prior_cache"
 
 def synthetic_marks(face) -> fr.FaceMarks:
     """Brows, eyes and lips of a procedural face from its identity (eye centres at
@@ -128,70 +120,103 @@ def known_box(render: fr.RenderedFace) -> tuple[float, float, float, float]:
     return (nx - photo.NOSE_IN_BOX[0] * side, ny - photo.NOSE_IN_BOX[1] * side, side, side)
 
 
-def run(quick: bool = False) -> dict:
+VARIANTS = {
+    "Brightness (thesis)": dict(mode="brightness"),
+    "Face Prior, procedural, face box (before)": dict(mode="prior", box="detected"),
+    "Face Prior, procedural, eye box": dict(mode="prior"),
+    "Face Prior, face models: placed only": dict(mode="prior", models="both", fit_shape=False, refine=False),
+    "Face Prior, face models: + shading fit": dict(mode="prior", models="both", refine=False),
+    "Face Prior, face models: + fit + refine": dict(mode="prior", models="both"),
+    "Face Prior, other model's prior: fit + refine": dict(mode="prior", models="other"),
+}
+REPORTED = "Face Prior, face models: + shading fit"
+
+
+def _models_for(which: str, scene_model: str) -> tuple[str, ...]:
+    files = {k: str(v) for k, v in ps.MODEL_FILES.items() if v.exists()}
+    if which == "both":
+        return tuple(files.values())
+    return tuple(v for k, v in files.items() if k != scene_model)
+
+
+def accuracy_pct(reconstructed: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    """Pearson r and the RMSE after the best scale and offset in % of the true depth range."""
+    r, rmse = accuracy(reconstructed, truth)
+    m = np.isfinite(reconstructed) & np.isfinite(truth)
+    return r, 100.0 * rmse / float(np.ptp(truth[m]))
+
+
+def evaluate(scene, variants=VARIANTS) -> dict:
+    """{variant: (r, rmse %)} of one scene, plus whether the face and the eyes were found."""
+    loaded = photo.load_photo(str(scene.render.path))
+    row = {"scene": scene.label, "model": scene.model, "light": scene.light, "found": True, "eyes": False,
+           "metrics": {}}
+    try:
+        face = photo.find_faces(loaded)[0]
+    except photo.NoFaceFound:  # the user gets no cloud: counted as r 0, RMSE 100 %
+        row["found"] = False
+        row["metrics"] = {name: (0.0, 100.0) for name in variants}
+        return row
+    row["eyes"] = face.eyes is not None
+    for name, spec in variants.items():
+        spec = dict(spec)
+        box = face.detected_box if spec.pop("box", None) == "detected" else face.box
+        which = spec.pop("models", None)
+        models = _models_for(which, scene.model) if which else ()
+        cloud = photo.photo_to_points(loaded, face_box=box, face_models=models, cache_dir=str(CACHE), **spec)
+        row["metrics"][name] = accuracy_pct(cloud.depth, truth_on_crop(cloud, scene.render.true_depth))
+    return row
+
+
+def run(split: str, limit=None) -> list[dict]:
     rows = []
-    for label, v, f, albedo in benchmark_faces(quick):
-        for light in (0.0, 30.0):
-            render = fr.render_face(v, f, albedo, f"{label}_l{int(light)}", light_degrees=light)
-            loaded = photo.load_photo(str(render.path))
-            try:
-                box, detected = photo.largest_face(loaded.grey8()) / loaded.scale, True
-            except photo.NoFaceFound:
-                box, detected = known_box(render), False
-            row = {"face": label, "light": light, "detected": detected, "metrics": {}}
-            for name, params in VARIANTS.items():
-                cloud = photo.photo_to_points(loaded, face_box=box, **params)
-                row["metrics"][name] = accuracy(cloud.depth, truth_on_crop(cloud, render.true_depth))
-            for name in KNOWN_BOX:
-                cloud = photo.photo_to_points(loaded, face_box=known_box(render), **VARIANTS[name])
-                row["metrics"][name + ", known box"] = accuracy(cloud.depth, truth_on_crop(cloud, render.true_depth))
-            rows.append(row)
-            print(f"  {label:22s} light {light:4.0f}  {'detected' if detected else 'known box'}  r(thesis) "
-                  f"{row['metrics']['brightness (thesis)'][0]:.3f}  r(default) "
-                  f"{row['metrics']['prior: fit + refine (default)'][0]:.3f}", flush=True)
-    return {"rows": rows}
+    for scene in ps.scenes(split, limit):
+        row = evaluate(scene)
+        rows.append(row)
+        r = {k: v[0] for k, v in row["metrics"].items()}
+        print(f"  {scene.label:40s} face {'yes' if row['found'] else 'NO '} eyes {'yes' if row['eyes'] else 'no '}"
+              f"  r thesis {r['Brightness (thesis)']:6.3f}"
+              f"  before {r['Face Prior, procedural, face box (before)']:6.3f}  reported {r[REPORTED]:6.3f}",
+              flush=True)
+    return rows
 
 
-def table(result: dict) -> str:
-    rows = result["rows"]
+def table(rows: list[dict], title: str) -> str:
+    """Per variant: median r [lowest] and median RMSE % per model and per light set-up, and over all."""
     groups = {"all": rows}
-    for prefix in ("procedural", "ict", "surrey"):
-        sel = [r for r in rows if r["face"].startswith(prefix)]
-        if sel:
-            groups[prefix] = sel
-    independent = [r for r in rows if not r["face"].startswith("procedural")]
-    if independent:
-        groups["ict+surrey"] = independent
-    lines = [f"{len(rows)} renders, {sum(r['detected'] for r in rows)} faces found by the detector "
-             f"(the others use the known box)", ""]
-    header = f"{'variant':45s}" + "".join(f"{g + ' r':>16s}" for g in groups) + f"{'RMSE mm (all)':>16s}"
-    lines += [header, "-" * len(header)]
-    for name in list(VARIANTS) + [k + ", known box" for k in KNOWN_BOX]:
+    for key in ("model", "light"):
+        for value in dict.fromkeys(r[key] for r in rows):
+            groups[value] = [r for r in rows if r[key] == value]
+    head = (f"{title}: {len(rows)} renders, face found in {sum(r['found'] for r in rows)} (a miss counts as "
+            f"r 0, RMSE 100 %), both eyes in {sum(r['eyes'] for r in rows)}")
+    header = f"{'variant':48s}" + "".join(f"{g + ' (' + str(len(sel)) + ')':>22s}" for g, sel in groups.items())
+    lines = [head, header, "-" * len(header)]
+    for name in VARIANTS:
         cells = []
         for sel in groups.values():
             r = np.array([x["metrics"][name][0] for x in sel])
-            cells.append(f"{np.median(r):6.3f} [{r.min():5.2f}]")
-        rmse = np.median([x["metrics"][name][1] for x in rows])
-        lines.append(f"{name:45s}" + "".join(f"{c:>16s}" for c in cells) + f"{rmse:16.2f}")
-    lines.append("")
-    lines.append("cells: median r [lowest r]; RMSE: median over all renders")
-    for light in (0.0, 30.0):
-        sel = [x for x in rows if x["light"] == light]
-        r_t = np.median([x["metrics"]["brightness (thesis)"][0] for x in sel])
-        r_d = np.median([x["metrics"]["prior: fit + refine (default)"][0] for x in sel])
-        lines.append(f"light {light:3.0f} deg: median r thesis {r_t:.3f}, default {r_d:.3f}")
+            e = np.median([x["metrics"][name][1] for x in sel])
+            cells.append(f"{np.median(r):.3f} [{r.min():.2f}] {e:4.1f}%")
+        lines.append(f"{name:48s}" + "".join(f"{c:>22s}" for c in cells))
+    lines.append("cells: median r [lowest r] median RMSE after scale + offset, % of the true depth range")
     return "\n".join(lines)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="fewer faces (2 of each kind)")
+    parser.add_argument("--split", choices=("development", "held-out", "both"), default="both")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N scenes of each split")
     parser.add_argument("--json", type=Path, default=None, help="write all numbers here")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
-    result = run(args.quick)
-    print()
-    print(table(result))
+    splits = ("development", "held-out") if args.split == "both" else (args.split,)
+    result = {}
+    for split in splits:
+        print(split, flush=True)
+        result[split] = run(split, args.limit)
+    for split in splits:
+        print()
+        print(table(result[split], split))
     print(f"\n{time.perf_counter() - t0:.0f} s (renders are cached in {fr.OUT})")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -105,3 +105,113 @@ def largest_face(grey: np.ndarray) -> np.ndarray:
     centre = np.median(v[:, :2] + v[:, 2:] / 2, axis=0)
     size = np.median(v[:, 2:], axis=0)
     return np.r_[centre - size / 2, size]
+
+
+# Eye cascades: the plain one and the one trained with glasses find different eyes (a squint,
+# a lid in shadow); their detections are pooled.
+EYE_CASCADES = ("haarcascade_eye.xml", "haarcascade_eye_tree_eyeglasses.xml")
+EYE_SEARCH_SIDE = 200  # the face box is searched for eyes at this width (pixels)
+
+
+def eye_pair(grey: np.ndarray, box) -> np.ndarray | None:
+    """The centres (2, 2) of the eye on the image's left and the one on its right (x, y photo
+    pixels) inside a face box, or None when the cascades do not find one on each side.
+
+    Both eye cascades search the box's top 60 % at ``EYE_SEARCH_SIDE`` pixels wide; a candidate
+    counts when it lies 15-55 % down the box. Per side the candidate nearest the usual eye
+    position (30 % / 70 % across, 40 % down) is taken, averaged with the others within 8 % of the
+    box width of it; the pair must be about level (within 12 % of the box) and 25-70 % of the
+    box width apart. (A search beyond the box, for boxes a side light pulls off the face, found
+    brows for eyes more often than it rescued a face.)
+    """
+    import cv2
+
+    x, y, w, h = (float(b) for b in box)
+    x0, y0 = max(int(x), 0), max(int(y), 0)
+    x1, y1 = min(int(x + w) + 1, grey.shape[1]), min(int(y + 0.6 * h) + 1, grey.shape[0])
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    k = EYE_SEARCH_SIDE / w
+    sub = cv2.resize(np.ascontiguousarray(grey[y0:y1, x0:x1]), (max(1, round((x1 - x0) * k)),
+                     max(1, round((y1 - y0) * k))), interpolation=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR)
+    sub = cv2.equalizeHist(sub)
+    lo, hi = int(0.08 * EYE_SEARCH_SIDE), int(0.4 * EYE_SEARCH_SIDE)
+    boxes = np.vstack([np.asarray(_cascade(name).detectMultiScale(sub, scaleFactor=1.05, minNeighbors=3,
+                                                                  minSize=(lo, lo), maxSize=(hi, hi)),
+                                  float).reshape(-1, 4) for name in EYE_CASCADES])
+    if not len(boxes):
+        return None
+    centres = np.c_[(boxes[:, 0] + boxes[:, 2] / 2) / k + x0 - x, (boxes[:, 1] + boxes[:, 3] / 2) / k + y0 - y] / w
+    centres = centres[(centres[:, 1] > 0.15) & (centres[:, 1] < 0.55)]
+    pair = []
+    for side, expected in ((centres[:, 0] < 0.5, (0.3, 0.4)), (centres[:, 0] >= 0.5, (0.7, 0.4))):
+        cands = centres[side]
+        if not len(cands):
+            return None
+        best = cands[np.argmin(np.hypot(*(cands - expected).T))]
+        pair.append(cands[np.hypot(*(cands - best).T) < 0.08].mean(axis=0))
+    left, right = pair
+    if abs(right[1] - left[1]) > 0.12 or not 0.25 <= right[0] - left[0] <= 0.7:
+        return None
+    return np.array([left, right]) * w + [x, y]
+
+
+def looks_like_profile(grey: np.ndarray, box) -> bool:
+    """True when OpenCV's profile cascade (either way round) finds a face over most of ``box``."""
+    import cv2
+
+    small, factor = _detection_image(grey)
+    b = np.asarray(box, float) * factor
+    x0, y0 = max(int(b[0] - 0.3 * b[2]), 0), max(int(b[1] - 0.3 * b[3]), 0)
+    x1, y1 = min(int(b[0] + 1.3 * b[2]) + 1, small.shape[1]), min(int(b[1] + 1.3 * b[3]) + 1, small.shape[0])
+    region = np.ascontiguousarray(small[y0:y1, x0:x1])
+    lo, hi = max(24, int(0.6 * b[2])), int(1.8 * b[2]) + 1
+    profile = _cascade("haarcascade_profileface.xml")
+    for image, flip in ((region, False), (np.ascontiguousarray(region[:, ::-1]), True)):
+        for fx, fy, fw, fh in np.asarray(profile.detectMultiScale(image, 1.1, 4, minSize=(lo, lo), maxSize=(hi, hi)),
+                                         float).reshape(-1, 4):
+            if flip:
+                fx = image.shape[1] - fx - fw
+            if _overlap(np.array([fx + x0, fy + y0, fw, fh]), b) > 0.4:
+                return True
+    return False
+
+
+def _inside(box: np.ndarray, bigger: np.ndarray) -> bool:
+    """``box``'s centre lies in ``bigger`` and ``box`` is smaller (a detection of a face's part)."""
+    cx, cy = box[0] + box[2] / 2, box[1] + box[3] / 2
+    return bool(box[2] < bigger[2] and bigger[0] < cx < bigger[0] + bigger[2] and bigger[1] < cy < bigger[1] + bigger[3])
+
+
+def confirmed_faces(grey: np.ndarray) -> np.ndarray:
+    """Frontal faces (K, 4) largest first: the detections of OpenCV's three frontal cascades are
+    grouped by overlap (largest first, at most one per cascade in a group), and a group that at
+    least two cascades agree on gives the median of its boxes (centre and size). Text and clothing
+    patterns fool one cascade, rarely two; a face only one finds (an odd light, painted eyes)
+    stands alone only when no group is confirmed. A group centred inside a larger one (an eye
+    or a cheek taken for a face) is dropped. :class:`NoFaceFound` when none finds a face."""
+    small, factor = _detection_image(grey)
+    found = [(b, k) for k, name in enumerate(CASCADES) for b in _detect(small, factor, name, 5)]
+    if not found:
+        raise NoFaceFound(
+            "no face found in the photo (OpenCV's frontal-face detectors need an upright, frontal face "
+            "at least 1/12 of the photo's longer side); give the face box by hand to skip detection"
+        )
+    found.sort(key=lambda item: (-item[0][2] * item[0][3], item[1]))
+    used = [False] * len(found)
+    confirmed, single = [], []
+    for i, (seed, _) in enumerate(found):
+        if used[i]:
+            continue
+        group = {}
+        for j, (box, k) in enumerate(found):
+            if not used[j] and k not in group and _overlap(box, seed) > 0.3:
+                group[k], used[j] = box, True
+        v = np.array(list(group.values()))
+        centre = np.median(v[:, :2] + v[:, 2:] / 2, axis=0)
+        size = np.median(v[:, 2:], axis=0)
+        face = np.r_[centre - size / 2, size]
+        if not any(_inside(face, bigger) for bigger in confirmed + single):
+            (confirmed if len(group) > 1 else single).append(face)
+    faces = np.array(confirmed or single[:1])
+    return faces[np.argsort(-faces[:, 2] * faces[:, 3], kind="stable")]

@@ -22,8 +22,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import photo_depth, photo_prior, pixel_shuffle
+from . import face_detect, photo_depth, photo_prior, pixel_shuffle
 from .face_detect import NoFaceFound, largest_face  # noqa: F401  (NoFaceFound re-exported)
+from ..errors import NotAFace
 from ..geometry.rigid import euler_xyz
 from .photo_image import Photo, load_photo
 
@@ -37,6 +38,11 @@ DEFAULT_STRENGTH = 60.0
 NOSE_IN_BOX = (0.5, 0.63)
 FACE_ELLIPSE = (0.5, 0.6, 0.42, 0.48)  # centre x, centre y, semi-axis x, semi-axis y
 CROP_CENTRE_IN_BOX = (0.5, 0.6)
+# Where a face box made from the eyes puts them: the eye centres EYE_DISTANCE_MM apart (the mean
+# of the ICT and Surrey means: 65.1 and 64.1 mm), their midpoint EYES_ABOVE_NOSE_MM above the
+# nose tip (30.4 and 35.7 mm), Haar eye boxes centre a little above the pupil.
+EYE_DISTANCE_MM = 64.6
+EYES_ABOVE_NOSE_MM = 33.0
 
 
 @dataclass(frozen=True)
@@ -123,17 +129,23 @@ def _unit_geometry(margin: float) -> CropGeometry:
     return crop_geometry((0.0, 0.0, 100.0, 100.0), margin)
 
 
-def prior_model(margin: float = DEFAULT_MARGIN, prior_mesh=None, cache_dir=None) -> photo_prior.PriorModel:
+def prior_model(margin: float = DEFAULT_MARGIN, prior_mesh=None, cache_dir=None,
+                face_models=()) -> photo_prior.PriorModel:
     """The shape model of the ``prior`` mode on the crop grid.
 
     ``prior_mesh`` = (vertices, faces) in the canonical frame (+y to the forehead, +z toward the
     viewer) and in mm, its nose tip the highest-z vertex; it is placed with that nose tip at the
-    face box's nose position and keeps its size. Default: the procedural face model (built once,
-    kept in the folder ``cache_dir`` when one is given, see ``photo_prior.procedural_model``).
+    face box's nose position and keeps its size. ``face_models``: paths of ICT / Surrey model
+    files (``face_models.load_shape_model``), whose means, identity and expression modes make the
+    model (``photo_prior.face_model_prior``). Default: the procedural face model. Either is built
+    once and kept in the folder ``cache_dir`` when one is given.
     """
     g = _unit_geometry(float(margin))
     nose = g.box_to_crop(*NOSE_IN_BOX)
     shape = (CROP_HEIGHT, CROP_WIDTH)
+    if prior_mesh is None and face_models:
+        return photo_prior.face_model_prior(tuple(str(p) for p in face_models), shape, nose, g.mm_per_pixel,
+                                            cache_dir)
     if prior_mesh is None:
         return photo_prior.procedural_model(shape, nose, g.mm_per_pixel, cache_dir)
     vertices, faces = prior_mesh
@@ -181,15 +193,15 @@ def _face_pixels(cell_size: int, margin: float) -> np.ndarray:
 
 
 def depth_map(crop_rgb: np.ndarray, geometry: CropGeometry, mode: str = "prior", strength: float = DEFAULT_STRENGTH,
-              normalize: bool = False, prior_mesh=None, fit_shape: bool = True, refine: bool = True,
-              detail: float = 0.0, cache_dir=None) -> np.ndarray:
+              normalize: bool = False, prior_mesh=None, fit_shape: bool = True, refine: bool | None = None,
+              detail: float = 0.0, cache_dir=None, face_models=()) -> np.ndarray:
     """(400, 320) float32 depth in mm of a crop, NaN outside the face ellipse.
 
     ``brightness`` / ``smoothed``: ``strength`` mm per unit brightness (``normalize`` stretches the
     face's brightness to 0..1 first). ``prior``: the face relief scaled to ``strength`` mm from
     the lowest to the highest face pixel; ``fit_shape`` fits the model to the shading, ``refine``
-    adds per-pixel shading detail, ``detail`` > 0 adds that many units of high-pass brightness;
-    ``cache_dir``: where the default model is kept (``prior_model``).
+    adds per-pixel shading detail (None: only for the procedural or mesh model), ``detail`` > 0 adds that many units of high-pass brightness;
+    ``cache_dir``, ``face_models``: where the model is kept, what it is built from (``prior_model``).
     """
     if mode not in photo_depth.MODES:
         raise ValueError(f"mode must be one of {', '.join(photo_depth.MODES)}, got {mode!r}")
@@ -197,7 +209,7 @@ def depth_map(crop_rgb: np.ndarray, geometry: CropGeometry, mode: str = "prior",
         raise ValueError(f"depth strength must be a finite number >= 0 mm, got {strength}")
     mask = face_mask(geometry.margin)
     if mode == "prior":
-        depth = _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail, cache_dir)
+        depth = _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail, cache_dir, face_models)
         depth = strength * photo_depth.relief(depth, mask)
     else:
         lum = photo_depth.luminance(crop_rgb)
@@ -210,10 +222,12 @@ def depth_map(crop_rgb: np.ndarray, geometry: CropGeometry, mode: str = "prior",
     return np.where(mask, depth, np.float32(np.nan)).astype(np.float32, copy=False)
 
 
-def _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail, cache_dir) -> np.ndarray:
-    model = prior_model(geometry.margin, prior_mesh, cache_dir)
+def _prior_depth(crop_rgb, mask, geometry, prior_mesh, fit_shape, refine, detail, cache_dir, face_models):
+    model = prior_model(geometry.margin, prior_mesh, cache_dir, face_models)
     shading = np.ascontiguousarray(crop_rgb[:, :, 0])  # red: skin's most even channel
     skin = mask & photo_prior.skin_pixels(crop_rgb)
+    if refine is None:  # measured on the development renders: the refinement helps the procedural model only
+        refine = not face_models
     if fit_shape:
         depth = photo_prior.fit_prior(model, shading, skin).depth
     else:
@@ -246,33 +260,101 @@ def transform_points(pixel_index: np.ndarray, depth: np.ndarray, mm_per_pixel: f
     return pts
 
 
+@dataclass(frozen=True)
+class FoundFace:
+    """A face the detectors found: its frontal box, its eyes, and the box the crop uses (source pixels).
+
+    ``eyes``: (2, 2) eye centres (image-left eye first) or None; ``box``: the face box made from
+    the eyes when both were found (``box_from_eyes``), else the detector's; ``profile``: no eye
+    pair and OpenCV's profile cascade fires on it, so the face is turned too far for a frontal fit.
+    """
+
+    detected_box: tuple[float, float, float, float]
+    eyes: np.ndarray | None
+    box: tuple[float, float, float, float]
+    profile: bool
+
+
+EYE_SIZE_TOLERANCE = 0.1  # eye-made box width vs the detector's: beyond 10 % the detector's width is kept
+
+
+def box_from_eyes(eyes, detected_width: float | None = None) -> np.ndarray:
+    """The face box (x, y, w, h) in which the model face's eyes fall on the two eye centres:
+    ``EYE_DISTANCE_MM`` apart in a box ``FACE_BOX_MM`` wide, ``EYES_ABOVE_NOSE_MM`` above the nose.
+
+    Eye spacing varies between people by about 10 %: when it gives a width more than
+    ``EYE_SIZE_TOLERANCE`` from the detector's ``detected_width``, that width is used (the eyes
+    still place the box).
+    """
+    (lx, ly), (rx, ry) = np.asarray(eyes, float)
+    width = np.hypot(rx - lx, ry - ly) * FACE_BOX_MM / EYE_DISTANCE_MM
+    if detected_width is not None and abs(width / detected_width - 1.0) > EYE_SIZE_TOLERANCE:
+        width = float(detected_width)
+    down = NOSE_IN_BOX[1] - EYES_ABOVE_NOSE_MM / FACE_BOX_MM
+    return np.array([(lx + rx) / 2 - NOSE_IN_BOX[0] * width, (ly + ry) / 2 - down * width, width, width])
+
+
+def find_faces(photo: Photo) -> list[FoundFace]:
+    """Every frontal face two cascades agree on (``face_detect.confirmed_faces``), largest first,
+    with its eyes; :class:`NoFaceFound` when there is none."""
+    grey = photo.grey8()
+    out = []
+    for box in face_detect.confirmed_faces(grey):
+        eyes = face_detect.eye_pair(grey, box)
+        profile = eyes is None and face_detect.looks_like_profile(grey, box)
+        detected = box / photo.scale
+        eyes = None if eyes is None else eyes / photo.scale
+        chosen = detected if eyes is None else box_from_eyes(eyes, detected[2])
+        out.append(FoundFace(detected_box=tuple(map(float, detected)), eyes=eyes, box=tuple(map(float, chosen)),
+                             profile=bool(profile)))
+    return out
+
+
+def choose_face(faces: list[FoundFace], index: int = 0) -> FoundFace:
+    """Face ``index`` (0: the largest); :class:`NotAFace` for an index out of range or a face
+    turned to profile (its depth would be a frontal face's, wrongly)."""
+    if isinstance(index, bool) or int(index) != index or not 0 <= index < len(faces):
+        raise NotAFace(f"face index {index!r} out of range: {len(faces)} face(s) found (0 = the largest)")
+    face = faces[int(index)]
+    if face.profile:
+        x, y, w, h = (round(c) for c in face.detected_box)
+        raise NotAFace(f"face {index} (box x {x}, y {y}, {w} x {h} px) is turned to profile: only one eye is "
+                       "visible and the profile detector fires, so a frontal depth fit would be wrong; "
+                       "use a photo where both eyes show")
+    return face
+
+
 def photo_to_points(source, *, mode: str = "prior", cell_size: int = 1, scale: float = 1.0,
                     rotation=(0.0, 0.0, 0.0), strength: float = DEFAULT_STRENGTH, normalize: bool = False,
                     margin: float = DEFAULT_MARGIN, face_box=None, prior_mesh=None, fit_shape: bool = True,
-                    refine: bool = True, detail: float = 0.0, cache_dir=None) -> PhotoCloud:
+                    refine: bool | None = None, detail: float = 0.0, cache_dir=None, face_index: int = 0,
+                    face_models=()) -> PhotoCloud:
     """The whole pipeline on a path, an array (RGB / RGBA / grey) or a loaded :class:`Photo`.
 
-    ``face_box`` = (x, y, w, h) in source pixels skips detection. Raises ValueError for bad input
-    and :class:`NoFaceFound` (a ``core.errors.NotAFace``, a ValueError) when no face is detected.
+    ``face_box`` = (x, y, w, h) in source pixels skips detection; otherwise face ``face_index``
+    of ``find_faces`` (0: the largest) is used. Raises ValueError for bad input, :class:`NoFaceFound`
+    (a ``core.errors.NotAFace``, a ValueError) when no face is detected and ``NotAFace`` for a
+    face turned to profile.
     """
     photo = source if isinstance(source, Photo) else load_photo(source)
     if face_box is None:
-        box = largest_face(photo.grey8()) / photo.scale
+        box = np.asarray(choose_face(find_faces(photo), face_index).box)
     else:
         box = np.asarray(face_box, dtype=np.float64)
     geometry = crop_geometry(box, margin)
     return cloud_from_crop(crop_image(photo, geometry), geometry, mode=mode, cell_size=cell_size, scale=scale,
                            rotation=rotation, strength=strength, normalize=normalize, prior_mesh=prior_mesh,
-                           fit_shape=fit_shape, refine=refine, detail=detail, cache_dir=cache_dir)
+                           fit_shape=fit_shape, refine=refine, detail=detail, cache_dir=cache_dir,
+                           face_models=face_models)
 
 
 def cloud_from_crop(crop_rgb: np.ndarray, geometry: CropGeometry, *, mode: str = "prior", cell_size: int = 1,
                     scale: float = 1.0, rotation=(0.0, 0.0, 0.0), strength: float = DEFAULT_STRENGTH,
-                    normalize: bool = False, prior_mesh=None, fit_shape: bool = True, refine: bool = True,
-                    detail: float = 0.0, cache_dir=None) -> PhotoCloud:
+                    normalize: bool = False, prior_mesh=None, fit_shape: bool = True, refine: bool | None = None,
+                    detail: float = 0.0, cache_dir=None, face_models=()) -> PhotoCloud:
     """Everything after detection and cropping: depth, shuffled subset, points and colours."""
     depth = depth_map(crop_rgb, geometry, mode, strength, normalize, prior_mesh, fit_shape, refine, detail,
-                      cache_dir)
+                      cache_dir, face_models)
     if isinstance(cell_size, bool) or int(cell_size) != cell_size or cell_size < 1:
         raise ValueError(f"cell size must be an integer >= 1, got {cell_size!r}")
     mask = face_mask(geometry.margin)

@@ -92,17 +92,24 @@ def model_from_meshes(mean_mesh, variations, spreads, names, shape, nose_px, mm_
 
     mean = depth_of(mean_mesh)
     coarse_mean = _coarse(mean, GRID_STEP)  # each mode goes to the coarse grid as soon as it exists
-    modes = [coarse_mean] + [_coarse(depth_of(m), GRID_STEP) - coarse_mean for m in variations]
-    modes += [_coarse(m, GRID_STEP) for m in _placement_modes(mean, nose_px)]
+    modes = [_coarse(depth_of(m), GRID_STEP) - coarse_mean for m in variations]
+    return _assembled(mean, modes, spreads, names, nose_px, mm_per_pixel)
+
+
+def _assembled(mean, modes, spreads, names, nose_px, mm_per_pixel) -> PriorModel:
+    """The model of a full-grid ``mean`` and coarse ``modes``: mean first (coefficient 1 a priori,
+    spread 0.3, so it scales the depth), placement modes last (8 pixels of shift, 8 % of stretch)."""
+    stack = np.stack([_coarse(mean, GRID_STEP)] + list(modes) + [_coarse(m, GRID_STEP)
+                                                                  for m in _placement_modes(mean, nose_px)])
+    stack = stack.astype(np.float32, copy=False)
+    stack.flags.writeable = False
     spread = [0.3] + list(spreads) + [8.0, 8.0, 8.0, 8.0]
     labels = ("mean",) + tuple(names) + ("shift_x", "shift_y", "stretch_x", "stretch_y")
-    stack = np.stack(modes)
-    stack.flags.writeable = False
     return PriorModel(modes=stack, spread=np.asarray(spread, float), names=labels, mm_per_pixel=mm_per_pixel)
 
 
 # the modules whose code builds the default model, found by module name (not by file name beside this one)
-_MODEL_SOURCES = ("..face.synthetic", ".photo_prior", ".photo_depth", "..geometry.depth_image")
+_MODEL_SOURCES = ("..face.synthetic", ".photo_prior", ".photo_depth", "..geometry.depth_image", ".face_models")
 
 
 @lru_cache(maxsize=4)
@@ -126,17 +133,17 @@ def procedural_model(shape: tuple[int, int], nose_px: tuple[float, float], mm_pe
     return model
 
 
-def _cache_path(shape, nose_px, mm_per_pixel, cache_dir):
+def _cache_path(shape, nose_px, mm_per_pixel, cache_dir, extra=()):
     """The cache files' common path without suffix (``.npy``: the modes, ``.json``: names,
-    spreads, scale), named by a hash of the grid and of the code that builds the model; None
-    without a ``cache_dir``. Plain ``.npy`` rather than ``.npz``: loading needs no zipfile import
-    (1 MB and 10 ms in a fresh process)."""
+    spreads, scale), named by a hash of the grid, of the code that builds the model and of
+    ``extra`` (strings: the face-model files' digests); None without a ``cache_dir``. Plain
+    ``.npy`` rather than ``.npz``: loading needs no zipfile import (1 MB and 10 ms in a fresh process)."""
     import hashlib
     from pathlib import Path
 
     if cache_dir is None:
         return None
-    digest = hashlib.sha1(repr((shape, nose_px, mm_per_pixel, GRID_STEP)).encode())
+    digest = hashlib.sha1(repr((shape, nose_px, mm_per_pixel, GRID_STEP, tuple(extra))).encode())
     try:
         for path in _model_source_files():
             digest.update(path.read_bytes())
@@ -229,6 +236,62 @@ def _build_procedural_model(shape, nose_px, mm_per_pixel) -> PriorModel:
     mean = synthetic_face(n_vertices=n_vertices)
     return model_from_meshes((mean.vertices, mean.faces), variations, [1.0] * len(variations), names, shape,
                              nose_px, mm_per_pixel)
+
+
+EXPRESSION_SPREAD = 0.5  # prior spread of an expression shape's weight (1 = full activation)
+
+
+@lru_cache(maxsize=4)
+def face_model_prior(paths: tuple[str, ...], shape: tuple[int, int], nose_px: tuple[float, float],
+                     mm_per_pixel: float, cache_dir=None) -> PriorModel:
+    """A model from statistical face models (ICT, Surrey ``.npz`` files, see ``face_models``).
+
+    Mode 0 is the average of the models' mean depths; then each model's mean minus that average
+    (spread 1), each model's first identity modes (its mean plus one unit of the mode, minus its
+    mean: spread 1) and expression shapes (spread ``EXPRESSION_SPREAD``), then the placement
+    modes. Built in about 2 s (scipy); cached in ``cache_dir`` like ``procedural_model``, named
+    by the files' digests too.
+    """
+    from . import face_models
+
+    digests = [face_models.file_digest(p) for p in paths]
+    path = _cache_path(shape, nose_px, mm_per_pixel, cache_dir, extra=digests)
+    model = None if path is None else _load_model(path, shape)
+    if model is None:
+        model = _build_face_model_prior([face_models.load_shape_model(p) for p in paths], shape, nose_px,
+                                        mm_per_pixel)
+        if path is not None:
+            _save_model(path, model)
+    return model
+
+
+def _build_face_model_prior(models, shape, nose_px, mm_per_pixel) -> PriorModel:
+    from .photo_depth import rasterise_prior
+
+    def depth_of(vertices, triangles):
+        return extrapolated(rasterise_prior(vertices, triangles, shape, nose_px, mm_per_pixel), mm_per_pixel)
+
+    means, modes, spread, labels = [], [], [], []
+    for m in models:
+        mean = depth_of(m.mean, m.triangles)
+        means.append(mean)
+        coarse = _coarse(mean, GRID_STEP)
+        for k, delta in enumerate(m.identity):
+            modes.append(_coarse(depth_of(m.mean + delta, m.triangles), GRID_STEP) - coarse)
+            spread.append(1.0)
+            labels.append(f"{m.name}_identity{k}")
+        for name, delta in zip(m.expression_names, m.expressions):
+            modes.append(_coarse(depth_of(m.mean + delta, m.triangles), GRID_STEP) - coarse)
+            spread.append(EXPRESSION_SPREAD)
+            labels.append(f"{m.name}_{name}")
+    average = np.mean(means, axis=0)
+    coarse_average = _coarse(average, GRID_STEP)
+    if len(models) > 1:
+        for m, mean in zip(models, means):
+            modes.append(_coarse(mean, GRID_STEP) - coarse_average)
+            spread.append(1.0)
+            labels.append(f"{m.name}_mean")
+    return _assembled(average, modes, spread, labels, nose_px, mm_per_pixel)
 
 
 def mesh_model(vertices, faces, shape, nose_px, mm_per_pixel) -> PriorModel:
@@ -338,7 +401,7 @@ def fit_prior(model: PriorModel, intensity: np.ndarray, mask: np.ndarray, iterat
             break
         pred, n, dot = _shading(p, q, light, ambient)
         residual = ic - pred
-        weight, sigma = _cauchy_weights(residual)
+        weight, sigma = _cauchy_weights(residual, dot > 0)  # attached shadow: only the ambient, no slope
         n3 = n * n * n
         jac = (-light[0] / n - dot * p / n3) * wx
         jac += (-light[1] / n - dot * q / n3) * wy
@@ -465,7 +528,7 @@ def refine_shading(depth: np.ndarray, intensity: np.ndarray, mask: np.ndarray, m
             break
         pred, n, dot = _shading(pu, qu, light, ambient)
         residual = shade_u - pred
-        weight, _ = _cauchy_weights(residual)
+        weight, _ = _cauchy_weights(residual, dot > 0)
         n3 = n * n * n
         d_p = -light[0] / n - dot * pu / n3
         d_q = -light[1] / n - dot * qu / n3

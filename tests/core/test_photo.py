@@ -181,10 +181,11 @@ def test_prior_model_cache_is_created_reused_and_never_fatal(tmp_path, monkeypat
 
 
 def test_prior_cache_key_reads_the_code_that_builds_the_model():
-    """The key hashes the procedural face, the prior, the rasteriser and the depth grid wherever they
-    live in core/ (a file not found would silently turn the cache off)."""
+    """The key hashes the procedural face, the prior, the rasteriser, the depth grid and the face-model
+    loader wherever they live in core/ (a file not found would silently turn the cache off)."""
     files = photo_prior._model_source_files()
-    assert [f.name for f in files] == ["synthetic.py", "photo_prior.py", "photo_depth.py", "depth_image.py"]
+    assert [f.name for f in files] == ["synthetic.py", "photo_prior.py", "photo_depth.py", "depth_image.py",
+                                      "face_models.py"]
     assert all(f.is_file() for f in files)
     assert files[1] == Path(photo_prior.__file__)
 
