@@ -125,11 +125,11 @@ VARIANTS = {
     "Face Prior, procedural, face box (before)": dict(mode="prior", box="detected"),
     "Face Prior, procedural, eye box": dict(mode="prior"),
     "Face Prior, face models: placed only": dict(mode="prior", models="both", fit_shape=False, refine=False),
-    "Face Prior, face models: + shading fit": dict(mode="prior", models="both", refine=False),
-    "Face Prior, face models: + fit + refine": dict(mode="prior", models="both"),
-    "Face Prior, other model's prior: fit + refine": dict(mode="prior", models="other"),
+    "Face Prior, face models: + shading fit (default)": dict(mode="prior", models="both"),
+    "Face Prior, face models: + fit + refine": dict(mode="prior", models="both", refine=True),
+    "Face Prior, other model's prior: shading fit": dict(mode="prior", models="other"),
 }
-REPORTED = "Face Prior, face models: + shading fit"
+REPORTED = "Face Prior, face models: + shading fit (default)"
 
 
 def _models_for(which: str, scene_model: str) -> tuple[str, ...]:
@@ -202,12 +202,90 @@ def table(rows: list[dict], title: str) -> str:
     return "\n".join(lines)
 
 
+PICTURE_SCENES = ("held-out_ict0", "held-out_surrey0", "held-out_ict1")  # label prefixes, one per light set-up
+PICTURE_LIGHTS = ("frontal", "side", "above")
+
+
+def side_view(cloud, truth=None, size=400) -> np.ndarray:
+    """(size, 2 * size, 3) BGR: the crop beside the cloud seen from the subject's left (z to the
+    right, y up): every point grey, the points within 3 mm of the nose's vertical line dark blue,
+    the true surface there red (the cloud mapped onto the truth by its best scale and offset)."""
+    import cv2
+
+    pts = cloud.points
+    z = pts[:, 2].copy()
+    if truth is not None:
+        t = truth.ravel()[cloud.pixel_index]
+        ok = np.isfinite(t) & np.isfinite(z)
+        a, b = np.polyfit(z[ok], t[ok], 1)
+        z = a * z + b
+    d = cloud.depth
+    nose_col = int(np.nanargmax(np.nanmax(np.where(cloud.face_mask, d, np.nan), axis=0)))
+    line = np.abs(pts[:, 0] - (nose_col - (photo.CROP_WIDTH - 1) / 2) * cloud.mm_per_pixel) < 3.0
+    canvas = np.full((size, size, 3), 255, np.uint8)
+    span = max(float(np.ptp(pts[:, 1])), 1.0) * 1.1
+    zc, yc = float(np.nanmedian(z)), float(np.mean(pts[:, 1]))
+
+    def px(zz, yy):
+        return np.c_[(zz - zc) / span * size + size / 2, size / 2 - (yy - yc) / span * size].astype(int)
+
+    for sel, colour in ((np.ones(len(z), bool), (200, 200, 200)), (line, (150, 60, 20))):
+        for u, v in px(z[sel], pts[sel, 1]):
+            if 0 <= u < size and 0 <= v < size:
+                canvas[v, u] = colour
+    if truth is not None:
+        tl = t[line & np.isfinite(t)]
+        for u, v in px(tl, pts[line & np.isfinite(t), 1]):
+            if 0 <= u < size and 0 <= v < size:
+                cv2.circle(canvas, (int(u), int(v)), 1, (40, 40, 220), -1)
+    crop = cv2.cvtColor((np.clip(cloud.crop_rgb, 0, 1) * 255).astype(np.uint8), cv2.COLOR_RGB2BGR)
+    crop = cv2.resize(crop, (int(size * photo.CROP_WIDTH / photo.CROP_HEIGHT), size))
+    return np.hstack([crop, canvas])
+
+
+def pictures(out_dir=OUT / "photo_side_views") -> list[Path]:
+    """Side views of three held-out renders (with the true profile) and of the faces of the real
+    photos in ../shared/data/real_photos (no truth there), reported prior; PNGs in ``out_dir``."""
+    import cv2
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    models = _models_for("both", "")
+    written = []
+    for scene in ps.scenes("held-out"):
+        if not any(scene.label.startswith(p) and scene.light == li for p, li in zip(PICTURE_SCENES, PICTURE_LIGHTS)):
+            continue
+        loaded = photo.load_photo(str(scene.render.path))
+        cloud = photo.photo_to_points(loaded, face_models=models, cache_dir=str(CACHE))
+        path = out_dir / f"{scene.label}.png"
+        cv2.imwrite(str(path), side_view(cloud, truth_on_crop(cloud, scene.render.true_depth)))
+        written.append(path)
+    for image in sorted((DATA / "real_photos").glob("*.jpg")):
+        loaded = photo.load_photo(str(image))
+        for k, face in enumerate(photo.find_faces(loaded)):
+            path = out_dir / f"real_{image.stem}_face{k}.png"
+            try:
+                photo.choose_face([face], 0)
+            except photo.NotAFace as exc:
+                print(f"  {image.name} face {k}: refused ({exc})")
+                continue
+            cloud = photo.photo_to_points(loaded, face_box=face.box, face_models=models, cache_dir=str(CACHE))
+            cv2.imwrite(str(path), side_view(cloud))
+            written.append(path)
+    return written
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--split", choices=("development", "held-out", "both"), default="both")
     parser.add_argument("--limit", type=int, default=None, help="only the first N scenes of each split")
     parser.add_argument("--json", type=Path, default=None, help="write all numbers here")
+    parser.add_argument("--pictures", action="store_true",
+                        help=f"only write side views of three held-out renders and the real photos to {OUT}")
     args = parser.parse_args(argv)
+    if args.pictures:
+        for path in pictures():
+            print(path)
+        return
     t0 = time.perf_counter()
     splits = ("development", "held-out") if args.split == "both" else (args.split,)
     result = {}

@@ -2,7 +2,14 @@
 
     python scripts/photo_to_points.py IMAGE --out OUT.ply [--mode brightness|smoothed|prior]
         [--cell-size C] [--scale S] [--rotate X Y Z] [--strength MM] [--normalize] [--no-refine]
-        [--margin M] [--box X Y W H] [--prior-mesh MESH] [--depth-map OUT.npy] [--json OUT.json]
+        [--margin M] [--box X Y W H] [--face-index N | --all-faces] [--face-model NPZ ...]
+        [--prior-mesh MESH] [--depth-map OUT.npy] [--json OUT.json]
+
+``--face-index N`` picks the N-th face found (0, the default: the largest); ``--all-faces`` writes
+one cloud per face, OUT with ``_face0``, ``_face1`` ... before ``.ply``. A face turned to profile
+is refused (exit 2, the reason on stderr; with ``--all-faces`` it is skipped and reported).
+``--face-model`` (repeatable): the ICT / Surrey face model ``.npz`` files the prior is built from
+(statistical shapes of real faces; without it the procedural face model is used).
 
 The same pipeline as the Photo to Point Cloud operator (``core.photo.photo``). The PLY is written by
 numpy (``core.geometry.point_ply``: x y z float32 in mm, red green blue uchar), so a run needs neither
@@ -89,6 +96,11 @@ def parse_args(argv):
                    help=f"crop margin around the face box, in box widths per side (default {photo.DEFAULT_MARGIN})")
     p.add_argument("--box", type=_cli.finite_float, nargs=4, metavar=("X", "Y", "W", "H"),
                    help="face box in pixels (skips face detection)")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--face-index", type=int, default=0, help="which face, largest first (default 0)")
+    which.add_argument("--all-faces", action="store_true", help="one cloud per face found")
+    p.add_argument("--face-model", action="append", default=[], metavar="NPZ",
+                   help="ICT or Surrey face model file to build the prior from (repeatable)")
     p.add_argument("--prior-mesh", help="mesh (.ply/.obj/.stl, canonical frame, mm) used as the face prior")
     p.add_argument("--depth-map", help="also save the 400 x 320 depth map (mm, NaN off the face) as .npy")
     p.add_argument("--json", help="write a report here")
@@ -97,6 +109,13 @@ def parse_args(argv):
         p.error("--out must be a .ply file")
     if args.depth_map and not args.depth_map.lower().endswith(".npy"):
         p.error("--depth-map must be a .npy file")
+    if args.face_index < 0:
+        p.error("--face-index must be >= 0")
+    if args.box is not None and (args.all_faces or args.face_index):
+        p.error("--box gives the face: it excludes --face-index and --all-faces")
+    for path in args.face_model:
+        if not os.path.isfile(path):
+            p.error(f"--face-model {path}: no such file")
     return args
 
 
@@ -106,6 +125,12 @@ def _cache_dir() -> str:
         return os.environ["FACERECON_CACHE"]
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return os.path.join(base, "facerecon")
+
+
+def _numbered(path: str, k: int) -> str:
+    """``path`` with ``_face<k>`` before its suffix."""
+    stem, suffix = os.path.splitext(path)
+    return f"{stem}_face{k}{suffix}"
 
 
 def main(argv):
@@ -125,10 +150,23 @@ def main(argv):
     loaded = load_photo(args.image)
     times["load_ms"] = (time.perf_counter() - t0) * 1000
     t = time.perf_counter()
-    if args.box is None:
-        box = photo.largest_face(loaded.grey8()) / loaded.scale
+    refused = []
+    if args.box is not None:
+        jobs = [(None, np.asarray(args.box, dtype=float))]
     else:
-        box = np.asarray(args.box, dtype=float)
+        faces = photo.find_faces(loaded)
+        if args.all_faces:
+            jobs = []
+            for k in range(len(faces)):
+                try:
+                    jobs.append((k, np.asarray(photo.choose_face(faces, k).box)))
+                except photo.NotAFace as exc:
+                    refused.append({"face": k, "reason": str(exc)})
+                    print(f"skipped: {exc}", file=sys.stderr)
+            if not jobs:
+                raise photo.NotAFace(f"no usable face: {refused[0]['reason']}")
+        else:
+            jobs = [(None, np.asarray(photo.choose_face(faces, args.face_index).box))]
     times["detect_ms"] = (time.perf_counter() - t) * 1000
     prior = None
     if args.prior_mesh:
@@ -137,26 +175,35 @@ def main(argv):
 
         prior = load_mesh(args.prior_mesh)
         check_millimetres(prior[0], os.path.basename(args.prior_mesh))
-    t = time.perf_counter()
-    geometry = photo.crop_geometry(box, args.margin)
-    cloud = photo.cloud_from_crop(photo.crop_image(loaded, geometry), geometry, mode=args.mode,
-                                  cell_size=args.cell_size, scale=args.scale, rotation=tuple(args.rotate),
-                                  strength=args.strength, normalize=args.normalize, prior_mesh=prior,
-                                  refine=not args.no_refine, cache_dir=_cache_dir() if args.mode == "prior" else None)
-    times["crop_depth_points_ms"] = (time.perf_counter() - t) * 1000
-    t = time.perf_counter()
-    write_point_ply(_cli.with_folder(args.out), cloud.points, cloud.colors)
-    if args.depth_map:
-        np.save(_cli.with_folder(args.depth_map), cloud.depth)
-    times["write_ms"] = (time.perf_counter() - t) * 1000
+    clouds = []
+    times["crop_depth_points_ms"] = times["write_ms"] = 0.0
+    for k, box in jobs:
+        t = time.perf_counter()
+        geometry = photo.crop_geometry(box, args.margin)
+        cloud = photo.cloud_from_crop(photo.crop_image(loaded, geometry), geometry, mode=args.mode,
+                                      cell_size=args.cell_size, scale=args.scale, rotation=tuple(args.rotate),
+                                      strength=args.strength, normalize=args.normalize, prior_mesh=prior,
+                                      refine=False if args.no_refine else None, face_models=tuple(args.face_model),
+                                      cache_dir=_cache_dir() if args.mode == "prior" else None)
+        times["crop_depth_points_ms"] += (time.perf_counter() - t) * 1000
+        t = time.perf_counter()
+        out, depth_map = (args.out, args.depth_map) if k is None else (
+            _numbered(args.out, k), args.depth_map and _numbered(args.depth_map, k))
+        write_point_ply(_cli.with_folder(out), cloud.points, cloud.colors)
+        if depth_map:
+            np.save(_cli.with_folder(depth_map), cloud.depth)
+        times["write_ms"] += (time.perf_counter() - t) * 1000
+        clouds.append((k, out, cloud))
+    k, out, cloud = clouds[0]
     times["total_ms"] = (time.perf_counter() - t0) * 1000
     peak = _peak_mb()
     report = {
         "image": os.path.abspath(args.image),
-        "out": os.path.abspath(args.out),
+        "out": os.path.abspath(out),
         "mode": args.mode,
         "cell_size": args.cell_size,
-        "refine": args.mode == "prior" and not args.no_refine,
+        "refine": args.mode == "prior" and not args.no_refine and not args.face_model,
+        "face_models": [os.path.abspath(p) for p in args.face_model],
         "source_size": loaded.source_size,
         "face_box": cloud.face_box,
         "face_detected": args.box is None,
@@ -167,9 +214,14 @@ def main(argv):
         "memory_mb": {"peak_rss": peak, "rss_after_imports": baseline, "added": peak - baseline,
                       "baseline": "numpy + OpenCV imported", "scipy_imported": "scipy" in sys.modules},
     }
+    if args.all_faces:
+        report["faces"] = [{"face": k, "out": os.path.abspath(out), "face_box": c.face_box, "crop_box": c.crop_box,
+                            "points": len(c.points)} for k, out, c in clouds]
+        report["refused"] = refused
     if args.json:
         _cli.write_json(args.json, report)
-    print(f"{len(cloud.points)} points -> {args.out} ({times['total_ms']:.0f} ms, peak {peak:.0f} MB)")
+    for k, out, c in clouds:
+        print(f"{len(c.points)} points -> {out} ({times['total_ms']:.0f} ms, peak {peak:.0f} MB)")
     return 0
 
 
