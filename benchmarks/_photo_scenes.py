@@ -34,6 +34,10 @@ SPLITS = {
     "held-out": dict(seed=202, per_cell=2, mm_per_pixel=(0.30, 0.48), shift_mm=30.0,
                      lights={"frontal": (0.0, 0.0, 0.0), "above": (-30.0, 0.0, 0.0),
                              "side": (0.0, 45.0, 0.0)}),
+    # rendered and first evaluated after the last change of method or setting (the detector's CLAHE)
+    "held-out-2": dict(seed=303, per_cell=2, mm_per_pixel=(0.30, 0.48), shift_mm=30.0,
+                       lights={"frontal": (0.0, 0.0, 0.0), "above": (-30.0, 0.0, 0.0),
+                               "side": (0.0, -45.0, 0.0)}),
 }
 EXPRESSIONS = (None, "smile", "sad")
 

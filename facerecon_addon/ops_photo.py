@@ -59,7 +59,25 @@ class FaceReconPhotoSettings(bpy.types.PropertyGroup):
     )
     refine: BoolProperty(
         name="Shading Detail", default=True,
-        description="Refine the fitted face pixel by pixel from the shading (more accurate, a few ms more)",
+        description="Refine the fitted face pixel by pixel from the shading (more accurate with the built-in "
+                    "or a mesh prior, a few ms more; not used with face model files, where it measured less accurate)",
+    )
+    face_model: StringProperty(
+        name="Face Model", subtype="FILE_PATH",
+        description="Optional ICT or Surrey face model file (.npz) the prior is built from (statistical shapes of "
+                    "real faces, more accurate than the built-in procedural face); empty: the procedural face",
+    )
+    face_model_2: StringProperty(
+        name="Second Face Model", subtype="FILE_PATH",
+        description="Optional second face model file (.npz): both models' shapes make the prior",
+    )
+    face_index: IntProperty(
+        name="Face", default=0, min=0, max=64,
+        description="Which face in the photo, largest first (0: the largest)",
+    )
+    all_faces: BoolProperty(
+        name="All Faces", default=False,
+        description="One result object per face found (faces turned to profile are skipped and reported)",
     )
     cell_size: IntProperty(
         name="Cell Size", description="Keep one pixel in cell size squared (evenly spread by Linear Pixel Shuffling)",
@@ -181,24 +199,74 @@ def _model_cache_dir():
         return None  # not installed as an extension (e.g. run from the source tree): memory only
 
 
+def _face_models(settings) -> tuple[str, ...]:
+    """The face model files of the prior (absolute paths); ValueError for one that does not exist."""
+    import os
+
+    paths = []
+    for value in (settings.face_model, settings.face_model_2):
+        if settings.mode == "prior" and value:
+            path = bpy.path.abspath(value)
+            if not os.path.isfile(path):
+                raise ValueError(f"face model file not found: {path}")
+            paths.append(path)
+    return tuple(paths)
+
+
+def _chosen_faces(photo_data, settings):
+    """[(suffix, face box)] of the faces to turn into clouds and the refusal messages of the others."""
+    from ..core.errors import NotAFace
+    from ..core.photo import photo
+
+    faces = photo.find_faces(photo_data)
+    if not settings.all_faces:
+        return [("", photo.choose_face(faces, settings.face_index).box)], []
+    chosen, refused = [], []
+    for k in range(len(faces)):
+        try:
+            chosen.append((f" face {k}", photo.choose_face(faces, k).box))
+        except NotAFace as exc:
+            refused.append(str(exc))
+    if not chosen:
+        raise NotAFace(refused[0])
+    return chosen, refused
+
+
 def run_pipeline(operator, context, source_override: str = ""):
-    """Shared by both operators: photo -> cloud -> object. Returns the operator's result set."""
-    from ..core.photo.photo import photo_to_points
+    """Shared by both operators: photo -> cloud(s) -> object(s). Returns the operator's result set.
+
+    Every face is detected and its cloud made before any object is touched, so a refusal
+    (no face, a profile face, a bad index) changes nothing in the scene."""
+    from ..core.photo.photo import cloud_from_crop, crop_geometry, crop_image
+    from ..core.photo.photo_image import load_photo
 
     settings = _settings(context)
     try:
         source, name = _source(context, settings, source_override)
-        cloud = photo_to_points(
-            source, mode=settings.mode, cell_size=settings.cell_size, scale=settings.scale,
-            rotation=tuple(math.degrees(a) for a in settings.rotation), strength=settings.depth_strength,
-            normalize=settings.normalize, margin=settings.margin, prior_mesh=_prior_mesh(context, settings),
-            refine=settings.refine, cache_dir=_model_cache_dir(),
-        )
-        obj = build_result(context, cloud, settings, f"Photo {name}")
+        face_models = _face_models(settings)
+        loaded = load_photo(source)
+        faces, refused = _chosen_faces(loaded, settings)
+        prior_mesh = _prior_mesh(context, settings)
+        clouds = []
+        for suffix, box in faces:
+            geometry = crop_geometry(box, settings.margin)
+            clouds.append((suffix, cloud_from_crop(
+                crop_image(loaded, geometry), geometry, mode=settings.mode, cell_size=settings.cell_size,
+                scale=settings.scale, rotation=tuple(math.degrees(a) for a in settings.rotation),
+                strength=settings.depth_strength, normalize=settings.normalize, prior_mesh=prior_mesh,
+                refine=settings.refine and not face_models, face_models=face_models, cache_dir=_model_cache_dir())))
+        objects = []
+        for suffix, cloud in clouds:
+            if settings.all_faces:
+                settings.last_object = f"Photo {name}{suffix}"  # each face updates its own object
+            objects.append(build_result(context, cloud, settings, f"Photo {name}{suffix}"))
     except ValueError as exc:
         operator.report({"ERROR"}, str(exc))
         return {"CANCELLED"}
-    operator.report({"INFO"}, f"{obj.name}: {settings.last_points} points from the face at {settings.last_crop}")
+    for message in refused:
+        operator.report({"WARNING"}, f"skipped: {message}")
+    operator.report({"INFO"}, f"{', '.join(o.name for o in objects)}: {settings.last_points} points from the face "
+                              f"at {settings.last_crop}")
     return {"FINISHED"}
 
 
@@ -263,9 +331,14 @@ class FACERECON_PT_photo(panel.SubPanel, bpy.types.Panel):
         layout.prop(settings, "mode")
         if settings.mode == "prior":
             layout.prop(settings, "prior_object")
+            layout.prop(settings, "face_model")
+            layout.prop(settings, "face_model_2")
             layout.prop(settings, "refine")
         else:
             layout.prop(settings, "normalize")
+        row = layout.row(align=True)
+        row.prop(settings, "face_index")
+        row.prop(settings, "all_faces")
         col = layout.column(align=True)
         col.prop(settings, "margin")
         col.prop(settings, "cell_size")

@@ -1,7 +1,7 @@
 """Frontal face detection with OpenCV's bundled Haar cascade (offline: the XML ships with cv2).
 
 The cascade runs on a copy of the luminance shrunk to at most ``DETECT_SIDE`` pixels on a side
-and histogram-equalised (dark and washed-out photos are then found too). Faces smaller than
+and equalised tile by tile (CLAHE: dark, washed-out and side-lit photos are then found too). Faces smaller than
 1/12 of the photo's longer side are not searched for: OpenCV's detector keeps buffers for its
 whole image pyramid (about 57 bytes per pixel when it starts at full size, 18 MB for 512 x 512),
 and starting at the scale of the smallest face wanted cuts that and the time several-fold. The largest detection
@@ -17,6 +17,10 @@ import numpy as np
 from ..errors import BadImage, NoFaceFound
 
 DETECT_SIDE = 640
+# Contrast-limited local equalisation (CLAHE, 8 x 8 tiles) before detection: a global histogram
+# equalisation leaves a face under a 45-degree side light with one dark half, and the cascades
+# then find the lit half only (on the development renders: a half-face box, r 0.31).
+CLAHE_CLIP = 2.0
 MIN_FACE_SHARE = 1 / 12  # smallest face searched, as a share of the photo's longer side
 CASCADES = ("haarcascade_frontalface_default.xml", "haarcascade_frontalface_alt.xml",
             "haarcascade_frontalface_alt2.xml")
@@ -43,7 +47,7 @@ def _detection_image(grey: np.ndarray) -> tuple[np.ndarray, float]:
     small = grey if factor == 1.0 else cv2.resize(
         grey, (max(1, round(grey.shape[1] * factor)), max(1, round(grey.shape[0] * factor))),
         interpolation=cv2.INTER_AREA)
-    return cv2.equalizeHist(small), factor
+    return cv2.createCLAHE(CLAHE_CLIP, (8, 8)).apply(small), factor
 
 
 def _detect(small: np.ndarray, factor: float, cascade: str, min_neighbors: int, sizes=None) -> np.ndarray:
@@ -134,7 +138,7 @@ def eye_pair(grey: np.ndarray, box) -> np.ndarray | None:
     k = EYE_SEARCH_SIDE / w
     sub = cv2.resize(np.ascontiguousarray(grey[y0:y1, x0:x1]), (max(1, round((x1 - x0) * k)),
                      max(1, round((y1 - y0) * k))), interpolation=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR)
-    sub = cv2.equalizeHist(sub)
+    sub = cv2.createCLAHE(CLAHE_CLIP, (4, 4)).apply(sub)
     lo, hi = int(0.08 * EYE_SEARCH_SIDE), int(0.4 * EYE_SEARCH_SIDE)
     boxes = np.vstack([np.asarray(_cascade(name).detectMultiScale(sub, scaleFactor=1.05, minNeighbors=3,
                                                                   minSize=(lo, lo), maxSize=(hi, hi)),

@@ -154,3 +154,46 @@ def test_the_prior_model_is_kept_in_the_extension_user_folder(empty_scene, astro
     folder = Path(bpy.utils.extension_path_user(PACKAGE, path="cache"))
     assert folder.is_relative_to(os.environ["BLENDER_USER_RESOURCES"])  # Blender's user files, not ~/.cache
     assert list(folder.glob("photo_prior_*.npy"))
+
+
+@pytest.fixture(scope="module")
+def two_astronauts_png(tmp_path_factory):
+    """Skimage's astronaut twice side by side, the right copy shrunk to 80 %: two faces, the left one larger."""
+    from skimage import data
+
+    img = data.astronaut()[:, :, ::-1]
+    small = cv2.resize(img, None, fx=0.8, fy=0.8, interpolation=cv2.INTER_AREA)
+    canvas = np.full((512, 512 + small.shape[1], 3), 128, np.uint8)
+    canvas[:, :512] = img
+    canvas[: small.shape[0], 512:] = small
+    path = tmp_path_factory.mktemp("photo2") / "two.png"
+    cv2.imwrite(str(path), canvas)
+    return path
+
+
+def test_face_index_and_all_faces(empty_scene, two_astronauts_png):
+    s = _settings()
+    s.mode, s.cell_size = "brightness", 4
+    s.face_index = 1
+    assert bpy.ops.facerecon.photo_to_points(filepath=str(two_astronauts_png)) == {"FINISHED"}
+    assert bpy.data.objects[s.last_object]["fr_face_box"][0] > 512  # the second, smaller face is on the right
+    before = scene_state()
+    s.face_index = 2
+    with pytest.raises(RuntimeError, match="face index 2 out of range: 2 face"):
+        bpy.ops.facerecon.photo_to_points(filepath=str(two_astronauts_png))
+    assert scene_state() == before
+    s.face_index, s.all_faces = 0, True
+    assert bpy.ops.facerecon.photo_to_points(filepath=str(two_astronauts_png)) == {"FINISHED"}
+    names = sorted(o.name for o in bpy.data.objects if o.name.startswith("Photo two face"))
+    assert names == ["Photo two face 0", "Photo two face 1"]
+    boxes = [bpy.data.objects[n]["fr_face_box"] for n in names]
+    assert boxes[0][0] < 512 < boxes[1][0] and boxes[0][2] > boxes[1][2]
+
+
+def test_a_missing_face_model_file_cancels(empty_scene, astronaut_png, tmp_path):
+    s = _settings()
+    s.mode, s.face_model = "prior", str(tmp_path / "nowhere.npz")
+    before = scene_state()
+    with pytest.raises(RuntimeError, match="face model file not found"):
+        bpy.ops.facerecon.photo_to_points(filepath=str(astronaut_png))
+    assert scene_state() == before
