@@ -15,7 +15,7 @@ scenes are drawn from (other identities): the row "other model's prior" builds i
 the scene is not drawn from, the fairer figure for a face neither model has seen.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/photo_depth.py [--split held-out] [--limit N]
-        [--json benchmarks/out/photo_depth.json]
+        [--json benchmarks/out/photo_depth.json] [--pictures] [--timing]
 """
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
@@ -189,21 +189,22 @@ def table(rows: list[dict], title: str) -> str:
             groups[value] = [r for r in rows if r[key] == value]
     head = (f"{title}: {len(rows)} renders, face found in {sum(r['found'] for r in rows)} (a miss counts as "
             f"r 0, RMSE 100 %), both eyes in {sum(r['eyes'] for r in rows)}")
-    header = f"{'variant':48s}" + "".join(f"{g + ' (' + str(len(sel)) + ')':>22s}" for g, sel in groups.items())
+    header = f"{'variant':48s}" + "".join(f"{g + ' (' + str(len(sel)) + ')':>27s}" for g, sel in groups.items())
     lines = [head, header, "-" * len(header)]
     for name in VARIANTS:
         cells = []
         for sel in groups.values():
             r = np.array([x["metrics"][name][0] for x in sel])
-            e = np.median([x["metrics"][name][1] for x in sel])
-            cells.append(f"{np.median(r):.3f} [{r.min():.2f}] {e:4.1f}%")
-        lines.append(f"{name:48s}" + "".join(f"{c:>22s}" for c in cells))
-    lines.append("cells: median r [lowest r] median RMSE after scale + offset, % of the true depth range")
+            e = np.array([x["metrics"][name][1] for x in sel])
+            cells.append(f"{np.median(r):.3f} [{r.min():.2f}] {np.median(e):4.1f} [{e.max():4.1f}]%")
+        lines.append(f"{name:48s}" + "".join(f"{c:>27s}" for c in cells))
+    lines.append("cells: median r [lowest r], median [largest] RMSE after scale + offset in % of the true depth range")
     return "\n".join(lines)
 
 
-PICTURE_SCENES = ("held-out_ict0", "held-out_surrey0", "held-out_ict1")  # label prefixes, one per light set-up
-PICTURE_LIGHTS = ("frontal", "side", "above")
+# the side views: three renders of the last held-out split, one per light set-up (label prefix, light)
+PICTURE_SPLIT = "held-out-2"
+PICTURES = (("held-out-2_ict0", "frontal"), ("held-out-2_surrey0", "side"), ("held-out-2_ict1", "above"))
 
 
 def side_view(cloud, truth=None, size=400) -> np.ndarray:
@@ -251,8 +252,8 @@ def pictures(out_dir=OUT / "photo_side_views") -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     models = _models_for("both", "")
     written = []
-    for scene in ps.scenes("held-out"):
-        if not any(scene.label.startswith(p) and scene.light == li for p, li in zip(PICTURE_SCENES, PICTURE_LIGHTS)):
+    for scene in ps.scenes(PICTURE_SPLIT):
+        if not any(scene.label.startswith(p) and scene.light == li for p, li in PICTURES):
             continue
         loaded = photo.load_photo(str(scene.render.path))
         cloud = photo.photo_to_points(loaded, face_models=models, cache_dir=str(CACHE))
@@ -261,10 +262,11 @@ def pictures(out_dir=OUT / "photo_side_views") -> list[Path]:
         written.append(path)
     for image in sorted((DATA / "real_photos").glob("*.jpg")):
         loaded = photo.load_photo(str(image))
-        for k, face in enumerate(photo.find_faces(loaded)):
+        faces = photo.find_faces(loaded)
+        for k, face in enumerate(faces):
             path = out_dir / f"real_{image.stem}_face{k}.png"
             try:
-                photo.choose_face([face], 0)
+                photo.choose_face(faces, k)
             except photo.NotAFace as exc:
                 print(f"  {image.name} face {k}: refused ({exc})")
                 continue
@@ -274,20 +276,74 @@ def pictures(out_dir=OUT / "photo_side_views") -> list[Path]:
     return written
 
 
+TIMED = {"Brightness (thesis)": dict(mode="brightness"),
+         "Face Prior, procedural (fit + refine)": dict(mode="prior"),
+         "Face Prior, face models (fit, default)": dict(mode="prior", models="both"),
+         "Face Prior, face models, fit + refine": dict(mode="prior", models="both", refine=True)}
+
+
+def timing(repeats: int = 15) -> str:
+    """Warm time of crop -> points (cell size 1, after detection) per mode, medians over ``repeats``
+    runs on three development renders, in one process, with the ratio to the procedural prior;
+    then what a standalone script run adds to its resident memory, with and without face models."""
+    import subprocess
+    import tempfile
+
+    lines = [f"{'mode':42s}{'median ms':>11s}{'ratio':>8s}"]
+    crops = []
+    for scene in ps.scenes("development")[::4][:3]:
+        loaded = photo.load_photo(str(scene.render.path))
+        g = photo.crop_geometry(photo.find_faces(loaded)[0].box)
+        crops.append((photo.crop_image(loaded, g), g))
+    medians = {}
+    for name, spec in TIMED.items():
+        spec = dict(spec)
+        models = _models_for(spec.pop("models"), "") if "models" in spec else ()
+        times = []
+        for crop, g in crops:
+            photo.cloud_from_crop(crop, g, face_models=models, cache_dir=str(CACHE), **spec)  # warm
+            for _ in range(repeats):
+                t = time.perf_counter()
+                photo.cloud_from_crop(crop, g, face_models=models, cache_dir=str(CACHE), **spec)
+                times.append(time.perf_counter() - t)
+        medians[name] = 1000 * float(np.median(times))
+    base = medians["Face Prior, procedural (fit + refine)"]
+    lines += [f"{n:42s}{m:11.1f}{m / base:8.2f}" for n, m in medians.items()]
+    script = Path(__file__).resolve().parents[1] / "scripts" / "photo_to_points.py"
+    image = ps.scenes("development")[0].render.path
+    env = dict(os.environ, FACERECON_CACHE=str(CACHE), OPENBLAS_NUM_THREADS="1")
+    lines.append("")
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, extra in (("procedural prior", []), ("face models", sum((["--face-model", m] for m in
+                                                                           _models_for("both", "")), []))):
+            for k in range(3):  # the first run may build and cache the model
+                report = Path(tmp) / f"r{k}.json"
+                subprocess.run([sys.executable, str(script), str(image), "--out", str(Path(tmp) / "c.ply"),
+                                "--json", str(report), *extra], check=True, capture_output=True, env=env)
+            memory = json.loads(report.read_text())["memory_mb"]
+            lines.append(f"script run, {label}: {memory['added']:.1f} MB added over numpy + OpenCV "
+                         f"(peak {memory['peak_rss']:.0f} MB)")
+    return "\n".join(lines)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--split", choices=("development", "held-out", "both"), default="both")
+    parser.add_argument("--split", choices=("development", "held-out", "held-out-2", "both", "all"), default="all")
     parser.add_argument("--limit", type=int, default=None, help="only the first N scenes of each split")
     parser.add_argument("--json", type=Path, default=None, help="write all numbers here")
     parser.add_argument("--pictures", action="store_true",
                         help=f"only write side views of three held-out renders and the real photos to {OUT}")
+    parser.add_argument("--timing", action="store_true", help="only the time and memory table")
     args = parser.parse_args(argv)
+    if args.timing:
+        print(timing())
+        return
     if args.pictures:
         for path in pictures():
             print(path)
         return
     t0 = time.perf_counter()
-    splits = ("development", "held-out") if args.split == "both" else (args.split,)
+    splits = {"both": ("development", "held-out"), "all": tuple(ps.SPLITS)}.get(args.split, (args.split,))
     result = {}
     for split in splits:
         print(split, flush=True)

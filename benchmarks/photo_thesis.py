@@ -64,16 +64,21 @@ def exposed(rgb8: np.ndarray, box, target: float) -> np.ndarray:
     return np.clip(rgb8.astype(np.float32) * gain, 0, 255).astype(np.uint8)
 
 
+def _face_box(loaded) -> np.ndarray:
+    """The box the pipeline uses for the largest face (``photo.find_faces``)."""
+    return np.asarray(photo.find_faces(loaded)[0].box)
+
+
 def brightness_experiment(renders):
     rows = []
     for render in renders:
         rgb8 = cv2.imread(str(render.path))[:, :, ::-1]
-        box0 = photo.largest_face(load_photo(rgb8).grey8())
+        box0 = _face_box(load_photo(rgb8))
         for level, target in LEVELS.items():
             img = exposed(rgb8, box0, target)
             row = {"face": render.label, "level": level, "mean": face_brightness(img, box0)}
             try:
-                box, row["detected"] = photo.largest_face(load_photo(img).grey8()), True
+                box, row["detected"] = _face_box(load_photo(img)), True
             except photo.NoFaceFound:
                 box, row["detected"] = box0, False
             for name, params in MODES.items():
@@ -90,7 +95,7 @@ def cell_size_experiment(render):
     from scipy.spatial import cKDTree
 
     loaded = load_photo(str(render.path))
-    box = photo.largest_face(loaded.grey8())
+    box = _face_box(loaded)
     geometry = photo.crop_geometry(box)
     crop = photo.crop_image(loaded, geometry)
     rows, clouds = [], {}
@@ -196,7 +201,7 @@ def timing_experiment(repeats: int = 21):
 
     loaded = load_photo(data.astronaut())
     t = time.perf_counter()
-    box = photo.largest_face(loaded.grey8())
+    box = _face_box(loaded)
     detect_ms = (time.perf_counter() - t) * 1000
     geometry = photo.crop_geometry(box)
     rows = [{"step": "face detection (512 x 512)", "ms": detect_ms}]

@@ -139,7 +139,7 @@ def main(argv):
 
     baseline = _rss_mb()
     from facerecon.core.geometry.point_ply import write_point_ply
-    from facerecon.core.photo import photo
+    from facerecon.core.photo import face_detect, photo
     from facerecon.core.photo.photo_image import load_photo
 
     args = parse_args(argv)
@@ -168,6 +168,7 @@ def main(argv):
         else:
             jobs = [(None, np.asarray(photo.choose_face(faces, args.face_index).box))]
     times["detect_ms"] = (time.perf_counter() - t) * 1000
+    face_detect.release_detectors()  # done with them: their memory serves the depth stage
     prior = None
     if args.prior_mesh:
         from facerecon.core.geometry.mesh import check_millimetres

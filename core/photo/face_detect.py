@@ -187,13 +187,12 @@ def _inside(box: np.ndarray, bigger: np.ndarray) -> bool:
     return bool(box[2] < bigger[2] and bigger[0] < cx < bigger[0] + bigger[2] and bigger[1] < cy < bigger[1] + bigger[3])
 
 
-def confirmed_faces(grey: np.ndarray) -> np.ndarray:
-    """Frontal faces (K, 4) largest first: the detections of OpenCV's three frontal cascades are
-    grouped by overlap (largest first, at most one per cascade in a group), and a group that at
-    least two cascades agree on gives the median of its boxes (centre and size). Text and clothing
-    patterns fool one cascade, rarely two; a face only one finds (an odd light, painted eyes)
-    stands alone only when no group is confirmed. A group centred inside a larger one (an eye
-    or a cheek taken for a face) is dropped. :class:`NoFaceFound` when none finds a face."""
+def face_groups(grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frontal faces (K, 4) largest first and how many of OpenCV's three frontal cascades found
+    each (K,): the detections are grouped by overlap (largest first, at most one per cascade in a
+    group), a group gives the median of its boxes (centre and size), and a group centred inside a
+    larger one (an eye or a cheek taken for a face) is dropped. :class:`NoFaceFound` when no
+    cascade finds a face."""
     small, factor = _detection_image(grey)
     found = [(b, k) for k, name in enumerate(CASCADES) for b in _detect(small, factor, name, 5)]
     if not found:
@@ -203,7 +202,7 @@ def confirmed_faces(grey: np.ndarray) -> np.ndarray:
         )
     found.sort(key=lambda item: (-item[0][2] * item[0][3], item[1]))
     used = [False] * len(found)
-    confirmed, single = [], []
+    faces, votes = [], []
     for i, (seed, _) in enumerate(found):
         if used[i]:
             continue
@@ -215,7 +214,15 @@ def confirmed_faces(grey: np.ndarray) -> np.ndarray:
         centre = np.median(v[:, :2] + v[:, 2:] / 2, axis=0)
         size = np.median(v[:, 2:], axis=0)
         face = np.r_[centre - size / 2, size]
-        if not any(_inside(face, bigger) for bigger in confirmed + single):
-            (confirmed if len(group) > 1 else single).append(face)
-    faces = np.array(confirmed or single[:1])
-    return faces[np.argsort(-faces[:, 2] * faces[:, 3], kind="stable")]
+        if not any(_inside(face, bigger) for bigger in faces):
+            faces.append(face)
+            votes.append(len(group))
+    faces, votes = np.array(faces), np.array(votes)
+    order = np.argsort(-faces[:, 2] * faces[:, 3], kind="stable")
+    return faces[order], votes[order]
+
+
+def release_detectors() -> None:
+    """Drop the loaded cascades (about 3 MB each, six of them after ``find_faces``): a one-shot run
+    (the script) frees them before the depth stage; the add-on keeps them (reloading costs ~0.3 s)."""
+    _cascade.cache_clear()

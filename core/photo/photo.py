@@ -295,19 +295,32 @@ def box_from_eyes(eyes, detected_width: float | None = None) -> np.ndarray:
 
 
 def find_faces(photo: Photo) -> list[FoundFace]:
-    """Every frontal face two cascades agree on (``face_detect.confirmed_faces``), largest first,
-    with its eyes; :class:`NoFaceFound` when there is none."""
+    """The faces in a photo, largest first, with their eyes; :class:`NoFaceFound` when there is none.
+
+    A detection (``face_detect.face_groups``) counts as a face when two of the three frontal
+    cascades agree on it and the eye cascades find its eyes, or all three agree (a squint or
+    shadowed eyes), or two agree and the profile cascade fires (kept, so that choosing it gives
+    the reason it is refused). Text, clothing and a bare shoulder fool two cascades at most and
+    show no eyes. When nothing passes, the largest detection with eyes, else the largest, stands
+    alone (a photo with one face keeps giving a cloud).
+    """
     grey = photo.grey8()
-    out = []
-    for box in face_detect.confirmed_faces(grey):
+    boxes, votes = face_detect.face_groups(grey)
+    found = []
+    for box, n in zip(boxes, votes):
         eyes = face_detect.eye_pair(grey, box)
-        profile = eyes is None and face_detect.looks_like_profile(grey, box)
+        profile = eyes is None and n >= 2 and face_detect.looks_like_profile(grey, box)
         detected = box / photo.scale
         eyes = None if eyes is None else eyes / photo.scale
         chosen = detected if eyes is None else box_from_eyes(eyes, detected[2])
-        out.append(FoundFace(detected_box=tuple(map(float, detected)), eyes=eyes, box=tuple(map(float, chosen)),
-                             profile=bool(profile)))
-    return out
+        face = FoundFace(detected_box=tuple(map(float, detected)), eyes=eyes, box=tuple(map(float, chosen)),
+                         profile=bool(profile))
+        found.append((face, n >= 2 and (eyes is not None or n == 3 or profile)))
+    kept = [f for f, ok in found if ok]
+    if kept:
+        return kept
+    with_eyes = [f for f, _ in found if f.eyes is not None]
+    return [(with_eyes or [found[0][0]])[0]]
 
 
 def choose_face(faces: list[FoundFace], index: int = 0) -> FoundFace:

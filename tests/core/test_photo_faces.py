@@ -88,8 +88,11 @@ def test_two_people_give_two_faces_largest_first():
 
 @pytest.mark.skipif(not (PHOTOS / "emma_input.jpg").exists(), reason="shared real photos absent")
 def test_the_near_profile_face_is_refused_and_the_turned_one_kept():
+    """Three views of one person: the three-quarter view gives a cloud, the near profile a refusal,
+    and the shoulder two cascades take for a face (no eyes) is not offered as a face."""
     loaded = photo.load_photo(str(PHOTOS / "emma_input.jpg"))
     faces = photo.find_faces(loaded)
+    assert len(faces) == 2
     profile = [k for k, f in enumerate(faces) if f.profile]
     # the middle third of the photo holds the near-profile view
     assert [1300 < faces[k].detected_box[0] + faces[k].detected_box[2] / 2 < 2600 for k in profile] == [True]

@@ -129,3 +129,18 @@ def test_outputs_in_folders_yet_to_be_made_are_written(photo_png, tmp_path):
                env_cache=tmp_path)
     assert res.returncode == 0, res.stderr
     assert out.stat().st_size > 0 and np.load(depth).shape == (400, 320)
+
+
+def test_face_choice_arguments(photo_png, tmp_path):
+    res = _run(photo_png, "--out", tmp_path / "x.ply", "--mode", "brightness", "--face-index", "3", env_cache=tmp_path)
+    assert res.returncode == 2 and "face index 3 out of range: 1 face(s) found" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.ply").exists()
+    res = _run(photo_png, "--out", tmp_path / "x.ply", "--box", 1, 2, 30, 30, "--all-faces", env_cache=tmp_path)
+    assert res.returncode == 2 and "--box" in res.stderr
+    res = _run(photo_png, "--out", tmp_path / "x.ply", "--face-model", tmp_path / "none.npz", env_cache=tmp_path)
+    assert res.returncode == 2 and "no such file" in res.stderr
+    res = _run(photo_png, "--out", tmp_path / "all.ply", "--mode", "brightness", "--all-faces", "--json",
+               tmp_path / "r.json", env_cache=tmp_path)
+    assert res.returncode == 0, res.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert [f["face"] for f in report["faces"]] == [0] and (tmp_path / "all_face0.ply").exists()
