@@ -3,9 +3,10 @@
 Scenes (``_photo_scenes``): ICT heads (ears, neck, eyeballs) and Surrey faces, random identities,
 neutral / smile / sad, a painted albedo with brows, eyes, lips and a hair-line, one sun frontal,
 from above or from the side, random scale and position in a 640 x 800 frame, rendered by Cycles;
-true depth ray-cast per pixel. Two splits with their own seeds, light angles and framings
+true depth ray-cast per pixel. Three splits with their own seeds, light angles and framings
 (written down in ``_photo_scenes.SPLITS``): ``development`` was looked at while choosing the
-method and its settings, ``held-out`` only for the reported figures.
+method and its settings; ``held-out`` was looked at once before the last change (the detector's
+CLAHE, chosen on a development failure); ``held-out-2`` was rendered and evaluated only after it.
 
 The pipeline runs on the PNG with its own detection (face, then eyes). Reported per variant,
 inside the face ellipse of the crop: Pearson r with the true depth, and the RMSE after the

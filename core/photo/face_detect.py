@@ -1,11 +1,13 @@
-"""Frontal face detection with OpenCV's bundled Haar cascade (offline: the XML ships with cv2).
+"""Face and eye detection with OpenCV's bundled Haar cascades (offline: the XMLs ship with cv2).
 
-The cascade runs on a copy of the luminance shrunk to at most ``DETECT_SIDE`` pixels on a side
-and equalised tile by tile (CLAHE: dark, washed-out and side-lit photos are then found too). Faces smaller than
-1/12 of the photo's longer side are not searched for: OpenCV's detector keeps buffers for its
-whole image pyramid (about 57 bytes per pixel when it starts at full size, 18 MB for 512 x 512),
-and starting at the scale of the smallest face wanted cuts that and the time several-fold. The largest detection
-wins; its box is mapped back to the photo's pixels.
+The cascades run on a copy of the luminance shrunk to at most ``DETECT_SIDE`` pixels on a side
+and equalised tile by tile (CLAHE: dark, washed-out and side-lit photos are then found too). Faces
+smaller than 1/12 of the photo's longer side are not searched for: OpenCV's detector keeps buffers
+for its whole image pyramid (about 57 bytes per pixel when it starts at full size, 18 MB for
+512 x 512), and starting at the scale of the smallest face wanted cuts that and the time
+several-fold. ``face_groups`` pools the three frontal cascades, ``eye_pair`` finds the eyes in a
+face box, ``looks_like_profile`` asks the profile cascade; ``largest_face`` is the older
+single-face entry (the default cascade's largest face, centred by the other two).
 """
 
 from __future__ import annotations
@@ -184,7 +186,8 @@ def looks_like_profile(grey: np.ndarray, box) -> bool:
 def _inside(box: np.ndarray, bigger: np.ndarray) -> bool:
     """``box``'s centre lies in ``bigger`` and ``box`` is smaller (a detection of a face's part)."""
     cx, cy = box[0] + box[2] / 2, box[1] + box[3] / 2
-    return bool(box[2] < bigger[2] and bigger[0] < cx < bigger[0] + bigger[2] and bigger[1] < cy < bigger[1] + bigger[3])
+    return bool(box[2] < bigger[2] and bigger[0] < cx < bigger[0] + bigger[2]
+                and bigger[1] < cy < bigger[1] + bigger[3])
 
 
 def face_groups(grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

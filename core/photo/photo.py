@@ -1,18 +1,20 @@
 """A face photo becomes a coloured 3D point cloud (the pixel-density thesis, made measurable).
 
-Pipeline: load (``photo_image``) -> largest frontal face (``face_detect``, or a box given by
-hand) -> crop the box plus a margin to 320 x 400 pixels (W x H) -> depth per pixel
-(``photo_depth``: ``brightness``, ``smoothed`` or the default ``prior``) -> Linear Pixel
-Shuffling (``pixel_shuffle``) orders the pixels, and cell size c keeps the first W*H/c^2 of
-them, an evenly spread subset -> the face pixels of that subset become points in mm, with the
-photo's colours.
+Pipeline: load (``photo_image``) -> the faces (``find_faces``: frontal cascades and eyes; the
+largest by default, or a box given by hand; a profile face is refused) -> crop the box plus a
+margin to 320 x 400 pixels (W x H) -> depth per pixel (``photo_depth``: ``brightness``,
+``smoothed`` or the default ``prior``) -> Linear Pixel Shuffling (``pixel_shuffle``) orders the
+pixels, and cell size c keeps the first W*H/c^2 of them, an evenly spread subset -> the face
+pixels of that subset become points in mm, with the photo's colours.
 
 Geometry of the crop: the Haar box of a frontal face spans about mid-forehead to just under the
-mouth and ear to ear; it is taken as ``FACE_BOX_MM`` wide (an adult average, used only to give
-the points a size in mm). The crop is centred a tenth of the box below the box centre (the chin
-lies below the box), 1 + 2 * margin box widths wide, with the 320 x 400 aspect. The face region is an ellipse in box units; points and the depth
-map cover that ellipse only. Point coordinates: x to the image's right, y up, z toward the
-viewer, origin at the crop centre on the depth-0 plane; then ``scale``, then the rotation.
+mouth and ear to ear (when both eyes are found, the box is made from them, ``box_from_eyes``);
+it is taken as ``FACE_BOX_MM`` wide (an adult average, used only to give the points a size in
+mm). The crop is centred a tenth of the box below the box centre (the chin lies below the box),
+1 + 2 * margin box widths wide, with the 320 x 400 aspect. The face region is an ellipse in box
+units; points and the depth map cover that ellipse only. Point coordinates: x to the image's
+right, y up, z toward the viewer, origin at the crop centre on the depth-0 plane; then
+``scale``, then the rotation.
 """
 
 from __future__ import annotations
@@ -200,7 +202,8 @@ def depth_map(crop_rgb: np.ndarray, geometry: CropGeometry, mode: str = "prior",
     ``brightness`` / ``smoothed``: ``strength`` mm per unit brightness (``normalize`` stretches the
     face's brightness to 0..1 first). ``prior``: the face relief scaled to ``strength`` mm from
     the lowest to the highest face pixel; ``fit_shape`` fits the model to the shading, ``refine``
-    adds per-pixel shading detail (None: only for the procedural or mesh model), ``detail`` > 0 adds that many units of high-pass brightness;
+    adds per-pixel shading detail (None: only for the procedural or mesh model), ``detail`` > 0
+    adds that many units of high-pass brightness;
     ``cache_dir``, ``face_models``: where the model is kept, what it is built from (``prior_model``).
     """
     if mode not in photo_depth.MODES:
