@@ -61,7 +61,8 @@ def synthetic_marks(face) -> fr.FaceMarks:
 
 
 def benchmark_faces(quick: bool):
-    """(label, vertices, faces, albedo) of the test faces, nose tip at the origin."""
+    """(label, vertices, faces, albedo) of procedural, ICT and Surrey faces, nose tip at the origin
+    (the faces of ``photo_thesis.py``'s experiments)."""
     rng = np.random.default_rng(5)
     out = []
     exprs = [None, FaceExpression(smile=0.8), FaceExpression(surprise=0.8)]
@@ -113,17 +114,9 @@ def accuracy(reconstructed: np.ndarray, truth: np.ndarray) -> tuple[float, float
     return float(np.corrcoef(a, b)[0, 1]), float(np.sqrt(np.mean((design @ coef - b) ** 2)))
 
 
-def known_box(render: fr.RenderedFace) -> tuple[float, float, float, float]:
-    """The face box the crop geometry expects, from the known nose-tip pixel (the render centre)."""
-    h, w = render.true_depth.shape
-    side = photo.FACE_BOX_MM / render.mm_per_pixel
-    nx, ny = w / 2, h / 2
-    return (nx - photo.NOSE_IN_BOX[0] * side, ny - photo.NOSE_IN_BOX[1] * side, side, side)
-
-
 VARIANTS = {
     "Brightness (thesis)": dict(mode="brightness"),
-    "Face Prior, procedural, face box (before)": dict(mode="prior", box="detected"),
+    "Face Prior, procedural, Haar box (old depth)": dict(mode="prior", box="detected"),
     "Face Prior, procedural, eye box": dict(mode="prior"),
     "Face Prior, face models: placed only": dict(mode="prior", models="both", fit_shape=False, refine=False),
     "Face Prior, face models: + shading fit (default)": dict(mode="prior", models="both"),
@@ -177,7 +170,7 @@ def run(split: str, limit=None) -> list[dict]:
         r = {k: v[0] for k, v in row["metrics"].items()}
         print(f"  {scene.label:40s} face {'yes' if row['found'] else 'NO '} eyes {'yes' if row['eyes'] else 'no '}"
               f"  r thesis {r['Brightness (thesis)']:6.3f}"
-              f"  before {r['Face Prior, procedural, face box (before)']:6.3f}  reported {r[REPORTED]:6.3f}",
+              f"  old {r['Face Prior, procedural, Haar box (old depth)']:6.3f}  reported {r[REPORTED]:6.3f}",
               flush=True)
     return rows
 
