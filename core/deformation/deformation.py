@@ -43,14 +43,17 @@ from scipy.spatial import cKDTree
 
 from ..errors import BadMesh, NoOverlap
 from ..geometry import rigid
-from ..geometry.mesh import remove_unreferenced, validate_mesh
+from ..geometry.mesh import remove_unreferenced, validate_mesh, vertex_normals
 from ..registration import cpd
 from . import harmonics
+from . import overlap as overlap_mod
+from .similarity import refine_similarity
 from .options import DEFAULTS, METHODS, WEIGHTS
 
 # scan pieces with fewer vertices than this share are dropped as clutter before filtering
 MAX_PLACED_GAP = 0.1  # see ``check_plausible``
 MIN_PIECE_FRACTION = 0.02
+MIN_OVERLAP = 0.1  # below this share of vertices with a counterpart the whole mesh is fitted
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,13 @@ class DeformationResult:
     repetition_rate: float
     iterations: int
     converged: bool
+    has_counterpart: np.ndarray | None = None  # (M,) bool: the vertex lies where the scan has surface
+    outlier_weight: float = 0.0  # CPD's final w (estimated with w="auto")
+
+    @property
+    def counterpart_share(self) -> float:
+        """Share of the reference vertices that have a counterpart on the scan."""
+        return 1.0 if self.has_counterpart is None else float(np.mean(self.has_counterpart))
 
     @property
     def magnitude(self) -> np.ndarray:
@@ -215,15 +225,21 @@ def recover_deformation(reference_vertices, reference_faces, scan_vertices, scan
 def iter_recover_deformation(
     reference_vertices, reference_faces, scan_vertices, scan_faces, *, method: str = DEFAULTS.method,
     bases: int = DEFAULTS.bases, weight: str = DEFAULTS.weight, beta: float = DEFAULTS.beta,
-    lam: float = DEFAULTS.lam, w: float = DEFAULTS.w, rank: int | None = DEFAULTS.rank,
+    lam: float = DEFAULTS.lam, w=DEFAULTS.w, rank: int | None = DEFAULTS.rank,
     max_iterations: int = DEFAULTS.max_iterations, tolerance: float = DEFAULTS.tolerance,
-    min_sigma: float = DEFAULTS.min_sigma,
+    step_tolerance: float = DEFAULTS.step_tolerance, min_sigma: float = DEFAULTS.min_sigma,
+    sample: int = DEFAULTS.sample, rounds: int = DEFAULTS.rounds,
 ):
     """``recover_deformation`` as a generator: yields the estimated fraction done (0..1) between
     steps (an EM converges early, so the fraction can jump), returns the ``DeformationResult``.
 
-    ``bases``/``weight``: the manifold-harmonic low-pass of "cpd-mm"; ``beta``, ``lam``, ``w``,
-    ``rank``, ``min_sigma``, ``max_iterations``, ``tolerance``: the CPD parameters (``core.registration.cpd``).
+    ``bases``/``weight``: the manifold-harmonic low-pass of "cpd-mm"; ``beta``, ``lam``, ``w``
+    (a number, or "auto": estimated), ``rank``, ``min_sigma``, ``max_iterations``, ``tolerance``,
+    ``step_tolerance``: the CPD parameters (``core.registration.cpd``). ``sample``: points of each
+    set the EM runs on (``overlap.voxel_subsample``; 0: all). ``rounds``: field stages, each after the
+    first starting from the similarity refined on the deformed reference. ``overlap``: estimate the mixing
+    weights and fit only the vertices with a counterpart (module doc); False fits everything
+    with equal weights, Myronenko's and the paper's model.
     Raises ValueError for bad meshes, an unknown method or weight, more bases than the
     smaller mesh has vertices, a reference in more pieces than ``bases``, or (ICP) very different
     sizes.
@@ -237,40 +253,131 @@ def iter_recover_deformation(
     X, Fx, kept = _clean_scan(X0, Fx0)
     _check_scale(Y, X, method)
     M = len(Y)
+    if method == "cpd-mm":  # what the harmonics would refuse, before any work
+        _check_bases(bases, Y, "reference")
+        _check_bases(bases, X, "scan")
+        harmonics.laplacian(Y, Fy, weight)
+        pieces = harmonics.connected_components(Fy, M)[0]
+        if int(bases) < pieces:
+            raise ValueError(f"{int(bases)} bases cannot represent a mesh in {pieces} disconnected pieces "
+                             f"(each needs its own constant basis): use at least {pieces} bases")
     zeros = np.zeros_like(Y)
-    cpd_args = dict(beta=beta, lam=lam, w=w, rank=rank, max_iterations=max_iterations,
-                    tolerance=tolerance, min_sigma=min_sigma)
+    em = dict(w=w, max_iterations=max_iterations, tolerance=tolerance, min_sigma=min_sigma,
+              step_tolerance=step_tolerance)
     yield 0.0
-    if method == "cpd-mm":
-        hy = harmonics.manifold_harmonics(Y, Fy, _check_bases(bases, Y, "reference"), weight)
-        yield 0.05
-        hx = harmonics.manifold_harmonics(X, Fx, _check_bases(bases, X, "scan"), weight)
-        yield 0.1
-        Y_L, Y_H = hy.split(Y)
-        X_L, X_H = hx.split(X)
-        reg = yield from _registration(X_L, Y_L, cpd_args, 0.1)
-        s, R, t = reg.scale, reg.rotation, reg.translation
-        corr = reg.correspondence
-        v_low = reg.displacement
-        v_high = _sample(X_L, Fx, X_H, reg.transformed) @ R / s - Y_H
-        iterations, converged = reg.iterations, reg.converged
-    elif method == "cpd":
-        reg = yield from _registration(X, Y, cpd_args, 0.0)
-        s, R, t = reg.scale, reg.rotation, reg.translation
-        corr, v_low, v_high = reg.correspondence, reg.displacement, zeros
-        iterations, converged = reg.iterations, reg.converged
+    if method == "icp":
+        s, R, t, closest, _, iterations, converged = _icp(Y, X, Fx, max_iterations)
+        known = _overlap(Y, Fy, X, Fx, (s, R, t))[0]
+        counterpart = known
+        v_low, v_high, w_final = (closest - t) @ R - Y, zeros, 0.0
     else:
-        s, R, t, closest, corr, iterations, converged = _icp(Y, X, Fx, max_iterations)
-        v_low, v_high = (closest - t) @ R - Y, zeros
+        from ..geometry.surface import Surface
+
+        # 1. similarity: robust CPD on even subsamples, then point-to-plane ICP with scale
+        iy, ix = overlap_mod.voxel_subsample(Y, sample), overlap_mod.voxel_subsample(X, sample)
+        # (a start for the ICP refinement: stopped 10x sooner than the field's EM)
+        coarse = dict(em, tolerance=10 * tolerance, step_tolerance=10 * step_tolerance)
+        sim = yield from _em(cpd.iter_rigid_cpd(X[ix], Y[iy], with_scale=True, mixing="estimated", **coarse),
+                             0.0, 0.3)
+        s, R, t, _ = refine_similarity(Y, Surface(X, Fx), (sim.scale, sim.rotation, sim.translation))
+        if not abs(s / sim.scale - 1.0) < 0.25:  # no surface to refine on (not a face onto a face): CPD's
+            s, R, t = sim.scale, sim.rotation, sim.translation
+        # 2. where both exist
+        ref_in, scan_in = _overlap(Y, Fy, X, Fx, (s, R, t))
+        Yo, Fyo, ro = _piece(Y, Fy, ref_in)
+        Xo, Fxo, _ = _piece(X, Fx, scan_in if method == "cpd" else np.ones(len(X), bool))
+        yield 0.35
+        # 3. the field along the normals (cpd-mm: on the low-pass shapes), then the similarity again
+        # on the deformed reference: a bump pulls a similarity fitted to the undeformed one
+        iterations, converged = sim.iterations, sim.converged
+        scan_surface = Surface(X, Fx)
+        for round_ in range(rounds):
+            steps = _field(method, Yo, Fyo, (Xo - t) @ R / s, Fxo, bases, weight, sample,
+                           dict(em, beta=beta, lam=lam, rank=rank))
+            v_o, v_h, reg = yield from _em(steps, 0.35 + 0.65 * round_ / rounds, 0.35 + 0.65 * (round_ + 1) / rounds)
+            iterations, converged = iterations + reg.iterations, converged and reg.converged
+            if round_ + 1 < rounds:
+                s, R, t, _ = refine_similarity(Yo + v_o, scan_surface, (s, R, t))
+        v_low, v_high = zeros.copy(), zeros.copy()
+        v_low[ro], v_high[ro] = v_o, v_h
+        known = np.zeros(M, bool)
+        known[ro] = True
+        counterpart = known & ref_in
+        # 4. the vertices without a counterpart follow smoothly; the field's similarity part moves to s, R, t
+        v_low = overlap_mod.harmonic_extension(Y, Fy, v_low, known)
+        s, R, t, v_low, (s2, r2, _) = cpd.separate_similarity(Y, v_low + v_high, s, R, t, weights=known,
+                                                              return_split=True)
+        v_high = v_high @ r2 / s2
+        v_low = v_low - v_high
+        w_final = reg.outlier_weight
     v = v_low + v_high
     recon = Y + v
+    placed = rigid.apply(recon, R, t, s)
+    corr = cKDTree(X).query(placed)[1]
     return DeformationResult(
         method=method, weight=weight, bases=int(bases) if method == "cpd-mm" else 0,
         scale=float(s), rotation=R, translation=np.asarray(t, dtype=np.float64), deformation=v,
         low_frequency=v_low, high_frequency=v_high, reconstructed=recon,
-        reconstructed_scan=rigid.apply(recon, R, t, s), correspondence=kept[corr],
-        repetition_rate=repetition_rate(corr, len(X)), iterations=int(iterations), converged=bool(converged),
+        reconstructed_scan=placed, correspondence=kept[corr],
+        repetition_rate=repetition_rate(corr[known] if known.any() else corr, len(X)),
+        iterations=int(iterations), converged=bool(converged), has_counterpart=counterpart, outlier_weight=float(w_final),
     )
+
+
+def _overlap(Y, Fy, X, Fx, similarity):
+    """``(reference mask, scan mask)``: the vertices whose closest point on the other mesh, placed
+    by ``similarity = (s, R, t)``, is inside it and within ``NEAR_FRACTION`` of its RMS radius."""
+    from ..geometry.surface import Surface
+
+    s, R, t = similarity
+    placed = rigid.apply(Y, R, t, s)
+    ref_in = overlap_mod.counterparts(placed, Surface(X, Fx), overlap_mod.NEAR_FRACTION * overlap_mod.rms_radius(X))
+    back = (X - t) @ R / s
+    scan_in = overlap_mod.counterparts(back, Surface(Y, Fy), overlap_mod.NEAR_FRACTION * overlap_mod.rms_radius(Y))
+    return ref_in, scan_in
+
+
+def _piece(V, F, mask):
+    """The sub-mesh of the masked vertices (small pieces dropped) and its vertex indices in ``V``;
+    the whole mesh when less than ``MIN_OVERLAP`` of it has a counterpart (no overlap to restrict
+    to: the registration then bends one surface onto the other, which ``check_plausible`` refuses)."""
+    kept = overlap_mod.largest_pieces(V, F, mask)
+    if len(kept) < MIN_OVERLAP * len(V):
+        return V, F, np.arange(len(V))
+    return overlap_mod.sub_mesh(V, F, kept)
+
+
+def _field(method, Yo, Fyo, Xb, Fxo, bases, weight, sample, options):
+    """The field stage on the overlaps, the scan ``Xb`` already in the reference's frame: a normal
+    field by CPD between the shapes (cpd) or their low-pass shapes (cpd-mm, then the detail of Eq. 2
+    with ``c(m)`` the closest scan point to the reference with its low-frequency field: the
+    low-pass shapes of two differently bounded meshes disagree near their borders, the meshes do
+    not). A generator like the EM's; returns ``(v_low, v_high, CpdResult)`` on ``Yo``."""
+    from ..geometry.surface import Surface
+
+    if method == "cpd-mm":
+        Y_L = harmonics.manifold_harmonics(Yo, Fyo, _check_bases(bases, Yo, "reference overlap"), weight).low_pass(Yo)
+        X_L = harmonics.manifold_harmonics(Xb, Fxo, _check_bases(bases, Xb, "scan overlap"), weight).low_pass(Xb)
+        A, B = X_L, Y_L
+    else:
+        A, B = Xb, Yo
+    normals = vertex_normals(Yo, Fyo)  # the surface's own normals, also for its low-pass shape
+    jy, jx = overlap_mod.voxel_subsample(B, sample), overlap_mod.voxel_subsample(A, sample)
+    reg = yield from cpd.iter_nonrigid_cpd(A[jx], B[jy], same_frame=True, normals=normals[jy], **options)
+    v = reg.displacement_at(B, normals)
+    high = Surface(Xb, Fxo).closest_points(Yo + v)[0] - Yo - v if method == "cpd-mm" else np.zeros_like(v)
+    return v, high, reg
+
+
+def _em(steps, start, stop):
+    """Run an EM generator of ``(iteration, sigma2)`` or ``(stage, iteration, sigma2)``, yielding the
+    fraction done between ``start`` and ``stop`` (the iteration cap counts as the end); its result."""
+    while True:
+        try:
+            item = next(steps)
+        except StopIteration as done:
+            return done.value
+        yield start + (stop - start) * min(1.0, 0.25 + 0.75 * item[-2] / 150.0)
 
 
 def placed_gap(result: DeformationResult, reference_vertices, scan_vertices, scan_faces) -> float:
@@ -300,19 +407,6 @@ def check_plausible(result: DeformationResult, reference_vertices, scan_vertices
             f"stays under {100 * MAX_PLACED_GAP:.0f} %), so the {float(np.sqrt(np.mean(result.magnitude ** 2))):.1f} mm "
             f"RMS field would bend one shape into another")
     return gap
-
-
-def _registration(X, Y, cpd_args, done):
-    """The combined CPD, yielding the fraction done from ``done`` to 1 (rigid start: 30 % of it)."""
-    steps = cpd.iter_similarity_nonrigid_cpd(X, Y, **cpd_args)
-    total = cpd_args["max_iterations"]
-    while True:
-        try:
-            stage, it, _ = next(steps)
-        except StopIteration as stop:
-            return stop.value
-        share = 0.3 * it / total if stage == "rigid" else 0.3 + 0.7 * it / total
-        yield done + (1.0 - done) * min(share, 1.0)
 
 
 def _check_bases(bases, points, name):

@@ -22,11 +22,15 @@ class DeformationOptions:
     weight: str = "symmetric"  # the paper's (Vallet-Levy) weight
     beta: float = 0.5  # field kernel width, fraction of the reference's RMS radius
     lam: float = 10.0  # field regularisation
-    w: float = 0.1  # uniform outlier weight (the paper's 0.1)
-    rank: int | None = None  # low-rank kernel; None: exact
+    w: float | str = "auto"  # uniform outlier weight: "auto" estimates it (BCPD), a number fixes it
+    rank: int | None = None  # low-rank kernel; None: exact up to 1000 EM points
     max_iterations: int = 150
-    tolerance: float = 1e-5
+    tolerance: float = 1e-5  # relative change of the EM objective
+    step_tolerance: float = 5e-4  # or: registered points moved less than this share of the scan RMS radius
     min_sigma: float = 0.0
+    rounds: int = 1  # field stages; the similarity is refined on the deformed reference between them (2: no gain measured)
+    sample: int = 1200  # points of each set the EM runs on (0: all); the field is then evaluated everywhere
 
 
 DEFAULTS = DeformationOptions()
+FIXED_W = 0.1  # the paper's fixed outlier weight, for callers that fix w instead of estimating it
