@@ -19,9 +19,10 @@ shape rebuilt from its S lowest frequencies (Fig. 3).
 """
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty,
+                       StringProperty)
 
-from ..core.deformation.options import DEFAULTS, METHODS, WEIGHTS  # plain Python: cheap at registration
+from ..core.deformation.options import DEFAULTS, FIXED_W, METHODS, WEIGHTS  # plain Python: cheap at registration
 from . import inputs, panel
 from .modal_job import ModalJob
 
@@ -53,8 +54,11 @@ class FaceReconDeformationSettings(bpy.types.PropertyGroup):
                         "reference's RMS radius", default=DEFAULTS.beta, min=0.01, soft_max=3.0)
     lam: FloatProperty(name="Lambda", description="Smoothness regularisation of the field", default=DEFAULTS.lam,
                        min=1e-3, soft_max=100.0)
-    outliers: FloatProperty(name="Outliers", description="Weight w of the uniform outlier component",
-                            default=DEFAULTS.w, min=0.0, max=0.9, subtype="FACTOR")
+    outliers: FloatProperty(name="Outliers", description="Weight w of the uniform outlier component "
+                            "(used when Estimate Outliers is off)", default=FIXED_W, min=0.0, max=0.9,
+                            subtype="FACTOR")
+    estimate_outliers: BoolProperty(name="Estimate Outliers", default=DEFAULTS.w == "auto",
+                                    description="Estimate w in the EM (partial scans, clutter) instead of fixing it")
     max_iterations: IntProperty(name="Iterations", description="EM iteration limit",
                                 default=DEFAULTS.max_iterations, min=1, soft_max=500)
     reconstruct: BoolProperty(name="Reconstructed Face", default=True,
@@ -73,6 +77,8 @@ class FaceReconDeformationSettings(bpy.types.PropertyGroup):
     last_max: FloatProperty()
     last_repetition: FloatProperty()
     last_iterations: IntProperty()
+    last_translation: FloatVectorProperty(size=3)
+    last_counterparts: FloatProperty()
     last_seconds: FloatProperty()
 
 
@@ -103,7 +109,7 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
         s = _settings(context)
         steps = deformation.iter_recover_deformation(
             ref_v, ref_f, scan_v, scan_f, method=s.method, bases=s.bases, weight=s.weight, beta=s.beta,
-            lam=s.lam, w=s.outliers, max_iterations=s.max_iterations)
+            lam=s.lam, w="auto" if s.estimate_outliers else s.outliers, max_iterations=s.max_iterations)
         return reference.name, scan.name, steps, (ref_v, scan_v, scan_f)
 
     def _steps(self, job):
@@ -152,8 +158,12 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
         s.last_repetition = res.repetition_rate
         s.last_iterations = res.iterations
         s.last_seconds = seconds
+        s.last_translation = [float(x) for x in res.translation]
+        s.last_counterparts = res.counterpart_share
         message = (f"Deformation of '{ref_name}' onto '{scan_name}': RMS {s.last_rms:.2f} mm, max "
-                   f"{s.last_max:.2f} mm; scale {res.scale:.4f}, rotation {s.last_rotation:.2f} deg, "
+                   f"{s.last_max:.2f} mm; scale {res.scale:.4f}, rotation {s.last_rotation:.2f} deg, translation "
+                   f"({', '.join(f'{float(x):.2f}' for x in res.translation)}); "
+                   f"{100 * res.counterpart_share:.0f} % of the reference has a counterpart; "
                    f"repetition rate {res.repetition_rate:.3f} ({seconds:.1f} s)")
         self.report({"INFO"} if res.converged else {"WARNING"},
                     message if res.converged else message + " (EM stopped at the iteration limit)")
@@ -214,7 +224,10 @@ class FACERECON_PT_deformation(panel.SubPanel, bpy.types.Panel):
         col.enabled = s.method != "icp"
         col.prop(s, "beta")
         col.prop(s, "lam")
-        col.prop(s, "outliers")
+        col.prop(s, "estimate_outliers")
+        sub = col.row()
+        sub.active = not s.estimate_outliers
+        sub.prop(s, "outliers")
         layout.prop(s, "max_iterations")
         layout.prop(s, "reconstruct")
         layout.prop(s, "color_limit")
@@ -228,6 +241,8 @@ class FACERECON_PT_deformation(panel.SubPanel, bpy.types.Panel):
             box.label(text=f"{s.last_reference} onto {s.last_scan}")
             box.label(text=f"RMS {s.last_rms:.2f} mm, max {s.last_max:.2f} mm")
             box.label(text=f"scale {s.last_scale:.4f}, rotation {s.last_rotation:.2f}°")
+            box.label(text="translation " + ", ".join(f"{x:.1f}" for x in s.last_translation) + " mm")
+            box.label(text=f"{100 * s.last_counterparts:.0f} % of the reference has a counterpart")
             box.label(text=f"repetition {s.last_repetition:.3f}, {s.last_iterations} it, {s.last_seconds:.1f} s")
         layout.separator()
         layout.prop(s, "harmonic")

@@ -12,8 +12,10 @@ for the reference). Per scan, written to ``--out``:
 - ``<scan>_deformation.npy``: the (M, 3) field, float64;
 - ``<scan>_reconstructed.ply``: the reference plus the field, placed on the scan.
 
-The JSON holds per scan the similarity (scale, rotation matrix and angle, translation), the
-metrics (repetition rate, distance error to the scan surface along the normal), the field's RMS
+The JSON holds per scan the similarity (scale, rotation matrix and angle, translation; also
+grouped under ``similarity``), ``counterpart_share`` (the share of reference vertices that have a
+counterpart on the scan: the rest lie where the scan has no surface, and their field is only a
+smooth continuation), the estimated outlier weight, the metrics (repetition rate, distance error to the scan surface along the normal), the field's RMS
 and maximum, the EM iterations, the time and ``placed_gap`` (``core.deformation.deformation.check_plausible``:
 how far the reference placed by the similarity alone lies from the scan, a share of its radius).
 A scan over ``max_placed_gap`` (not the same kind of surface: a face onto a sphere or a plane) gets
@@ -36,6 +38,10 @@ from facerecon.core.deformation.options import DEFAULTS, METHODS, WEIGHTS
 from facerecon.core.geometry import rigid
 
 
+def _outliers(text):
+    return "auto" if text == "auto" else _cli.finite_float(text)
+
+
 def parse_args(argv):
     p = _cli.ArgumentParser(description="Recover the nonrigid deformation from a reference face to scans.")
     p.add_argument("--reference", required=True, help="reference face mesh (.ply/.obj/.stl)")
@@ -50,16 +56,16 @@ def parse_args(argv):
                    help="field kernel width, fraction of the reference size (default %(default)s)")
     p.add_argument("--lambda", dest="lam", type=_cli.finite_float, default=DEFAULTS.lam,
                    help="field regularisation (default %(default)s)")
-    p.add_argument("--outliers", type=_cli.finite_float, default=DEFAULTS.w,
-                   help="uniform outlier weight w (default %(default)s)")
+    p.add_argument("--outliers", type=_outliers, default=DEFAULTS.w,
+                   help="uniform outlier weight w in [0, 1), or 'auto' to estimate it (default %(default)s)")
     p.add_argument("--max-iterations", type=int, default=DEFAULTS.max_iterations)
     args = p.parse_args(argv)
     if args.bases < 1:
         p.error(f"--bases must be >= 1, got {args.bases}")
     if args.max_iterations < 1:
         p.error(f"--max-iterations must be >= 1, got {args.max_iterations}")
-    if not 0 <= args.outliers < 1:
-        p.error(f"--outliers must be in [0, 1), got {args.outliers}")
+    if args.outliers != "auto" and not 0 <= args.outliers < 1:
+        p.error(f"--outliers must be in [0, 1) or 'auto', got {args.outliers}")
     if not (args.beta > 0 and args.lam > 0):
         p.error("--beta and --lambda must be > 0")
     return args
@@ -113,11 +119,17 @@ def main(argv):
             "deformation_max_mm": float(res.magnitude.max()),
             "iterations": res.iterations, "converged": res.converged, "seconds": seconds,
             "placed_gap": gap,
+            "similarity": {"scale": res.scale, "rotation": res.rotation,
+                           "rotation_deg": rigid.rotation_angle_deg(res.rotation), "translation": res.translation},
+            "counterpart_share": res.counterpart_share, "outlier_weight": res.outlier_weight,
             "files": {"ply": str(out / f"{stem}_deformation.ply"), "npy": str(out / f"{stem}_deformation.npy"),
                       "reconstructed": str(out / f"{stem}_reconstructed.ply")},
         })
         print(f"{path.name}: deformation RMS {results[-1]['deformation_rms_mm']:.2f} mm, scale {res.scale:.4f}, "
-              f"repetition {res.repetition_rate:.3f}, {res.iterations} iterations, {seconds:.1f} s")
+              f"rotation {results[-1]['rotation_deg']:.2f} deg, translation "
+              f"({', '.join(f'{float(x):.2f}' for x in res.translation)}), counterparts "
+              f"{100 * res.counterpart_share:.0f} %, repetition {res.repetition_rate:.3f}, "
+              f"{res.iterations} iterations, {seconds:.1f} s")
     _cli.write_json(args.json, {
         "reference": args.reference, "reference_vertices": len(ref_v), "method": args.method,
         "bases": args.bases if args.method == "cpd-mm" else None, "weight": args.weight,

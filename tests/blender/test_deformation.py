@@ -48,6 +48,8 @@ def test_recover_deformation_writes_the_known_field(pair, bridge):
     np.testing.assert_allclose(mm, np.linalg.norm(v, axis=1), rtol=1e-5, atol=1e-5)
     assert "fr_deformation_color" in reference.data.color_attributes
     assert settings.last_scale == pytest.approx(s, rel=0.01)
+    np.testing.assert_allclose(settings.last_translation, t, atol=0.5)
+    assert settings.last_counterparts > 0.9
     recon = bpy.data.objects["Reference reconstructed"]
     assert recon.name in bridge.facerecon_collection(bpy.context).objects
     rv, _ = bridge.read_mesh(recon)
@@ -134,6 +136,9 @@ def test_script_writes_field_files_and_json(tmp_path, core):
     assert entry["scale"] == pytest.approx(1.0, abs=0.005)
     assert entry["rotation_deg"] == pytest.approx(core["rigid"].rotation_angle_deg(R), abs=0.1)
     assert entry["deformation_rms_mm"] < 0.3  # a rigid move: no deformation
+    np.testing.assert_allclose(entry["similarity"]["translation"], entry["translation"])
+    assert entry["similarity"]["scale"] == entry["scale"]
+    assert entry["counterpart_share"] > 0.9  # the whole face scanned: nearly every vertex has a partner
     field = np.load(out / "scan1_deformation.npy")
     assert field.shape == (len(V), 3)
     assert (out / "scan1_deformation.ply").stat().st_size > 0
