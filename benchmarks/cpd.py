@@ -2,7 +2,7 @@
 20,000 points, and EM iteration counts of the multiscale recovery for S = 3, 30, 60, 90 bases
 (the paper's Table 1).
 
-    .venv/bin/python benchmarks/cpd.py [--repeats 3] [--points 2000] [--skip-memory] [--skip-table]
+    .venv/bin/python benchmarks/cpd.py [--repeats 3] [--points 2000] [--skip-memory] [--skip-table] [--skip-compare]
 
 Both implementations get the same normalised point sets (zero mean, unit RMS radius), so beta,
 lambda and w mean the same to both; accuracy is the RMS distance (mm) between the registered
@@ -164,8 +164,10 @@ def main():
     ap.add_argument("--points", type=int, default=2000)
     ap.add_argument("--skip-memory", action="store_true")
     ap.add_argument("--skip-table", action="store_true")
+    ap.add_argument("--skip-compare", action="store_true", help="no timing against pycpd")
     args = ap.parse_args()
-    compare(args.points, args.repeats)
+    if not args.skip_compare:
+        compare(args.points, args.repeats)
     if not args.skip_table:
         iteration_table()
     if not args.skip_memory:

@@ -1,9 +1,25 @@
 """The paper's Fig. 7 (ICP vs single-scale CPD vs CPD-MM against the number of points) and Fig. 8
-(the four Laplacian weights) on faces of a shared statistical model.
+(the four Laplacian weights) on faces of a shared statistical model, and partial range scans of a
+deformed reference under a known similarity (``--partial``).
 
     .venv/bin/python benchmarks/deformation_comparison.py [--model ict|surrey] [--sizes 500 1000 2000 3000]
         [--scans 2] [--bases 3 30] [--weights-size 1500] [--recognition K]
+        [--partial development|held-out|both] [--pairs 5]
         [--json benchmarks/out/deformation_comparison.json]
+
+Partial pairs (``--partial``, both models, ``--pairs`` per model and split; the Fig. 7/8 parts are
+skipped unless asked for with ``--sizes`` / ``--weights-size``): the reference is a clean neutral
+model face (a random identity, the model's whole face region); the scan is that face deformed by
+3-5 Gaussian bumps (width sigma 30-45 mm, 1.5-4 mm, random directions, centred on vertices the
+scanner sees), range-scanned from the front at the pitch that gives 3,000-4,500 points (0.1-0.2 mm
+noise along the view), then moved by a similarity (scale 0.9-1.1, up to 15 deg, up to 30 mm). The
+error is the RMS over the reference vertices the scanner saw (within 1 mm of the scan) of the
+recovered motion ``s R (y + v) + t`` against the true one. "zero field" is the true similarity
+with no field, "sim-only" the method's own similarity with no field, "along surface" the part of
+the true field along the reference surface after its best similarity is taken out (a field along
+the normals cannot follow it, and the surfaces' shape hardly shows it). Development seeds 0.. were
+used to choose the method's parameters; held-out seeds 1000.. (other identities, bumps, poses)
+were not looked at until the method was fixed.
 
 Data: the reference is the model's mean face, the scans are random identities with an expression
 (smile, surprise, sad; strength 0.6-1.0) under a small random pose. Both are re-meshed by the
@@ -87,6 +103,156 @@ def table(title, rows, keys):
             print(f"{key:22s}" + "".join(f"{np.mean([v[c] for v in vals]):11.3f}" for c in cols))
 
 
+SPLITS = {"development": 0, "held-out": 1000}
+
+
+def bumps(V, centres, rng):
+    """3-5 Gaussian bumps (sigma 30-45 mm, 1.5-4 mm, random unit directions) centred on ``centres``."""
+    field = np.zeros_like(V)
+    for _ in range(int(rng.integers(3, 6))):
+        c = centres[rng.integers(len(centres))]
+        width, amp = rng.uniform(30.0, 45.0), rng.uniform(1.5, 4.0)
+        d = rng.normal(size=3)
+        field += amp * d / np.linalg.norm(d) * np.exp(-np.sum((V - c) ** 2, 1) / (2 * width**2))[:, None]
+    return field
+
+
+def partial_pair(model, seed):
+    """One partial-scan pair (module doc): reference (V, F), scan (V, F), truth (M, 3), seen (M,), pose."""
+    from facerecon.core.geometry.surface import Surface
+
+    rng = np.random.default_rng(seed)
+    V, F = model.face(model.random_identity(rng, n_modes=min(20, model.n_identity)), region="face")
+    front = scanner.range_scan(V, F, spacing=1.5)
+    _, near, _ = Surface(*front).closest_points(V)
+    D = V + bumps(V, V[near < 0.5], rng)
+    target = rng.uniform(3000, 4500)
+    spacing = 1.5 * np.sqrt(len(front[0]) / target)
+    Vs, Fs = scanner.range_scan(D, F, spacing=spacing, offset=tuple(rng.uniform(0, spacing, 2)),
+                                noise=rng.uniform(0.1, 0.2), rng=rng)
+    seen = Surface(Vs, Fs).closest_points(D)[1] < 1.0
+    s = rng.uniform(0.9, 1.1)
+    R = rigid.random_rotation(rng, max_degrees=15.0)
+    t = rng.normal(size=3)
+    t *= rng.uniform(0, 30) / np.linalg.norm(t)
+    return (V, F), (rigid.apply(Vs, R, t, s), Fs), rigid.apply(D, R, t, s), seen, (s, R, t)
+
+
+def sliding_floor(ref, truth, seen, similarity):
+    """RMS (scan units, over the seen vertices) of the true motion's part along the reference surface
+    once its best similarity is taken out: what a field along the normals cannot follow."""
+    from facerecon.core.geometry.mesh import vertex_normals
+    from facerecon.core.registration import cpd
+
+    s, R, t = similarity
+    V, F = ref
+    field = (truth - t) @ R / s - V
+    _, _, _, rest = cpd.separate_similarity(V, field, 1.0, np.eye(3), np.zeros(3), weights=seen.astype(float))
+    n = vertex_normals(V, F)
+    along = rest - np.einsum("ij,ij->i", rest, n)[:, None] * n
+    return float(s * np.sqrt(np.mean(np.sum(along[seen] ** 2, axis=1))))
+
+
+def partial(split, pairs, bases):
+    """The partial-scan table of one split on both models; rows as dicts."""
+    methods = [("icp", {"method": "icp"}), ("cpd", {"method": "cpd"})] + [
+        (f"cpd-mm S={b}", {"method": "cpd-mm", "bases": b}) for b in bases]
+    rows = []
+    for name in MODELS:
+        if not MODELS[name].exists():
+            print(f"face model not found, skipped: {MODELS[name]}")
+            continue
+        model = load_face_model(MODELS[name])
+        for seed in range(SPLITS[split], SPLITS[split] + pairs):
+            ref, scan, truth, seen, (s, R, t) = partial_pair(model, seed)
+
+            def motion_error(moved):
+                return float(np.sqrt(np.mean(np.sum((moved - truth)[seen] ** 2, axis=1))))
+
+            zero = motion_error(rigid.apply(ref[0], R, t, s))
+            floor = sliding_floor(ref, truth, seen, (s, R, t))
+            print(f"{split} {name} seed {seed}: reference {len(ref[0])}, scan {len(scan[0])} points, seen "
+                  f"{seen.mean():.2f}, true scale {s:.3f}; zero field {zero:.2f} mm, along the surface "
+                  f"{floor:.2f} mm", flush=True)
+            for label, kw in methods:
+                t0 = time.perf_counter()
+                res = deformation.recover_deformation(*ref, *scan, **kw)
+                seconds = time.perf_counter() - t0
+                row = {"split": split, "model": name, "seed": seed, "method": label,
+                       "error": motion_error(res.reconstructed_scan),
+                       "similarity_error": motion_error(rigid.apply(ref[0], res.rotation, res.translation, res.scale)),
+                       "zero_field": zero, "along_surface": floor, "scale_error": res.scale / s - 1.0,
+                       "rotation_error_deg": rigid.rotation_angle_deg(res.rotation, R),
+                       "counterpart_share": res.counterpart_share, "seen_share": float(seen.mean()),
+                       "iterations": res.iterations, "converged": res.converged, "seconds": seconds,
+                       "ref_points": len(ref[0]), "scan_points": len(scan[0])}
+                rows.append(row)
+                print(f"   {label:14s} error {row['error']:.2f} mm (similarity alone {row['similarity_error']:.2f}), "
+                      f"scale {row['scale_error']:+.4f}, rotation {row['rotation_error_deg']:.2f} deg, counterparts "
+                      f"{row['counterpart_share']:.2f}, {row['iterations']} it, {seconds:.1f} s", flush=True)
+    print(f"\n## Partial scans, {split} split: motion error (mm) over the seen reference vertices")
+    print(f"{'method':16s} {'median':>7s} {'max':>7s} {'sim-only':>9s} {'|scale-1|':>10s} {'iter':>6s} "
+          f"{'max it':>7s} {'median s':>9s} {'max s':>7s}")
+    for key, label in (("zero_field", "zero field"), ("along_surface", "along surface")):
+        ref_rows = [r[key] for r in rows if r["method"] == "icp"]
+        if ref_rows:
+            print(f"{label:16s} {np.median(ref_rows):7.2f} {np.max(ref_rows):7.2f}")
+    for label, _ in methods:
+        sel = [r for r in rows if r["method"] == label]
+        if sel:
+            print(f"{label:16s} {np.median([r['error'] for r in sel]):7.2f} {np.max([r['error'] for r in sel]):7.2f} "
+                  f"{np.median([r['similarity_error'] for r in sel]):9.2f} "
+                  f"{np.median([abs(r['scale_error']) for r in sel]):10.4f} "
+                  f"{np.median([r['iterations'] for r in sel]):6.0f} {np.max([r['iterations'] for r in sel]):7d} "
+                  f"{np.median([r['seconds'] for r in sel]):9.1f} {np.max([r['seconds'] for r in sel]):7.1f}")
+    return rows
+
+
+def similarity_stages(split, pairs):
+    """The similarity stage's choices on the partial pairs: error of the similarity alone against the
+    true one (RMS over the seen vertices of ``s R y + t``), |scale - 1| and time per variant."""
+    from facerecon.core.deformation import overlap, similarity
+    from facerecon.core.geometry.surface import Surface
+    from facerecon.core.registration import cpd
+    from facerecon.core.registration.icp import partial_icp
+
+    variants = ("cpd w=0.1", "cpd robust", "cpd robust + p2plane", "icp auto + p2plane")
+    rows = []
+    for name in MODELS:
+        if not MODELS[name].exists():
+            continue
+        model = load_face_model(MODELS[name])
+        for seed in range(SPLITS[split], SPLITS[split] + pairs):
+            (V, F), (X, Fx), _, seen, (s, R, t) = partial_pair(model, seed)
+            iy, ix = overlap.voxel_subsample(V, 1200), overlap.voxel_subsample(X, 1200)
+            surface = Surface(X, Fx)
+            for label in variants:
+                t0 = time.perf_counter()
+                if label.startswith("icp"):  # rigid partial ICP (no scale) as the start instead of CPD
+                    fit = partial_icp(V, surface, "auto", initial=(np.eye(3), X.mean(0) - V.mean(0)))
+                    start = (1.0, fit.rotation, fit.translation)
+                else:
+                    opts = {} if label == "cpd w=0.1" else {"w": "auto", "mixing": "estimated"}
+                    r = cpd.rigid_cpd(X[ix], V[iy], step_tolerance=5e-3, tolerance=1e-4, **opts)
+                    start = (r.scale, r.rotation, r.translation)
+                if label.endswith("p2plane"):
+                    start = similarity.refine_similarity(V, surface, start)[:3]
+                sec = time.perf_counter() - t0
+                err = float(np.sqrt(np.mean(np.sum((rigid.apply(V, start[1], start[2], start[0])
+                                                    - rigid.apply(V, R, t, s))[seen] ** 2, 1))))
+                rows.append({"split": split, "model": name, "seed": seed, "variant": label, "error": err,
+                             "scale_error": abs(start[0] / s - 1.0), "seconds": sec})
+    print(f"\n## Similarity stage on the partial pairs ({split}): the similarity alone against the true one")
+    print(f"{'variant':24s} {'median mm':>10s} {'max mm':>8s} {'|scale-1|':>10s} {'max':>8s} {'s':>6s}")
+    for label in variants:
+        sel = [r for r in rows if r["variant"] == label]
+        if sel:
+            print(f"{label:24s} {np.median([r['error'] for r in sel]):10.2f} {np.max([r['error'] for r in sel]):8.2f} "
+                  f"{np.median([r['scale_error'] for r in sel]):10.4f} {np.max([r['scale_error'] for r in sel]):8.4f} "
+                  f"{np.median([r['seconds'] for r in sel]):6.1f}")
+    return rows
+
+
 def identify(model, people, bases, rng, points=1500):
     """Rank-1, CMC and ROC from deformation fields: each person's neutral scan is the gallery,
     an expression scan the probe; the score is the RMS difference of the two fields on the mean
@@ -128,8 +294,31 @@ def main():
     ap.add_argument("--weights-size", type=int, default=1500, help="point count for Fig. 8 (0: skip it)")
     ap.add_argument("--recognition", type=int, default=0, metavar="K",
                     help="also identify K people: neutral gallery, expression probes, fields as features")
+    ap.add_argument("--partial", choices=("development", "held-out", "both"),
+                    help="partial range scans of a deformed reference on both models (module doc); "
+                         "runs only these unless --sizes / --weights-size are given too")
+    ap.add_argument("--pairs", type=int, default=5, help="partial pairs per model and split")
+    ap.add_argument("--similarity-stages", action="store_true",
+                    help="with --partial: also compare the similarity stage's variants (CPD with fixed w, "
+                         "robust CPD, + point-to-plane refinement, partial ICP start)")
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "out" / "deformation_comparison.json")
     args = ap.parse_args()
+    if args.partial:
+        given = set(a.split("=")[0] for a in sys.argv[1:])
+        if "--sizes" not in given:
+            args.sizes = []
+        if "--weights-size" not in given:
+            args.weights_size = 0
+    partial_rows = []
+    for split in (("development", "held-out") if args.partial == "both" else (args.partial,) if args.partial else ()):
+        partial_rows += partial(split, args.pairs, args.bases)
+        if args.similarity_stages:
+            partial_rows += similarity_stages(split, args.pairs)
+    if not (args.sizes or args.weights_size or args.recognition):
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"partial": partial_rows}, indent=1))
+        print(f"\nwrote {args.json}")
+        return
     if not MODELS[args.model].exists():
         sys.exit(f"face model not found: {MODELS[args.model]}")
     model = load_face_model(MODELS[args.model])
@@ -172,7 +361,7 @@ def main():
     recognition = identify(model, args.recognition, args.bases[-1], rng) if args.recognition else {}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"fig7": fig7, "fig8": fig8, "recognition": recognition,
-                                     "model": args.model}, indent=1))
+                                     "model": args.model, "partial": partial_rows}, indent=1))
     print(f"\nwrote {args.json}")
 
 

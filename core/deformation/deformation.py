@@ -1,37 +1,51 @@
 """Nonrigid-deformation recovery on a reference face (Cai and Da 2012, Fig. 4) and its metrics.
 
 The scan ``X`` is modelled as the reference ``Y`` deformed by ``v`` and moved by a similarity:
-``X = s R (Y + v) + t``. Methods (``method=``):
+``X = s R (Y + v) + t``. The CPD methods run in stages, built for a scan that covers only part of
+the reference (a front range scan misses the sides, under the chin, the inside of holes) or holds
+more surface than it:
 
-- ``"cpd-mm"`` (multiscale): both meshes are split by manifold harmonics with ``bases`` (S)
-  frequencies, ``X = X_L + X_H`` and ``Y = Y_L + Y_H``; the combined CPD registers
-  ``X_L = s R (Y_L + G W) + t`` giving ``s, R, t`` and ``v_L = G W``; the detail is added back
-  through the correspondences ``c(m)`` found on the low-frequency parts,
-  ``v_H[m] = R^T X_H[c(m)] / s - Y_H[m]`` (Eq. 2, ``X_H = s R (Y_H + v_H)``), and ``v = v_L + v_H``.
-- ``"cpd"`` (single scale): the same combined CPD on the full ``X`` and ``Y``; ``v = G W``.
+1. Similarity: rigid CPD with scale on even subsamples of both sets (``overlap.voxel_subsample``),
+   with the outlier weight ``w`` and the mixing weights of the reference points estimated (BCPD,
+   Hirose 2021; ``cpd.ROBUST``), so reference points with no data stop pulling; then point-to-plane
+   ICP with scale on the exact scan surface (``similarity.refine_similarity``), which removes the
+   mixture's bias on a surface sampled at a few millimetres.
+2. Overlap: the reference vertices whose closest scan point, so placed, lies inside the scan and
+   near it have a counterpart (``has_counterpart``, ``counterpart_share``); likewise the scan's.
+   Only these are fitted.
+3. Field, in the reference's frame (the scan moved back by the similarity): nonrigid CPD with
+   the field along the reference's normals, ``v_m = n_m (G w)_m`` (``cpd.nonrigid_cpd(normals=)``).
+   A free 3-D field between two differently sampled surfaces slides along them following the
+   sampling density (2.5 mm RMS between two samplings of one surface at 4 mm spacing, measured),
+   and a similarity re-estimated in the same EM drifts the same way (the paper's combined model
+   ``sR(Y + GW) + t``); sliding along the surface is what the data cannot tell, so the field has
+   none and the similarity of step 1 stays. Methods (``method=``):
+
+   - ``"cpd-mm"`` (multiscale): the overlaps are split by manifold harmonics with ``bases`` (S)
+     frequencies, ``X_L`` and ``Y_L``; the field ``v_L`` is fitted between the low-pass shapes;
+     the detail is added back by Eq. 2, ``X_H = s R (Y_H + v_H)``, with the correspondence ``c(m)``
+     the scan surface point closest to the reference vertex moved by ``v_L``: so
+     ``Y + v_L + v_H`` lies on the scan. (The paper finds ``c(m)`` on the low-pass shapes; the
+     low-pass shapes of two differently bounded meshes disagree near their borders.)
+   - ``"cpd"`` (single scale): the same field between the overlaps themselves; ``v = G w n``.
+4. The vertices without a counterpart take the field's harmonic continuation
+   (``overlap.harmonic_extension``), and the best similarity of the field over the vertices with a
+   counterpart moves into ``s, R, t`` (``cpd.separate_similarity``): a smooth field can imitate a
+   small rotation or scaling, so only the part no similarity explains is a well-defined deformation.
+
 - ``"icp"`` (baseline): rigid point-to-plane ICP of the reference onto the scan surface
-  (``core.registration.icp``), then each reference vertex takes its closest scan vertex ``c(m)``;
+  (``core.registration.icp``), then each reference vertex takes its closest scan point;
   ``v[m] = R^T (x_c(m) - t) - y_m`` (ICP has no scale: ``s = 1``).
 
-Interpretations of the garbled text:
+Measures:
 
-- ``X`` and ``Y`` have different vertex counts, so ``X_H`` is brought to the reference through the
-  registration: ``X_H[c(m)]`` is read at the point of the scan's low-frequency surface ``X_L``
-  closest to the registered ``T(Y_L)[m]`` (barycentric interpolation, which avoids the sliding
-  error of up to half a vertex spacing that snapping to a scan vertex would add). The
-  reconstructed face in the scan frame is ``T(Y_L)[m] + X_H[c(m)]``: the registered smooth shape
-  plus the scan's own detail. The discrete correspondence ``c(m)`` reported (and counted by the
-  repetition rate) is ``argmax_n P_mn``, the scan vertex with the largest posterior in the final
-  E-step; ICP's is the closest scan vertex, and its field uses the closest surface point.
-- Repetition rate: the share of the scan vertices chosen as a correspondence by more than one
-  reference vertex, among the scan vertices chosen at all (1 - rate is the share chosen once).
+- Correspondence ``c(m)``: the scan vertex nearest to the reconstructed point of each reference
+  vertex. Repetition rate: the share of the scan vertices chosen by more than one reference
+  vertex with a counterpart, among the scan vertices they chose (1 - rate is the share chosen once).
 - Distance error (reconstructed minus scan, per reference vertex), split into the part along the
   scan's surface normal and the part along the surface. Against the true scan positions of the
   reference vertices when they are known (synthetic data; the tangential part measures sliding);
   otherwise against the closest scan surface point, where only the normal part is observable.
-- The deformation is reported with its best-fit similarity moved into ``s, R, t``
-  (``core.registration.cpd.separate_similarity``): a smooth field can imitate a small rotation or scaling,
-  so only the part no similarity explains is a well-defined deformation.
 """
 
 from __future__ import annotations
@@ -50,9 +64,8 @@ from . import overlap as overlap_mod
 from .similarity import refine_similarity
 from .options import DEFAULTS, METHODS, WEIGHTS
 
-# scan pieces with fewer vertices than this share are dropped as clutter before filtering
 MAX_PLACED_GAP = 0.1  # see ``check_plausible``
-MIN_PIECE_FRACTION = 0.02
+MIN_PIECE_FRACTION = overlap_mod.MIN_PIECE_FRACTION  # scan pieces smaller than this share are clutter
 MIN_OVERLAP = 0.1  # below this share of vertices with a counterpart the whole mesh is fitted
 
 
@@ -186,15 +199,8 @@ def field_scores(probe_fields, gallery_fields, weights=None) -> np.ndarray:
 def _clean_scan(vertices, faces):
     """Scan without unused vertices and small loose pieces; returns ``(V, F, kept_indices)``."""
     v, f, kept = remove_unreferenced(vertices, faces)
-    count, labels = harmonics.connected_components(f, len(v))
-    if count > 1:
-        sizes = np.bincount(labels)
-        big = sizes >= max(3, MIN_PIECE_FRACTION * len(v))
-        if not big.any():
-            big = sizes == sizes.max()
-        v, f, kept2 = remove_unreferenced(v, f[big[labels[f[:, 0]]]])
-        kept = kept[kept2]
-    return v, f, kept
+    v, f, kept2 = overlap_mod.sub_mesh(v, f, overlap_mod.largest_pieces(v, f, np.ones(len(v), bool)))
+    return v, f, kept[kept2]
 
 
 def _check_scale(Y, X, method):
