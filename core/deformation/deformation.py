@@ -7,7 +7,7 @@ more surface than it:
 
 1. Similarity: rigid CPD with scale on even subsamples of both sets (``overlap.voxel_subsample``),
    with the outlier weight ``w`` and the mixing weights of the reference points estimated (BCPD,
-   Hirose 2021; ``cpd.ROBUST``), so reference points with no data stop pulling; then point-to-plane
+   Hirose 2021; ``cpd`` module doc), so reference points with no data stop pulling; then point-to-plane
    ICP with scale on the exact scan surface (``similarity.refine_similarity``), which removes the
    mixture's bias on a surface sampled at a few millimetres.
 2. Overlap: the reference vertices whose closest scan point, so placed, lies inside the scan and
@@ -16,7 +16,7 @@ more surface than it:
 3. Field, in the reference's frame (the scan moved back by the similarity): nonrigid CPD with
    the field along the reference's normals, ``v_m = n_m (G w)_m`` (``cpd.nonrigid_cpd(normals=)``).
    A free 3-D field between two differently sampled surfaces slides along them following the
-   sampling density (2.5 mm RMS between two samplings of one surface at 4 mm spacing, measured),
+   sampling density (points of one surface, sampled twice at 4 mm, drift millimetres apart),
    and a similarity re-estimated in the same EM drifts the same way (the paper's combined model
    ``sR(Y + GW) + t``); sliding along the surface is what the data cannot tell, so the field has
    none and the similarity of step 1 stays. Methods (``method=``):

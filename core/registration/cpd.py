@@ -31,6 +31,17 @@ Interpretations where the paper is garbled: its regulariser "tr(s^2 R^T W^T G W 
 ``s^2 tr(W^T G W)`` (the deformation is penalised in the reference's units, which step 2 shows is
 what makes ``lambda`` scale-free); ``v`` is in the reference's units, as in ``X = sR(Y + v) + t``.
 
+Partial overlap (after BCPD, Hirose 2021, whose model estimates both): ``w="auto"`` estimates
+the outlier weight in the M-step, ``w = 1 - Np / N`` (clipped to [0.001, 0.9]), for scan points
+with no counterpart; ``mixing="estimated"`` gives each reference point its own mixing weight
+``alpha_m`` (a MAP estimate with a small Dirichlet pseudo-count, ``MIXING_PRIOR``), so reference
+points with no data stop pulling the similarity to put more of the reference onto the scan
+(Myronenko's equal ``1/M`` assumes the two sets cover the same surface). ``normals``: the field
+moves each reference point along its normal only (``nonrigid_cpd``). Stopping: the relative change
+of the objective below ``tolerance``, or (``step_tolerance``) the registered points moving less
+than that share of the scan's RMS radius in an iteration: the variance keeps shrinking long after
+the points stopped moving, so the objective alone runs to the cap.
+
 Both sets are normalised (zero mean, unit RMS radius) before registration, as in Myronenko's code,
 so ``beta``, ``lambda`` and the tolerance are unit-free (``beta`` is a fraction of the reference's
 RMS radius) and millimetres against metres only changes ``s``. Results are in the input units.
@@ -471,21 +482,14 @@ def iter_rigid_cpd(X, Y, *, with_scale: bool = True, w=0.1, max_iterations: int 
 def rigid_cpd(X, Y, **options) -> CpdResult:
     """Rigid (``with_scale``: similarity) CPD of reference ``Y`` onto scan ``X``.
 
-    Options: ``with_scale=True``, ``w=0.1`` (outlier weight; ``"auto"``: estimated, see
-    ``ROBUST``), ``max_iterations=150``, ``tolerance=1e-5`` (relative change of the objective),
+    Options: ``with_scale=True``, ``w=0.1`` (outlier weight; ``"auto"``: estimated, module doc),
+    ``max_iterations=150``, ``tolerance=1e-5`` (relative change of the objective),
     ``step_tolerance=0`` (also stop when the registered points move less than this RMS in an
     iteration, a share of the scan's RMS radius), ``min_sigma=0`` (scan units: a floor on the
     mixture's standard deviation), ``mixing="equal"`` (``"estimated"``: per-reference-point mixing
     weights), ``initial`` (``(s, R, t)`` to start from), ``memory_mb=128`` (E-step block size).
     """
     return _drain(iter_rigid_cpd(X, Y, **options))
-
-
-# Options for a reference and a scan that overlap only in part (BCPD, Hirose 2021, sec. 4: the
-# outlier probability ``w`` and the mixing coefficients ``alpha_m`` are estimated, not fixed):
-# reference points with no data lose their mixing weight instead of pulling the similarity to
-# put more of the reference onto the scan, and scan points with no counterpart raise ``w``.
-ROBUST = {"w": "auto", "mixing": "estimated"}
 
 
 def iter_nonrigid_cpd(X, Y, *, beta: float = 2.0, lam: float = 2.0, w=0.1, rank: int | None = None,
