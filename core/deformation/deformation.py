@@ -1,37 +1,51 @@
 """Nonrigid-deformation recovery on a reference face (Cai and Da 2012, Fig. 4) and its metrics.
 
 The scan ``X`` is modelled as the reference ``Y`` deformed by ``v`` and moved by a similarity:
-``X = s R (Y + v) + t``. Methods (``method=``):
+``X = s R (Y + v) + t``. The CPD methods run in stages, built for a scan that covers only part of
+the reference (a front range scan misses the sides, under the chin, the inside of holes) or holds
+more surface than it:
 
-- ``"cpd-mm"`` (multiscale): both meshes are split by manifold harmonics with ``bases`` (S)
-  frequencies, ``X = X_L + X_H`` and ``Y = Y_L + Y_H``; the combined CPD registers
-  ``X_L = s R (Y_L + G W) + t`` giving ``s, R, t`` and ``v_L = G W``; the detail is added back
-  through the correspondences ``c(m)`` found on the low-frequency parts,
-  ``v_H[m] = R^T X_H[c(m)] / s - Y_H[m]`` (Eq. 2, ``X_H = s R (Y_H + v_H)``), and ``v = v_L + v_H``.
-- ``"cpd"`` (single scale): the same combined CPD on the full ``X`` and ``Y``; ``v = G W``.
+1. Similarity: rigid CPD with scale on even subsamples of both sets (``overlap.voxel_subsample``),
+   with the outlier weight ``w`` and the mixing weights of the reference points estimated (BCPD,
+   Hirose 2021; ``cpd`` module doc), so reference points with no data stop pulling; then point-to-plane
+   ICP with scale on the exact scan surface (``similarity.refine_similarity``), which removes the
+   mixture's bias on a surface sampled at a few millimetres.
+2. Overlap: the reference vertices whose closest scan point, so placed, lies inside the scan and
+   near it have a counterpart (``has_counterpart``, ``counterpart_share``); likewise the scan's.
+   Only these are fitted.
+3. Field, in the reference's frame (the scan moved back by the similarity): nonrigid CPD with
+   the field along the reference's normals, ``v_m = n_m (G w)_m`` (``cpd.nonrigid_cpd(normals=)``).
+   A free 3-D field between two differently sampled surfaces slides along them following the
+   sampling density (points of one surface, sampled twice at 4 mm, drift millimetres apart),
+   and a similarity re-estimated in the same EM drifts the same way (the paper's combined model
+   ``sR(Y + GW) + t``); sliding along the surface is what the data cannot tell, so the field has
+   none and the similarity of step 1 stays. Methods (``method=``):
+
+   - ``"cpd-mm"`` (multiscale): the overlaps are split by manifold harmonics with ``bases`` (S)
+     frequencies, ``X_L`` and ``Y_L``; the field ``v_L`` is fitted between the low-pass shapes;
+     the detail is added back by Eq. 2, ``X_H = s R (Y_H + v_H)``, with the correspondence ``c(m)``
+     the scan surface point closest to the reference vertex moved by ``v_L``: so
+     ``Y + v_L + v_H`` lies on the scan. (The paper finds ``c(m)`` on the low-pass shapes; the
+     low-pass shapes of two differently bounded meshes disagree near their borders.)
+   - ``"cpd"`` (single scale): the same field between the overlaps themselves; ``v = G w n``.
+4. The vertices without a counterpart take the field's harmonic continuation
+   (``overlap.harmonic_extension``), and the best similarity of the field over the vertices with a
+   counterpart moves into ``s, R, t`` (``cpd.separate_similarity``): a smooth field can imitate a
+   small rotation or scaling, so only the part no similarity explains is a well-defined deformation.
+
 - ``"icp"`` (baseline): rigid point-to-plane ICP of the reference onto the scan surface
-  (``core.registration.icp``), then each reference vertex takes its closest scan vertex ``c(m)``;
+  (``core.registration.icp``), then each reference vertex takes its closest scan point;
   ``v[m] = R^T (x_c(m) - t) - y_m`` (ICP has no scale: ``s = 1``).
 
-Interpretations of the garbled text:
+Measures:
 
-- ``X`` and ``Y`` have different vertex counts, so ``X_H`` is brought to the reference through the
-  registration: ``X_H[c(m)]`` is read at the point of the scan's low-frequency surface ``X_L``
-  closest to the registered ``T(Y_L)[m]`` (barycentric interpolation, which avoids the sliding
-  error of up to half a vertex spacing that snapping to a scan vertex would add). The
-  reconstructed face in the scan frame is ``T(Y_L)[m] + X_H[c(m)]``: the registered smooth shape
-  plus the scan's own detail. The discrete correspondence ``c(m)`` reported (and counted by the
-  repetition rate) is ``argmax_n P_mn``, the scan vertex with the largest posterior in the final
-  E-step; ICP's is the closest scan vertex, and its field uses the closest surface point.
-- Repetition rate: the share of the scan vertices chosen as a correspondence by more than one
-  reference vertex, among the scan vertices chosen at all (1 - rate is the share chosen once).
+- Correspondence ``c(m)``: the scan vertex nearest to the reconstructed point of each reference
+  vertex. Repetition rate: the share of the scan vertices chosen by more than one reference
+  vertex with a counterpart, among the scan vertices they chose (1 - rate is the share chosen once).
 - Distance error (reconstructed minus scan, per reference vertex), split into the part along the
   scan's surface normal and the part along the surface. Against the true scan positions of the
   reference vertices when they are known (synthetic data; the tangential part measures sliding);
   otherwise against the closest scan surface point, where only the normal part is observable.
-- The deformation is reported with its best-fit similarity moved into ``s, R, t``
-  (``core.registration.cpd.separate_similarity``): a smooth field can imitate a small rotation or scaling,
-  so only the part no similarity explains is a well-defined deformation.
 """
 
 from __future__ import annotations
@@ -43,14 +57,16 @@ from scipy.spatial import cKDTree
 
 from ..errors import BadMesh, NoOverlap
 from ..geometry import rigid
-from ..geometry.mesh import remove_unreferenced, validate_mesh
+from ..geometry.mesh import remove_unreferenced, validate_mesh, vertex_normals
 from ..registration import cpd
 from . import harmonics
+from . import overlap as overlap_mod
+from .similarity import refine_similarity
 from .options import DEFAULTS, METHODS, WEIGHTS
 
-# scan pieces with fewer vertices than this share are dropped as clutter before filtering
 MAX_PLACED_GAP = 0.1  # see ``check_plausible``
-MIN_PIECE_FRACTION = 0.02
+MIN_PIECE_FRACTION = overlap_mod.MIN_PIECE_FRACTION  # scan pieces smaller than this share are clutter
+MIN_OVERLAP = 0.1  # below this share of vertices with a counterpart the whole mesh is fitted
 
 
 @dataclass(frozen=True)
@@ -78,6 +94,13 @@ class DeformationResult:
     repetition_rate: float
     iterations: int
     converged: bool
+    has_counterpart: np.ndarray | None = None  # (M,) bool: the vertex lies where the scan has surface
+    outlier_weight: float = 0.0  # CPD's final w (estimated with w="auto")
+
+    @property
+    def counterpart_share(self) -> float:
+        """Share of the reference vertices that have a counterpart on the scan."""
+        return 1.0 if self.has_counterpart is None else float(np.mean(self.has_counterpart))
 
     @property
     def magnitude(self) -> np.ndarray:
@@ -176,15 +199,8 @@ def field_scores(probe_fields, gallery_fields, weights=None) -> np.ndarray:
 def _clean_scan(vertices, faces):
     """Scan without unused vertices and small loose pieces; returns ``(V, F, kept_indices)``."""
     v, f, kept = remove_unreferenced(vertices, faces)
-    count, labels = harmonics.connected_components(f, len(v))
-    if count > 1:
-        sizes = np.bincount(labels)
-        big = sizes >= max(3, MIN_PIECE_FRACTION * len(v))
-        if not big.any():
-            big = sizes == sizes.max()
-        v, f, kept2 = remove_unreferenced(v, f[big[labels[f[:, 0]]]])
-        kept = kept[kept2]
-    return v, f, kept
+    v, f, kept2 = overlap_mod.sub_mesh(v, f, overlap_mod.largest_pieces(v, f, np.ones(len(v), bool)))
+    return v, f, kept[kept2]
 
 
 def _check_scale(Y, X, method):
@@ -215,15 +231,21 @@ def recover_deformation(reference_vertices, reference_faces, scan_vertices, scan
 def iter_recover_deformation(
     reference_vertices, reference_faces, scan_vertices, scan_faces, *, method: str = DEFAULTS.method,
     bases: int = DEFAULTS.bases, weight: str = DEFAULTS.weight, beta: float = DEFAULTS.beta,
-    lam: float = DEFAULTS.lam, w: float = DEFAULTS.w, rank: int | None = DEFAULTS.rank,
+    lam: float = DEFAULTS.lam, w=DEFAULTS.w, rank: int | None = DEFAULTS.rank,
     max_iterations: int = DEFAULTS.max_iterations, tolerance: float = DEFAULTS.tolerance,
-    min_sigma: float = DEFAULTS.min_sigma,
+    step_tolerance: float = DEFAULTS.step_tolerance, min_sigma: float = DEFAULTS.min_sigma,
+    sample: int = DEFAULTS.sample, rounds: int = DEFAULTS.rounds,
 ):
     """``recover_deformation`` as a generator: yields the estimated fraction done (0..1) between
     steps (an EM converges early, so the fraction can jump), returns the ``DeformationResult``.
 
-    ``bases``/``weight``: the manifold-harmonic low-pass of "cpd-mm"; ``beta``, ``lam``, ``w``,
-    ``rank``, ``min_sigma``, ``max_iterations``, ``tolerance``: the CPD parameters (``core.registration.cpd``).
+    ``bases``/``weight``: the manifold-harmonic low-pass of "cpd-mm"; ``beta``, ``lam``, ``w``
+    (a number, or "auto": estimated), ``rank``, ``min_sigma``, ``max_iterations``, ``tolerance``,
+    ``step_tolerance``: the CPD parameters (``core.registration.cpd``). ``sample``: points of each
+    set the EM runs on (``overlap.voxel_subsample``; 0: all). ``rounds``: field stages, each after the
+    first starting from the similarity refined on the deformed reference. ``overlap``: estimate the mixing
+    weights and fit only the vertices with a counterpart (module doc); False fits everything
+    with equal weights, Myronenko's and the paper's model.
     Raises ValueError for bad meshes, an unknown method or weight, more bases than the
     smaller mesh has vertices, a reference in more pieces than ``bases``, or (ICP) very different
     sizes.
@@ -237,40 +259,131 @@ def iter_recover_deformation(
     X, Fx, kept = _clean_scan(X0, Fx0)
     _check_scale(Y, X, method)
     M = len(Y)
+    if method == "cpd-mm":  # what the harmonics would refuse, before any work
+        _check_bases(bases, Y, "reference")
+        _check_bases(bases, X, "scan")
+        harmonics.laplacian(Y, Fy, weight)
+        pieces = harmonics.connected_components(Fy, M)[0]
+        if int(bases) < pieces:
+            raise ValueError(f"{int(bases)} bases cannot represent a mesh in {pieces} disconnected pieces "
+                             f"(each needs its own constant basis): use at least {pieces} bases")
     zeros = np.zeros_like(Y)
-    cpd_args = dict(beta=beta, lam=lam, w=w, rank=rank, max_iterations=max_iterations,
-                    tolerance=tolerance, min_sigma=min_sigma)
+    em = dict(w=w, max_iterations=max_iterations, tolerance=tolerance, min_sigma=min_sigma,
+              step_tolerance=step_tolerance)
     yield 0.0
-    if method == "cpd-mm":
-        hy = harmonics.manifold_harmonics(Y, Fy, _check_bases(bases, Y, "reference"), weight)
-        yield 0.05
-        hx = harmonics.manifold_harmonics(X, Fx, _check_bases(bases, X, "scan"), weight)
-        yield 0.1
-        Y_L, Y_H = hy.split(Y)
-        X_L, X_H = hx.split(X)
-        reg = yield from _registration(X_L, Y_L, cpd_args, 0.1)
-        s, R, t = reg.scale, reg.rotation, reg.translation
-        corr = reg.correspondence
-        v_low = reg.displacement
-        v_high = _sample(X_L, Fx, X_H, reg.transformed) @ R / s - Y_H
-        iterations, converged = reg.iterations, reg.converged
-    elif method == "cpd":
-        reg = yield from _registration(X, Y, cpd_args, 0.0)
-        s, R, t = reg.scale, reg.rotation, reg.translation
-        corr, v_low, v_high = reg.correspondence, reg.displacement, zeros
-        iterations, converged = reg.iterations, reg.converged
+    if method == "icp":
+        s, R, t, closest, _, iterations, converged = _icp(Y, X, Fx, max_iterations)
+        known = _overlap(Y, Fy, X, Fx, (s, R, t))[0]
+        counterpart = known
+        v_low, v_high, w_final = (closest - t) @ R - Y, zeros, 0.0
     else:
-        s, R, t, closest, corr, iterations, converged = _icp(Y, X, Fx, max_iterations)
-        v_low, v_high = (closest - t) @ R - Y, zeros
+        from ..geometry.surface import Surface
+
+        # 1. similarity: robust CPD on even subsamples, then point-to-plane ICP with scale
+        iy, ix = overlap_mod.voxel_subsample(Y, sample), overlap_mod.voxel_subsample(X, sample)
+        # (a start for the ICP refinement: stopped 10x sooner than the field's EM)
+        coarse = dict(em, tolerance=10 * tolerance, step_tolerance=10 * step_tolerance)
+        sim = yield from _em(cpd.iter_rigid_cpd(X[ix], Y[iy], with_scale=True, mixing="estimated", **coarse),
+                             0.0, 0.3)
+        s, R, t, _ = refine_similarity(Y, Surface(X, Fx), (sim.scale, sim.rotation, sim.translation))
+        if not abs(s / sim.scale - 1.0) < 0.25:  # no surface to refine on (not a face onto a face): CPD's
+            s, R, t = sim.scale, sim.rotation, sim.translation
+        # 2. where both exist
+        ref_in, scan_in = _overlap(Y, Fy, X, Fx, (s, R, t))
+        Yo, Fyo, ro = _piece(Y, Fy, ref_in)
+        Xo, Fxo, _ = _piece(X, Fx, scan_in if method == "cpd" else np.ones(len(X), bool))
+        yield 0.35
+        # 3. the field along the normals (cpd-mm: on the low-pass shapes), then the similarity again
+        # on the deformed reference: a bump pulls a similarity fitted to the undeformed one
+        iterations, converged = sim.iterations, sim.converged
+        scan_surface = Surface(X, Fx)
+        for round_ in range(rounds):
+            steps = _field(method, Yo, Fyo, (Xo - t) @ R / s, Fxo, bases, weight, sample,
+                           dict(em, beta=beta, lam=lam, rank=rank))
+            v_o, v_h, reg = yield from _em(steps, 0.35 + 0.65 * round_ / rounds, 0.35 + 0.65 * (round_ + 1) / rounds)
+            iterations, converged = iterations + reg.iterations, converged and reg.converged
+            if round_ + 1 < rounds:
+                s, R, t, _ = refine_similarity(Yo + v_o, scan_surface, (s, R, t))
+        v_low, v_high = zeros.copy(), zeros.copy()
+        v_low[ro], v_high[ro] = v_o, v_h
+        known = np.zeros(M, bool)
+        known[ro] = True
+        counterpart = known & ref_in
+        # 4. the vertices without a counterpart follow smoothly; the field's similarity part moves to s, R, t
+        v_low = overlap_mod.harmonic_extension(Y, Fy, v_low, known)
+        s, R, t, v_low, (s2, r2, _) = cpd.separate_similarity(Y, v_low + v_high, s, R, t, weights=known,
+                                                              return_split=True)
+        v_high = v_high @ r2 / s2
+        v_low = v_low - v_high
+        w_final = reg.outlier_weight
     v = v_low + v_high
     recon = Y + v
+    placed = rigid.apply(recon, R, t, s)
+    corr = cKDTree(X).query(placed)[1]
     return DeformationResult(
         method=method, weight=weight, bases=int(bases) if method == "cpd-mm" else 0,
         scale=float(s), rotation=R, translation=np.asarray(t, dtype=np.float64), deformation=v,
         low_frequency=v_low, high_frequency=v_high, reconstructed=recon,
-        reconstructed_scan=rigid.apply(recon, R, t, s), correspondence=kept[corr],
-        repetition_rate=repetition_rate(corr, len(X)), iterations=int(iterations), converged=bool(converged),
+        reconstructed_scan=placed, correspondence=kept[corr],
+        repetition_rate=repetition_rate(corr[known] if known.any() else corr, len(X)),
+        iterations=int(iterations), converged=bool(converged), has_counterpart=counterpart, outlier_weight=float(w_final),
     )
+
+
+def _overlap(Y, Fy, X, Fx, similarity):
+    """``(reference mask, scan mask)``: the vertices whose closest point on the other mesh, placed
+    by ``similarity = (s, R, t)``, is inside it and within ``NEAR_FRACTION`` of its RMS radius."""
+    from ..geometry.surface import Surface
+
+    s, R, t = similarity
+    placed = rigid.apply(Y, R, t, s)
+    ref_in = overlap_mod.counterparts(placed, Surface(X, Fx), overlap_mod.NEAR_FRACTION * overlap_mod.rms_radius(X))
+    back = (X - t) @ R / s
+    scan_in = overlap_mod.counterparts(back, Surface(Y, Fy), overlap_mod.NEAR_FRACTION * overlap_mod.rms_radius(Y))
+    return ref_in, scan_in
+
+
+def _piece(V, F, mask):
+    """The sub-mesh of the masked vertices (small pieces dropped) and its vertex indices in ``V``;
+    the whole mesh when less than ``MIN_OVERLAP`` of it has a counterpart (no overlap to restrict
+    to: the registration then bends one surface onto the other, which ``check_plausible`` refuses)."""
+    kept = overlap_mod.largest_pieces(V, F, mask)
+    if len(kept) < MIN_OVERLAP * len(V):
+        return V, F, np.arange(len(V))
+    return overlap_mod.sub_mesh(V, F, kept)
+
+
+def _field(method, Yo, Fyo, Xb, Fxo, bases, weight, sample, options):
+    """The field stage on the overlaps, the scan ``Xb`` already in the reference's frame: a normal
+    field by CPD between the shapes (cpd) or their low-pass shapes (cpd-mm, then the detail of Eq. 2
+    with ``c(m)`` the closest scan point to the reference with its low-frequency field: the
+    low-pass shapes of two differently bounded meshes disagree near their borders, the meshes do
+    not). A generator like the EM's; returns ``(v_low, v_high, CpdResult)`` on ``Yo``."""
+    from ..geometry.surface import Surface
+
+    if method == "cpd-mm":
+        Y_L = harmonics.manifold_harmonics(Yo, Fyo, _check_bases(bases, Yo, "reference overlap"), weight).low_pass(Yo)
+        X_L = harmonics.manifold_harmonics(Xb, Fxo, _check_bases(bases, Xb, "scan overlap"), weight).low_pass(Xb)
+        A, B = X_L, Y_L
+    else:
+        A, B = Xb, Yo
+    normals = vertex_normals(Yo, Fyo)  # the surface's own normals, also for its low-pass shape
+    jy, jx = overlap_mod.voxel_subsample(B, sample), overlap_mod.voxel_subsample(A, sample)
+    reg = yield from cpd.iter_nonrigid_cpd(A[jx], B[jy], same_frame=True, normals=normals[jy], **options)
+    v = reg.displacement_at(B, normals)
+    high = Surface(Xb, Fxo).closest_points(Yo + v)[0] - Yo - v if method == "cpd-mm" else np.zeros_like(v)
+    return v, high, reg
+
+
+def _em(steps, start, stop):
+    """Run an EM generator of ``(iteration, sigma2)`` or ``(stage, iteration, sigma2)``, yielding the
+    fraction done between ``start`` and ``stop`` (the iteration cap counts as the end); its result."""
+    while True:
+        try:
+            item = next(steps)
+        except StopIteration as done:
+            return done.value
+        yield start + (stop - start) * min(1.0, 0.25 + 0.75 * item[-2] / 150.0)
 
 
 def placed_gap(result: DeformationResult, reference_vertices, scan_vertices, scan_faces) -> float:
@@ -300,19 +413,6 @@ def check_plausible(result: DeformationResult, reference_vertices, scan_vertices
             f"stays under {100 * MAX_PLACED_GAP:.0f} %), so the {float(np.sqrt(np.mean(result.magnitude ** 2))):.1f} mm "
             f"RMS field would bend one shape into another")
     return gap
-
-
-def _registration(X, Y, cpd_args, done):
-    """The combined CPD, yielding the fraction done from ``done`` to 1 (rigid start: 30 % of it)."""
-    steps = cpd.iter_similarity_nonrigid_cpd(X, Y, **cpd_args)
-    total = cpd_args["max_iterations"]
-    while True:
-        try:
-            stage, it, _ = next(steps)
-        except StopIteration as stop:
-            return stop.value
-        share = 0.3 * it / total if stage == "rigid" else 0.3 + 0.7 * it / total
-        yield done + (1.0 - done) * min(share, 1.0)
 
 
 def _check_bases(bases, points, name):
