@@ -296,8 +296,11 @@ class Surface:
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
         self._vertex_tree = self._vertex_ids = self._boundary_vertex = self._boundary_edge = None
+        self._rings = self._neighbour_vertices = None
         self._border_data()  # part of the index: partial ICP reads them on every match
         self.vertex_tree  # noqa: B018
+        self.vertex_rings  # noqa: B018
+        self.vertex_neighbours  # noqa: B018
 
     @property
     def triangle_count(self) -> int:
@@ -315,6 +318,77 @@ class Surface:
             self._vertex_tree = cKDTree(self.vertices[self._vertex_ids])
         return self._vertex_tree
 
+    def nearest_vertices(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """``(distances (N,), rows (N,))``: each point's nearest vertex, as a row of ``vertex_tree``.
+        One bounded tree pass (``3 cover``: a point near the surface has a vertex that close; an
+        unbounded query of a point far off visits most of the tree, four times the cost of the
+        whole pass), then an unbounded one for the points with no vertex within the bound: the
+        same answer as one unbounded query."""
+        tree = self.vertex_tree
+        gap, nearest = tree.query(points, distance_upper_bound=3.0 * self.cover)
+        far = np.flatnonzero(nearest == tree.n)
+        if len(far):
+            gap[far], nearest[far] = tree.query(points[far])
+        return gap, nearest
+
+    def walk_vertices(self, points, start, rounds: int = 6) -> tuple[np.ndarray, np.ndarray]:
+        """``(distances (N,), vertex indices (N,))``: from vertices ``start`` (N,), each point walks
+        to the nearest of its vertex's neighbours while that is nearer, at most ``rounds`` times;
+        points still walking then, and those ending farther than ``2 cover``, are looked up in
+        ``vertex_tree``. A local minimum of the vertex distance near the surface, the nearest
+        vertex whenever the mesh leads there (nearly always for a point that moved by less than an
+        edge since ``start``): partial ICP's coarse steps."""
+        nbrs = self.vertex_neighbours
+        columns = self._vertex_columns  # (3, V): one gather per coordinate, several times faster than rows
+        near = np.asarray(start, dtype=np.int64).copy()
+        diff = points - self.vertices[near]
+        d2 = np.einsum("ij,ij->i", diff, diff)
+        active = np.arange(len(points))
+        coords = points.T
+        for _ in range(max(int(rounds), 1)):
+            cand = nbrs[near[active]]  # (K, D)
+            cd2 = np.zeros(cand.shape)
+            for axis in range(3):
+                gap = np.take(columns[axis], cand)
+                np.subtract(gap, coords[axis, active][:, None], out=gap)
+                gap *= gap
+                cd2 += gap
+            j = np.argmin(cd2, axis=1)
+            best = cd2[np.arange(len(active)), j]
+            better = best < d2[active]
+            active, best, j, cand = active[better], best[better], j[better], cand[better]
+            near[active], d2[active] = cand[np.arange(len(active)), j], best
+            if not len(active):
+                break
+        # still walking, or far from the surface (where a walk along a border or across a fold
+        # stops short more often): the tree
+        active = np.union1d(active, np.flatnonzero(d2 > (2.0 * self.cover) ** 2))
+        if len(active):
+            gap, rows = self.nearest_vertices(points[active])
+            near[active], d2[active] = self.vertex_ids[rows], gap * gap
+        return np.sqrt(d2), near
+
+    @property
+    def vertex_neighbours(self) -> np.ndarray:
+        """(V, D) int: the vertices sharing an edge with each vertex, a row padded with the vertex
+        itself (D = the largest degree). Built with the index."""
+        if self._neighbour_vertices is None:
+            f = self.faces
+            self._border_data()
+            nv = np.int64(len(self.vertices))
+            lo, hi = self._edge_keys // nv, self._edge_keys % nv  # every edge once (see _border_data)
+            src, dst = np.concatenate([lo, hi]), np.concatenate([hi, lo])
+            order = np.argsort(src, kind="stable")
+            e = np.stack([src[order], dst[order]], axis=1)
+            counts = np.bincount(e[:, 0], minlength=len(self.vertices))
+            start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+            table = np.repeat(np.arange(len(self.vertices))[:, None], max(int(counts.max()), 1), axis=1)
+            table[e[:, 0], np.arange(len(e)) - start[e[:, 0]]] = e[:, 1]
+            table.flags.writeable = False
+            self._neighbour_vertices = table
+            self._vertex_columns = np.ascontiguousarray(self.vertices.T)
+        return self._neighbour_vertices
+
     @property
     def vertex_ids(self) -> np.ndarray:
         self.vertex_tree  # noqa: B018 (built with the tree)
@@ -331,13 +405,29 @@ class Surface:
             f = self.faces
             e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
             key = e[:, 0] * np.int64(len(self.vertices)) + e[:, 1]  # one integer per undirected edge
-            _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+            self._edge_keys, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
             edge = (counts[inverse] == 1).reshape(3, -1).T  # (M, 3): edges ab, bc, ca
+            # the triangle across each edge shared by exactly two (itself elsewhere)
+            m = len(f)
+            order = np.argsort(inverse, kind="stable")
+            pairs = order[np.flatnonzero(counts[inverse[order]] == 2)].reshape(-1, 2)
+            across = np.tile(np.arange(m), 3)
+            across[pairs[:, 0]], across[pairs[:, 1]] = pairs[:, 1] % m, pairs[:, 0] % m
+            neighbours = across.reshape(3, -1).T.copy()
+            neighbours.flags.writeable = False
+            self._neighbours = neighbours
             vertex = np.zeros(len(self.vertices), dtype=bool)
             vertex[f[:, [0, 1]][edge[:, 0]]] = True
             vertex[f[:, [1, 2]][edge[:, 1]]] = True
             vertex[f[:, [2, 0]][edge[:, 2]]] = True
             self._boundary_edge, self._boundary_vertex = edge, vertex
+
+    @property
+    def triangle_neighbours(self) -> np.ndarray:
+        """(M, 3) int: the triangle across edge ab, bc and ca of each triangle (itself across an
+        open border or an edge more than two triangles share)."""
+        self._border_data()
+        return self._neighbours
 
     def on_border(self, triangle_ids, v, w) -> np.ndarray:
         """(K,) bool: the surface points at barycentric ``(v, w)`` of ``triangle_ids`` (closest points,
@@ -357,12 +447,28 @@ class Surface:
         d = self._data[triangle_ids].T
         return (d[0:3] + v * d[3:6] + w * d[6:9]).T
 
-    def closest_points(self, points):
+    def closest_points(self, points, hint=None):
         """Exact closest point on the surface for every point.
 
-        Returns ``(closest (N, 3), distances (N,), triangle_ids (N,))``.
+        Returns ``(closest (N, 3), distances (N,), triangle_ids (N,))``. ``hint`` (N,): a triangle
+        per point likely to hold its closest point (e.g. ``SurfaceWalker``'s): evaluated first, its
+        distance bounds the search, which is then one pass over the proxies within that distance
+        + ``cover`` (instead of a k-nearest pass and a second pass for the points it leaves open);
+        the answer is the same.
         """
-        hit = _Query(self, as_points(points)).run()
+        p = as_points(points)
+        q = _Query(self, p)
+        if hint is not None:
+            hint = np.asarray(hint, dtype=np.int64)
+            if hint.shape != (len(p),) or (len(hint) and (hint.min() < 0 or hint.max() >= len(self.faces))):
+                raise ValueError(f"hint must be ({len(p)},) triangle indices in [0, {len(self.faces)})")
+            rows = np.arange(len(p))
+            q.consider(rows, hint)
+            # one ball pass certifies every point: each proxy within the hint's distance + cover
+            q.search_ball(rows, np.sqrt(q.hits.d2) + self.cover * (1.0 + 1e-9), examined=np.zeros(len(p)))
+            hit = q.hits
+        else:
+            hit = q.run()
         return hit.closest(self), np.sqrt(hit.d2), hit.tri
 
     def closest_points_and_normals(self, points):
@@ -404,6 +510,30 @@ class Surface:
     def tracker(self) -> "ClosestPointTracker":
         """A closest-point query that remembers candidates for a point set moving step by step."""
         return ClosestPointTracker(self)
+
+    def walker(self) -> "SurfaceWalker":
+        """Near-exact closest points for a point set moving step by step, by walking the mesh."""
+        return SurfaceWalker(self)
+
+    @property
+    def vertex_rings(self) -> np.ndarray:
+        """(V, D) int: the triangles around each vertex, a row padded by repeating its first one
+        (D = the largest valence; rows of vertices no triangle uses are 0). Built with the index."""
+        if self._rings is None:
+            f = self.faces
+            order = np.argsort(f.ravel(), kind="stable")
+            corner_vertex = f.ravel()[order]
+            counts = np.bincount(corner_vertex, minlength=len(self.vertices))
+            start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+            width = max(int(counts.max()), 1)
+            slot = np.arange(len(order)) - start[corner_vertex]
+            rings = np.zeros((len(self.vertices), width), dtype=np.int64)
+            used = counts > 0
+            rings[used] = (order // 3)[start[used], None]  # padding: the first triangle
+            rings[corner_vertex, slot] = order // 3
+            rings.flags.writeable = False
+            self._rings = rings
+        return self._rings
 
 
 class _Hits:
@@ -676,3 +806,71 @@ class ClosestPointTracker:
             self._floor[rows] = np.minimum(np.sqrt(q.hits.d2[rows]), np.maximum(kth - self.surface.cover, 0.0))
         self._entries = tuple(np.concatenate(parts) for parts in zip(*kept)) if len(kept) > 1 else kept[0]
         self._last, self._last_points, self._last_exact = q.hits, p.copy(), q.exact
+
+
+class SurfaceWalker:
+    """Closest points of a point set that moves a little at a time (ICP steps), by walking the mesh.
+
+    Each point keeps the triangle of its last answer. A call evaluates that triangle at the new
+    position; where the closest point on it lies on an edge, the triangle across that edge is
+    tried, where it lies on a corner, every triangle around that vertex, and the walk goes on
+    (at most ``rounds`` times) while a better triangle turns up. The first call starts from the
+    triangles around each point's nearest vertex. The answer is a surface point, so its distance
+    bounds the exact one from above, and it is the exact one whenever the walk ends on the
+    closest triangle: nearly always near the surface, where a step moves a point by less than a
+    triangle. It is not certified (``Surface.closest_points`` is, and takes the walk's triangles
+    as a hint). Cost: about one triangle per point and call, no tree query after the first call.
+    A call with a different number of points starts afresh.
+    """
+
+    def __init__(self, surface: Surface):
+        self.surface = surface
+        self._tri = None
+
+    def closest_points(self, points, rounds: int = 8):
+        """``(closest (N, 3), distances (N,), triangle_ids (N,), v (N,), w (N,))`` with ``closest``
+        at barycentric ``(v, w)`` of its triangle (see the class docstring)."""
+        s, p = self.surface, as_points(points)
+        n = len(p)
+        every = np.arange(n)
+        if self._tri is None or len(self._tri) != n:
+            _, rows = s.nearest_vertices(p)
+            d2, tri, v, w = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n)
+            self._best_of(p, every, s.vertex_rings[s.vertex_ids[rows]], d2, tri, v, w)
+        else:
+            tri = self._tri.copy()
+            d2, v, w = _evaluate(p, every, s._data, s._degenerate, tri)
+        active = every
+        neighbours, rings, faces = s.triangle_neighbours, s.vertex_rings, s.faces
+        for _ in range(max(int(rounds), 1)):
+            eps = 1e-9
+            a_v, a_w = v[active], w[active]
+            ab, ca, bc = a_w <= eps, a_v <= eps, a_v + a_w >= 1.0 - eps
+            corner = np.where(ab & ca, 0, np.where(ab & bc, 1, np.where(ca & bc, 2, -1)))
+            edge = np.where(corner >= 0, -1, np.where(ab, 0, np.where(bc, 1, np.where(ca, 2, -1))))
+            improved = []
+            on_edge = np.flatnonzero(edge >= 0)
+            if len(on_edge):
+                rows = active[on_edge]
+                improved.append(self._best_of(p, rows, neighbours[tri[rows], edge[on_edge]][:, None], d2, tri, v, w))
+            at_corner = np.flatnonzero(corner >= 0)
+            if len(at_corner):
+                rows = active[at_corner]
+                improved.append(self._best_of(p, rows, rings[faces[tri[rows], corner[at_corner]]], d2, tri, v, w))
+            active = np.concatenate(improved) if improved else active[:0]
+            if not len(active):
+                break
+        self._tri = tri
+        return s._point_at(tri, v, w), np.sqrt(d2), tri, v, w
+
+    def _best_of(self, p, rows, cand, d2, tri, v, w):
+        """Evaluate the candidate triangles ``cand`` (K, D) of points ``rows`` (K,), keep each
+        point's best where it beats ``d2`` (arrays updated in place); returns the rows improved."""
+        s = self.surface
+        width = cand.shape[1]
+        cd2, cv, cw = _evaluate(p, np.repeat(rows, width), s._data, s._degenerate, cand.ravel())
+        pick = np.arange(len(rows)) * width + np.argmin(cd2.reshape(-1, width), axis=1)
+        better = cd2[pick] < d2[rows]
+        won, pick = rows[better], pick[better]
+        d2[won], tri[won], v[won], w[won] = cd2[pick], cand.ravel()[pick], cv[pick], cw[pick]
+        return won

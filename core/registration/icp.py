@@ -76,6 +76,9 @@ _NO_OVERLAP_GAIN = 0.05  # above max_rms, a step must lower E by this fraction o
 _SIDEWAYS_COS = 0.3  # a border pair steers unless its residual is within 17.5 deg of the surface
 _REJECT_FLOOR = 0.25  # x cover: nearer pairs always steer (see _steering)
 _NEAR = 3.0  # border and far pairs steer while the kept pairs' median distance exceeds this x cover
+_ALIGNED_COS = 0.95  # two steps this aligned (18 deg) may be extrapolated (_Accelerator)
+_MAX_RATIO = 0.95  # ... when the second is shorter than this x the first
+_MAX_JUMP = 4.0  # an extrapolation moves at most this x the last step
 
 
 @dataclass(frozen=True)
@@ -192,43 +195,55 @@ def partial_icp(
         coarse_steps += taken
         kept_last = share * n
 
-    tracker = surface.tracker()
+    walker = surface.walker()
+    accelerator = _Accelerator(radius)
     history = []
     status = "max_iterations"
     moved = np.inf
+    steps, evaluated = 0, False
     for iteration in range(max_iterations - coarse_steps + 1):
         q = rigid.apply(p, rotation, translation)
-        # only the pairs that can be kept need exact distances while iterating
-        exact = trim.needed(kept_last)
-        closest, dist, tri = tracker.closest_points(q, exact_count=exact)
-        kept = trim.select(dist, exact)
-        if kept is None:  # auto overlap undecided: more exact distances at the same pose
-            exact = trim.full
-            closest, dist, tri = tracker.closest_points(q, exact_count=exact)
-            kept = trim.select(dist, exact)
-        kept_last = len(kept)
-        history.append(_rms(dist[kept]))
-        if iteration > 0 and (
+        closest, dist, tri, v, w = walker.closest_points(q)  # near-exact: see the module docstring
+        kept = trim.select(dist)
+        e = _rms(dist[kept])
+        back = accelerator.overshot(e)
+        if back is not None:  # back to the pose before the jump, E not recorded
+            rotation, translation = back
+            evaluated = False
+            continue
+        history.append(e)
+        evaluated = True  # history[-1] is E at the current pose
+        if len(history) > 1 and (
             abs(history[-2] - history[-1]) <= tolerance * history[-2] or moved <= step_limit
         ):
             status = "converged"
             break
-        if iteration > 0 and history[-1] > max(limit, (1.0 - _NO_OVERLAP_GAIN) * history[-2]):
+        if len(history) > 1 and history[-1] > max(limit, (1.0 - _NO_OVERLAP_GAIN) * history[-2]):
             break  # far from the surface and hardly approaching it: no overlap, decided now
         if iteration == max_iterations - coarse_steps:
             break
         normals = surface.face_normals[tri]
-        beyond = tracker.on_border() & _sideways(q - closest, normals, dist, sideways)
+        beyond = surface.on_border(tri, v, w) & _sideways(q - closest, normals, dist, sideways)
         pairs = _steering(kept, dist, beyond, surface.cover)
         d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
-        moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
+        now = rigid.apply(centre, rotation, translation)
+        moved = _displacement(d_rot, d_trans, now, radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
+        rotation, translation = accelerator.extrapolate(d_rot, d_trans, now, rotation, translation, e)
+        evaluated = False
+        steps += 1
 
-    if exact is not None:  # every reported distance exact at the final pose
-        closest, dist, tri = tracker.closest_points(q)
+    # the final pose: exact distances of every point, and E and the kept pairs from them
+    if not evaluated:  # a step or an undone jump after the last evaluation
+        q = rigid.apply(p, rotation, translation)
+        closest, dist, tri, v, w = walker.closest_points(q)
+        history.append(None)
+    closest, dist, tri = surface.closest_points(q, hint=tri)
+    kept = trim.select(dist)
+    history[-1] = _rms(dist[kept])
     if history[-1] > limit:
         status = "no_overlap"
-    return _result(rotation, translation, dist, kept, score_count, coarse_steps + len(history) - 1, coarse_steps,
+    return _result(rotation, translation, dist, kept, score_count, coarse_steps + steps, coarse_steps,
                    status, history, closest, tri)
 
 
@@ -282,15 +297,19 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
     border vertex or farther than ``_NEAR`` x cover, the distance to the vertex), border vertices and far pairs not steering
     (``_steering``), until a step moves no point by more than ``stop`` or stops lowering E.
     Returns ``(rotation, translation, steps taken, kept fraction of the last step)``."""
-    tree, ids = surface.vertex_tree, surface.vertex_ids
-    normals, border = surface.vertex_normals[ids], surface.boundary_vertices[ids]
-    vertices = tree.data
+    normals, border, vertices = surface.vertex_normals, surface.boundary_vertices, surface.vertices
     centre = points.mean(axis=0)
     radius = float(np.linalg.norm(points - centre, axis=1).max())
     previous, share = np.inf, 1.0
+    nearest = None
+    accelerator = _Accelerator(radius)
     for taken in range(1, budget + 1):
         q = rigid.apply(points, rotation, translation)
-        gap, nearest = tree.query(q)
+        if nearest is None:
+            gap, rows = surface.nearest_vertices(q)
+            nearest = surface.vertex_ids[rows]
+        else:  # the last step's vertices are near: walk from them
+            gap, nearest = surface.walk_vertices(q, nearest)
         n, diff = normals[nearest], q - vertices[nearest]
         along = np.einsum("ij,ij->i", diff, n)
         on_border = border[nearest]
@@ -302,16 +321,75 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
         target = np.where(direct[:, None], vertices[nearest], q - along[:, None] * n)
         n = np.where(direct[:, None], diff / np.maximum(gap, 1e-300)[:, None], n)
         kept = select(dist)
+        e = _rms(dist[kept])
+        back = accelerator.overshot(e)
+        if back is not None:
+            rotation, translation = back
+            continue
         share = len(kept) / len(points)
         pairs = _steering(kept, dist, on_border, surface.cover)
         d_rot, d_trans = step_from(q, target, dist, n, pairs)
-        moved = _displacement(d_rot, d_trans, rigid.apply(centre, rotation, translation), radius)
+        now = rigid.apply(centre, rotation, translation)
+        moved = _displacement(d_rot, d_trans, now, radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
-        e = _rms(dist[kept])
         if moved <= stop or e >= previous * (1.0 - _APPROXIMATE_GAIN):
             return rotation, translation, taken, share
         previous = e
+        rotation, translation = accelerator.extrapolate(d_rot, d_trans, now, rotation, translation, e)
     return rotation, translation, max(budget, 0), share
+
+
+class _Accelerator:
+    """Extrapolation of a slowly converging ICP (Besl & McKay 1992, sec. IV-B): where two successive
+    steps point the same way (within ``_ALIGNED_COS``) and shrink by a ratio ``rho``, the probe is
+    moved on by the rest of their geometric series, ``rho / (1 - rho)`` x the last step (at most
+    ``_MAX_JUMP`` x). A jump whose pose has an E no lower than the pose it left is undone
+    (``overshot``) and the next two steps are taken plainly. On a face the trimmed error's valley
+    is long and flat, and plain steps slide down it by a nearly constant fraction: this halves the
+    steps to convergence. Steps are compared as 6-vectors, rotation vector x the probe's radius
+    and the motion of its centroid."""
+
+    def __init__(self, radius):
+        self.radius = radius
+        self.last = self.saved = None
+        self.pause = 0
+
+    def overshot(self, e):
+        """After a jump: the pose ``(rotation, translation)`` before it when E at the jumped pose
+        ``e`` is not below E where the jump started, else None."""
+        back, self.saved = self.saved, None
+        if back is None or e < back[2]:
+            return None
+        self.pause = 2
+        return back[:2]
+
+    def extrapolate(self, d_rot, d_trans, centre, rotation, translation, e):
+        """The pose after the step ``(d_rot, d_trans)`` (already in ``rotation, translation``),
+        moved on when the last two steps allow (see the class docstring); ``centre``: the probe's
+        centroid before the step, ``e``: E before the step."""
+        angle = np.radians(rigid.rotation_angle_deg(d_rot))
+        axis = np.array([d_rot[2, 1] - d_rot[1, 2], d_rot[0, 2] - d_rot[2, 0], d_rot[1, 0] - d_rot[0, 1]])
+        norm = float(np.linalg.norm(axis))
+        omega = axis * (angle / norm) if norm > 0 else np.zeros(3)
+        shift = d_rot @ centre + d_trans - centre
+        step = np.concatenate([omega * self.radius, shift])
+        last, self.last = self.last, step
+        if _MAX_JUMP <= 0:
+            return rotation, translation
+        if self.pause:
+            self.pause -= 1
+            return rotation, translation
+        if last is None:
+            return rotation, translation
+        size, before = float(np.linalg.norm(step)), float(np.linalg.norm(last))
+        if size == 0.0 or before == 0.0 or step @ last < _ALIGNED_COS * size * before or size >= _MAX_RATIO * before:
+            return rotation, translation
+        ratio = size / before
+        factor = min(ratio / (1.0 - ratio), _MAX_JUMP)
+        moved = centre + shift
+        jump = rigid.rotation_about_axis(omega, np.degrees(factor * angle)) if angle > 0 else np.eye(3)
+        self.saved, self.last = (rotation, translation, e), None
+        return rigid.compose(jump, moved - jump @ moved + factor * shift, rotation, translation)
 
 
 def _coarse_rate(p_rate):
