@@ -47,6 +47,8 @@ _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle ha
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
 _BALL_SLACK = 1.0  # tracker ball passes reach this x cover further (the k-pass reaches about as far)
 _MAX_SPLIT = 32  # at most 32 x 32 proxies per triangle (exactness holds beyond; only speed drops)
+_HINT_NEAR = 0.25  # a hinted query certifies points nearer than this x cover in one k-nearest pass
+_HINT_K = 16  # ... of this many proxies (a flat patch holds about 11 within 1.25 cover)
 
 
 def closest_on_triangles(points, a, b, c):
@@ -334,13 +336,14 @@ class Surface:
     def walk_vertices(self, points, start, rounds: int = 6) -> tuple[np.ndarray, np.ndarray]:
         """``(distances (N,), vertex indices (N,))``: from vertices ``start`` (N,), each point walks
         to the nearest of its vertex's neighbours while that is nearer, at most ``rounds`` times;
-        points still walking then, and those ending farther than ``2 cover``, are looked up in
-        ``vertex_tree``. A local minimum of the vertex distance near the surface, the nearest
+        points still walking then, and those that walked to an inner vertex farther than ``2 cover``,
+        are looked up in ``vertex_tree``. A local minimum of the vertex distance near the surface, the nearest
         vertex whenever the mesh leads there (nearly always for a point that moved by less than an
         edge since ``start``): partial ICP's coarse steps."""
         nbrs = self.vertex_neighbours
         columns = self._vertex_columns  # (3, V): one gather per coordinate, several times faster than rows
-        near = np.asarray(start, dtype=np.int64).copy()
+        start = np.asarray(start, dtype=np.int64)
+        near = start.copy()
         diff = points - self.vertices[near]
         d2 = np.einsum("ij,ij->i", diff, diff)
         active = np.arange(len(points))
@@ -360,9 +363,10 @@ class Surface:
             near[active], d2[active] = cand[np.arange(len(active)), j], best
             if not len(active):
                 break
-        # still walking, or far from the surface (where a walk along a border or across a fold
-        # stops short more often): the tree
-        active = np.union1d(active, np.flatnonzero(d2 > (2.0 * self.cover) ** 2))
+        # still walking, or far from the surface at an inner vertex (a walk that stopped short at
+        # a fold; beyond a border the nearest vertex is on it, and the walk follows it): the tree
+        stuck = np.flatnonzero((d2 > (2.0 * self.cover) ** 2) & ~self.boundary_vertices[near] & (near != start))
+        active = np.union1d(active, stuck)
         if len(active):
             gap, rows = self.nearest_vertices(points[active])
             near[active], d2[active] = self.vertex_ids[rows], gap * gap
@@ -462,11 +466,8 @@ class Surface:
             hint = np.asarray(hint, dtype=np.int64)
             if hint.shape != (len(p),) or (len(hint) and (hint.min() < 0 or hint.max() >= len(self.faces))):
                 raise ValueError(f"hint must be ({len(p)},) triangle indices in [0, {len(self.faces)})")
-            rows = np.arange(len(p))
-            q.consider(rows, hint)
-            # one ball pass certifies every point: each proxy within the hint's distance + cover
-            q.search_ball(rows, np.sqrt(q.hits.d2) + self.cover * (1.0 + 1e-9), examined=np.zeros(len(p)))
-            hit = q.hits
+            q.consider(np.arange(len(p)), hint)
+            hit = q.run_hinted()
         else:
             hit = q.run()
         return hit.closest(self), np.sqrt(hit.d2), hit.tri
@@ -664,6 +665,35 @@ class _Query:
             self.search_ball(rows, reach, examined=kth)
         return self.hits
 
+    def run_hinted(self):
+        """Exact answers for every point once ``hits`` hold a good upper bound of each distance
+        (a hint): the points whose bound is under ``_HINT_NEAR x cover`` in one k-nearest pass
+        bounded at ``(1 + _HINT_NEAR) cover`` (certified when it holds fewer than ``k`` proxies:
+        it then holds every proxy that can beat the bound), the others and the rest in one ball
+        pass over the proxies within their best distance + cover. Array results instead of a
+        ball pass's lists: half the tree time of one ball pass over all."""
+        s = self.s
+        n = len(self.p)
+        reach_near = (1.0 + _HINT_NEAR) * s.cover
+        near = np.flatnonzero(self.hits.d2 <= (_HINT_NEAR * s.cover) ** 2)
+        rest = np.setdiff1d(np.arange(n), near, assume_unique=True)
+        if len(near):
+            k = min(_HINT_K, len(s._owner))
+            dist, idx = s._tree.query(self.p[near], k=k, distance_upper_bound=reach_near)
+            dist, idx = dist.reshape(len(near), k), idx.reshape(len(near), k)
+            found = np.isfinite(dist)
+            rows, col = np.nonzero(found)
+            entry_rows, idx = near[rows], idx[rows, col]
+            lower = dist[rows, col] - s._radius[idx]
+            self.consider_near(entry_rows, idx, lower)
+            full = found[:, -1] if k < len(s._owner) else np.zeros(len(near), dtype=bool)
+            rest = np.union1d(rest, near[full])
+        if len(rest):
+            reach = np.sqrt(self.hits.d2[rest]) + s.cover * (1.0 + 1e-9)
+            self.search_ball(rest, reach, examined=np.zeros(len(rest)))
+        self.exact[:] = True
+        return self.hits
+
     def search_ball(self, rows, reach, examined):
         """Tree pass over ``rows`` with every proxy within ``reach`` (R,): the points are certified
         afterwards. Proxies nearer than ``examined`` were evaluated before and are skipped."""
@@ -827,16 +857,20 @@ class SurfaceWalker:
         self.surface = surface
         self._tri = None
 
-    def closest_points(self, points, rounds: int = 8):
+    def closest_points(self, points, rounds: int = 8, start=None):
         """``(closest (N, 3), distances (N,), triangle_ids (N,), v (N,), w (N,))`` with ``closest``
-        at barycentric ``(v, w)`` of its triangle (see the class docstring)."""
+        at barycentric ``(v, w)`` of its triangle (see the class docstring). ``start`` (N,): at the
+        first call, a vertex near each point (its nearest, or one the vertex walk found) instead of
+        a tree query."""
         s, p = self.surface, as_points(points)
         n = len(p)
         every = np.arange(n)
         if self._tri is None or len(self._tri) != n:
-            _, rows = s.nearest_vertices(p)
+            if start is None:
+                _, rows = s.nearest_vertices(p)
+                start = s.vertex_ids[rows]
             d2, tri, v, w = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n)
-            self._best_of(p, every, s.vertex_rings[s.vertex_ids[rows]], d2, tri, v, w)
+            self._best_of(p, every, s.vertex_rings[start], d2, tri, v, w)
         else:
             tri = self._tri.copy()
             d2, v, w = _evaluate(p, every, s._data, s._degenerate, tri)

@@ -185,10 +185,11 @@ def partial_icp(
     coarse_steps = 0
     kept_last = n  # pairs kept at the last step (sizes the exact distances auto overlap needs)
     subset = _coarse_subset(n, coarse_points, p_rate)
+    nearest = None
     if subset is not None:
         coarse_rate = _coarse_rate(p_rate) if len(subset) < n else p_rate
         trim_sub = _selector(coarse_rate, len(subset), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
-        rotation, translation, taken, share = _vertex_steps(
+        rotation, translation, taken, share, nearest = _vertex_steps(
             p[subset], surface, rotation, translation, trim_sub.select, step_from, max_iterations,
             _COARSE_STOP * surface.cover, sideways,
         )
@@ -196,6 +197,8 @@ def partial_icp(
         kept_last = share * n
 
     walker = surface.walker()
+    # the coarse steps' last vertices start the walk when they ran on every point
+    start = nearest if subset is not None and len(subset) == n else None
     accelerator = _Accelerator(radius)
     history = []
     status = "max_iterations"
@@ -203,7 +206,7 @@ def partial_icp(
     steps, evaluated = 0, False
     for iteration in range(max_iterations - coarse_steps + 1):
         q = rigid.apply(p, rotation, translation)
-        closest, dist, tri, v, w = walker.closest_points(q)  # near-exact: see the module docstring
+        closest, dist, tri, v, w = walker.closest_points(q, start=start)  # near-exact: see the module docstring
         kept = trim.select(dist)
         e = _rms(dist[kept])
         back = accelerator.overshot(e)
@@ -296,7 +299,8 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
     residual measured along that vertex's normal (the distance to its tangent plane; beyond a
     border vertex or farther than ``_NEAR`` x cover, the distance to the vertex), border vertices and far pairs not steering
     (``_steering``), until a step moves no point by more than ``stop`` or stops lowering E.
-    Returns ``(rotation, translation, steps taken, kept fraction of the last step)``."""
+    Returns ``(rotation, translation, steps taken, kept fraction of the last step, the last step's
+    nearest vertices)``."""
     normals, border, vertices = surface.vertex_normals, surface.boundary_vertices, surface.vertices
     centre = points.mean(axis=0)
     radius = float(np.linalg.norm(points - centre, axis=1).max())
@@ -333,10 +337,10 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
         moved = _displacement(d_rot, d_trans, now, radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
         if moved <= stop or e >= previous * (1.0 - _APPROXIMATE_GAIN):
-            return rotation, translation, taken, share
+            return rotation, translation, taken, share, nearest
         previous = e
         rotation, translation = accelerator.extrapolate(d_rot, d_trans, now, rotation, translation, e)
-    return rotation, translation, max(budget, 0), share
+    return rotation, translation, max(budget, 0), share, nearest
 
 
 class _Accelerator:
