@@ -393,6 +393,15 @@ class Surface:
             self._vertex_columns = np.ascontiguousarray(self.vertices.T)
         return self._neighbour_vertices
 
+    def _nearest_proxies(self, points) -> np.ndarray:
+        """(N,) the nearest proxy of each point: a pass bounded at ``3 cover``, then an unbounded one
+        for the points it left without (see ``nearest_vertices``)."""
+        _, idx = self._tree.query(points, distance_upper_bound=3.0 * self.cover)
+        far = np.flatnonzero(idx == self._tree.n)
+        if len(far):
+            idx[far] = self._tree.query(points[far])[1]
+        return idx
+
     @property
     def vertex_ids(self) -> np.ndarray:
         self.vertex_tree  # noqa: B018 (built with the tree)
@@ -866,11 +875,11 @@ class SurfaceWalker:
         n = len(p)
         every = np.arange(n)
         if self._tri is None or len(self._tri) != n:
-            if start is None:
-                _, rows = s.nearest_vertices(p)
-                start = s.vertex_ids[rows]
             d2, tri, v, w = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n)
-            self._best_of(p, every, s.vertex_rings[start], d2, tri, v, w)
+            if start is None:  # the triangle of each point's nearest proxy
+                self._best_of(p, every, s._owner[s._nearest_proxies(p)][:, None], d2, tri, v, w)
+            else:
+                self._best_of(p, every, s.vertex_rings[start], d2, tri, v, w)
         else:
             tri = self._tri.copy()
             d2, v, w = _evaluate(p, every, s._data, s._degenerate, tri)
