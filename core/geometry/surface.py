@@ -284,7 +284,8 @@ class Surface:
         self._degenerate = _degenerate(self._data)
         self.face_normals = _mesh.face_normals(v, f)
         self.vertex_normals = _mesh.vertex_normals(v, f)
-        used = v[np.unique(f)]
+        self._vertex_ids = np.flatnonzero(_mesh.referenced_vertices(f, len(v)))  # = np.unique(f), faster
+        used = v[self._vertex_ids]
         self.bounds = (used.min(axis=0), used.max(axis=0))
         self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         proxies, self._owner, self._radius = _proxies(a, b, c)
@@ -297,7 +298,7 @@ class Surface:
         self._density = density = len(proxies) / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
-        self._vertex_tree = self._vertex_ids = self._boundary_vertex = self._boundary_edge = None
+        self._vertex_tree = self._boundary_vertex = self._boundary_edge = None
         self._rings = self._neighbour_vertices = None
         self._border_data()  # part of the index: partial ICP reads them on every match
         self.vertex_tree  # noqa: B018
@@ -316,7 +317,6 @@ class Surface:
         if self._vertex_tree is None:
             from scipy.spatial import cKDTree
 
-            self._vertex_ids = np.unique(self.faces)
             self._vertex_tree = cKDTree(self.vertices[self._vertex_ids])
         return self._vertex_tree
 
