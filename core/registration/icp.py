@@ -1,6 +1,6 @@
 """Partial ICP: rigid matching of a probe point set onto a surface, using the best pairs only.
 
-Each iteration pairs every probe point with its exact closest point on the surface
+Each iteration pairs every probe point with its closest point on the surface
 (``core.geometry.surface``), sorts the pair distances, keeps the best ``p_rate`` fraction, and computes
 both the transform step and the registration error E from the kept pairs only (Wang et al.,
 "Exploring facial expression effects in 3D face recognition using partial ICP", sec. 2): with
@@ -21,9 +21,7 @@ Automatic overlap (``p_rate="auto"``): each iteration keeps the fraction ``xi`` 
 point algorithm", 2005), with ``xi`` bounded to ``overlap_range`` (default [0.4, 1]). The
 criterion is scale-free: on residuals that are pure noise along the normal (half-normal) it keeps
 about 85 %, so it trims a noise tail on top of the true non-overlap. Its choice is exact from the
-smallest distances alone when the criterion of every larger fraction, computed with the unknown
-farther distances set to the largest exact one, cannot beat it; so iterations ask for exact
-distances of 20 % of the points more than were kept last time, and of all only when that fails.
+smallest distances alone.
 
 No overlap: ICP is a local method. A match whose kept pairs end with an RMS above ``max_rms``
 (default 5 % of the surface's bounding-box diagonal, about 12 mm on a face) is reported with
@@ -41,16 +39,21 @@ pose sideways: probe and gallery scans never cover the same region), and pairs f
 robust standard deviations of the others. While the probe is still far off (median kept distance
 above 3 triangle sizes) every kept pair steers, as in classic ICP.
 
-Cost: the first steps pair each point of a fixed subsample (``coarse_points``, the whole of a
-probe of up to twice that size) with its nearest reference vertex (one query of the surface's
-vertex tree) and take point-to-plane steps on the vertex normals, until a step moves the probe by
-less than a fiftieth of a triangle or stops lowering E. Every step after them, the stopping tests,
-E, the kept pairs and every reported distance use exact closest points of all points (the
-tracker of ``core.surface`` keeps each point's candidates between iterations); while iterating
-with a fixed ``p_rate`` only the pairs that can be kept get exact distances (``exact_count``): the
-others are certainly farther, which is all the trimming needs. The distances of the final pose
-are all exact. A match whose E is above ``max_rms`` and falls by less than 5 % in a step stops
-there as ``no_overlap``.
+Cost (profiled on a recognition comparison, 2k probe points onto a 2k-vertex gallery face: before,
+~60 % of the time went to certified exact closest-point queries, ~7 per match, and ~25 % to the
+coarse steps' tree queries). The first steps pair each point of a fixed subsample
+(``coarse_points``, the whole of a probe of up to twice that size) with its nearest reference
+vertex (a tree query at the first step, then a walk to nearer neighbouring vertices) and take
+point-to-plane steps on the vertex normals, until a step moves the probe by less than a fiftieth of
+a triangle or stops lowering E. The steps after them pair all points with closest points found by
+walking the mesh (``SurfaceWalker``: about one triangle evaluation per point and step; exact
+nearly always, an upper bound otherwise); they, the stopping tests and the trimming use those
+distances. The final pose gets one certified exact query (seeded with the walk's triangles), and
+E, the kept pairs and every reported distance come from it: all exact. Where two successive steps
+point the same way and shrink (a slide along the flat valley of the trimmed error), the pose is
+extrapolated along them (``_Accelerator``, Besl & McKay 1992) and the jump undone if E rises. A
+match whose E is above ``max_rms`` and falls by less than 5 % in a step stops there as
+``no_overlap``.
 """
 
 from __future__ import annotations
@@ -68,7 +71,6 @@ STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
 _COARSE_KEPT = 50  # the coarse subsample keeps at least this many pairs
 _APPROXIMATE_GAIN = 1e-4  # coarse steps stop when E drops by less than this fraction
-_AUTO_MARGIN = 0.2  # auto overlap: exact distances for this x n more pairs than kept last time
 _COARSE_TRIM = 0.9  # the coarse subsample keeps this x a fixed p-rate (see _coarse_rate)
 _COARSE_STOP = 0.02  # coarse steps stop below this x the surface's cover (about 0.03 mm on a scan)
 _REJECT_SIGMAS = 2.5  # pairs beyond this many robust sigmas do not steer (see _steering)
@@ -142,8 +144,9 @@ def partial_icp(
     ``coarse_points``: the first steps run on a fixed random subsample of that size (all points of
     a probe of at most twice as many; larger for small p-rates, so that at least 50 pairs are kept;
     a p-rate below 1 trimmed 10 % further on a subsample), paired with nearest vertices (see the
-    module docstring); the rest of the iterations, the stopping tests, E and every reported array
-    use all points and exact closest points. ``None`` disables them.
+    module docstring); the rest of the iterations use all points and closest points found by
+    walking the mesh, E and every reported array all points and exact closest points. ``None``
+    disables them.
 
     ``border_pairs_steer``: True lets the pairs beyond the reference's border steer too (the far
     pairs are still rejected), as before border-aware pairs; E and the kept pairs are the same.
@@ -153,7 +156,7 @@ def partial_icp(
         raise TypeError(f"surface must be a core.geometry.surface.Surface, got {type(surface).__name__}")
     n = len(p)
     p_rate = check_p_rate(p_rate)
-    trim = _selector(p_rate, n, overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
+    select = _selector(p_rate, n, overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
     if step not in STEPS:
         raise ValueError(f"step must be one of {STEPS}, got {step!r}")
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 0:
@@ -167,7 +170,7 @@ def partial_icp(
 
     gap = surface.box_distances(rigid.apply(p, rotation, translation))
     if gap.min() > surface.diagonal:  # out of reach: see the module docstring
-        kept = trim.select(gap)
+        kept = select(gap)
         nowhere = np.full((n, 3), np.nan), np.full(n, -1, dtype=np.int64)
         return _result(rotation, translation, gap, kept, score_count, 0, 0, "no_overlap", [_rms(gap[kept])], *nowhere)
 
@@ -183,18 +186,16 @@ def partial_icp(
     # coarse start: steps on a subsample (all of a small probe) paired with nearest vertices,
     # point-to-plane on their normals, until the pose moves less than the exact steps refine
     coarse_steps = 0
-    kept_last = n  # pairs kept at the last step (sizes the exact distances auto overlap needs)
     subset = _coarse_subset(n, coarse_points, p_rate)
     nearest = None
     if subset is not None:
         coarse_rate = _coarse_rate(p_rate) if len(subset) < n else p_rate
-        trim_sub = _selector(coarse_rate, len(subset), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
-        rotation, translation, taken, share, nearest = _vertex_steps(
-            p[subset], surface, rotation, translation, trim_sub.select, step_from, max_iterations,
+        select_sub = _selector(coarse_rate, len(subset), overlap_range, overlap_lambda, 1e-9 * surface.diagonal)
+        rotation, translation, taken, nearest = _vertex_steps(
+            p[subset], surface, rotation, translation, select_sub, step_from, max_iterations,
             _COARSE_STOP * surface.cover, sideways,
         )
         coarse_steps += taken
-        kept_last = share * n
 
     walker = surface.walker()
     # the coarse steps' last vertices start the walk when they ran on every point
@@ -207,7 +208,7 @@ def partial_icp(
     for iteration in range(max_iterations - coarse_steps + 1):
         q = rigid.apply(p, rotation, translation)
         closest, dist, tri, v, w = walker.closest_points(q, start=start)  # near-exact: see the module docstring
-        kept = trim.select(dist)
+        kept = select(dist)
         e = _rms(dist[kept])
         back = accelerator.overshot(e)
         if back is not None:  # back to the pose before the jump, E not recorded
@@ -242,7 +243,7 @@ def partial_icp(
         closest, dist, tri, v, w = walker.closest_points(q)
         history.append(None)
     closest, dist, tri = surface.closest_points(q, hint=tri)
-    kept = trim.select(dist)
+    kept = select(dist)
     history[-1] = _rms(dist[kept])
     if history[-1] > limit:
         status = "no_overlap"
@@ -299,12 +300,11 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
     residual measured along that vertex's normal (the distance to its tangent plane; beyond a
     border vertex or farther than ``_NEAR`` x cover, the distance to the vertex), border vertices and far pairs not steering
     (``_steering``), until a step moves no point by more than ``stop`` or stops lowering E.
-    Returns ``(rotation, translation, steps taken, kept fraction of the last step, the last step's
-    nearest vertices)``."""
+    Returns ``(rotation, translation, steps taken, the last step's nearest vertices)``."""
     normals, border, vertices = surface.vertex_normals, surface.boundary_vertices, surface.vertices
     centre = points.mean(axis=0)
     radius = float(np.linalg.norm(points - centre, axis=1).max())
-    previous, share = np.inf, 1.0
+    previous = np.inf
     nearest = None
     accelerator = _Accelerator(radius)
     for taken in range(1, budget + 1):
@@ -330,17 +330,16 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
         if back is not None:
             rotation, translation = back
             continue
-        share = len(kept) / len(points)
         pairs = _steering(kept, dist, on_border, surface.cover)
         d_rot, d_trans = step_from(q, target, dist, n, pairs)
         now = rigid.apply(centre, rotation, translation)
         moved = _displacement(d_rot, d_trans, now, radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
         if moved <= stop or e >= previous * (1.0 - _APPROXIMATE_GAIN):
-            return rotation, translation, taken, share, nearest
+            return rotation, translation, taken, nearest
         previous = e
         rotation, translation = accelerator.extrapolate(d_rot, d_trans, now, rotation, translation, e)
-    return rotation, translation, max(budget, 0), share, nearest
+    return rotation, translation, max(budget, 0), nearest
 
 
 class _Accelerator:
@@ -426,24 +425,11 @@ def _mask(indices, n):
     return out
 
 
-class _Trim:
-    """Which pairs an iteration keeps. ``select(dist, exact=None)``: indices of the kept pairs, or
-    None when only the ``exact`` smallest distances are exact (the others known to be farther)
-    and they do not settle the choice. ``needed(kept)``: how many of the smallest distances the
-    next iteration should get exact (None: all), given the number kept last time; ``full``: a
-    number that always settles it."""
-
-    def __init__(self, select, needed, full):
-        self.select, self.needed, self.full = select, needed, full
-
-
-def _selector(p_rate, n, overlap_range, lam, resolution) -> _Trim:
-    """The trimming of ``p_rate`` (as ``check_p_rate`` returns it) for ``n`` pairs. With "auto", distances below ``resolution``
-    count as zero: the overlap criterion is scale-free, and rounding noise on an exact match would
-    otherwise decide the overlap. Its choice needs the distances only up to a little beyond the
-    kept fraction: the unknown farther ones are bounded below by the last exact one, which bounds
-    the criterion of every larger overlap from below; ``needed`` asks for ``_AUTO_MARGIN`` x n more
-    than were kept last time."""
+def _selector(p_rate, n, overlap_range, lam, resolution):
+    """``select(dist)``: indices of the pairs the trimming of ``p_rate`` (as ``check_p_rate``
+    returns it) keeps of ``n``. With "auto", distances below ``resolution`` count as zero: the
+    overlap criterion is scale-free, and rounding noise on an exact match would otherwise decide
+    the overlap."""
     if p_rate == "auto":
         lo, hi = (float(x) for x in overlap_range)
         if not 0.0 < lo <= hi <= 1.0:
@@ -452,30 +438,20 @@ def _selector(p_rate, n, overlap_range, lam, resolution) -> _Trim:
         first = min(max(3, int(np.ceil(lo * n))), n)
         last = max(first, int(np.floor(hi * n)))
         penalty = (counts[first - 1 : last] / n) ** (1.0 + lam)
-        full = last if last < n else None
 
-        def select_auto(dist, exact=None):
+        def select_auto(dist):
             order = np.argsort(dist)
             sq = np.square(np.where(dist[order] > resolution, dist[order], 0.0))
-            bounded = exact is not None and exact < last
-            if bounded:
-                sq[exact:] = sq[exact - 1]  # lower bounds of the distances not known exactly
             objective = np.cumsum(sq)[first - 1 : last] / counts[first - 1 : last] / penalty
             best = len(objective) - 1 - int(np.argmin(objective[::-1]))  # ties: the larger overlap
-            if bounded and first + best > exact:
-                return None  # a larger overlap may be better: more exact distances needed
             return order[: first + best]
 
-        def needed(kept):
-            count = int(np.ceil(kept + _AUTO_MARGIN * n))
-            return full if count >= last else max(count, first)
-
-        return _Trim(select_auto, needed, full)
+        return select_auto
     count = kept_count(p_rate, n)
     if count == n:
         everything = np.arange(n)
-        return _Trim(lambda dist, exact=None: everything, lambda kept: None, None)
-    return _Trim(lambda dist, exact=None: np.argpartition(dist, count - 1)[:count], lambda kept: count, count)
+        return lambda dist: everything
+    return lambda dist: np.argpartition(dist, count - 1)[:count]
 
 
 def _score_count(score_rate, score_pairs, n):

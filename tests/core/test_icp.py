@@ -88,25 +88,6 @@ def test_automatic_overlap(partial_case):
     assert 0.8 * 0.8 <= result.p_rate_used <= 0.8
 
 
-def test_auto_overlap_choice_from_the_nearest_distances_only():
-    """The automatic overlap is decided from the smallest distances when the others are only known
-    to be farther (the tracker's upper bounds), and says so when they do not suffice."""
-    from facerecon.core.registration.icp import _selector
-
-    rng = np.random.default_rng(3)
-    d = np.r_[np.abs(rng.normal(scale=0.05, size=1400)), rng.uniform(3.0, 20.0, size=600)]
-    rng.shuffle(d)
-    trim = _selector("auto", len(d), (0.4, 1.0), 2.0, 1e-12)
-    full = trim.select(d)
-    m = trim.needed(len(full))
-    assert len(full) < m < len(d)
-    bounded = d.copy()
-    farther = np.argsort(d)[m:]
-    bounded[farther] += rng.uniform(0.0, 50.0, size=len(farther))
-    assert set(trim.select(bounded, m)) == set(full)
-    assert trim.select(bounded, len(full) - 50) is None
-
-
 def test_expression_regions_are_discarded():
     """Smiling probe onto the neutral face of the same person: the pairs partial ICP discards are
     the ones the smile moved (the paper's Fig. 1b)."""

@@ -157,6 +157,58 @@ def test_tracker_gives_the_same_answers_as_a_fresh_query_while_points_move():
     assert tracker.closest_points(p[:10])[1].shape == (10,)
 
 
+def test_a_hint_changes_no_answer():
+    """Hinted queries (the mesh walk's triangles, or any triangles at all) are as exact as plain ones."""
+    v, f = height_field(n=30, seed=5)
+    s = Surface(v, f)
+    rng = np.random.default_rng(5)
+    p = query_points(v, rng, 200)
+    _, d0, _ = s.closest_points(p)
+    walked = s.walker().closest_points(p)[2]
+    for hint in (walked, rng.integers(0, len(f), size=len(p))):
+        _, d, tri = s.closest_points(p, hint=hint)
+        np.testing.assert_allclose(d, d0, atol=1e-9)
+    assert_exact(s, p[::7])
+    with pytest.raises(ValueError, match="hint"):
+        s.closest_points(p, hint=np.zeros(3, dtype=np.int64))
+
+
+def test_mesh_walk_bounds_the_distance_and_finds_it_near_the_surface():
+    """The walk's answers are surface points (never nearer than the exact ones) and, for points near
+    the surface moving by less than a triangle per call, the exact closest points."""
+    from facerecon.core.geometry import rigid
+
+    v, f = height_field(n=40, seed=6)
+    s = Surface(v, f)
+    rng = np.random.default_rng(6)
+    p = v[rng.integers(len(v), size=400)] + rng.normal(scale=0.5, size=(400, 3))
+    walker = s.walker()
+    rot = rigid.rotation_about_axis((1, 2, 0), 0.3)
+    for _ in range(5):
+        closest, d, tri, bv, bw = walker.closest_points(p)
+        _, d0, _ = s.closest_points(p)
+        assert np.all(d >= d0 - 1e-9)
+        np.testing.assert_allclose(np.linalg.norm(p - closest, axis=1), d, atol=1e-9)
+        np.testing.assert_allclose(s._point_at(tri, bv, bw), closest, atol=1e-9)
+        assert np.mean(d <= d0 + 1e-9) >= 0.95  # 96.5-100 % here: a walk can stop at a local minimum
+        p = p @ rot.T + np.array([0.3, -0.2, 0.1])
+
+
+def test_vertex_walk_finds_the_nearest_vertex():
+    v, f = height_field(n=30, seed=8)
+    s = Surface(v, f)
+    rng = np.random.default_rng(8)
+    p = v[rng.integers(len(v), size=300)] + rng.normal(scale=1.0, size=(300, 3))
+    gap0, rows = s.nearest_vertices(p)
+    start = s.vertex_ids[rows]
+    moved = p + np.array([1.5, 1.0, 0.2])
+    gap, near = s.walk_vertices(moved, start)
+    ref, ref_rows = s.vertex_tree.query(moved)
+    np.testing.assert_allclose(gap, ref, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(moved - v[near], axis=1), gap, atol=1e-9)
+    np.testing.assert_allclose(gap0, s.vertex_tree.query(p)[0], atol=1e-12)
+
+
 def test_normals_and_signed_distances():
     v, f = height_field(n=30, seed=5)
     s = Surface(v, f)
