@@ -47,6 +47,8 @@ _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle ha
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
 _BALL_SLACK = 1.0  # tracker ball passes reach this x cover further (the k-pass reaches about as far)
 _MAX_SPLIT = 32  # at most 32 x 32 proxies per triangle (exactness holds beyond; only speed drops)
+_HINT_NEAR = 0.25  # a hinted query certifies points nearer than this x cover in one k-nearest pass
+_HINT_K = 16  # ... of this many proxies (a flat patch holds about 11 within 1.25 cover)
 
 
 def closest_on_triangles(points, a, b, c):
@@ -282,7 +284,8 @@ class Surface:
         self._degenerate = _degenerate(self._data)
         self.face_normals = _mesh.face_normals(v, f)
         self.vertex_normals = _mesh.vertex_normals(v, f)
-        used = v[np.unique(f)]
+        self._vertex_ids = np.flatnonzero(_mesh.referenced_vertices(f, len(v)))  # = np.unique(f), faster
+        used = v[self._vertex_ids]
         self.bounds = (used.min(axis=0), used.max(axis=0))
         self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         proxies, self._owner, self._radius = _proxies(a, b, c)
@@ -295,9 +298,12 @@ class Surface:
         self._density = density = len(proxies) / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
-        self._vertex_tree = self._vertex_ids = self._boundary_vertex = self._boundary_edge = None
+        self._vertex_tree = self._boundary_vertex = self._boundary_edge = None
+        self._rings = self._neighbour_vertices = None
         self._border_data()  # part of the index: partial ICP reads them on every match
         self.vertex_tree  # noqa: B018
+        self.vertex_rings  # noqa: B018
+        self.vertex_neighbours  # noqa: B018
 
     @property
     def triangle_count(self) -> int:
@@ -311,9 +317,90 @@ class Surface:
         if self._vertex_tree is None:
             from scipy.spatial import cKDTree
 
-            self._vertex_ids = np.unique(self.faces)
             self._vertex_tree = cKDTree(self.vertices[self._vertex_ids])
         return self._vertex_tree
+
+    def nearest_vertices(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """``(distances (N,), rows (N,))``: each point's nearest vertex, as a row of ``vertex_tree``.
+        One bounded tree pass (``3 cover``: a point near the surface has a vertex that close; an
+        unbounded query of a point far off visits most of the tree, four times the cost of the
+        whole pass), then an unbounded one for the points with no vertex within the bound: the
+        same answer as one unbounded query."""
+        tree = self.vertex_tree
+        gap, nearest = tree.query(points, distance_upper_bound=3.0 * self.cover)
+        far = np.flatnonzero(nearest == tree.n)
+        if len(far):
+            gap[far], nearest[far] = tree.query(points[far])
+        return gap, nearest
+
+    def walk_vertices(self, points, start, rounds: int = 6) -> tuple[np.ndarray, np.ndarray]:
+        """``(distances (N,), vertex indices (N,))``: from vertices ``start`` (N,), each point walks
+        to the nearest of its vertex's neighbours while that is nearer, at most ``rounds`` times;
+        points still walking then, and those that walked to an inner vertex farther than ``2 cover``,
+        are looked up in ``vertex_tree``. A local minimum of the vertex distance near the surface, the nearest
+        vertex whenever the mesh leads there (nearly always for a point that moved by less than an
+        edge since ``start``): partial ICP's coarse steps."""
+        nbrs = self.vertex_neighbours
+        columns = self._vertex_columns  # (3, V): one gather per coordinate, several times faster than rows
+        start = np.asarray(start, dtype=np.int64)
+        near = start.copy()
+        diff = points - self.vertices[near]
+        d2 = np.einsum("ij,ij->i", diff, diff)
+        active = np.arange(len(points))
+        coords = points.T
+        for _ in range(max(int(rounds), 1)):
+            cand = nbrs[near[active]]  # (K, D)
+            cd2 = np.zeros(cand.shape)
+            for axis in range(3):
+                gap = np.take(columns[axis], cand)
+                np.subtract(gap, coords[axis, active][:, None], out=gap)
+                gap *= gap
+                cd2 += gap
+            j = np.argmin(cd2, axis=1)
+            best = cd2[np.arange(len(active)), j]
+            better = best < d2[active]
+            active, best, j, cand = active[better], best[better], j[better], cand[better]
+            near[active], d2[active] = cand[np.arange(len(active)), j], best
+            if not len(active):
+                break
+        # still walking, or far from the surface at an inner vertex (a walk that stopped short at
+        # a fold; beyond a border the nearest vertex is on it, and the walk follows it): the tree
+        stuck = np.flatnonzero((d2 > (2.0 * self.cover) ** 2) & ~self.boundary_vertices[near] & (near != start))
+        active = np.union1d(active, stuck)
+        if len(active):
+            gap, rows = self.nearest_vertices(points[active])
+            near[active], d2[active] = self.vertex_ids[rows], gap * gap
+        return np.sqrt(d2), near
+
+    @property
+    def vertex_neighbours(self) -> np.ndarray:
+        """(V, D) int: the vertices sharing an edge with each vertex, a row padded with the vertex
+        itself (D = the largest degree). Built with the index."""
+        if self._neighbour_vertices is None:
+            f = self.faces
+            self._border_data()
+            nv = np.int64(len(self.vertices))
+            lo, hi = self._edge_keys // nv, self._edge_keys % nv  # every edge once (see _border_data)
+            src, dst = np.concatenate([lo, hi]), np.concatenate([hi, lo])
+            order = np.argsort(src, kind="stable")
+            e = np.stack([src[order], dst[order]], axis=1)
+            counts = np.bincount(e[:, 0], minlength=len(self.vertices))
+            start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+            table = np.repeat(np.arange(len(self.vertices))[:, None], max(int(counts.max()), 1), axis=1)
+            table[e[:, 0], np.arange(len(e)) - start[e[:, 0]]] = e[:, 1]
+            table.flags.writeable = False
+            self._neighbour_vertices = table
+            self._vertex_columns = np.ascontiguousarray(self.vertices.T)
+        return self._neighbour_vertices
+
+    def _nearest_proxies(self, points) -> np.ndarray:
+        """(N,) the nearest proxy of each point: a pass bounded at ``3 cover``, then an unbounded one
+        for the points it left without (see ``nearest_vertices``)."""
+        _, idx = self._tree.query(points, distance_upper_bound=3.0 * self.cover)
+        far = np.flatnonzero(idx == self._tree.n)
+        if len(far):
+            idx[far] = self._tree.query(points[far])[1]
+        return idx
 
     @property
     def vertex_ids(self) -> np.ndarray:
@@ -331,13 +418,29 @@ class Surface:
             f = self.faces
             e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
             key = e[:, 0] * np.int64(len(self.vertices)) + e[:, 1]  # one integer per undirected edge
-            _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+            self._edge_keys, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
             edge = (counts[inverse] == 1).reshape(3, -1).T  # (M, 3): edges ab, bc, ca
+            # the triangle across each edge shared by exactly two (itself elsewhere)
+            m = len(f)
+            order = np.argsort(inverse, kind="stable")
+            pairs = order[np.flatnonzero(counts[inverse[order]] == 2)].reshape(-1, 2)
+            across = np.tile(np.arange(m), 3)
+            across[pairs[:, 0]], across[pairs[:, 1]] = pairs[:, 1] % m, pairs[:, 0] % m
+            neighbours = across.reshape(3, -1).T.copy()
+            neighbours.flags.writeable = False
+            self._neighbours = neighbours
             vertex = np.zeros(len(self.vertices), dtype=bool)
             vertex[f[:, [0, 1]][edge[:, 0]]] = True
             vertex[f[:, [1, 2]][edge[:, 1]]] = True
             vertex[f[:, [2, 0]][edge[:, 2]]] = True
             self._boundary_edge, self._boundary_vertex = edge, vertex
+
+    @property
+    def triangle_neighbours(self) -> np.ndarray:
+        """(M, 3) int: the triangle across edge ab, bc and ca of each triangle (itself across an
+        open border or an edge more than two triangles share)."""
+        self._border_data()
+        return self._neighbours
 
     def on_border(self, triangle_ids, v, w) -> np.ndarray:
         """(K,) bool: the surface points at barycentric ``(v, w)`` of ``triangle_ids`` (closest points,
@@ -357,12 +460,25 @@ class Surface:
         d = self._data[triangle_ids].T
         return (d[0:3] + v * d[3:6] + w * d[6:9]).T
 
-    def closest_points(self, points):
+    def closest_points(self, points, hint=None):
         """Exact closest point on the surface for every point.
 
-        Returns ``(closest (N, 3), distances (N,), triangle_ids (N,))``.
+        Returns ``(closest (N, 3), distances (N,), triangle_ids (N,))``. ``hint`` (N,): a triangle
+        per point likely to hold its closest point (e.g. ``SurfaceWalker``'s): evaluated first, its
+        distance bounds the search, which is then one pass over the proxies within that distance
+        + ``cover`` (instead of a k-nearest pass and a second pass for the points it leaves open);
+        the answer is the same.
         """
-        hit = _Query(self, as_points(points)).run()
+        p = as_points(points)
+        q = _Query(self, p)
+        if hint is not None:
+            hint = np.asarray(hint, dtype=np.int64)
+            if hint.shape != (len(p),) or (len(hint) and (hint.min() < 0 or hint.max() >= len(self.faces))):
+                raise ValueError(f"hint must be ({len(p)},) triangle indices in [0, {len(self.faces)})")
+            q.consider(np.arange(len(p)), hint)
+            hit = q.run_hinted()
+        else:
+            hit = q.run()
         return hit.closest(self), np.sqrt(hit.d2), hit.tri
 
     def closest_points_and_normals(self, points):
@@ -404,6 +520,30 @@ class Surface:
     def tracker(self) -> "ClosestPointTracker":
         """A closest-point query that remembers candidates for a point set moving step by step."""
         return ClosestPointTracker(self)
+
+    def walker(self) -> "SurfaceWalker":
+        """Near-exact closest points for a point set moving step by step, by walking the mesh."""
+        return SurfaceWalker(self)
+
+    @property
+    def vertex_rings(self) -> np.ndarray:
+        """(V, D) int: the triangles around each vertex, a row padded by repeating its first one
+        (D = the largest valence; rows of vertices no triangle uses are 0). Built with the index."""
+        if self._rings is None:
+            f = self.faces
+            order = np.argsort(f.ravel(), kind="stable")
+            corner_vertex = f.ravel()[order]
+            counts = np.bincount(corner_vertex, minlength=len(self.vertices))
+            start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+            width = max(int(counts.max()), 1)
+            slot = np.arange(len(order)) - start[corner_vertex]
+            rings = np.zeros((len(self.vertices), width), dtype=np.int64)
+            used = counts > 0
+            rings[used] = (order // 3)[start[used], None]  # padding: the first triangle
+            rings[corner_vertex, slot] = order // 3
+            rings.flags.writeable = False
+            self._rings = rings
+        return self._rings
 
 
 class _Hits:
@@ -532,6 +672,35 @@ class _Query:
             rows, kth = rows[open_], kth[open_]
             reach = np.sqrt(self.hits.d2[rows]) + s.cover * (1.0 + 1e-9) + self.slack[rows]
             self.search_ball(rows, reach, examined=kth)
+        return self.hits
+
+    def run_hinted(self):
+        """Exact answers for every point once ``hits`` hold a good upper bound of each distance
+        (a hint): the points whose bound is under ``_HINT_NEAR x cover`` in one k-nearest pass
+        bounded at ``(1 + _HINT_NEAR) cover`` (certified when it holds fewer than ``k`` proxies:
+        it then holds every proxy that can beat the bound), the others and the rest in one ball
+        pass over the proxies within their best distance + cover. Array results instead of a
+        ball pass's lists: half the tree time of one ball pass over all."""
+        s = self.s
+        n = len(self.p)
+        reach_near = (1.0 + _HINT_NEAR) * s.cover
+        near = np.flatnonzero(self.hits.d2 <= (_HINT_NEAR * s.cover) ** 2)
+        rest = np.setdiff1d(np.arange(n), near, assume_unique=True)
+        if len(near):
+            k = min(_HINT_K, len(s._owner))
+            dist, idx = s._tree.query(self.p[near], k=k, distance_upper_bound=reach_near)
+            dist, idx = dist.reshape(len(near), k), idx.reshape(len(near), k)
+            found = np.isfinite(dist)
+            rows, col = np.nonzero(found)
+            entry_rows, idx = near[rows], idx[rows, col]
+            lower = dist[rows, col] - s._radius[idx]
+            self.consider_near(entry_rows, idx, lower)
+            full = found[:, -1] if k < len(s._owner) else np.zeros(len(near), dtype=bool)
+            rest = np.union1d(rest, near[full])
+        if len(rest):
+            reach = np.sqrt(self.hits.d2[rest]) + s.cover * (1.0 + 1e-9)
+            self.search_ball(rest, reach, examined=np.zeros(len(rest)))
+        self.exact[:] = True
         return self.hits
 
     def search_ball(self, rows, reach, examined):
@@ -676,3 +845,75 @@ class ClosestPointTracker:
             self._floor[rows] = np.minimum(np.sqrt(q.hits.d2[rows]), np.maximum(kth - self.surface.cover, 0.0))
         self._entries = tuple(np.concatenate(parts) for parts in zip(*kept)) if len(kept) > 1 else kept[0]
         self._last, self._last_points, self._last_exact = q.hits, p.copy(), q.exact
+
+
+class SurfaceWalker:
+    """Closest points of a point set that moves a little at a time (ICP steps), by walking the mesh.
+
+    Each point keeps the triangle of its last answer. A call evaluates that triangle at the new
+    position; where the closest point on it lies on an edge, the triangle across that edge is
+    tried, where it lies on a corner, every triangle around that vertex, and the walk goes on
+    (at most ``rounds`` times) while a better triangle turns up. The first call starts from the
+    triangles around each point's nearest vertex. The answer is a surface point, so its distance
+    bounds the exact one from above, and it is the exact one whenever the walk ends on the
+    closest triangle: nearly always near the surface, where a step moves a point by less than a
+    triangle. It is not certified (``Surface.closest_points`` is, and takes the walk's triangles
+    as a hint). Cost: about one triangle per point and call, no tree query after the first call.
+    A call with a different number of points starts afresh.
+    """
+
+    def __init__(self, surface: Surface):
+        self.surface = surface
+        self._tri = None
+
+    def closest_points(self, points, rounds: int = 8, start=None):
+        """``(closest (N, 3), distances (N,), triangle_ids (N,), v (N,), w (N,))`` with ``closest``
+        at barycentric ``(v, w)`` of its triangle (see the class docstring). ``start`` (N,): at the
+        first call, a vertex near each point (its nearest, or one the vertex walk found) instead of
+        a tree query."""
+        s, p = self.surface, as_points(points)
+        n = len(p)
+        every = np.arange(n)
+        if self._tri is None or len(self._tri) != n:
+            d2, tri, v, w = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n)
+            if start is None:  # the triangle of each point's nearest proxy
+                self._best_of(p, every, s._owner[s._nearest_proxies(p)][:, None], d2, tri, v, w)
+            else:
+                self._best_of(p, every, s.vertex_rings[start], d2, tri, v, w)
+        else:
+            tri = self._tri.copy()
+            d2, v, w = _evaluate(p, every, s._data, s._degenerate, tri)
+        active = every
+        neighbours, rings, faces = s.triangle_neighbours, s.vertex_rings, s.faces
+        for _ in range(max(int(rounds), 1)):
+            eps = 1e-9
+            a_v, a_w = v[active], w[active]
+            ab, ca, bc = a_w <= eps, a_v <= eps, a_v + a_w >= 1.0 - eps
+            corner = np.where(ab & ca, 0, np.where(ab & bc, 1, np.where(ca & bc, 2, -1)))
+            edge = np.where(corner >= 0, -1, np.where(ab, 0, np.where(bc, 1, np.where(ca, 2, -1))))
+            improved = []
+            on_edge = np.flatnonzero(edge >= 0)
+            if len(on_edge):
+                rows = active[on_edge]
+                improved.append(self._best_of(p, rows, neighbours[tri[rows], edge[on_edge]][:, None], d2, tri, v, w))
+            at_corner = np.flatnonzero(corner >= 0)
+            if len(at_corner):
+                rows = active[at_corner]
+                improved.append(self._best_of(p, rows, rings[faces[tri[rows], corner[at_corner]]], d2, tri, v, w))
+            active = np.concatenate(improved) if improved else active[:0]
+            if not len(active):
+                break
+        self._tri = tri
+        return s._point_at(tri, v, w), np.sqrt(d2), tri, v, w
+
+    def _best_of(self, p, rows, cand, d2, tri, v, w):
+        """Evaluate the candidate triangles ``cand`` (K, D) of points ``rows`` (K,), keep each
+        point's best where it beats ``d2`` (arrays updated in place); returns the rows improved."""
+        s = self.surface
+        width = cand.shape[1]
+        cd2, cv, cw = _evaluate(p, np.repeat(rows, width), s._data, s._degenerate, cand.ravel())
+        pick = np.arange(len(rows)) * width + np.argmin(cd2.reshape(-1, width), axis=1)
+        better = cd2[pick] < d2[rows]
+        won, pick = rows[better], pick[better]
+        d2[won], tri[won], v[won], w[won] = cd2[pick], cand.ravel()[pick], cv[pick], cw[pick]
+        return won
