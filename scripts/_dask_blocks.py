@@ -1,0 +1,104 @@
+"""The blocks of a ``core.recognition.score_matrix.MatrixStore`` computed on a Dask distributed cluster.
+
+One task per missing block; a task carries the store folder and two index ranges, the worker reads
+the prepared faces from disk (``compute_block``), so the graph holds no arrays. The client writes
+each block into the store as it arrives, so a stopped run (Ctrl-C, a killed scheduler) keeps every
+finished block and the next run sends only the others. A killed worker is Dask's to handle: its
+tasks go to the other workers (and to the worker the nanny restarts).
+
+Workers must import the package ``facerecon``: a ``local_cluster`` preloads ``scripts/_bootstrap.py``
+in each worker (restarted ones too); workers of an existing cluster are started with
+``dask worker ADDRESS --preload "import runpy; runpy.run_path('/path/to/scripts/_bootstrap.py')"`` and must see the store folder at
+the same path (a shared file system).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from facerecon.core.recognition.score_matrix import compute_block, worker_check
+
+BOOTSTRAP = str(Path(__file__).resolve().parent / "_bootstrap.py")
+# A preload given as source text runs where it is (a preload file would be copied into the worker's
+# scratch folder, where _bootstrap.py could no longer find the repository beside it).
+PRELOAD = f"import runpy; runpy.run_path({BOOTSTRAP!r})"
+
+
+def local_cluster(workers: int, processes: bool = True):
+    """A ``distributed.LocalCluster`` of ``workers`` single-threaded workers (processes, each with one
+    BLAS thread, or threads of this process with ``processes=False``), no dashboard."""
+    from distributed import LocalCluster
+
+    kwargs = {"preload": [PRELOAD]} if processes else {}
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes, dashboard_address=None,
+                        silence_logs=40, **kwargs)
+
+
+@dataclass(frozen=True)
+class RunStats:
+    """What one run did: blocks found done, blocks computed, wall seconds, workers seen at start."""
+
+    blocks_total: int
+    blocks_resumed: int
+    blocks_computed: int
+    seconds: float
+    workers: int
+
+
+def check_workers(client, folder) -> int:
+    """Number of workers; ValueError when one cannot import facerecon or read the store's files."""
+    try:
+        answers = client.run(worker_check, str(folder))
+    except Exception as exc:  # ModuleNotFoundError on the worker, or the OSError worker_check raises
+        raise ValueError(f"a Dask worker cannot score blocks ({type(exc).__name__}: {exc}); start workers with "
+                         f"--preload \"{PRELOAD}\" and give them the output folder at the same path") from None
+    if not answers:
+        raise ValueError("the Dask cluster has no workers")
+    return len(answers)
+
+
+def run_blocks(client, store, p_rate, icp_options=None, *, progress: bool = True, on_block=None) -> RunStats:
+    """Compute every missing block of ``store`` on ``client``'s cluster, writing each as it finishes.
+
+    ``on_block(bi, bj, futures)`` is called after each block is stored (``futures``: block -> the
+    Future of every block not yet stored). ``progress``: a tqdm bar on stderr with the ETA.
+    """
+    from distributed import as_completed
+
+    start = time.perf_counter()
+    total = len(store.blocks())
+    missing = store.missing()
+    workers = check_workers(client, store.folder)
+    folder = str(store.folder)
+    futures = {}
+    for bi, bj in missing:
+        r0, r1, c0, c1 = store.ranges(bi, bj)
+        futures[(bi, bj)] = client.submit(compute_block, folder, r0, r1, c0, c1, p_rate, dict(icp_options or {}),
+                                          key=f"block-{bi}-{bj}-{store.spec.fingerprint[:12]}", pure=False)
+    by_future = {f.key: b for b, f in futures.items()}
+    bar = _bar(total, total - len(missing), store.spec.block ** 2) if progress else None
+    try:
+        for fut in as_completed(list(futures.values())):
+            block = by_future[fut.key]
+            store.write(*block, *fut.result())
+            del futures[block]
+            fut.release()
+            if bar is not None:
+                bar.update(1)
+            if on_block is not None:
+                on_block(*block, futures)
+    finally:
+        for fut in futures.values():
+            fut.cancel()
+        if bar is not None:
+            bar.close()
+    return RunStats(total, total - len(missing), len(missing), time.perf_counter() - start, workers)
+
+
+def _bar(total, initial, pairs_per_block):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="block", desc=f"blocks (<= {pairs_per_block} pairs each)",
+                smoothing=0.1, dynamic_ncols=True)
