@@ -6,9 +6,9 @@ each block into the store as it arrives, so a stopped run (Ctrl-C, a killed sche
 finished block and the next run sends only the others. A killed worker is Dask's to handle: its
 tasks go to the other workers (and to the worker the nanny restarts).
 
-Workers must import the package ``facerecon``: a ``local_cluster`` preloads ``scripts/_bootstrap.py``
-in each worker (restarted ones too); workers of an existing cluster are started with
-``dask worker ADDRESS --preload "import runpy; runpy.run_path('/path/to/scripts/_bootstrap.py')"`` and must see the store folder at
+Workers must import the package ``facerecon``: a ``local_cluster`` runs ``scripts/_bootstrap.py`` in
+each worker (restarted ones too); workers of an existing cluster are started with
+``dask worker ADDRESS --preload "import sys; sys.path.insert(0, '/path/to/scripts'); import _bootstrap"`` and must see the store folder at
 the same path (a shared file system).
 """
 
@@ -20,10 +20,11 @@ from pathlib import Path
 
 from facerecon.core.recognition.score_matrix import compute_block, worker_check
 
-BOOTSTRAP = str(Path(__file__).resolve().parent / "_bootstrap.py")
+SCRIPTS = str(Path(__file__).resolve().parent)
 # A preload given as source text runs where it is (a preload file would be copied into the worker's
-# scratch folder, where _bootstrap.py could no longer find the repository beside it).
-PRELOAD = f"import runpy; runpy.run_path({BOOTSTRAP!r})"
+# scratch folder, where _bootstrap.py could no longer find the repository beside it). It puts scripts/
+# on the path too, so the workers can run this module's functions (preparing scans).
+PRELOAD = f"import sys; sys.path.insert(0, {SCRIPTS!r}); import _bootstrap"
 
 
 def local_cluster(workers: int, processes: bool = True):
@@ -48,7 +49,8 @@ class RunStats:
 
 
 def check_workers(client, folder) -> int:
-    """Number of workers; ValueError when one cannot import facerecon or read the store's files."""
+    """Number of workers; ValueError when one cannot import facerecon or read the store's files (run
+    on every worker before any block is sent)."""
     try:
         answers = client.run(worker_check, str(folder))
     except Exception as exc:  # ModuleNotFoundError on the worker, or the OSError worker_check raises
@@ -57,6 +59,47 @@ def check_workers(client, folder) -> int:
     if not answers:
         raise ValueError("the Dask cluster has no workers")
     return len(answers)
+
+
+def prepare_arrays(mesh, dest, mode: str, vertices: int) -> int:
+    """Prepare one read mesh ``(vertices, faces)`` (``core.recognition.recognition.prepare_face``) and
+    save it to ``dest`` (``save_prepared``); its vertex count."""
+    from facerecon.core.recognition.recognition import prepare_face
+    from facerecon.core.recognition.score_matrix import save_prepared
+
+    try:
+        v, f = prepare_face(*mesh, mode, vertices)
+    except ValueError as exc:
+        raise ValueError(f"{Path(dest).name.rsplit('-', 1)[0]}: {exc}") from None
+    save_prepared(dest, v, f)
+    return len(v)
+
+
+def prepare_scans(client, jobs, read, progress: bool = True, window: int = 64) -> None:
+    """Prepare every ``(source, dest, mode, vertices)`` job: ``read(source)`` gives the mesh here (the
+    file readers need Blender's importers, the workers do not), the workers align and crop it (a
+    second or so a scan). At most ``window`` meshes are on their way at a time."""
+    from distributed import as_completed
+
+    bar = _bar(len(jobs), 0, "scans prepared", "scan") if progress and jobs else None
+    pending = as_completed()
+    try:
+        for source, dest, mode, vertices in jobs:
+            mesh = client.scatter(read(source), direct=True)  # worker memory, not the graph
+            pending.add(client.submit(prepare_arrays, mesh, dest, mode, vertices, pure=False))
+            while pending.count() >= window:
+                _one_prepared(pending, bar)
+        while pending.count():
+            _one_prepared(pending, bar)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _one_prepared(pending, bar):
+    next(pending).result()
+    if bar is not None:
+        bar.update(1)
 
 
 def run_blocks(client, store, p_rate, icp_options=None, *, progress: bool = True, on_block=None) -> RunStats:
@@ -78,7 +121,8 @@ def run_blocks(client, store, p_rate, icp_options=None, *, progress: bool = True
         futures[(bi, bj)] = client.submit(compute_block, folder, r0, r1, c0, c1, p_rate, dict(icp_options or {}),
                                           key=f"block-{bi}-{bj}-{store.spec.fingerprint[:12]}", pure=False)
     by_future = {f.key: b for b, f in futures.items()}
-    bar = _bar(total, total - len(missing), store.spec.block ** 2) if progress else None
+    bar = _bar(total, total - len(missing), f"blocks (<= {store.spec.block ** 2} pairs each)", "block") \
+        if progress else None
     try:
         for fut in as_completed(list(futures.values())):
             block = by_future[fut.key]
@@ -97,8 +141,8 @@ def run_blocks(client, store, p_rate, icp_options=None, *, progress: bool = True
     return RunStats(total, total - len(missing), len(missing), time.perf_counter() - start, workers)
 
 
-def _bar(total, initial, pairs_per_block):
+def _bar(total, initial, what, unit):
+    """A tqdm bar on stderr: done / total, rate and the ETA of what is left."""
     from tqdm import tqdm
 
-    return tqdm(total=total, initial=initial, unit="block", desc=f"blocks (<= {pairs_per_block} pairs each)",
-                smoothing=0.1, dynamic_ncols=True)
+    return tqdm(total=total, initial=initial, unit=unit, desc=what, smoothing=0.1, dynamic_ncols=True)
