@@ -106,3 +106,20 @@ def test_bad_input_exits_2_with_one_line(scans, tmp_path, extra, message):
     args = ["--scans", scans, "--out", tmp_path / "out", "--json", tmp_path / "r.json", *ARGS, *extra]
     out = run(*args, cwd=tmp_path)
     assert out.returncode == 2 and message in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_a_generated_frgc_like_set_is_scored_with_its_labels(ict_model_path, tmp_path):
+    made = subprocess.run([sys.executable, str(ROOT / "scripts" / "frgc_like_set.py"), "--model", str(ict_model_path),
+                           "--scans", "8", "--vertices", "400", "--out", str(tmp_path / "set")],
+                          capture_output=True, text=True, timeout=300)
+    assert made.returncode == 0, made.stderr
+    names = sorted(p.name for p in (tmp_path / "set").glob("*.ply"))
+    assert names[:4] == ["s00_neutral_1.ply", "s00_neutral_2.ply", "s00_smile_1.ply", "s00_surprise_1.ply"]
+    assert len(names) == 8
+    out = run("--scans", tmp_path / "set", "--labels", tmp_path / "set" / "labels.csv", "--out", tmp_path / "out",
+              "--json", tmp_path / "r.json", *ARGS)
+    assert out.returncode == 0, out.stderr
+    ev = json.loads((tmp_path / "r.json").read_text())["evaluation"]
+    # gallery: each subject's first neutral scan; probes: the second neutral / the smile and surprise scans
+    assert (ev["neutral-vs-neutral"]["probes"], ev["neutral-vs-expression"]["probes"]) == (2, 4)
+    assert ev["all"]["genuine_trials"] == 2 * 4 * 3 and ev["all"]["rank1"] >= 0.5
