@@ -8,12 +8,14 @@ tasks go to the other workers (and to the worker the nanny restarts).
 
 Workers must import the package ``facerecon``: a ``local_cluster`` runs ``scripts/_bootstrap.py`` in
 each worker (restarted ones too); workers of an existing cluster are started with
-``dask worker ADDRESS --preload "import sys; sys.path.insert(0, '/path/to/scripts'); import _bootstrap"`` and must see the store folder at
+the ``--preload`` text ``PRELOAD`` (``dask worker ADDRESS --preload "import sys; sys.path.insert(0,
+'/path/to/scripts'); import _bootstrap, _dask_blocks; _dask_blocks.worker_setup()"``) and must see the store folder at
 the same path (a shared file system).
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +26,25 @@ SCRIPTS = str(Path(__file__).resolve().parent)
 # A preload given as source text runs where it is (a preload file would be copied into the worker's
 # scratch folder, where _bootstrap.py could no longer find the repository beside it). It puts scripts/
 # on the path too, so the workers can run this module's functions (preparing scans).
-PRELOAD = f"import sys; sys.path.insert(0, {SCRIPTS!r}); import _bootstrap"
+PRELOAD = f"import sys; sys.path.insert(0, {SCRIPTS!r}); import _bootstrap, _dask_blocks; _dask_blocks.worker_setup()"
+MMAP_THRESHOLD = 32 << 20  # bytes
+
+
+def worker_setup() -> None:
+    """Run in every worker when it starts: glibc's mmap threshold up to 32 MiB.
+
+    Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_`` set, which pins glibc's mmap threshold
+    at 128 KiB: every numpy temporary above it (a 2,000-point probe's arrays are) is then a fresh
+    mmap and page faults, and a comparison costs 1.7x the CPU it costs in a plain process (measured:
+    about 110 against 65 ms). Elsewhere than glibc, nothing to do."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6").mallopt(-3, MMAP_THRESHOLD)  # M_MMAP_THRESHOLD
+    except (OSError, AttributeError):  # not glibc (musl has no mallopt)
+        pass
 
 
 def local_cluster(workers: int, processes: bool = True):

@@ -13,12 +13,12 @@ import _plot
 def save(path, evaluation: dict, title: str = "") -> None:
     """Write the ROC and CMC of ``{subset: SubsetEvaluation}`` (``core.recognition.matrix_eval``)."""
     rocs, cmcs = [], []
-    lowest = 1e-4
+    lowest = 1e-1
     for name, sub in evaluation.items():
         if sub.roc_far is not None:
             far = np.asarray(sub.roc_far)
             keep = far >= sub.min_far  # below 1 / impostor trials the ROC says nothing
-            lowest = max(lowest, min(1e-1, float(far[keep].min())) if keep.any() else lowest)
+            lowest = min(lowest, float(far[keep].min()))
             vr = 100 * np.asarray(sub.roc_vr)[keep]
             label = f"{name} (VR@0.001 {100 * sub.vr_at_far[0.001]:.1f} %)"
             rocs.append((label, np.log10(far[keep]), vr))

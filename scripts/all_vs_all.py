@@ -10,7 +10,8 @@ each gallery face; without ``--probes`` the scans of ``--scans`` are both. Each 
 file or setting is prepared again). The matrix is computed on Dask distributed: a LocalCluster of
 ``--workers`` processes, or the cluster at ``--scheduler`` (its workers started with the preload that
 ``scripts/_dask_blocks.py`` names, seeing OUT at the same path). Tasks are blocks of ``--block`` probes
-x ``--block`` gallery faces (default: about 16 tasks per worker, at most 100 x 100).
+x ``--block`` gallery faces (default: about 16 tasks per worker, at most 100 x 100; a resumed run keeps
+the block of the stored matrix).
 
 ``OUT/matrix/`` holds ``scores.npy`` (P x G float64, memory-mapped), ``status.npy`` (int8: 0 converged,
 1 max_iterations, 2 no_overlap), ``kept.npy`` (kept share of the pairs), ``done.npy`` (one byte per
@@ -208,7 +209,7 @@ def _open_store(folder, p_paths, g_paths, args, client):
     from facerecon.core.recognition.score_matrix import MatrixSpec, MatrixStore, auto_block, fingerprint
 
     workers = len(client.scheduler_info(n_workers=-1)["workers"]) or args.workers
-    block = args.block or auto_block(len(p_paths), len(g_paths), workers)
+    block = args.block or MatrixStore.stored_block(folder) or auto_block(len(p_paths), len(g_paths), workers)
     rel = [tuple(os.path.relpath(p, folder) for p in paths) for paths in (p_paths, g_paths)]
     unique = list(dict.fromkeys(list(p_paths) + list(g_paths)))
     spec = MatrixSpec(rel[0], rel[1], args.p_rate, {"max_iterations": args.max_iterations}, block,

@@ -95,9 +95,9 @@ class MatrixStore:
         self.spec = spec
         manifest = self.folder / MANIFEST
         if manifest.exists():
-            old = json.loads(manifest.read_text())
-            if old != json.loads(json.dumps(asdict(spec))):
-                diff = sorted(k for k in old if old.get(k) != json.loads(json.dumps(asdict(spec))).get(k))
+            old, new = json.loads(manifest.read_text()), json.loads(json.dumps(asdict(spec)))
+            if old != new:
+                diff = sorted(k for k in new if old.get(k) != new[k])
                 raise ValueError(f"{self.folder} holds the matrix of another run (different {', '.join(diff)}): "
                                  f"use a new output folder, or delete {manifest} to start over")
         else:
@@ -122,6 +122,13 @@ class MatrixStore:
         for name, paths in ((PROBE_LIST, self.spec.probes), (GALLERY_LIST, self.spec.gallery)):
             _write_atomic(self.folder / name, "\n".join(paths) + "\n")
         _write_atomic(self.folder / MANIFEST, json.dumps(asdict(self.spec), indent=1))
+
+    @staticmethod
+    def stored_block(folder) -> int | None:
+        """The block side of the matrix stored in ``folder``, None when there is none (a resumed run
+        keeps it, whatever its number of workers)."""
+        manifest = Path(folder) / MANIFEST
+        return int(json.loads(manifest.read_text())["block"]) if manifest.exists() else None
 
     def blocks(self) -> list[tuple[int, int]]:
         """Every block ``(bi, bj)`` of the grid, row by row."""
