@@ -123,3 +123,19 @@ def test_a_generated_frgc_like_set_is_scored_with_its_labels(ict_model_path, tmp
     # gallery: each subject's first neutral scan; probes: the second neutral / the smile and surprise scans
     assert (ev["neutral-vs-neutral"]["probes"], ev["neutral-vs-expression"]["probes"]) == (2, 4)
     assert ev["all"]["genuine_trials"] == 2 * 4 * 3 and ev["all"]["rank1"] >= 0.5
+
+
+def test_an_existing_cluster_given_by_its_scheduler_address_computes_the_same_matrix(scans, tmp_path):
+    import distributed
+    import _dask_blocks
+
+    clean = run("--scans", scans, "--out", tmp_path / "local", "--json", tmp_path / "l.json", *ARGS)
+    assert clean.returncode == 0, clean.stderr
+    with _dask_blocks.local_cluster(1) as cluster, distributed.Client(cluster):
+        out = run("--scans", scans, "--out", tmp_path / "remote", "--json", tmp_path / "r.json",
+                  "--scheduler", cluster.scheduler_address, *ARGS)
+    assert out.returncode == 0, out.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["scheduler"] == cluster.scheduler_address and report["workers"] == 1
+    np.testing.assert_array_equal(np.load(tmp_path / "remote" / "matrix" / "scores.npy"),
+                                  np.load(tmp_path / "local" / "matrix" / "scores.npy"))

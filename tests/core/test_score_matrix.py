@@ -164,3 +164,24 @@ def test_workers_that_cannot_read_the_store_are_a_clear_error(tmp_path, prepared
     finally:
         moved.rename(prepared[0])
     assert int(store.done.sum()) == 0
+
+
+def test_dask_is_a_scripts_extra_neither_imported_by_core_or_the_addon_nor_bundled():
+    import ast
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    extra = {"dask", "distributed", "tqdm"}
+    for path in list((root / "core").rglob("*.py")) + list((root / "facerecon_addon").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else []
+            assert not {n.split(".")[0] for n in names} & extra, path
+    sys.path.insert(0, str(root / "scripts"))
+    import build_extension
+
+    for line in build_extension.LINES:
+        pins = line.requirements.read_text()
+        assert "dask==" in pins and "distributed==" in pins  # make test installs them on both lines
+        assert set(build_extension.pinned_versions(line.requirements)) == set(build_extension.BUNDLED)
