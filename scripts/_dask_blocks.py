@@ -53,8 +53,9 @@ def local_cluster(workers: int, processes: bool = True):
     from distributed import LocalCluster
 
     kwargs = {"preload": [PRELOAD]} if processes else {}
+    # no dashboard; the scheduler's small HTTP server on a free port, not on 8787 (another cluster's)
     return LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes, dashboard_address=None,
-                        silence_logs=40, **kwargs)
+                        scheduler_kwargs={"dashboard_address": ":0"}, silence_logs=40, **kwargs)
 
 
 @dataclass(frozen=True)

@@ -146,21 +146,21 @@ def main(argv):
     prepared = out / "prepared"
     g_paths, g_jobs = _jobs(gallery_files, prepared, args)
     p_paths, p_jobs = (g_paths, []) if probe_files is gallery_files else _jobs(probe_files, prepared, args)
-    with _client(args) as client:
-        import _dask_blocks
+    store = None
+    try:
+        with _client(args) as client:
+            import _dask_blocks
 
-        t0 = time.perf_counter()
-        _dask_blocks.prepare_scans(client, g_jobs + p_jobs, _read_mesh, progress=not args.no_progress)
-        t_prepare = time.perf_counter() - t0
-        store = _open_store(out / "matrix", p_paths, g_paths, args, client)
-        try:
+            t0 = time.perf_counter()
+            _dask_blocks.prepare_scans(client, g_jobs + p_jobs, _read_mesh, progress=not args.no_progress)
+            t_prepare = time.perf_counter() - t0
+            store = _open_store(out / "matrix", p_paths, g_paths, args, client)
             stats = _dask_blocks.run_blocks(client, store, args.p_rate, {"max_iterations": args.max_iterations},
                                             progress=not args.no_progress)
-        except KeyboardInterrupt:
-            done = int(store.done.sum())
-            print(f"interrupted: {done} of {store.done.size} blocks are stored in {store.folder}; run the same "
-                  f"command again to resume", file=sys.stderr)
-            return 130
+    except KeyboardInterrupt:
+        done = "no block" if store is None else f"{int(store.done.sum())} of {store.done.size} blocks"
+        print(f"interrupted: {done} stored in {out}; run the same command again to resume", file=sys.stderr)
+        return 130
     report = _report(args, store, stats, t_prepare, len(g_jobs) + len(p_jobs), probe_files, gallery_files)
     if labels is not None:
         report["evaluation"] = _evaluate(store, labels, probe_files, gallery_files, args.plot)

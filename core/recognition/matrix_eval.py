@@ -50,7 +50,7 @@ class SubsetEvaluation:
     roc_vr: tuple | None
 
 
-def _identification(scores, row_subj, col_subj, rows, cols, same_scan):
+def _identification(row_subj, col_subj, rows, cols, same_scan):
     """(probe rows, gallery columns) of the identification protocol of one subset."""
     gallery = []
     seen = set()
@@ -78,7 +78,7 @@ def evaluate_subset(name, scores, row_subj, col_subj, rows, cols, same_scan, max
         min_far = 1.0 / i
         roc_far = ROC_FARS
         roc_vr = tuple(verification_rate_at_far(curve, f) for f in ROC_FARS)
-    probes, gallery = _identification(scores, row_subj, col_subj, rows, cols, same_scan)
+    probes, gallery = _identification(row_subj, col_subj, rows, cols, same_scan)
     curve_cmc = rank1 = None
     if probes.size:
         sub = scores[np.ix_(probes, gallery)]
