@@ -103,12 +103,14 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return out
 
 
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals (N, 3); zero for vertices no triangle uses."""
-    cross, _ = _cross_and_norm(vertices, faces)
-    acc = np.zeros((len(vertices), 3))
-    for k in range(3):
-        np.add.at(acc, faces[:, k], cross)
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_cross: np.ndarray | None = None) -> np.ndarray:
+    """Area-weighted unit vertex normals (N, 3); zero for vertices no triangle uses.
+    ``face_cross`` (M, 3): the triangles' ``(b - a) x (c - a)`` when the caller has them already."""
+    cross = _cross_and_norm(vertices, faces)[0] if face_cross is None else face_cross
+    # per-vertex sums by np.bincount (several times faster than np.add.at); the sum runs over the
+    # triangles in face order, whatever the vertex order
+    index = np.asarray(faces, dtype=np.int64).T.ravel()
+    acc = np.stack([np.bincount(index, np.tile(cross[:, k], 3), minlength=len(vertices)) for k in range(3)], axis=1)
     norm = np.linalg.norm(acc, axis=1)
     ok = norm > 0
     acc[ok] /= norm[ok, None]

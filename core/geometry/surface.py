@@ -282,8 +282,10 @@ class Surface:
         a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
         self._data = _triangle_data(a, b, c)
         self._degenerate = _degenerate(self._data)
-        self.face_normals = _mesh.face_normals(v, f)
-        self.vertex_normals = _mesh.vertex_normals(v, f)
+        cross = np.cross(self._data[:, 3:6], self._data[:, 6:9])  # (b - a) x (c - a), computed once
+        norm = np.linalg.norm(cross, axis=1)
+        self.face_normals = np.where(norm[:, None] > 0, cross / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
+        self.vertex_normals = _mesh.vertex_normals(v, f, face_cross=cross)
         self._vertex_ids = np.flatnonzero(_mesh.referenced_vertices(f, len(v)))  # = np.unique(f), faster
         used = v[self._vertex_ids]
         self.bounds = (used.min(axis=0), used.max(axis=0))
@@ -294,7 +296,7 @@ class Surface:
         # first-pass candidates: the proxies within 1.25 x cover on a flat patch (an estimate;
         # exactness does not depend on it; 1.5 x certifies a few more points but costs more
         # tree time than they save)
-        area = float(_mesh.face_areas(v, f).sum())
+        area = 0.5 * float(norm.sum())
         self._density = density = len(proxies) / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
