@@ -420,11 +420,18 @@ class Surface:
             f = self.faces
             e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
             key = e[:, 0] * np.int64(len(self.vertices)) + e[:, 1]  # one integer per undirected edge
-            self._edge_keys, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+            # np.unique(key, return_inverse=True, return_counts=True) from one stable sort, which
+            # is also the corners' order by edge below (np.unique would need a second sort)
+            order = np.argsort(key, kind="stable")
+            ordered = key[order]
+            first = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
+            self._edge_keys = ordered[first]
+            counts = np.diff(np.r_[first, len(key)])
+            inverse = np.empty(len(key), dtype=np.int64)
+            inverse[order] = np.repeat(np.arange(len(first)), counts)
             edge = (counts[inverse] == 1).reshape(3, -1).T  # (M, 3): edges ab, bc, ca
             # the triangle across each edge shared by exactly two (itself elsewhere)
             m = len(f)
-            order = np.argsort(inverse, kind="stable")
             pairs = order[np.flatnonzero(counts[inverse[order]] == 2)].reshape(-1, 2)
             across = np.tile(np.arange(m), 3)
             across[pairs[:, 0]], across[pairs[:, 1]] = pairs[:, 1] % m, pairs[:, 0] % m
