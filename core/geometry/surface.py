@@ -232,7 +232,8 @@ def _enclosing_balls(a, b, c):
     v[mid] = np.choose(longest[mid], [0.5, 0.0, 0.5])
     w[mid] = np.choose(longest[mid], [0.5, 0.5, 0.0])
     centre = a + v[:, None] * (b - a) + w[:, None] * (c - a)
-    radius = np.sqrt(np.max([np.einsum("ij,ij->i", q - centre, q - centre) for q in (a, b, c)], axis=0))
+    sq = [np.einsum("ij,ij->i", q - centre, q - centre) for q in (a, b, c)]
+    radius = np.sqrt(np.maximum(np.maximum(sq[0], sq[1]), sq[2]))
     return v, w, radius
 
 
