@@ -24,6 +24,19 @@ def test_normals_and_areas_of_a_flat_grid():
     assert mesh.mean_edge_length(v, f) == pytest.approx((24 + 9 * np.sqrt(2)) / 33)
 
 
+def test_vertex_normals_of_an_octahedron_in_any_vertex_order():
+    # every vertex of a regular octahedron has its outward axis as normal; a loose vertex has none
+    v = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [5, 5, 5]])
+    f = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+    expected = np.vstack([v[:6], [[0, 0, 0]]])
+    np.testing.assert_allclose(mesh.vertex_normals(v, f), expected, atol=1e-12)
+    order = np.random.default_rng(0).permutation(len(v))
+    inverse = np.argsort(order)
+    np.testing.assert_allclose(mesh.vertex_normals(v[order], inverse[f]), expected[order], atol=1e-12)
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    np.testing.assert_array_equal(mesh.vertex_normals(v, f, face_cross=cross), mesh.vertex_normals(v, f))
+
+
 def test_submesh_drops_unreferenced_vertices_and_maps_back():
     v, f = grid()
     keep = np.zeros(len(f), bool)

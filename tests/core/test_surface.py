@@ -4,6 +4,7 @@ degenerate triangles, mixed triangle sizes and points far from the surface."""
 import numpy as np
 import pytest
 
+from facerecon.core.geometry import mesh
 from facerecon.core.geometry.surface import Surface, closest_on_triangles
 
 
@@ -216,6 +217,8 @@ def test_normals_and_signed_distances():
     s = Surface(v, f)
     assert np.allclose(np.linalg.norm(s.vertex_normals, axis=1), 1)
     assert (s.face_normals[:, 2] > 0).all()  # height field triangulated counter-clockwise from above
+    np.testing.assert_allclose(s.face_normals, mesh.face_normals(v, f), atol=1e-15)
+    np.testing.assert_allclose(s.vertex_normals, mesh.vertex_normals(v, f), atol=1e-15)
     idx = np.random.default_rng(5).integers(len(v), size=50)
     above = v[idx] + [0, 0, 2.0]
     below = v[idx] - [0, 0, 2.0]
