@@ -232,7 +232,8 @@ def _enclosing_balls(a, b, c):
     v[mid] = np.choose(longest[mid], [0.5, 0.0, 0.5])
     w[mid] = np.choose(longest[mid], [0.5, 0.5, 0.0])
     centre = a + v[:, None] * (b - a) + w[:, None] * (c - a)
-    radius = np.sqrt(np.max([np.einsum("ij,ij->i", q - centre, q - centre) for q in (a, b, c)], axis=0))
+    sq = [np.einsum("ij,ij->i", q - centre, q - centre) for q in (a, b, c)]
+    radius = np.sqrt(np.maximum(np.maximum(sq[0], sq[1]), sq[2]))
     return v, w, radius
 
 
@@ -282,8 +283,10 @@ class Surface:
         a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
         self._data = _triangle_data(a, b, c)
         self._degenerate = _degenerate(self._data)
-        self.face_normals = _mesh.face_normals(v, f)
-        self.vertex_normals = _mesh.vertex_normals(v, f)
+        cross = np.cross(self._data[:, 3:6], self._data[:, 6:9])  # (b - a) x (c - a), computed once
+        norm = np.linalg.norm(cross, axis=1)
+        self.face_normals = np.where(norm[:, None] > 0, cross / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
+        self.vertex_normals = _mesh.vertex_normals(v, f, face_cross=cross)
         self._vertex_ids = np.flatnonzero(_mesh.referenced_vertices(f, len(v)))  # = np.unique(f), faster
         used = v[self._vertex_ids]
         self.bounds = (used.min(axis=0), used.max(axis=0))
@@ -294,7 +297,7 @@ class Surface:
         # first-pass candidates: the proxies within 1.25 x cover on a flat patch (an estimate;
         # exactness does not depend on it; 1.5 x certifies a few more points but costs more
         # tree time than they save)
-        area = float(_mesh.face_areas(v, f).sum())
+        area = 0.5 * float(norm.sum())
         self._density = density = len(proxies) / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
@@ -418,11 +421,18 @@ class Surface:
             f = self.faces
             e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
             key = e[:, 0] * np.int64(len(self.vertices)) + e[:, 1]  # one integer per undirected edge
-            self._edge_keys, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+            # np.unique(key, return_inverse=True, return_counts=True) from one stable sort, which
+            # is also the corners' order by edge below (np.unique would need a second sort)
+            order = np.argsort(key, kind="stable")
+            ordered = key[order]
+            first = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
+            self._edge_keys = ordered[first]
+            counts = np.diff(np.r_[first, len(key)])
+            inverse = np.empty(len(key), dtype=np.int64)
+            inverse[order] = np.repeat(np.arange(len(first)), counts)
             edge = (counts[inverse] == 1).reshape(3, -1).T  # (M, 3): edges ab, bc, ca
             # the triangle across each edge shared by exactly two (itself elsewhere)
             m = len(f)
-            order = np.argsort(inverse, kind="stable")
             pairs = order[np.flatnonzero(counts[inverse[order]] == 2)].reshape(-1, 2)
             across = np.tile(np.arange(m), 3)
             across[pairs[:, 0]], across[pairs[:, 1]] = pairs[:, 1] % m, pairs[:, 0] % m
