@@ -380,7 +380,6 @@ class Surface:
         """(V, D) int: the vertices sharing an edge with each vertex, a row padded with the vertex
         itself (D = the largest degree). Built with the index."""
         if self._neighbour_vertices is None:
-            f = self.faces
             self._border_data()
             nv = np.int64(len(self.vertices))
             lo, hi = self._edge_keys // nv, self._edge_keys % nv  # every edge once (see _border_data)
