@@ -20,9 +20,11 @@ median CPU time (``time.process_time``, one thread) of ``partial_icp`` of one pr
 2,000 vertices) onto one prepared gallery face (its ``Surface`` index built beforehand, as enrolment
 does), over N probe x gallery pairs (half of them the probe's own subject), at a fixed p-rate and
 with "auto". Faces and probes come from seed 5 / 9 (the held-out split; ``--seed`` picks others,
-the tuning used seed 1):
+the tuning used seed 1). ``--baseline REV`` also times git revision REV's ``partial_icp`` on the same
+pairs in the same process (``benchmarks/_revision.py``, the two alternating pair by pair) and prints
+the median time ratio and how far E moved:
 
-    python benchmarks/identify.py --comparisons 60 [--p-rate 0.5] [--seed 5]
+    python benchmarks/identify.py --comparisons 60 [--p-rate 0.5] [--seed 5] [--baseline main]
 """
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
@@ -66,27 +68,46 @@ def timed_ranks(matcher, probes, scoring, pruning):
     return rankings, float(np.median([r.seconds for r in rankings]))
 
 
-def comparison_cost(model, count, p_rates, seed):
-    """Median and 90th percentile CPU seconds of one probe-vs-gallery-face ``partial_icp``, per p-rate."""
-    from facerecon.core.icp import partial_icp
+def comparison_cost(model, count, p_rates, seed, baseline=None):
+    """Median and 90th percentile CPU seconds of one probe-vs-gallery-face ``partial_icp``, per p-rate;
+    with ``baseline`` (a git revision) also its code's, and the median time ratio and E change."""
+    import importlib
 
     subjects = max(2, count // 4)
     identities, meshes = make_faces(model, subjects, seed)
-    gallery = Gallery(meshes)
     probes = make_probes(model, identities, count, seed + 4)
     rng = np.random.default_rng(seed)
     pairs = [(v, s if k % 2 == 0 else int(rng.integers(subjects))) for k, (s, _, v) in enumerate(probes)]
-    partial_icp(pairs[0][0], gallery.surfaces[0], p_rates[0])  # warm-up
+    packages = ["facerecon"]
+    if baseline:
+        from _revision import load_revision
+
+        packages.append(load_revision(baseline).__name__)
+    codes = []
+    for package in packages:
+        surface = importlib.import_module(f"{package}.core.geometry.surface")
+        icp = importlib.import_module(f"{package}.core.registration.icp").partial_icp
+        codes.append((icp, [surface.Surface(v, f) for v, f in meshes]))
+        icp(pairs[0][0], codes[-1][1][0], p_rates[0])  # warm-up
     out = {}
     for p_rate in p_rates:
-        times, statuses = [], []
-        for v, j in pairs:
-            start = time.process_time()
-            result = partial_icp(v, gallery.surfaces[j], p_rate)
-            times.append(time.process_time() - start)
-            statuses.append(result.status)
-        out[str(p_rate)] = {"median_ms": 1000 * float(np.median(times)), "p90_ms": 1000 * float(np.percentile(times, 90)),
-                            "converged": statuses.count("converged"), "count": len(times)}
+        times, statuses, rms = [[] for _ in codes], [[] for _ in codes], [[] for _ in codes]
+        for k, (v, j) in enumerate(pairs):
+            for a in (range(len(codes)) if k % 2 == 0 else reversed(range(len(codes)))):
+                icp, surfaces = codes[a]
+                start = time.process_time()
+                result = icp(v, surfaces[j], p_rate)
+                times[a].append(time.process_time() - start)
+                statuses[a].append(result.status)
+                rms[a].append(result.rms)
+        row = {"median_ms": 1000 * float(np.median(times[0])), "p90_ms": 1000 * float(np.percentile(times[0], 90)),
+               "converged": statuses[0].count("converged"), "count": len(times[0])}
+        if baseline:
+            change = np.abs(np.array(rms[0]) / np.array(rms[1]) - 1.0)
+            row["baseline"] = {"median_ms": 1000 * float(np.median(times[1])),
+                               "time_ratio": float(np.median(np.array(times[0]) / np.array(times[1]))),
+                               "e_change_median": float(np.median(change)), "e_change_max": float(change.max())}
+        out[str(p_rate)] = row
     return out, int(np.median([len(v) for v, _ in pairs])), int(np.median([len(m[0]) for m in meshes]))
 
 
@@ -101,15 +122,22 @@ def main():
     ap.add_argument("--json", default=str(OUT / "identify.json"))
     ap.add_argument("--comparisons", type=int, default=0, help="time N single comparisons instead (see above)")
     ap.add_argument("--seed", type=int, default=5, help="--comparisons: faces from this seed (5: held-out)")
+    ap.add_argument("--baseline", help="--comparisons: also time this git revision's code, in the same process")
     args = ap.parse_args()
     model = load_face_model(ICT)
     if args.comparisons:
-        cost, probe_n, face_n = comparison_cost(model, args.comparisons, [args.p_rate, "auto"], args.seed)
+        cost, probe_n, face_n = comparison_cost(model, args.comparisons, [args.p_rate, "auto"], args.seed,
+                                                args.baseline)
         print(f"one comparison: probe of {probe_n} points onto a gallery face of {face_n} vertices (index prebuilt), "
               f"{args.comparisons} pairs, seed {args.seed}")
-        print(f"{'p-rate':>8} {'median CPU ms':>14} {'p90 CPU ms':>11} {'converged':>10}")
+        extra = f" {args.baseline + ' ms':>14} {'ratio':>6} {'|dE|/E median / max':>20}" if args.baseline else ""
+        print(f"{'p-rate':>8} {'median CPU ms':>14} {'p90 CPU ms':>11} {'converged':>10}" + extra)
         for p_rate, r in cost.items():
-            print(f"{p_rate:>8} {r['median_ms']:14.1f} {r['p90_ms']:11.1f} {r['converged']:>6}/{r['count']}")
+            line = f"{p_rate:>8} {r['median_ms']:14.1f} {r['p90_ms']:11.1f} {r['converged']:>6}/{r['count']}"
+            if args.baseline:
+                b = r["baseline"]
+                line += f" {b['median_ms']:14.1f} {b['time_ratio']:6.3f} {b['e_change_median']:9.1e} / {b['e_change_max']:.1e}"
+            print(line)
         _cli.write_json(args.json, {"comparison_cost": cost, "probe_points": probe_n, "face_vertices": face_n,
                                     "seed": args.seed})
         return
