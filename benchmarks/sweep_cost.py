@@ -6,7 +6,8 @@ p-rates, warm-started from p = 1 down, and the single best pair; tolerance 1e-4,
 ``evaluation.expression_set`` on the ICT model (``--prepare truth``), ``--subjects`` x 9 scans; the pairs
 are the first ``--probes`` probes (every expression) against every gallery face. Printed: CPU per pair
 (median, mean), the split per p-rate (CPU and ICP steps) and the 40-subject projection (320 x 40
-pairs on 2 workers at the measured 1.98x of ``benchmarks/all_vs_all.py``).
+pairs on 2 workers at the measured 1.98x of ``benchmarks/all_vs_all.py``; at this set's share of genuine
+pairs, which cost about a quarter less than impostor ones: 97.5 % of the 40-subject pairs are impostors).
 
 ``--baseline REV`` also runs git revision REV's code (``benchmarks/_revision.py``) on the same pairs in
 the same process, the two alternating pair by pair, and compares: time ratio, E per scoring (median
@@ -94,7 +95,7 @@ def per_rate(version, rates):
 
 def compare(new, old, labels, probe_subjects, gallery_subjects):
     """Rows (label, median |rel change|, max, probes whose order changed, probes whose rank-1 changed)."""
-    rel = np.abs(new / old - 1.0)
+    rel = np.abs(new - old) / np.maximum(np.abs(old), 1e-300)
     rows = []
     for k, label in enumerate(labels):
         order = [not np.array_equal(np.argsort(new[k, i], kind="stable"), np.argsort(old[k, i], kind="stable"))
