@@ -65,6 +65,7 @@ import numpy as np
 from ..geometry import rigid
 from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
+from .point_order import order_free
 from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, trimmed_rms
 
 STEPS = ("point_to_plane", "point_to_point")
@@ -114,6 +115,7 @@ class IcpResult:
         return rigid.apply(as_points(points), self.rotation, self.translation)
 
 
+@order_free("distances", "kept", "closest", "triangle_ids")  # the same answer for any order of the points
 def partial_icp(
     points,
     surface: Surface,
