@@ -6,9 +6,12 @@ the same points given in another order. Run on the points in canonical order ins
 the same answer, bit for bit, for any order of them; the per-point outputs are then put back in the
 caller's order (``order_free``).
 
-The order is lexicographic on (x, y, z) (``np.lexsort``, stable): points with equal coordinates
-are interchangeable and keep the caller's relative order, so each gets the per-point outputs of
-its slot. Sorting 2,000 points costs about 0.1 ms.
+The order sorts the points by one scalar key of their coordinates, ``x + a y + b z`` with
+irrational-like ``a, b`` (distinct on grid-sampled scans, whose x or y repeat), and is lexicographic on
+(x, y, z) (``np.lexsort``, stable) when two keys are equal: points with equal coordinates are
+interchangeable and keep the caller's relative order, so each gets the per-point outputs of its
+slot. Cost for 2,000 points: about 0.05 ms (key and quicksort), 0.3 ms with ties (``np.lexsort``,
+three stable sorts).
 """
 
 from __future__ import annotations
@@ -20,12 +23,21 @@ import numpy as np
 
 from ..geometry.mesh import as_points
 
+_KEY_Y, _KEY_Z = 0.7548776662466927, 0.5698402909980532  # 1 / rho, 1 / rho^2, rho the plastic number
+
 
 def canonical_order(points) -> np.ndarray:
-    """(N,) indices putting ``points`` (N, 3) in lexicographic order of (x, y, z); equal points
-    keep their relative order."""
+    """(N,) indices putting finite ``points`` (N, 3) in an order that depends only on their coordinates:
+    by the key ``x + a y + b z``, or lexicographically on (x, y, z) when two keys tie (equal points
+    then keep their relative order). Element-wise arithmetic: a point's key does not depend on
+    where it stands."""
     p = np.asarray(points)
-    return np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
+    key = p[:, 0] + _KEY_Y * p[:, 1] + _KEY_Z * p[:, 2]
+    order = np.argsort(key)
+    ranked = key[order]
+    if (ranked[1:] == ranked[:-1]).any():  # a tie: an order that does not depend on the sort's pivots
+        return np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
+    return order
 
 
 def to_caller_order(values, order) -> np.ndarray:

@@ -74,22 +74,29 @@ def test_reordered_reference_gives_the_same_match(case, surface, p_rate):
     np.testing.assert_allclose(np.sqrt(d2), a.distances[perm], rtol=0, atol=REFERENCE_RTOL * surface.diagonal)
 
 
-def test_canonical_order_depends_only_on_the_coordinates():
-    rng = np.random.default_rng(0)
-    points = rng.integers(0, 3, size=(200, 3)).astype(float)  # many ties in x and y, exact duplicates
-    points[:5] = [0.5, -1.0, 2.0]
+def _same_for_any_order(points):
     reference = points[canonical_order(points)]
     for seed in range(5):
         shuffled = points[np.random.default_rng(seed).permutation(len(points))]
         np.testing.assert_array_equal(shuffled[canonical_order(shuffled)], reference)
-    keys = [tuple(p) for p in reference]
-    assert keys == sorted(keys)  # lexicographic on (x, y, z)
+    return reference
+
+
+def test_canonical_order_depends_only_on_the_coordinates():
+    rng = np.random.default_rng(0)
+    _same_for_any_order(rng.normal(size=(500, 3)) * 50)  # distinct keys: one quicksort
+    grid = np.stack(np.meshgrid(np.arange(12.0), np.arange(12.0), indexing="ij"), axis=-1).reshape(-1, 2)
+    _same_for_any_order(np.column_stack([2.75 * grid, rng.normal(size=len(grid))]))  # x, y repeat
+    ties = rng.integers(0, 3, size=(200, 3)).astype(float)  # many equal keys, exact duplicates
+    ties[:5] = [0.5, -1.0, 2.0]
+    keys = [tuple(p) for p in _same_for_any_order(ties)]
+    assert keys == sorted(keys)  # lexicographic on (x, y, z) once keys tie
 
 
 def test_outputs_go_back_to_the_callers_order():
-    points = np.array([[2.0, 0, 0], [0.0, 1, 0], [1.0, 0, 0], [0.0, 0, 5]])
+    points = np.random.default_rng(1).normal(size=(50, 3))
     order = canonical_order(points)
-    assert order.tolist() == [3, 1, 2, 0]
+    assert sorted(order.tolist()) == list(range(50))
     # a per-point output computed on points[order] (here: each point's x) back in the caller's order
     np.testing.assert_array_equal(to_caller_order(points[order][:, 0], order), points[:, 0])
     np.testing.assert_array_equal(to_caller_order(points[order], order), points)
