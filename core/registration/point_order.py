@@ -6,12 +6,14 @@ the same points given in another order. Run on the points in canonical order ins
 the same answer, bit for bit, for any order of them; the per-point outputs are then put back in the
 caller's order (``order_free``).
 
-The order sorts the points by one scalar key of their coordinates, ``x + a y + b z`` with
-irrational-like ``a, b`` (distinct on grid-sampled scans, whose x or y repeat), and is lexicographic on
-(x, y, z) (``np.lexsort``, stable) when two keys are equal: points with equal coordinates are
-interchangeable and keep the caller's relative order, so each gets the per-point outputs of its
-slot. Cost for 2,000 points: about 0.05 ms (key and quicksort), 0.3 ms with ties (``np.lexsort``,
-three stable sorts).
+The order is by scan lines: rows of y about one point spacing high (the square root of the x-y
+bounding box's area per point), x along each row, as a range scanner lists its points. Neighbours
+stay near in memory, which the closest-point queries need: partial ICP of a 2,000-point face probe
+costs about 4 % more CPU on its points sorted along one direction and 7 % more in a random order
+than in scan order, and the same in this one. Where two points fall on one key (one row and equal x
+after rounding), the order is lexicographic on (x, y, z) (``np.lexsort``, stable): points with
+equal coordinates are interchangeable and keep the caller's relative order, so each gets the
+per-point outputs of its slot. Cost for 2,000 points: about 0.08 ms, 0.3 ms with ties.
 """
 
 from __future__ import annotations
@@ -23,16 +25,21 @@ import numpy as np
 
 from ..geometry.mesh import as_points
 
-_KEY_Y, _KEY_Z = 0.7548776662466927, 0.5698402909980532  # 1 / rho, 1 / rho^2, rho the plastic number
-
 
 def canonical_order(points) -> np.ndarray:
-    """(N,) indices putting finite ``points`` (N, 3) in an order that depends only on their coordinates:
-    by the key ``x + a y + b z``, or lexicographically on (x, y, z) when two keys tie (equal points
-    then keep their relative order). Element-wise arithmetic: a point's key does not depend on
-    where it stands."""
+    """(N,) indices putting finite ``points`` (N, 3) in an order that depends only on their
+    coordinates: by rows of y, x along a row (see the module docstring), lexicographically on
+    (x, y, z) when two points share a key (equal points then keep their relative order).
+    Element-wise arithmetic and the set's own extent: a point's key does not depend on where it
+    stands in the array."""
     p = np.asarray(points)
-    key = p[:, 0] + _KEY_Y * p[:, 1] + _KEY_Z * p[:, 2]
+    x, y = p[:, 0], p[:, 1]
+    x0, y0 = float(x.min()), float(y.min())  # column by column: 10x faster than p.min(axis=0)
+    width, height = float(x.max()) - x0, float(y.max()) - y0
+    spacing = np.sqrt(width * height / len(p)) or max(width, height, 1.0)
+    # row r, then x: r (2 width + 1) + dx with 0 <= dx <= width; rounding is monotone, so the
+    # sum keeps that order or ties
+    key = np.floor((y - y0) / spacing) * (2.0 * width + 1.0) + (x - x0)
     order = np.argsort(key)
     ranked = key[order]
     if (ranked[1:] == ranked[:-1]).any():  # a tie: an order that does not depend on the sort's pivots
