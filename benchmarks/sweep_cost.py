@@ -12,10 +12,11 @@ pairs, which cost about a quarter less than impostor ones: 97.5 % of the 40-subj
 ``--baseline REV`` also runs git revision REV's code (``benchmarks/_revision.py``) on the same pairs in
 the same process, the two alternating pair by pair, and compares: time ratio, E per scoring (median
 and max relative change) and, per probe, whether its gallery order or rank-1 changed. ``--permuted``
-compares instead this tree with itself on each probe's points in another order: how far the scores
-are reproducible at all (the coarse steps' subsample of a probe of more than 2,000 points is drawn by
-index, and low p-rates end in different local minima from slightly different paths), the yardstick
-for a change that moves them.
+compares instead this tree with itself on each probe's points in another order: partial ICP runs on
+the points in a canonical order (``core.registration.point_order``), so every score must agree bit
+for bit (before that, low p-rates moved by up to 32 %: a probe of more than 2,000 points drew its
+coarse subsample by index, and low p-rates end in different local minima from slightly different
+paths).
 
     python benchmarks/sweep_cost.py [--subjects 5] [--seed 7] [--probes 10] [--baseline main | --permuted]
 """
