@@ -13,7 +13,7 @@ costs about 4 % more CPU on its points sorted along one direction and 7 % more i
 than in scan order, and the same in this one. Where two points fall on one key (one row and equal x
 after rounding), the order is lexicographic on (x, y, z) (``np.lexsort``, stable): points with
 equal coordinates are interchangeable and keep the caller's relative order, so each gets the
-per-point outputs of its slot. Cost for 2,000 points: about 0.08 ms, 0.3 ms with ties.
+per-point outputs of its slot. Cost for 2,000 points: about 0.06 ms, 0.3 ms with ties.
 """
 
 from __future__ import annotations
@@ -33,6 +33,8 @@ def canonical_order(points) -> np.ndarray:
     Element-wise arithmetic and the set's own extent: a point's key does not depend on where it
     stands in the array."""
     p = np.asarray(points)
+    if len(p) < 2:
+        return np.arange(len(p))
     x, y = p[:, 0], p[:, 1]
     x0, y0 = float(x.min()), float(y.min())  # column by column: 10x faster than p.min(axis=0)
     width, height = float(x.max()) - x0, float(y.max()) - y0
