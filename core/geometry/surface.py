@@ -65,21 +65,22 @@ def closest_on_triangles(points, a, b, c):
         raise ValueError("points and triangle corners must be finite (NaN or infinite coordinates given)")
     data = _triangle_data(a, b, c)
     every = np.arange(len(p))
-    d2, v, w = _evaluate(p, every, data, _degenerate(data), every)
+    d2, v, w = _evaluate(np.ascontiguousarray(p.T), every, data, _degenerate(data), every)
     return a + v[:, None] * (b - a) + w[:, None] * (c - a), d2
 
 
 def _triangle_data(a, b, c):
-    """Per-triangle constants of the region test, one row (96 bytes) per triangle (M, 12):
-    a, ab, ac (x, y, z each), |ab|^2, |ac|^2, ab.ac. Row-major so that gathering a triangle reads
-    neighbouring memory."""
+    """Per-triangle constants of the region test, one column per triangle (12, M): a, ab, ac
+    (x, y, z each), |ab|^2, |ac|^2, ab.ac. Field-major, so that gathering the triangles of a chunk
+    (``np.take`` along axis 1) yields the operands of ``_closest`` contiguous at once: gathering
+    rows and transposing them costs ten times more at a chunk's size."""
     ab, ac = b - a, c - a
     dots = [np.einsum("ij,ij->i", x, y) for x, y in ((ab, ab), (ac, ac), (ab, ac))]
-    return np.ascontiguousarray(np.column_stack([a, ab, ac] + dots))
+    return np.ascontiguousarray(np.vstack([a.T, ab.T, ac.T] + dots))
 
 
 def _degenerate(data):
-    aa, cc, bc = data[:, 9], data[:, 10], data[:, 11]
+    aa, cc, bc = data[9], data[10], data[11]
     return aa * cc - bc * bc <= _DEGENERATE_SIN2 * aa * cc
 
 
@@ -97,8 +98,8 @@ def _buffers():
 
 
 def _evaluate(points, rows, data, degenerate, tri):
-    """Squared distance and barycentric ``(v, w)`` of ``points[rows]`` (points (N, 3)) on
-    triangles ``tri`` (rows of ``data`` (M, 12)), in chunks gathered one at a time so that
+    """Squared distance and barycentric ``(v, w)`` of ``points[:, rows]`` (points (3, N)) on
+    triangles ``tri`` (columns of ``data`` (12, M)), in chunks gathered one at a time so that
     nothing larger than a chunk leaves the cache. Returns new arrays ``(d2, v, w)``, each (K,)."""
     n = len(tri)
     d2, v, w = np.empty(n), np.empty(n), np.empty(n)
@@ -106,7 +107,7 @@ def _evaluate(points, rows, data, degenerate, tri):
         hi = min(lo + _CHUNK, n)
         ids = tri[lo:hi]
         d2[lo:hi], v[lo:hi], w[lo:hi] = _closest(
-            points[rows[lo:hi]].T, np.ascontiguousarray(np.take(data, ids, axis=0).T), degenerate[ids]
+            np.take(points, rows[lo:hi], axis=1), np.take(data, ids, axis=1), degenerate[ids]
         )
     return d2, v, w
 
@@ -283,7 +284,7 @@ class Surface:
         a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
         self._data = _triangle_data(a, b, c)
         self._degenerate = _degenerate(self._data)
-        cross = np.cross(self._data[:, 3:6], self._data[:, 6:9])  # (b - a) x (c - a), computed once
+        cross = np.cross(self._data[3:6].T, self._data[6:9].T)  # (b - a) x (c - a), computed once
         norm = np.linalg.norm(cross, axis=1)
         self.face_normals = np.where(norm[:, None] > 0, cross / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
         self.vertex_normals = _mesh.vertex_normals(v, f, face_cross=cross)
@@ -466,7 +467,7 @@ class Surface:
 
     def _point_at(self, triangle_ids, v, w):
         """Points at barycentric ``(v, w)`` of triangles: ``a + v ab + w ac`` (K, 3)."""
-        d = self._data[triangle_ids].T
+        d = np.take(self._data, triangle_ids, axis=1)
         return (d[0:3] + v * d[3:6] + w * d[6:9]).T
 
     def closest_points(self, points, hint=None):
@@ -581,6 +582,7 @@ class _Query:
     def __init__(self, surface: Surface, points: np.ndarray, slack=None):
         self.s = surface
         self.p = points
+        self.pt = np.ascontiguousarray(points.T)  # (3, N): what triangle evaluations gather from
         n = len(points)
         self.hits = _Hits(n)
         self.exact = np.zeros(n, dtype=bool)  # the point's answer is certified
@@ -594,7 +596,7 @@ class _Query:
         """Evaluate the pairs (point ``rows[i]``, triangle ``tri[i]``) and keep each point's
         improvement (rows may repeat). Returns the pairs' squared distances."""
         s, h = self.s, self.hits
-        d2, v, w = _evaluate(self.p, rows, s._data, s._degenerate, tri)
+        d2, v, w = _evaluate(self.pt, rows, s._data, s._degenerate, tri)
         if len(rows):
             best = h.d2.copy()
             np.minimum.at(best, rows, d2)
@@ -883,15 +885,16 @@ class SurfaceWalker:
         s, p = self.surface, as_points(points)
         n = len(p)
         every = np.arange(n)
+        pt = np.ascontiguousarray(p.T)
         if self._tri is None or len(self._tri) != n:
             d2, tri, v, w = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n)
             if start is None:  # the triangle of each point's nearest proxy
-                self._best_of(p, every, s._owner[s._nearest_proxies(p)][:, None], d2, tri, v, w)
+                self._best_of(pt, every, s._owner[s._nearest_proxies(p)][:, None], d2, tri, v, w)
             else:
-                self._best_of(p, every, s.vertex_rings[start], d2, tri, v, w)
+                self._best_of(pt, every, s.vertex_rings[start], d2, tri, v, w)
         else:
             tri = self._tri.copy()
-            d2, v, w = _evaluate(p, every, s._data, s._degenerate, tri)
+            d2, v, w = _evaluate(pt, every, s._data, s._degenerate, tri)
         active = every
         neighbours, rings, faces = s.triangle_neighbours, s.vertex_rings, s.faces
         for _ in range(max(int(rounds), 1)):
@@ -904,11 +907,11 @@ class SurfaceWalker:
             on_edge = np.flatnonzero(edge >= 0)
             if len(on_edge):
                 rows = active[on_edge]
-                improved.append(self._best_of(p, rows, neighbours[tri[rows], edge[on_edge]][:, None], d2, tri, v, w))
+                improved.append(self._best_of(pt, rows, neighbours[tri[rows], edge[on_edge]][:, None], d2, tri, v, w))
             at_corner = np.flatnonzero(corner >= 0)
             if len(at_corner):
                 rows = active[at_corner]
-                improved.append(self._best_of(p, rows, rings[faces[tri[rows], corner[at_corner]]], d2, tri, v, w))
+                improved.append(self._best_of(pt, rows, rings[faces[tri[rows], corner[at_corner]]], d2, tri, v, w))
             active = np.concatenate(improved) if improved else active[:0]
             if not len(active):
                 break
@@ -916,8 +919,9 @@ class SurfaceWalker:
         return s._point_at(tri, v, w), np.sqrt(d2), tri, v, w
 
     def _best_of(self, p, rows, cand, d2, tri, v, w):
-        """Evaluate the candidate triangles ``cand`` (K, D) of points ``rows`` (K,), keep each
-        point's best where it beats ``d2`` (arrays updated in place); returns the rows improved."""
+        """Evaluate the candidate triangles ``cand`` (K, D) of points ``rows`` (K,), columns of ``p``
+        (3, N); keep each point's best where it beats ``d2`` (arrays updated in place); returns the
+        rows improved."""
         s = self.surface
         width = cand.shape[1]
         cd2, cv, cw = _evaluate(p, np.repeat(rows, width), s._data, s._degenerate, cand.ravel())
