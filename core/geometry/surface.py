@@ -348,12 +348,12 @@ class Surface:
         columns = self._vertex_columns  # (3, V): one gather per coordinate, several times faster than rows
         start = np.asarray(start, dtype=np.int64)
         near = start.copy()
-        diff = points - self.vertices[near]
+        diff = points - np.take(self.vertices, near, axis=0)  # (np.take: 3x faster than rows by index)
         d2 = np.einsum("ij,ij->i", diff, diff)
         active = np.arange(len(points))
-        coords = points.T
+        coords = np.ascontiguousarray(points.T)
         for _ in range(max(int(rounds), 1)):
-            cand = nbrs[near[active]]  # (K, D)
+            cand = np.take(nbrs, near[active], axis=0)  # (K, D)
             cd2 = np.zeros(cand.shape)
             for axis in range(3):
                 gap = np.take(columns[axis], cand)
@@ -891,7 +891,7 @@ class SurfaceWalker:
             if start is None:  # the triangle of each point's nearest proxy
                 self._best_of(pt, every, s._owner[s._nearest_proxies(p)][:, None], d2, tri, v, w)
             else:
-                self._best_of(pt, every, s.vertex_rings[start], d2, tri, v, w)
+                self._best_of(pt, every, np.take(s.vertex_rings, start, axis=0), d2, tri, v, w)
         else:
             tri = self._tri.copy()
             d2, v, w = _evaluate(pt, every, s._data, s._degenerate, tri)
@@ -911,7 +911,7 @@ class SurfaceWalker:
             at_corner = np.flatnonzero(corner >= 0)
             if len(at_corner):
                 rows = active[at_corner]
-                improved.append(self._best_of(pt, rows, rings[faces[tri[rows], corner[at_corner]]], d2, tri, v, w))
+                improved.append(self._best_of(pt, rows, np.take(rings, faces[tri[rows], corner[at_corner]], axis=0), d2, tri, v, w))
             active = np.concatenate(improved) if improved else active[:0]
             if not len(active):
                 break

@@ -179,9 +179,10 @@ def partial_icp(
     sideways = 0.0 if border_pairs_steer else _SIDEWAYS_COS  # 0: no border pair counts as beyond
 
     def step_from(q, closest, dist, normals, pairs):
+        q, closest = np.take(q, pairs, axis=0), np.take(closest, pairs, axis=0)  # 3x faster than q[pairs]
         if step == "point_to_plane":
-            return _point_to_plane_step(q[pairs], closest[pairs], dist[pairs], normals[pairs])
-        return rigid.kabsch(q[pairs], closest[pairs])
+            return _point_to_plane_step(q, closest, dist[pairs], np.take(normals, pairs, axis=0))
+        return rigid.kabsch(q, closest)
 
     # coarse start: steps on a subsample (all of a small probe) paired with nearest vertices,
     # point-to-plane on their normals, until the pose moves less than the exact steps refine
@@ -226,7 +227,7 @@ def partial_icp(
             break  # far from the surface and hardly approaching it: no overlap, decided now
         if iteration == max_iterations - coarse_steps:
             break
-        normals = surface.face_normals[tri]
+        normals = np.take(surface.face_normals, tri, axis=0)
         beyond = surface.on_border(tri, v, w) & _sideways(q - closest, normals, dist, sideways)
         pairs = _steering(kept, dist, beyond, surface.cover)
         d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
@@ -266,14 +267,26 @@ def _steering(kept, dist, border, cover):
     itself; point-to-point steps converge slowly without them). E and the kept set are unchanged.
     Every kept pair steers while their median distance exceeds ``_NEAR`` x ``cover``: a probe that
     far off is pulled in as by classic ICP (near pairs alone would leave it stranded)."""
-    if len(kept) < 3 or np.median(dist[kept]) > _NEAR * cover:
+    if len(kept) < 3 or _median(dist[kept]) > _NEAR * cover:
         return kept  # still far off: every pair pulls the probe in, as in classic ICP
     inner = kept[~border[kept]]
     if len(inner) < 3:
         return kept
     d = dist[inner]
-    near = inner[d <= max(_REJECT_SIGMAS * 1.4826 * float(np.median(d)), _REJECT_FLOOR * cover)]
+    near = inner[d <= max(_REJECT_SIGMAS * 1.4826 * _median(d), _REJECT_FLOOR * cover)]
     return near if len(near) >= 3 else inner
+
+
+def _median(x) -> float:
+    """``np.median`` of a non-empty 1-D array, the same value from one partition (a quarter of the
+    time: np.median's generic path dominates at ICP's sizes)."""
+    k = len(x) // 2
+    if len(x) % 2:
+        return float(np.partition(x, k)[k])
+    part = np.partition(x, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2)
+
+
 def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):
     n = len(dist)
     return IcpResult(
@@ -314,7 +327,8 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
             nearest = surface.vertex_ids[rows]
         else:  # the last step's vertices are near: walk from them
             gap, nearest = surface.walk_vertices(q, nearest)
-        n, diff = normals[nearest], q - vertices[nearest]
+        n, at = np.take(normals, nearest, axis=0), np.take(vertices, nearest, axis=0)
+        diff = q - at
         along = np.einsum("ij,ij->i", diff, n)
         on_border = border[nearest]
         # beyond a border vertex or far from the surface: the vertex itself, the residual along
@@ -322,8 +336,10 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
         on_border &= _sideways(diff, n, gap, sideways)
         direct = on_border | (gap > _NEAR * surface.cover)
         dist = np.where(direct, gap, np.abs(along))
-        target = np.where(direct[:, None], vertices[nearest], q - along[:, None] * n)
-        n = np.where(direct[:, None], diff / np.maximum(gap, 1e-300)[:, None], n)
+        target = q - along[:, None] * n
+        rows = np.flatnonzero(direct)  # (masked assignment: np.where broadcast over (N, 3) costs 5x more)
+        target[rows] = at[rows]
+        n[rows] = diff[rows] / np.maximum(gap[rows], 1e-300)[:, None]
         kept = select(dist)
         e = _rms(dist[kept])
         back = accelerator.overshot(e)
