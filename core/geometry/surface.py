@@ -444,6 +444,7 @@ class Surface:
             vertex[f[:, [1, 2]][edge[:, 1]]] = True
             vertex[f[:, [2, 0]][edge[:, 2]]] = True
             self._boundary_edge, self._boundary_vertex = edge, vertex
+            self._border_triangle = vertex[f].any(axis=1)  # a corner on the border
 
     @property
     def triangle_neighbours(self) -> np.ndarray:
@@ -456,14 +457,21 @@ class Surface:
         """(K,) bool: the surface points at barycentric ``(v, w)`` of ``triangle_ids`` (closest points,
         as the region method clamps them onto edges and corners exactly) lie on an open border: on a
         boundary edge, or at a boundary vertex. Beyond a border the residual to such a point runs
-        along the surface rather than across it."""
+        along the surface rather than across it. Only the triangles with a corner on the border are
+        looked at (a boundary edge has both ends there)."""
         self._border_data()
+        out = np.zeros(len(triangle_ids), dtype=bool)
+        rows = np.flatnonzero(np.take(self._border_triangle, triangle_ids))
+        if not len(rows):
+            return out
+        t, v, w = triangle_ids[rows], v[rows], w[rows]
         eps = 1e-9
         ab, ac, bc = w <= eps, v <= eps, v + w >= 1.0 - eps
-        edge, vertex, f = self._boundary_edge[triangle_ids], self._boundary_vertex, self.faces[triangle_ids]
+        edge, vertex, f = self._boundary_edge[t], self._boundary_vertex, self.faces[t]
         on_edge = (ab & edge[:, 0]) | (bc & edge[:, 1]) | (ac & edge[:, 2])
         at_vertex = (ab & ac & vertex[f[:, 0]]) | (ab & bc & vertex[f[:, 1]]) | (ac & bc & vertex[f[:, 2]])
-        return on_edge | at_vertex
+        out[rows] = on_edge | at_vertex
+        return out
 
     def _point_at(self, triangle_ids, v, w):
         """Points at barycentric ``(v, w)`` of triangles: ``a + v ab + w ac`` (K, 3)."""

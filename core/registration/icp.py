@@ -514,9 +514,11 @@ def _point_to_plane_step(q, c, d, face_normals):
     microseconds.) The Jacobian is filled column by column and reduced by one matrix product:
     ``np.cross`` and ``einsum`` reductions cost several times more at these sizes.
     """
-    q, diff = q.T.copy(), (q - c).T  # (3, K) rows: contiguous operands for every operation below
+    q, diff = q.T.copy(), np.subtract(q.T, c.T)  # (3, K) rows: contiguous operands for every operation below
     ok = d > 1e-12 * max(1.0, float(np.abs(c).max()))
-    normals = np.where(ok, diff / np.where(ok, d, 1.0), face_normals.T)
+    normals = diff / np.where(ok, d, 1.0)
+    bad = np.flatnonzero(~ok)
+    normals[:, bad] = face_normals.T[:, bad]
     centre = q.sum(axis=1) / len(d)
     arm = q - centre[:, None]
     scale = float(np.sqrt(np.einsum("ij,ij->", arm, arm) / len(d))) or 1.0
