@@ -75,8 +75,11 @@ def _triangle_data(a, b, c):
     (``np.take`` along axis 1) yields the operands of ``_closest`` contiguous at once: gathering
     rows and transposing them costs ten times more at a chunk's size."""
     ab, ac = b - a, c - a
-    dots = [np.einsum("ij,ij->i", x, y) for x, y in ((ab, ab), (ac, ac), (ab, ac))]
-    return np.ascontiguousarray(np.vstack([a.T, ab.T, ac.T] + dots))
+    out = np.empty((12, len(a)))
+    out[0:3], out[3:6], out[6:9] = a.T, ab.T, ac.T
+    for row, (x, y) in zip((9, 10, 11), ((ab, ab), (ac, ac), (ab, ac))):
+        np.einsum("ij,ij->i", x, y, out=out[row])
+    return out
 
 
 def _degenerate(data):
@@ -294,7 +297,9 @@ class Surface:
         self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         proxies, self._owner, self._radius = _proxies(a, b, c)
         self.cover = float(self._radius.max())
-        self._tree = cKDTree(proxies, leafsize=32)  # ball passes of far points: 15 % less tree time than 16
+        # leaves of 32: ball passes of far points take 15 % less tree time than with 16; the
+        # sliding-midpoint split (not balanced) builds in 60 % of the time and queries as fast
+        self._tree = cKDTree(proxies, leafsize=32, balanced_tree=False)
         # first-pass candidates: the proxies within 1.25 x cover on a flat patch (an estimate;
         # exactness does not depend on it; 1.5 x certifies a few more points but costs more
         # tree time than they save)
@@ -321,7 +326,7 @@ class Surface:
         if self._vertex_tree is None:
             from scipy.spatial import cKDTree
 
-            self._vertex_tree = cKDTree(self.vertices[self._vertex_ids])
+            self._vertex_tree = cKDTree(self.vertices[self._vertex_ids], balanced_tree=False)  # see _tree
         return self._vertex_tree
 
     def nearest_vertices(self, points) -> tuple[np.ndarray, np.ndarray]:
@@ -419,8 +424,9 @@ class Surface:
     def _border_data(self):
         if self._boundary_vertex is None:
             f = self.faces
-            e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-            key = e[:, 0] * np.int64(len(self.vertices)) + e[:, 1]  # one integer per undirected edge
+            start, end = f.T.ravel(), f[:, [1, 2, 0]].T.ravel()  # edges ab, bc, ca of every triangle
+            # one integer per undirected edge: smaller vertex index x V + larger
+            key = np.minimum(start, end) * np.int64(len(self.vertices)) + np.maximum(start, end)
             # np.unique(key, return_inverse=True, return_counts=True) from one stable sort, which
             # is also the corners' order by edge below (np.unique would need a second sort)
             order = np.argsort(key, kind="stable")
