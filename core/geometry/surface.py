@@ -217,50 +217,59 @@ def _closest_on_edges(ap, ab, ac):
     return v, w
 
 
-def _enclosing_balls(a, b, c):
-    """Smallest ball around each triangle: centre as barycentric ``(v, w)`` and radius.
+def _enclosing_balls(data):
+    """Smallest ball around each triangle (``data`` (12, M), see ``_triangle_data``): centre as
+    barycentric ``(v, w)`` and radius (the largest distance from the centre to a corner).
 
     Acute triangles: the circumcircle; right, obtuse and degenerate ones: the longest edge's
     midpoint. Tighter than the centroid ball, so fewer candidates per query.
     """
-    la, lb, lc = (np.einsum("ij,ij->i", x, x) for x in (c - b, a - c, b - a))  # |bc|^2, |ca|^2, |ab|^2
+    ab, ac = data[3:6], data[6:9]
+    bc = ac - ab
+    la, lb, lc = np.einsum("ij,ij->j", bc, bc), data[10], data[9]  # |bc|^2, |ca|^2, |ab|^2
     wa, wb, wc = la * (lb + lc - la), lb * (lc + la - lb), lc * (la + lb - lc)
     total = wa + wb + wc
     acute = (wa > 0) & (wb > 0) & (wc > 0) & (total > 0)
-    v = np.zeros(len(a))
-    w = np.zeros(len(a))
+    v = np.zeros(len(la))
+    w = np.zeros(len(la))
     with np.errstate(divide="ignore", invalid="ignore"):
         v[acute], w[acute] = wb[acute] / total[acute], wc[acute] / total[acute]
     longest = np.argmax(np.stack([la, lb, lc]), axis=0)  # edge opposite a, b or c
     mid = ~acute
     v[mid] = np.choose(longest[mid], [0.5, 0.0, 0.5])
     w[mid] = np.choose(longest[mid], [0.5, 0.5, 0.0])
-    centre = a + v[:, None] * (b - a) + w[:, None] * (c - a)
-    sq = [np.einsum("ij,ij->i", q - centre, q - centre) for q in (a, b, c)]
+    off = v * ab + w * ac  # centre - a
+    sq = [np.einsum("ij,ij->j", x, x) for x in (off, ab - off, ac - off)]
     radius = np.sqrt(np.maximum(np.maximum(sq[0], sq[1]), sq[2]))
     return v, w, radius
 
 
-def _proxies(a, b, c):
-    """Proxy points for the tree: (points (P, 3), owner triangle (P,), radius (P,)).
+def _proxies(data):
+    """Proxy points for the tree: (points (P, 3), owner triangle (P,), radius (P,)) of the
+    triangles ``data`` (12, M).
 
     Every point of a triangle lies within its proxies' radius of one of them: the centre of its
     smallest enclosing ball, or, for a triangle larger than ``_SPLIT_RADIUS`` x the median, the
     ball centres of its ``s x s`` similar sub-triangles (radius ``r / s``).
     """
-    bv, bw, radius = _enclosing_balls(a, b, c)
-    ab, ac = b - a, c - a
+    bv, bw, radius = _enclosing_balls(data)
     limit = _SPLIT_RADIUS * max(float(np.median(radius)), 1e-300)
     splits = np.clip(np.ceil(radius / limit), 1, _MAX_SPLIT).astype(np.int64)
     points, owners, radii = [], [], []
     for s in np.unique(splits):
         tri = np.flatnonzero(splits == s)
+        a, ab, ac = (np.take(data[k : k + 3], tri, axis=1).T for k in (0, 3, 6))
+        if s == 1:  # the ball centres themselves
+            points.append(a + bv[tri, None] * ab + bw[tri, None] * ac)
+            owners.append(tri)
+            radii.append(radius[tri])
+            continue
         i, j = np.divmod(np.arange(s * s), s)
         up, down = i + j <= s - 1, i + j <= s - 2
         # sub-triangle (i, j) up: corners (i, j) + unit triangle; down: (i+1, j+1) - unit triangle
         sv = (np.r_[i[up], i[down] + 1][None, :] + np.r_[1.0 * up[up], -1.0 * down[down]][None, :] * bv[tri, None]) / s
         sw = (np.r_[j[up], j[down] + 1][None, :] + np.r_[1.0 * up[up], -1.0 * down[down]][None, :] * bw[tri, None]) / s
-        pts = a[tri, None, :] + sv[..., None] * ab[tri, None, :] + sw[..., None] * ac[tri, None, :]
+        pts = a[:, None, :] + sv[..., None] * ab[:, None, :] + sw[..., None] * ac[:, None, :]
         points.append(pts.reshape(-1, 3))
         owners.append(np.repeat(tri, sv.shape[1]))
         radii.append(np.repeat(radius[tri] / s, sv.shape[1]))
@@ -284,18 +293,19 @@ class Surface:
         v.flags.writeable = False
         f.flags.writeable = False
         self.vertices, self.faces = v, f
-        a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        a, b, c = (np.take(v, f[:, k], axis=0) for k in range(3))  # (np.take: 3x faster than v[f[:, k]])
         self._data = _triangle_data(a, b, c)
         self._degenerate = _degenerate(self._data)
         cross = np.cross(self._data[3:6].T, self._data[6:9].T)  # (b - a) x (c - a), computed once
         norm = np.linalg.norm(cross, axis=1)
-        self.face_normals = np.where(norm[:, None] > 0, cross / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
+        self.face_normals = cross / np.where(norm > 0, norm, 1.0)[:, None]
+        self.face_normals[norm == 0] = 0.0
         self.vertex_normals = _mesh.vertex_normals(v, f, face_cross=cross)
         self._vertex_ids = np.flatnonzero(_mesh.referenced_vertices(f, len(v)))  # = np.unique(f), faster
-        used = v[self._vertex_ids]
-        self.bounds = (used.min(axis=0), used.max(axis=0))
+        used = np.take(v.T, self._vertex_ids, axis=1)  # (3, U): reductions along rows are faster
+        self.bounds = (used.min(axis=1), used.max(axis=1))
         self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
-        proxies, self._owner, self._radius = _proxies(a, b, c)
+        proxies, self._owner, self._radius = _proxies(self._data)
         self.cover = float(self._radius.max())
         # leaves of 32: ball passes of far points take 15 % less tree time than with 16; the
         # sliding-midpoint split (not balanced) builds in 60 % of the time and queries as fast
@@ -434,12 +444,12 @@ class Surface:
             first = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
             self._edge_keys = ordered[first]
             counts = np.diff(np.r_[first, len(key)])
-            inverse = np.empty(len(key), dtype=np.int64)
-            inverse[order] = np.repeat(np.arange(len(first)), counts)
-            edge = (counts[inverse] == 1).reshape(3, -1).T  # (M, 3): edges ab, bc, ca
+            single = np.empty(len(key), dtype=bool)
+            single[order] = np.repeat(counts == 1, counts)  # the edge's count is 1, by corner
+            edge = single.reshape(3, -1).T  # (M, 3): edges ab, bc, ca
             # the triangle across each edge shared by exactly two (itself elsewhere)
             m = len(f)
-            pairs = order[np.flatnonzero(counts[inverse[order]] == 2)].reshape(-1, 2)
+            pairs = order[np.repeat(counts == 2, counts)].reshape(-1, 2)
             across = np.tile(np.arange(m), 3)
             across[pairs[:, 0]], across[pairs[:, 1]] = pairs[:, 1] % m, pairs[:, 0] % m
             neighbours = across.reshape(3, -1).T.copy()
@@ -450,7 +460,8 @@ class Surface:
             vertex[f[:, [1, 2]][edge[:, 1]]] = True
             vertex[f[:, [2, 0]][edge[:, 2]]] = True
             self._boundary_edge, self._boundary_vertex = edge, vertex
-            self._border_triangle = vertex[f].any(axis=1)  # a corner on the border
+            corner = np.take(vertex, f)
+            self._border_triangle = corner[:, 0] | corner[:, 1] | corner[:, 2]  # a corner on the border
 
     @property
     def triangle_neighbours(self) -> np.ndarray:
