@@ -47,8 +47,10 @@ _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle ha
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
 _BALL_SLACK = 1.0  # tracker ball passes reach this x cover further (the k-pass reaches about as far)
 _MAX_SPLIT = 32  # at most 32 x 32 proxies per triangle (exactness holds beyond; only speed drops)
-_HINT_NEAR = 0.25  # a hinted query certifies points nearer than this x cover in one k-nearest pass
-_HINT_K = 16  # ... of this many proxies (a flat patch holds about 11 within 1.25 cover)
+# a hinted query certifies the points nearer than f x cover in one k-nearest pass of k proxies
+# bounded at (1 + f) cover, tier by tier (a flat patch holds about 11 proxies within 1.25 cover;
+# these two tiers take 6-7 % less time than one at 0.25 x cover)
+_HINT_TIERS = ((0.1, 12), (0.5, 24))
 
 
 def closest_on_triangles(points, a, b, c):
@@ -712,29 +714,33 @@ class _Query:
 
     def run_hinted(self):
         """Exact answers for every point once ``hits`` hold a good upper bound of each distance
-        (a hint): the points whose bound is under ``_HINT_NEAR x cover`` in one k-nearest pass
-        bounded at ``(1 + _HINT_NEAR) cover`` (certified when it holds fewer than ``k`` proxies:
-        it then holds every proxy that can beat the bound), the others and the rest in one ball
-        pass over the proxies within their best distance + cover. Array results instead of a
-        ball pass's lists: half the tree time of one ball pass over all."""
-        s = self.s
-        n = len(self.p)
-        reach_near = (1.0 + _HINT_NEAR) * s.cover
-        near = np.flatnonzero(self.hits.d2 <= (_HINT_NEAR * s.cover) ** 2)
-        rest = np.setdiff1d(np.arange(n), near, assume_unique=True)
-        if len(near):
-            k = min(_HINT_K, len(s._owner))
-            dist, idx = s._tree.query(self.p[near], k=k, distance_upper_bound=reach_near)
-            dist, idx = dist.reshape(len(near), k), idx.reshape(len(near), k)
-            found = np.isfinite(dist)
-            rows, col = np.nonzero(found)
-            entry_rows, idx = near[rows], idx[rows, col]
-            lower = dist[rows, col] - s._radius[idx]
-            self.consider_near(entry_rows, idx, lower)
-            full = found[:, -1] if k < len(s._owner) else np.zeros(len(near), dtype=bool)
-            rest = np.union1d(rest, near[full])
+        (a hint, its triangle evaluated): by tiers of that bound (``_HINT_TIERS``), the points
+        whose bound is under ``f x cover`` in one k-nearest pass bounded at ``(1 + f) cover``
+        (certified when it holds fewer than ``k`` proxies: it then holds every proxy that can
+        beat the bound; the others go on to the next tier), the rest in one ball pass over the
+        proxies within their best distance + cover. Array results instead of a ball pass's
+        lists, and a tight bound for the many points nearly on the surface: about half the tree
+        time of one ball pass over all."""
+        s, h = self.s, self.hits
+        left = np.ones(len(self.p), dtype=bool)
+        for fraction, k in _HINT_TIERS:
+            rows = np.flatnonzero(left & (h.d2 <= (fraction * s.cover) ** 2))
+            if not len(rows):
+                continue
+            k = min(k, len(s._owner))
+            dist, idx = s._tree.query(self.p[rows], k=k, distance_upper_bound=(1.0 + fraction) * s.cover)
+            dist, idx = dist.reshape(len(rows), k), idx.reshape(len(rows), k)
+            # certified: fewer than k proxies within the bound (all of them, then)
+            done = rows[~np.isfinite(dist[:, -1])] if k < len(s._owner) else rows
+            flat = np.flatnonzero(np.isfinite(dist.ravel()))
+            entry_rows, idx, dist = rows[flat // k], idx.ravel()[flat], dist.ravel()[flat]
+            other = np.flatnonzero(s._owner[idx] != h.tri[entry_rows])  # the hint is evaluated already
+            entry_rows, idx = entry_rows[other], idx[other]
+            self.consider_near(entry_rows, idx, dist[other] - s._radius[idx])
+            left[done] = False
+        rest = np.flatnonzero(left)
         if len(rest):
-            reach = np.sqrt(self.hits.d2[rest]) + s.cover * (1.0 + 1e-9)
+            reach = np.sqrt(h.d2[rest]) + s.cover * (1.0 + 1e-9)
             self.search_ball(rest, reach, examined=np.zeros(len(rest)))
         self.exact[:] = True
         return self.hits
