@@ -367,7 +367,9 @@ class Surface:
         near = start.copy()
         diff = points - np.take(self.vertices, near, axis=0)  # (np.take: 3x faster than rows by index)
         d2 = np.einsum("ij,ij->i", diff, diff)
-        active = np.arange(len(points))
+        # a point nearer to its vertex than half the vertex's shortest edge is nearer to it than
+        # to any neighbour (triangle inequality): it stays, without a walk
+        active = np.flatnonzero(d2 >= np.take(self._stay2, near))
         coords = np.ascontiguousarray(points.T)
         for _ in range(max(int(rounds), 1)):
             cand = np.take(nbrs, near[active], axis=0)  # (K, D)
@@ -410,6 +412,12 @@ class Surface:
             table[e[:, 0], np.arange(len(e)) - start[e[:, 0]]] = e[:, 1]
             table.flags.writeable = False
             self._neighbour_vertices = table
+            # squared half of each vertex's shortest edge, a little less (see walk_vertices)
+            length = np.linalg.norm(self.vertices[lo] - self.vertices[hi], axis=1)
+            shortest = np.full(len(self.vertices), np.inf)
+            np.minimum.at(shortest, lo, length)
+            np.minimum.at(shortest, hi, length)
+            self._stay2 = np.square(0.5 * (1.0 - 1e-6) * shortest)
             self._vertex_columns = np.ascontiguousarray(self.vertices.T)
         return self._neighbour_vertices
 
