@@ -955,7 +955,19 @@ class SurfaceWalker:
             if not len(active):
                 break
         self._tri = tri
+        self._last = p, d2, tri, v, w
         return s._point_at(tri, v, w), np.sqrt(d2), tri, v, w
+
+    def exact(self):
+        """Certified exact ``(closest (N, 3), distances (N,), triangle_ids (N,))`` of the last
+        call's points: ``Surface.closest_points`` with the walk's triangles as the hint, whose
+        evaluations the walk has already done."""
+        p, d2, tri, v, w = self._last
+        q = _Query(self.surface, p)
+        h = q.hits
+        h.d2[:], h.tri[:], h.v[:], h.w[:] = d2, tri, v, w
+        hit = q.run_hinted()
+        return hit.closest(self.surface), np.sqrt(hit.d2), hit.tri
 
     def _best_of(self, p, rows, cand, d2, tri, v, w):
         """Evaluate the candidate triangles ``cand`` (K, D) of points ``rows`` (K,), columns of ``p``

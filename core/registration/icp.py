@@ -241,9 +241,9 @@ def partial_icp(
     # the final pose: exact distances of every point, and E and the kept pairs from them
     if not evaluated:  # a step or an undone jump after the last evaluation
         q = rigid.apply(p, rotation, translation)
-        closest, dist, tri, v, w = walker.closest_points(q)
+        walker.closest_points(q)
         history.append(None)
-    closest, dist, tri = surface.closest_points(q, hint=tri)
+    closest, dist, tri = walker.exact()  # = surface.closest_points(q, hint=the walk's triangles)
     kept = select(dist)
     history[-1] = _rms(dist[kept])
     if history[-1] > limit:

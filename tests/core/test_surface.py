@@ -192,6 +192,11 @@ def test_mesh_walk_bounds_the_distance_and_finds_it_near_the_surface():
         np.testing.assert_allclose(np.linalg.norm(p - closest, axis=1), d, atol=1e-9)
         np.testing.assert_allclose(s._point_at(tri, bv, bw), closest, atol=1e-9)
         assert np.mean(d <= d0 + 1e-9) >= 0.95  # 96.5-100 % here: a walk can stop at a local minimum
+        # certified from the walk's answers: the exact ones, those of a hinted query bit for bit
+        c1, d1, t1 = walker.exact()
+        c2, d2, t2 = s.closest_points(p, hint=tri)
+        np.testing.assert_allclose(d1, d0, atol=1e-9)
+        assert np.array_equal(d1, d2) and np.array_equal(t1, t2) and np.array_equal(c1, c2)
         p = p @ rot.T + np.array([0.3, -0.2, 0.1])
 
 
