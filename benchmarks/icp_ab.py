@@ -1,0 +1,154 @@
+"""Partial ICP of a git revision against the work tree's, side by side in one process.
+
+The revision's tree (``git archive``) is imported as a second package beside ``facerecon``, so both
+versions run on the same data, interleaved, under the same load: the time ratios are the figure a
+change of ``core/registration/icp.py`` or ``core/geometry/surface.py`` should be judged by, not
+absolute times of runs made at different moments on a shared machine.
+
+Two workloads: one recognition comparison (``benchmarks/identify.py --comparisons``: a prepared
+probe onto a prebuilt gallery face, CPU time of ``partial_icp``) at p = 0.5 and auto, and the scan
+scenes of ``benchmarks/icp.py`` (``icp_scenes``; CPU time of the index build plus ``partial_icp``)
+at p = 1, the scene's p < 1 and auto. Reported: medians of the per-case time ratio (work tree /
+revision, each the median of ``--repeats`` runs), the index build alone, and how far the results
+moved: rotation / translation error (scenes) and E (both).
+
+    python benchmarks/icp_ab.py [--baseline main] [--comparisons 60 --seed 5]
+        [--split held-out --sizes 2000 20000] [--repeats 3] [--skip-comparisons] [--skip-scenes]
+"""
+
+import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
+
+import argparse
+import importlib.util
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from facerecon.core.geometry import rigid
+from facerecon.core.geometry.surface import Surface
+from facerecon.core.registration.icp import partial_icp
+
+HERE = Path(__file__).resolve().parent
+
+
+def _load(name, path, package=False):
+    location = path / "__init__.py" if package else path
+    spec = importlib.util.spec_from_file_location(name, location, submodule_search_locations=[str(path)] if package else None)
+    module = importlib.util.module_from_spec(spec)
+    if package:
+        sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def baseline(revision, into):
+    """``(Surface, partial_icp)`` of ``revision``, its tree unpacked in ``into``."""
+    archive = subprocess.run(["git", "-C", str(_bootstrap.ROOT), "archive", revision], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
+    _load("facerecon_baseline", Path(into), package=True)
+    from facerecon_baseline.core.geometry.surface import Surface as BaseSurface
+    from facerecon_baseline.core.registration.icp import partial_icp as base_icp
+
+    return BaseSurface, base_icp
+
+
+def _cpu(fn, *args, **kwargs):
+    start = time.process_time()
+    out = fn(*args, **kwargs)
+    return out, time.process_time() - start
+
+
+def comparisons(base, count, seed, repeats):
+    """Time ratio and E change of one recognition comparison, per p-rate."""
+    from facerecon.evaluation.face_model import load_face_model
+
+    bench = _load("identify_bench", HERE / "identify.py")
+    model = load_face_model(bench.ICT)
+    subjects = max(2, count // 4)
+    identities, meshes = bench.make_faces(model, subjects, seed)
+    probes = bench.make_probes(model, identities, count, seed + 4)
+    rng = np.random.default_rng(seed)
+    pairs = [(v, s if k % 2 == 0 else int(rng.integers(subjects))) for k, (s, _, v) in enumerate(probes)]
+    versions = [(base[1], [base[0](*m) for m in meshes]), (partial_icp, [Surface(*m) for m in meshes])]
+    for icp, surfaces in versions:  # warm-up
+        icp(pairs[0][0], surfaces[0], 0.5)
+    print(f"\none comparison, {count} pairs of seed {seed}: CPU ms of partial_icp (index prebuilt), medians")
+    print(f"{'p-rate':>7s} {'baseline':>9s} {'now':>7s} {'ratio':>6s} {'E equal':>8s} {'E rel. change (max up / down)':>30s}")
+    for p_rate in (0.5, "auto"):
+        times, change, equal = [], [], 0
+        for v, j in pairs:
+            runs = [[_cpu(icp, v, surfaces[j], p_rate) for _ in range(repeats)] for icp, surfaces in versions]
+            old, new = (float(np.median([t for _, t in r])) for r in runs)
+            e_old, e_new = runs[0][0][0].rms, runs[1][0][0].rms
+            times.append((old, new))
+            change.append(e_new / e_old - 1.0)
+            equal += e_new == e_old
+        t = np.array(times)
+        print(f"{p_rate!s:>7s} {1000 * np.median(t[:, 0]):9.1f} {1000 * np.median(t[:, 1]):7.1f} "
+              f"{np.median(t[:, 1] / t[:, 0]):6.3f} {equal:4d}/{len(pairs):<3d} "
+              f"{float(np.max(change)):+14.2e} / {float(np.min(change)):+.2e}")
+
+
+def scenes(base, split, sizes, repeats):
+    """Time ratio (index build included), build ratio and error change on the scan scenes."""
+    import icp_scenes
+
+    if not icp_scenes.available():
+        print(f"{icp_scenes.SHARED} has no face models: scan scenes skipped")
+        return
+    versions = ((base[0], base[1]), (Surface, partial_icp))
+    print(f"\nscan scenes, {split}: CPU ms with the index built, medians over 3 scenes; errors now (baseline)")
+    print(f"{'case':>8s} {'points':>6s} {'p':>5s} {'baseline':>9s} {'now':>7s} {'ratio':>6s} {'index ratio':>11s} "
+          f"{'rot deg':>16s} {'trans mm':>16s} {'E max rel. change':>17s}")
+    for size in sizes:
+        for kind in ("clean", "partial"):
+            cases = [icp_scenes.make_scene(kind, size, split, i) for i in range(3)]
+            for p_rate in (1.0, cases[0].p_rate, "auto"):
+                rows = []
+                for scene in cases:
+                    runs = []
+                    for build, icp in versions:
+                        samples = []
+                        for _ in range(repeats):
+                            surface, t_build = _cpu(build, *scene.reference)
+                            result, t_icp = _cpu(icp, scene.probe, surface, p_rate, max_iterations=50)
+                            samples.append((t_build + t_icp, t_build))
+                        err = (rigid.rotation_angle_deg(result.rotation, scene.rotation),
+                               float(np.linalg.norm(result.translation - scene.translation)))
+                        runs.append((*np.median(samples, axis=0), *err, result.rms))
+                    rows.append(runs)
+                r = np.array(rows)  # (scene, version, [time, build, rot, trans, E])
+                print(f"{kind:>8s} {size:6d} {p_rate!s:>5s} {1000 * np.median(r[:, 0, 0]):9.1f} "
+                      f"{1000 * np.median(r[:, 1, 0]):7.1f} {np.median(r[:, 1, 0] / r[:, 0, 0]):6.3f} "
+                      f"{np.median(r[:, 1, 1] / r[:, 0, 1]):11.3f} "
+                      f"{np.median(r[:, 1, 2]):7.4f} ({np.median(r[:, 0, 2]):.4f}) "
+                      f"{np.median(r[:, 1, 3]):7.4f} ({np.median(r[:, 0, 3]):.4f}) "
+                      f"{np.max(np.abs(r[:, 1, 4] / r[:, 0, 4] - 1)):17.1e}")
+                sys.stdout.flush()
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--baseline", default="main", help="git revision to compare the work tree with")
+    parser.add_argument("--comparisons", type=int, default=60)
+    parser.add_argument("--seed", type=int, default=5, help="comparisons: faces from this seed (5: held-out)")
+    parser.add_argument("--split", choices=["development", "held-out"], default="held-out")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 20000])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--skip-comparisons", action="store_true")
+    parser.add_argument("--skip-scenes", action="store_true")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as into:
+        base = baseline(args.baseline, into)
+        print(f"baseline {args.baseline} against the work tree")
+        if not args.skip_comparisons:
+            comparisons(base, args.comparisons, args.seed, args.repeats)
+        if not args.skip_scenes:
+            scenes(base, args.split, args.sizes, args.repeats)
+
+
+if __name__ == "__main__":
+    main()
