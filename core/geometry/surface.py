@@ -31,6 +31,12 @@ tracker's cache): one lower-bound filter, one batched triangle evaluation and a 
 minimum per pass, whatever the number of candidates of each point. The first tree pass asks for
 the ``k`` nearest proxies within ``3 cover`` only: a point with fewer there is far from the
 surface and certified by its ball pass anyway.
+
+A surface that answers many queries (a gallery face) also gets a candidate grid
+(``surface_grid.CandidateGrid``: per cell of a grid near the surface, the triangles that can be
+closest to a point in it), built by ``prepare_for_queries`` or by itself at its ``_GRID_AFTER``-th
+certified query: ``closest_points`` and ``SurfaceWalker.exact`` then answer the points inside it
+without a tree pass, the same distances (ties between equally near triangles to the lowest id).
 """
 
 from __future__ import annotations
@@ -51,6 +57,12 @@ _MAX_SPLIT = 32  # at most 32 x 32 proxies per triangle (exactness holds beyond;
 # bounded at (1 + f) cover, tier by tier (a flat patch holds about 11 proxies within 1.25 cover;
 # these two tiers take 6-7 % less time than one at 0.25 x cover)
 _HINT_TIERS = ((0.1, 12), (0.5, 24))
+_GRID_CELL = 1.5  # candidate grid: cube side, x the mean edge length
+_GRID_BAND = 3.0  # candidate grid: cells whose centre is within this x cover of the surface
+# certified queries after which a surface builds its candidate grid by itself: a 2k-vertex face's
+# grid costs about 35 queries' savings, so a surface queried that often has paid it back twice
+# at most, one queried less (a single registration) never builds it
+_GRID_AFTER = 32
 
 
 def closest_on_triangles(points, a, b, c):
@@ -321,6 +333,8 @@ class Surface:
         self._k_start = min(k, len(proxies))
         self._vertex_tree = self._boundary_vertex = self._boundary_edge = None
         self._rings = self._neighbour_vertices = None
+        self._grid = None
+        self._queries = 0  # certified queries so far (see _count_query)
         self._border_data()  # part of the index: partial ICP reads them on every match
         self.vertex_tree  # noqa: B018
         self.vertex_rings  # noqa: B018
@@ -329,6 +343,42 @@ class Surface:
     @property
     def triangle_count(self) -> int:
         return len(self.faces)
+
+    def prepare_for_queries(self, cell: float | None = None, band: float | None = None):
+        """Build the candidate grid (``surface_grid.CandidateGrid``) that answers exact closest-point
+        queries near the surface without a tree pass; returns it. Worth it for a surface that
+        answers many queries (a gallery face matched against every probe), not for one
+        registration. ``cell``: the cube side (default ``_GRID_CELL`` x the mean edge length),
+        ``band``: cells whose centre is within it of the surface are kept (default
+        ``_GRID_BAND`` x cover). The answers are the same as without it (ties between equally
+        near triangles: the lowest id)."""
+        from .surface_grid import CandidateGrid
+
+        if cell is None:
+            ab, ac = self._data[3:6], self._data[6:9]
+            edges = [np.sqrt(np.einsum("ij,ij->j", x, x)) for x in (ab, ac, ac - ab)]
+            cell = _GRID_CELL * float(np.mean(edges))
+        band = _GRID_BAND * self.cover if band is None else band
+        if not (np.isfinite(cell) and cell > 0 and np.isfinite(band) and band >= 0):
+            raise ValueError(f"cell must be > 0 and band >= 0, got {cell!r} and {band!r}")
+        bv, bw, self._ball_radius = _enclosing_balls(self._data)
+        self._ball_centres = self._data[0:3] + bv * self._data[3:6] + bw * self._data[6:9]
+        self._grid = None  # its build queries the tree
+        self._grid = CandidateGrid(self, cell, band, lambda pt, rows, tri: _evaluate(pt, rows, self._data, self._degenerate, tri))
+        return self._grid
+
+    @property
+    def grid(self):
+        """The candidate grid, or None until ``prepare_for_queries`` (called by the surface itself
+        at its ``_GRID_AFTER``-th certified query)."""
+        return self._grid
+
+    def _count_query(self):
+        """One more certified query (``closest_points``, ``SurfaceWalker.exact``): the grid is built
+        at the ``_GRID_AFTER``-th."""
+        self._queries += 1
+        if self._grid is None and self._queries >= _GRID_AFTER:
+            self.prepare_for_queries()
 
     @property
     def vertex_tree(self):
@@ -515,6 +565,7 @@ class Surface:
         the answer is the same.
         """
         p = as_points(points)
+        self._count_query()
         q = _Query(self, p)
         if hint is not None:
             hint = np.asarray(hint, dtype=np.int64)
@@ -523,7 +574,8 @@ class Surface:
             q.consider(np.arange(len(p)), hint)
             hit = q.run_hinted()
         else:
-            hit = q.run()
+            left = q.run_grid()
+            hit = q.run(left) if len(left) else q.hits
         return hit.closest(self), np.sqrt(hit.d2), hit.tri
 
     def closest_points_and_normals(self, points):
@@ -730,7 +782,8 @@ class _Query:
         lists, and a tight bound for the many points nearly on the surface: about half the tree
         time of one ball pass over all."""
         s, h = self.s, self.hits
-        left = np.ones(len(self.p), dtype=bool)
+        left = np.zeros(len(self.p), dtype=bool)
+        left[self.run_grid()] = True
         for fraction, k in _HINT_TIERS:
             rows = np.flatnonzero(left & (h.d2 <= (fraction * s.cover) ** 2))
             if not len(rows):
@@ -752,6 +805,25 @@ class _Query:
             self.search_ball(rest, reach, examined=np.zeros(len(rest)))
         self.exact[:] = True
         return self.hits
+
+    def run_grid(self):
+        """Exact answers from the surface's candidate grid (if built) for the points inside it,
+        the best so far as their upper bounds; returns the rows left (all without a grid)."""
+        grid = self.s._grid
+        if grid is None:
+            return np.arange(len(self.p))
+        from .surface_grid import closest_from_grid
+
+        s, h = self.s, self.hits
+        rows, d2, tri, v, w = closest_from_grid(
+            grid, self.p, self.pt, (h.d2, h.tri, h.v, h.w),
+            lambda pt, r, t: _evaluate(pt, r, s._data, s._degenerate, t),
+        )
+        h.d2[rows], h.tri[rows], h.v[rows], h.w[rows] = d2, tri, v, w
+        self.exact[rows] = True
+        left = np.ones(len(self.p), dtype=bool)
+        left[rows] = False
+        return np.flatnonzero(left)
 
     def search_ball(self, rows, reach, examined):
         """Tree pass over ``rows`` with every proxy within ``reach`` (R,): the points are certified
@@ -963,6 +1035,7 @@ class SurfaceWalker:
         call's points: ``Surface.closest_points`` with the walk's triangles as the hint, whose
         evaluations the walk has already done."""
         p, d2, tri, v, w = self._last
+        self.surface._count_query()
         q = _Query(self.surface, p)
         h = q.hits
         h.d2[:], h.tri[:], h.v[:], h.w[:] = d2, tri, v, w
