@@ -6,7 +6,8 @@ change of ``core/registration/icp.py`` or ``core/geometry/surface.py`` should be
 absolute times of runs made at different moments on a shared machine.
 
 Two workloads: one recognition comparison (``benchmarks/identify.py --comparisons``: a prepared
-probe onto a prebuilt gallery face, CPU time of ``partial_icp``) at p = 0.5 and auto, and the scan
+probe onto a prebuilt gallery face, CPU time of ``partial_icp``) at p = 0.5 and auto, with and
+without the gallery faces' candidate grids (``Surface.prepare_for_queries``), and the scan
 scenes of ``benchmarks/icp.py`` (``icp_scenes``; CPU time of the index build plus ``partial_icp``)
 at p = 1, the scene's p < 1 and auto. Reported: medians of the per-case time ratio (work tree /
 revision, each the median of ``--repeats`` runs), the index build alone, and how far the results
@@ -62,9 +63,14 @@ def _cpu(fn, *args, **kwargs):
 
 
 def comparisons(base, count, seed, repeats):
-    """Time ratio and E change of one recognition comparison, per p-rate."""
+    """Time ratios and E change of one recognition comparison, per p-rate: the revision, the work
+    tree, and the work tree with the gallery faces' candidate grids built beforehand
+    (``Surface.prepare_for_queries``, as a gallery that calls it); the grid's distances must
+    equal the work tree's without it bit for bit."""
+    from facerecon.core.geometry import surface as surface_module
     from facerecon.evaluation.face_model import load_face_model
 
+    surface_module._GRID_AFTER = np.inf  # the work tree's grids only where built explicitly
     bench = _load("identify_bench", HERE / "identify.py")
     model = load_face_model(bench.ICT)
     subjects = max(2, count // 4)
@@ -72,24 +78,31 @@ def comparisons(base, count, seed, repeats):
     probes = bench.make_probes(model, identities, count, seed + 4)
     rng = np.random.default_rng(seed)
     pairs = [(v, s if k % 2 == 0 else int(rng.integers(subjects))) for k, (s, _, v) in enumerate(probes)]
-    versions = [(base[1], [base[0](*m) for m in meshes]), (partial_icp, [Surface(*m) for m in meshes])]
+    gridded = [Surface(*m) for m in meshes]
+    built = [_cpu(s.prepare_for_queries)[1] for s in gridded]
+    versions = [(base[1], [base[0](*m) for m in meshes]), (partial_icp, [Surface(*m) for m in meshes]), (partial_icp, gridded)]
     for icp, surfaces in versions:  # warm-up
         icp(pairs[0][0], surfaces[0], 0.5)
-    print(f"\none comparison, {count} pairs of seed {seed}: CPU ms of partial_icp (index prebuilt), medians")
-    print(f"{'p-rate':>7s} {'baseline':>9s} {'now':>7s} {'ratio':>6s} {'E equal':>8s} {'E rel. change (max up / down)':>30s}")
+    print(f"\none comparison, {count} pairs of seed {seed}: CPU ms of partial_icp (index prebuilt), medians; "
+          f"grid: {len(meshes[0][0])}-vertex faces' grids built beforehand, {np.median(built) * 1000:.0f} ms CPU "
+          f"and {np.median([s.grid.nbytes for s in gridded]) / 1e6:.2f} MB each (median)")
+    print(f"{'p-rate':>7s} {'baseline':>9s} {'now':>7s} {'grid':>7s} {'now/base':>9s} {'grid/base':>9s} {'grid/now':>9s} "
+          f"{'E equal':>8s} {'E rel. change (max up / down)':>30s} {'grid = now':>10s}")
     for p_rate in (0.5, "auto"):
-        times, change, equal = [], [], 0
+        times, change, equal, same = [], [], 0, 0
         for v, j in pairs:
             runs = [[_cpu(icp, v, surfaces[j], p_rate) for _ in range(repeats)] for icp, surfaces in versions]
-            old, new = (float(np.median([t for _, t in r])) for r in runs)
-            e_old, e_new = runs[0][0][0].rms, runs[1][0][0].rms
-            times.append((old, new))
-            change.append(e_new / e_old - 1.0)
-            equal += e_new == e_old
+            times.append([float(np.median([t for _, t in r])) for r in runs])
+            old, new, grid = (r[0][0] for r in runs)
+            change.append(new.rms / old.rms - 1.0)
+            equal += new.rms == old.rms
+            same += new.rms == grid.rms and np.array_equal(new.distances, grid.distances) and np.array_equal(new.kept, grid.kept)
         t = np.array(times)
-        print(f"{p_rate!s:>7s} {1000 * np.median(t[:, 0]):9.1f} {1000 * np.median(t[:, 1]):7.1f} "
-              f"{np.median(t[:, 1] / t[:, 0]):6.3f} {equal:4d}/{len(pairs):<3d} "
-              f"{float(np.max(change)):+14.2e} / {float(np.min(change)):+.2e}")
+        print(f"{p_rate!s:>7s} {1000 * np.median(t[:, 0]):9.1f} {1000 * np.median(t[:, 1]):7.1f} {1000 * np.median(t[:, 2]):7.1f} "
+              f"{np.median(t[:, 1] / t[:, 0]):9.3f} {np.median(t[:, 2] / t[:, 0]):9.3f} {np.median(t[:, 2] / t[:, 1]):9.3f} "
+              f"{equal:4d}/{len(pairs):<3d} {float(np.max(change)):+14.2e} / {float(np.min(change)):+.2e} "
+              f"{same:6d}/{len(pairs):<3d}")
+        sys.stdout.flush()
 
 
 def scenes(base, split, sizes, repeats):

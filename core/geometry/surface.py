@@ -681,16 +681,23 @@ class _Query:
 
     def consider(self, rows, tri):
         """Evaluate the pairs (point ``rows[i]``, triangle ``tri[i]``) and keep each point's
-        improvement (rows may repeat). Returns the pairs' squared distances."""
+        improvement (rows may repeat; an equally near triangle of lower id counts as one).
+        Returns the pairs' squared distances."""
         s, h = self.s, self.hits
         d2, v, w = _evaluate(self.pt, rows, s._data, s._degenerate, tri)
         if len(rows):
             best = h.d2.copy()
             np.minimum.at(best, rows, d2)
-            win = np.flatnonzero((d2 < h.d2[rows]) & (d2 == best[rows]))
+            # the nearest, and of equally near triangles the lowest id (as the candidate grid)
+            win = np.flatnonzero((d2 == best[rows]) & ((d2 < h.d2[rows]) | (tri < h.tri[rows])))
             pick = np.full(len(h.d2), -1)
-            pick[rows[win]] = win  # one winning pair per point, even on ties
+            pick[rows[win]] = win  # one winning pair per point
             r = np.flatnonzero(pick >= 0)
+            if len(r) < len(win):  # several for one point: the lowest triangle id
+                lowest = np.full(len(h.d2), np.iinfo(np.int64).max)
+                np.minimum.at(lowest, rows[win], tri[win])
+                win = win[tri[win] == lowest[rows[win]]]
+                pick[rows[win]] = win
             j = pick[r]
             h.d2[r], h.tri[r], h.v[r], h.w[r] = d2[j], tri[j], v[j], w[j]
         return d2

@@ -60,7 +60,8 @@ def test_grid_answers_are_the_brute_force_closest_points_near_and_far():
 
 def test_ties_go_to_the_lowest_triangle_id_in_any_face_order():
     """A flat grid: points above vertices and edge midpoints are equally near to every triangle
-    around them; the answer is the lowest id, whichever order the faces come in."""
+    around them; the answer is the lowest id, whichever order the faces come in, with the grid
+    or without."""
     v, f = height_field(n=12, noise=0.0)
     v[:, 2] = 0.0
     rng = np.random.default_rng(3)
@@ -77,6 +78,7 @@ def test_ties_go_to_the_lowest_triangle_id_in_any_face_order():
         np.testing.assert_array_equal(d, dist)
         np.testing.assert_array_equal(t, tri)
         np.testing.assert_allclose(d, above[:, 2], atol=1e-12)
+        np.testing.assert_array_equal(Surface(v, faces).closest_points(above)[2], tri)  # the tree: the same rule
 
 
 def test_any_vertex_order_gives_the_same_distances():
