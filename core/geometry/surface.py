@@ -34,9 +34,10 @@ surface and certified by its ball pass anyway.
 
 A surface that answers many queries (a gallery face) also gets a candidate grid
 (``surface_grid.CandidateGrid``: per cell of a grid near the surface, the triangles that can be
-closest to a point in it), built by ``prepare_for_queries`` or by itself at its ``_GRID_AFTER``-th
-certified query: ``closest_points`` and ``SurfaceWalker.exact`` then answer the points inside it
-without a tree pass, the same distances (ties between equally near triangles to the lowest id).
+closest to a point in it), built by ``prepare_for_queries`` or by itself once its certified
+queries have asked for ``_GRID_AFTER`` points per triangle: ``closest_points`` and
+``SurfaceWalker.exact`` then answer the points inside it without a tree pass, the same distances.
+Equally near triangles go to the lowest id, with the grid or without.
 """
 
 from __future__ import annotations
@@ -59,9 +60,10 @@ _MAX_SPLIT = 32  # at most 32 x 32 proxies per triangle (exactness holds beyond;
 _HINT_TIERS = ((0.1, 12), (0.5, 24))
 _GRID_CELL = 1.5  # candidate grid: cube side, x the mean edge length
 _GRID_BAND = 3.0  # candidate grid: cells whose centre is within this x cover of the surface
-# certified queries after which a surface builds its candidate grid by itself: a 2k-vertex face's
-# grid costs about 35 queries' savings, so a surface queried that often has paid it back twice
-# at most, one queried less (a single registration) never builds it
+# a surface builds its candidate grid by itself once its certified queries have asked for this many
+# points per triangle: the build costs about what the grid saves on 15 (a 2k-vertex face) to 35
+# (a 9k-vertex scan) points per triangle, so a surface queried that much has paid at most twice
+# the build, one queried less (a single registration: a few points per triangle) never builds it
 _GRID_AFTER = 32
 
 
@@ -334,7 +336,7 @@ class Surface:
         self._vertex_tree = self._boundary_vertex = self._boundary_edge = None
         self._rings = self._neighbour_vertices = None
         self._grid = None
-        self._queries = 0  # certified queries so far (see _count_query)
+        self._queried = 0  # points of the certified queries so far (see _count_query)
         self._border_data()  # part of the index: partial ICP reads them on every match
         self.vertex_tree  # noqa: B018
         self.vertex_rings  # noqa: B018
@@ -364,20 +366,24 @@ class Surface:
         bv, bw, self._ball_radius = _enclosing_balls(self._data)
         self._ball_centres = self._data[0:3] + bv * self._data[3:6] + bw * self._data[6:9]
         self._grid = None  # its build queries the tree
-        self._grid = CandidateGrid(self, cell, band, lambda pt, rows, tri: _evaluate(pt, rows, self._data, self._degenerate, tri))
+        self._grid = CandidateGrid(self, cell, band, self._evaluate_pairs)
         return self._grid
+
+    def _evaluate_pairs(self, points, rows, tri):
+        """``_evaluate`` of the pairs (column ``rows[i]`` of ``points`` (3, N), triangle ``tri[i]``)."""
+        return _evaluate(points, rows, self._data, self._degenerate, tri)
 
     @property
     def grid(self):
         """The candidate grid, or None until ``prepare_for_queries`` (called by the surface itself
-        at its ``_GRID_AFTER``-th certified query)."""
+        once its certified queries have asked for ``_GRID_AFTER`` points per triangle)."""
         return self._grid
 
-    def _count_query(self):
-        """One more certified query (``closest_points``, ``SurfaceWalker.exact``): the grid is built
-        at the ``_GRID_AFTER``-th."""
-        self._queries += 1
-        if self._grid is None and self._queries >= _GRID_AFTER:
+    def _count_query(self, points: int):
+        """A certified query of ``points`` points (``closest_points``, ``SurfaceWalker.exact``): the
+        grid is built once they add up to ``_GRID_AFTER`` per triangle."""
+        self._queried += points
+        if self._grid is None and self._queried >= _GRID_AFTER * len(self.faces):
             self.prepare_for_queries()
 
     @property
@@ -565,7 +571,7 @@ class Surface:
         the answer is the same.
         """
         p = as_points(points)
-        self._count_query()
+        self._count_query(len(p))
         q = _Query(self, p)
         if hint is not None:
             hint = np.asarray(hint, dtype=np.int64)
@@ -821,11 +827,8 @@ class _Query:
             return np.arange(len(self.p))
         from .surface_grid import closest_from_grid
 
-        s, h = self.s, self.hits
-        rows, d2, tri, v, w = closest_from_grid(
-            grid, self.p, self.pt, (h.d2, h.tri, h.v, h.w),
-            lambda pt, r, t: _evaluate(pt, r, s._data, s._degenerate, t),
-        )
+        h = self.hits
+        rows, d2, tri, v, w = closest_from_grid(grid, self.p, self.pt, (h.d2, h.tri, h.v, h.w), self.s._evaluate_pairs)
         h.d2[rows], h.tri[rows], h.v[rows], h.w[rows] = d2, tri, v, w
         self.exact[rows] = True
         left = np.ones(len(self.p), dtype=bool)
@@ -1042,7 +1045,7 @@ class SurfaceWalker:
         call's points: ``Surface.closest_points`` with the walk's triangles as the hint, whose
         evaluations the walk has already done."""
         p, d2, tri, v, w = self._last
-        self.surface._count_query()
+        self.surface._count_query(len(p))
         q = _Query(self.surface, p)
         h = q.hits
         h.d2[:], h.tri[:], h.v[:], h.w[:] = d2, tri, v, w

@@ -136,8 +136,8 @@ class CandidateGrid:
     @property
     def nbytes(self) -> int:
         """Memory held for the grid: its tables and the triangles' enclosing balls."""
-        parts = (self._keys, self._offsets, self._tri, self._prefix, self._centre_distance, self._ball, self._ball_radius)
-        return sum(a.nbytes for a in parts)
+        tables = (self._keys, self._offsets, self._tri, self._prefix, self._centre_distance)
+        return sum(a.nbytes for a in tables + (self._ball, self._ball_radius))
 
     def __len__(self):
         return len(self._keys)

@@ -123,14 +123,13 @@ def test_partial_icp_is_the_same_with_the_grid():
         np.testing.assert_array_equal(a.rotation, b.rotation)
 
 
-def test_a_surface_builds_its_grid_only_after_many_queries(monkeypatch):
-    monkeypatch.setattr(surface_module, "_GRID_AFTER", 3)
+def test_a_surface_builds_its_grid_only_after_many_queries():
     v, f = height_field(n=10)
     s = Surface(v, f)
-    p = v[:5] + 0.5
-    for _ in range(2):
+    p = v[np.random.default_rng(0).integers(len(v), size=2 * len(f))] + 0.5  # 2 points per triangle a call
+    for _ in range(surface_module._GRID_AFTER // 2 - 1):
         s.closest_points(p)
-    assert s.grid is None  # a registration's single query does not build it
+    assert s.grid is None  # a registration's few queries do not build it
     s.closest_points(p)
     assert s.grid is not None and s.grid.nbytes > 0
 
