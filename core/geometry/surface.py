@@ -31,6 +31,13 @@ tracker's cache): one lower-bound filter, one batched triangle evaluation and a 
 minimum per pass, whatever the number of candidates of each point. The first tree pass asks for
 the ``k`` nearest proxies within ``3 cover`` only: a point with fewer there is far from the
 surface and certified by its ball pass anyway.
+
+A surface that answers many queries (a gallery face) also gets a candidate grid
+(``surface_grid.CandidateGrid``: per cell of a grid near the surface, the triangles that can be
+closest to a point in it), built by ``prepare_for_queries`` or by itself once its certified
+queries have asked for ``_GRID_AFTER`` points per triangle: ``closest_points`` and
+``SurfaceWalker.exact`` then answer the points inside it without a tree pass, the same distances.
+Equally near triangles go to the lowest id, with the grid or without.
 """
 
 from __future__ import annotations
@@ -47,8 +54,17 @@ _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle ha
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
 _BALL_SLACK = 1.0  # tracker ball passes reach this x cover further (the k-pass reaches about as far)
 _MAX_SPLIT = 32  # at most 32 x 32 proxies per triangle (exactness holds beyond; only speed drops)
-_HINT_NEAR = 0.25  # a hinted query certifies points nearer than this x cover in one k-nearest pass
-_HINT_K = 16  # ... of this many proxies (a flat patch holds about 11 within 1.25 cover)
+# a hinted query certifies the points nearer than f x cover in one k-nearest pass of k proxies
+# bounded at (1 + f) cover, tier by tier (a flat patch holds about 11 proxies within 1.25 cover;
+# these two tiers take 6-7 % less time than one at 0.25 x cover)
+_HINT_TIERS = ((0.1, 12), (0.5, 24))
+_GRID_CELL = 1.5  # candidate grid: cube side, x the mean edge length
+_GRID_BAND = 3.0  # candidate grid: cells whose centre is within this x cover of the surface
+# a surface builds its candidate grid by itself once its certified queries have asked for this many
+# points per triangle: the build costs about what the grid saves on 15 (a 2k-vertex face) to 35
+# (a 9k-vertex scan) points per triangle, so a surface queried that much has paid at most twice
+# the build, one queried less (a single registration: a few points per triangle) never builds it
+_GRID_AFTER = 32
 
 
 def closest_on_triangles(points, a, b, c):
@@ -65,21 +81,25 @@ def closest_on_triangles(points, a, b, c):
         raise ValueError("points and triangle corners must be finite (NaN or infinite coordinates given)")
     data = _triangle_data(a, b, c)
     every = np.arange(len(p))
-    d2, v, w = _evaluate(p, every, data, _degenerate(data), every)
+    d2, v, w = _evaluate(np.ascontiguousarray(p.T), every, data, _degenerate(data), every)
     return a + v[:, None] * (b - a) + w[:, None] * (c - a), d2
 
 
 def _triangle_data(a, b, c):
-    """Per-triangle constants of the region test, one row (96 bytes) per triangle (M, 12):
-    a, ab, ac (x, y, z each), |ab|^2, |ac|^2, ab.ac. Row-major so that gathering a triangle reads
-    neighbouring memory."""
+    """Per-triangle constants of the region test, one column per triangle (12, M): a, ab, ac
+    (x, y, z each), |ab|^2, |ac|^2, ab.ac. Field-major, so that gathering the triangles of a chunk
+    (``np.take`` along axis 1) yields the operands of ``_closest`` contiguous at once: gathering
+    rows and transposing them costs ten times more at a chunk's size."""
     ab, ac = b - a, c - a
-    dots = [np.einsum("ij,ij->i", x, y) for x, y in ((ab, ab), (ac, ac), (ab, ac))]
-    return np.ascontiguousarray(np.column_stack([a, ab, ac] + dots))
+    out = np.empty((12, len(a)))
+    out[0:3], out[3:6], out[6:9] = a.T, ab.T, ac.T
+    for row, (x, y) in zip((9, 10, 11), ((ab, ab), (ac, ac), (ab, ac))):
+        np.einsum("ij,ij->i", x, y, out=out[row])
+    return out
 
 
 def _degenerate(data):
-    aa, cc, bc = data[:, 9], data[:, 10], data[:, 11]
+    aa, cc, bc = data[9], data[10], data[11]
     return aa * cc - bc * bc <= _DEGENERATE_SIN2 * aa * cc
 
 
@@ -97,8 +117,8 @@ def _buffers():
 
 
 def _evaluate(points, rows, data, degenerate, tri):
-    """Squared distance and barycentric ``(v, w)`` of ``points[rows]`` (points (N, 3)) on
-    triangles ``tri`` (rows of ``data`` (M, 12)), in chunks gathered one at a time so that
+    """Squared distance and barycentric ``(v, w)`` of ``points[:, rows]`` (points (3, N)) on
+    triangles ``tri`` (columns of ``data`` (12, M)), in chunks gathered one at a time so that
     nothing larger than a chunk leaves the cache. Returns new arrays ``(d2, v, w)``, each (K,)."""
     n = len(tri)
     d2, v, w = np.empty(n), np.empty(n), np.empty(n)
@@ -106,7 +126,7 @@ def _evaluate(points, rows, data, degenerate, tri):
         hi = min(lo + _CHUNK, n)
         ids = tri[lo:hi]
         d2[lo:hi], v[lo:hi], w[lo:hi] = _closest(
-            points[rows[lo:hi]].T, np.ascontiguousarray(np.take(data, ids, axis=0).T), degenerate[ids]
+            np.take(points, rows[lo:hi], axis=1), np.take(data, ids, axis=1), degenerate[ids]
         )
     return d2, v, w
 
@@ -213,50 +233,59 @@ def _closest_on_edges(ap, ab, ac):
     return v, w
 
 
-def _enclosing_balls(a, b, c):
-    """Smallest ball around each triangle: centre as barycentric ``(v, w)`` and radius.
+def _enclosing_balls(data):
+    """Smallest ball around each triangle (``data`` (12, M), see ``_triangle_data``): centre as
+    barycentric ``(v, w)`` and radius (the largest distance from the centre to a corner).
 
     Acute triangles: the circumcircle; right, obtuse and degenerate ones: the longest edge's
     midpoint. Tighter than the centroid ball, so fewer candidates per query.
     """
-    la, lb, lc = (np.einsum("ij,ij->i", x, x) for x in (c - b, a - c, b - a))  # |bc|^2, |ca|^2, |ab|^2
+    ab, ac = data[3:6], data[6:9]
+    bc = ac - ab
+    la, lb, lc = np.einsum("ij,ij->j", bc, bc), data[10], data[9]  # |bc|^2, |ca|^2, |ab|^2
     wa, wb, wc = la * (lb + lc - la), lb * (lc + la - lb), lc * (la + lb - lc)
     total = wa + wb + wc
     acute = (wa > 0) & (wb > 0) & (wc > 0) & (total > 0)
-    v = np.zeros(len(a))
-    w = np.zeros(len(a))
+    v = np.zeros(len(la))
+    w = np.zeros(len(la))
     with np.errstate(divide="ignore", invalid="ignore"):
         v[acute], w[acute] = wb[acute] / total[acute], wc[acute] / total[acute]
     longest = np.argmax(np.stack([la, lb, lc]), axis=0)  # edge opposite a, b or c
     mid = ~acute
     v[mid] = np.choose(longest[mid], [0.5, 0.0, 0.5])
     w[mid] = np.choose(longest[mid], [0.5, 0.5, 0.0])
-    centre = a + v[:, None] * (b - a) + w[:, None] * (c - a)
-    sq = [np.einsum("ij,ij->i", q - centre, q - centre) for q in (a, b, c)]
+    off = v * ab + w * ac  # centre - a
+    sq = [np.einsum("ij,ij->j", x, x) for x in (off, ab - off, ac - off)]
     radius = np.sqrt(np.maximum(np.maximum(sq[0], sq[1]), sq[2]))
     return v, w, radius
 
 
-def _proxies(a, b, c):
-    """Proxy points for the tree: (points (P, 3), owner triangle (P,), radius (P,)).
+def _proxies(data):
+    """Proxy points for the tree: (points (P, 3), owner triangle (P,), radius (P,)) of the
+    triangles ``data`` (12, M).
 
     Every point of a triangle lies within its proxies' radius of one of them: the centre of its
     smallest enclosing ball, or, for a triangle larger than ``_SPLIT_RADIUS`` x the median, the
     ball centres of its ``s x s`` similar sub-triangles (radius ``r / s``).
     """
-    bv, bw, radius = _enclosing_balls(a, b, c)
-    ab, ac = b - a, c - a
+    bv, bw, radius = _enclosing_balls(data)
     limit = _SPLIT_RADIUS * max(float(np.median(radius)), 1e-300)
     splits = np.clip(np.ceil(radius / limit), 1, _MAX_SPLIT).astype(np.int64)
     points, owners, radii = [], [], []
     for s in np.unique(splits):
         tri = np.flatnonzero(splits == s)
+        a, ab, ac = (np.take(data[k : k + 3], tri, axis=1).T for k in (0, 3, 6))
+        if s == 1:  # the ball centres themselves
+            points.append(a + bv[tri, None] * ab + bw[tri, None] * ac)
+            owners.append(tri)
+            radii.append(radius[tri])
+            continue
         i, j = np.divmod(np.arange(s * s), s)
         up, down = i + j <= s - 1, i + j <= s - 2
         # sub-triangle (i, j) up: corners (i, j) + unit triangle; down: (i+1, j+1) - unit triangle
         sv = (np.r_[i[up], i[down] + 1][None, :] + np.r_[1.0 * up[up], -1.0 * down[down]][None, :] * bv[tri, None]) / s
         sw = (np.r_[j[up], j[down] + 1][None, :] + np.r_[1.0 * up[up], -1.0 * down[down]][None, :] * bw[tri, None]) / s
-        pts = a[tri, None, :] + sv[..., None] * ab[tri, None, :] + sw[..., None] * ac[tri, None, :]
+        pts = a[:, None, :] + sv[..., None] * ab[:, None, :] + sw[..., None] * ac[:, None, :]
         points.append(pts.reshape(-1, 3))
         owners.append(np.repeat(tri, sv.shape[1]))
         radii.append(np.repeat(radius[tri] / s, sv.shape[1]))
@@ -280,20 +309,23 @@ class Surface:
         v.flags.writeable = False
         f.flags.writeable = False
         self.vertices, self.faces = v, f
-        a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        a, b, c = (np.take(v, f[:, k], axis=0) for k in range(3))  # (np.take: 3x faster than v[f[:, k]])
         self._data = _triangle_data(a, b, c)
         self._degenerate = _degenerate(self._data)
-        cross = np.cross(self._data[:, 3:6], self._data[:, 6:9])  # (b - a) x (c - a), computed once
+        cross = np.cross(self._data[3:6].T, self._data[6:9].T)  # (b - a) x (c - a), computed once
         norm = np.linalg.norm(cross, axis=1)
-        self.face_normals = np.where(norm[:, None] > 0, cross / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
+        self.face_normals = cross / np.where(norm > 0, norm, 1.0)[:, None]
+        self.face_normals[norm == 0] = 0.0
         self.vertex_normals = _mesh.vertex_normals(v, f, face_cross=cross)
         self._vertex_ids = np.flatnonzero(_mesh.referenced_vertices(f, len(v)))  # = np.unique(f), faster
-        used = v[self._vertex_ids]
-        self.bounds = (used.min(axis=0), used.max(axis=0))
+        used = np.take(v.T, self._vertex_ids, axis=1)  # (3, U): reductions along rows are faster
+        self.bounds = (used.min(axis=1), used.max(axis=1))
         self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
-        proxies, self._owner, self._radius = _proxies(a, b, c)
+        proxies, self._owner, self._radius = _proxies(self._data)
         self.cover = float(self._radius.max())
-        self._tree = cKDTree(proxies, leafsize=32)  # ball passes of far points: 15 % less tree time than 16
+        # leaves of 32: ball passes of far points take 15 % less tree time than with 16; the
+        # sliding-midpoint split (not balanced) builds in 60 % of the time and queries as fast
+        self._tree = cKDTree(proxies, leafsize=32, balanced_tree=False)
         # first-pass candidates: the proxies within 1.25 x cover on a flat patch (an estimate;
         # exactness does not depend on it; 1.5 x certifies a few more points but costs more
         # tree time than they save)
@@ -303,6 +335,8 @@ class Surface:
         self._k_start = min(k, len(proxies))
         self._vertex_tree = self._boundary_vertex = self._boundary_edge = None
         self._rings = self._neighbour_vertices = None
+        self._grid = None
+        self._queried = 0  # points of the certified queries so far (see _count_query)
         self._border_data()  # part of the index: partial ICP reads them on every match
         self.vertex_tree  # noqa: B018
         self.vertex_rings  # noqa: B018
@@ -312,6 +346,46 @@ class Surface:
     def triangle_count(self) -> int:
         return len(self.faces)
 
+    def prepare_for_queries(self, cell: float | None = None, band: float | None = None):
+        """Build the candidate grid (``surface_grid.CandidateGrid``) that answers exact closest-point
+        queries near the surface without a tree pass; returns it. Worth it for a surface that
+        answers many queries (a gallery face matched against every probe), not for one
+        registration. ``cell``: the cube side (default ``_GRID_CELL`` x the mean edge length),
+        ``band``: cells whose centre is within it of the surface are kept (default
+        ``_GRID_BAND`` x cover). The answers are the same as without it (ties between equally
+        near triangles: the lowest id)."""
+        from .surface_grid import CandidateGrid
+
+        if cell is None:
+            ab, ac = self._data[3:6], self._data[6:9]
+            edges = [np.sqrt(np.einsum("ij,ij->j", x, x)) for x in (ab, ac, ac - ab)]
+            cell = _GRID_CELL * float(np.mean(edges))
+        band = _GRID_BAND * self.cover if band is None else band
+        if not (np.isfinite(cell) and cell > 0 and np.isfinite(band) and band >= 0):
+            raise ValueError(f"cell must be > 0 and band >= 0, got {cell!r} and {band!r}")
+        bv, bw, self._ball_radius = _enclosing_balls(self._data)
+        self._ball_centres = self._data[0:3] + bv * self._data[3:6] + bw * self._data[6:9]
+        self._grid = None  # its build queries the tree
+        self._grid = CandidateGrid(self, cell, band, self._evaluate_pairs)
+        return self._grid
+
+    def _evaluate_pairs(self, points, rows, tri):
+        """``_evaluate`` of the pairs (column ``rows[i]`` of ``points`` (3, N), triangle ``tri[i]``)."""
+        return _evaluate(points, rows, self._data, self._degenerate, tri)
+
+    @property
+    def grid(self):
+        """The candidate grid, or None until ``prepare_for_queries`` (called by the surface itself
+        once its certified queries have asked for ``_GRID_AFTER`` points per triangle)."""
+        return self._grid
+
+    def _count_query(self, points: int):
+        """A certified query of ``points`` points (``closest_points``, ``SurfaceWalker.exact``): the
+        grid is built once they add up to ``_GRID_AFTER`` per triangle."""
+        self._queried += points
+        if self._grid is None and self._queried >= _GRID_AFTER * len(self.faces):
+            self.prepare_for_queries()
+
     @property
     def vertex_tree(self):
         """cKDTree of the vertices triangles use (``vertex_ids`` maps its rows to vertex indices),
@@ -320,7 +394,7 @@ class Surface:
         if self._vertex_tree is None:
             from scipy.spatial import cKDTree
 
-            self._vertex_tree = cKDTree(self.vertices[self._vertex_ids])
+            self._vertex_tree = cKDTree(self.vertices[self._vertex_ids], balanced_tree=False)  # see _tree
         return self._vertex_tree
 
     def nearest_vertices(self, points) -> tuple[np.ndarray, np.ndarray]:
@@ -347,12 +421,14 @@ class Surface:
         columns = self._vertex_columns  # (3, V): one gather per coordinate, several times faster than rows
         start = np.asarray(start, dtype=np.int64)
         near = start.copy()
-        diff = points - self.vertices[near]
+        diff = points - np.take(self.vertices, near, axis=0)  # (np.take: 3x faster than rows by index)
         d2 = np.einsum("ij,ij->i", diff, diff)
-        active = np.arange(len(points))
-        coords = points.T
+        # a point nearer to its vertex than half the vertex's shortest edge is nearer to it than
+        # to any neighbour (triangle inequality): it stays, without a walk
+        active = np.flatnonzero(d2 >= np.take(self._stay2, near))
+        coords = np.ascontiguousarray(points.T)
         for _ in range(max(int(rounds), 1)):
-            cand = nbrs[near[active]]  # (K, D)
+            cand = np.take(nbrs, near[active], axis=0)  # (K, D)
             cd2 = np.zeros(cand.shape)
             for axis in range(3):
                 gap = np.take(columns[axis], cand)
@@ -392,6 +468,12 @@ class Surface:
             table[e[:, 0], np.arange(len(e)) - start[e[:, 0]]] = e[:, 1]
             table.flags.writeable = False
             self._neighbour_vertices = table
+            # squared half of each vertex's shortest edge, a little less (see walk_vertices)
+            length = np.linalg.norm(self.vertices[lo] - self.vertices[hi], axis=1)
+            shortest = np.full(len(self.vertices), np.inf)
+            np.minimum.at(shortest, lo, length)
+            np.minimum.at(shortest, hi, length)
+            self._stay2 = np.square(0.5 * (1.0 - 1e-6) * shortest)
             self._vertex_columns = np.ascontiguousarray(self.vertices.T)
         return self._neighbour_vertices
 
@@ -418,8 +500,9 @@ class Surface:
     def _border_data(self):
         if self._boundary_vertex is None:
             f = self.faces
-            e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-            key = e[:, 0] * np.int64(len(self.vertices)) + e[:, 1]  # one integer per undirected edge
+            start, end = f.T.ravel(), f[:, [1, 2, 0]].T.ravel()  # edges ab, bc, ca of every triangle
+            # one integer per undirected edge: smaller vertex index x V + larger
+            key = np.minimum(start, end) * np.int64(len(self.vertices)) + np.maximum(start, end)
             # np.unique(key, return_inverse=True, return_counts=True) from one stable sort, which
             # is also the corners' order by edge below (np.unique would need a second sort)
             order = np.argsort(key, kind="stable")
@@ -427,12 +510,12 @@ class Surface:
             first = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
             self._edge_keys = ordered[first]
             counts = np.diff(np.r_[first, len(key)])
-            inverse = np.empty(len(key), dtype=np.int64)
-            inverse[order] = np.repeat(np.arange(len(first)), counts)
-            edge = (counts[inverse] == 1).reshape(3, -1).T  # (M, 3): edges ab, bc, ca
+            single = np.empty(len(key), dtype=bool)
+            single[order] = np.repeat(counts == 1, counts)  # the edge's count is 1, by corner
+            edge = single.reshape(3, -1).T  # (M, 3): edges ab, bc, ca
             # the triangle across each edge shared by exactly two (itself elsewhere)
             m = len(f)
-            pairs = order[np.flatnonzero(counts[inverse[order]] == 2)].reshape(-1, 2)
+            pairs = order[np.repeat(counts == 2, counts)].reshape(-1, 2)
             across = np.tile(np.arange(m), 3)
             across[pairs[:, 0]], across[pairs[:, 1]] = pairs[:, 1] % m, pairs[:, 0] % m
             neighbours = across.reshape(3, -1).T.copy()
@@ -443,6 +526,8 @@ class Surface:
             vertex[f[:, [1, 2]][edge[:, 1]]] = True
             vertex[f[:, [2, 0]][edge[:, 2]]] = True
             self._boundary_edge, self._boundary_vertex = edge, vertex
+            corner = np.take(vertex, f)
+            self._border_triangle = corner[:, 0] | corner[:, 1] | corner[:, 2]  # a corner on the border
 
     @property
     def triangle_neighbours(self) -> np.ndarray:
@@ -455,18 +540,25 @@ class Surface:
         """(K,) bool: the surface points at barycentric ``(v, w)`` of ``triangle_ids`` (closest points,
         as the region method clamps them onto edges and corners exactly) lie on an open border: on a
         boundary edge, or at a boundary vertex. Beyond a border the residual to such a point runs
-        along the surface rather than across it."""
+        along the surface rather than across it. Only the triangles with a corner on the border are
+        looked at (a boundary edge has both ends there)."""
         self._border_data()
+        out = np.zeros(len(triangle_ids), dtype=bool)
+        rows = np.flatnonzero(np.take(self._border_triangle, triangle_ids))
+        if not len(rows):
+            return out
+        t, v, w = triangle_ids[rows], v[rows], w[rows]
         eps = 1e-9
         ab, ac, bc = w <= eps, v <= eps, v + w >= 1.0 - eps
-        edge, vertex, f = self._boundary_edge[triangle_ids], self._boundary_vertex, self.faces[triangle_ids]
+        edge, vertex, f = self._boundary_edge[t], self._boundary_vertex, self.faces[t]
         on_edge = (ab & edge[:, 0]) | (bc & edge[:, 1]) | (ac & edge[:, 2])
         at_vertex = (ab & ac & vertex[f[:, 0]]) | (ab & bc & vertex[f[:, 1]]) | (ac & bc & vertex[f[:, 2]])
-        return on_edge | at_vertex
+        out[rows] = on_edge | at_vertex
+        return out
 
     def _point_at(self, triangle_ids, v, w):
         """Points at barycentric ``(v, w)`` of triangles: ``a + v ab + w ac`` (K, 3)."""
-        d = self._data[triangle_ids].T
+        d = np.take(self._data, triangle_ids, axis=1)
         return (d[0:3] + v * d[3:6] + w * d[6:9]).T
 
     def closest_points(self, points, hint=None):
@@ -479,6 +571,7 @@ class Surface:
         the answer is the same.
         """
         p = as_points(points)
+        self._count_query(len(p))
         q = _Query(self, p)
         if hint is not None:
             hint = np.asarray(hint, dtype=np.int64)
@@ -487,7 +580,8 @@ class Surface:
             q.consider(np.arange(len(p)), hint)
             hit = q.run_hinted()
         else:
-            hit = q.run()
+            left = q.run_grid()
+            hit = q.run(left) if len(left) else q.hits
         return hit.closest(self), np.sqrt(hit.d2), hit.tri
 
     def closest_points_and_normals(self, points):
@@ -581,6 +675,7 @@ class _Query:
     def __init__(self, surface: Surface, points: np.ndarray, slack=None):
         self.s = surface
         self.p = points
+        self.pt = np.ascontiguousarray(points.T)  # (3, N): what triangle evaluations gather from
         n = len(points)
         self.hits = _Hits(n)
         self.exact = np.zeros(n, dtype=bool)  # the point's answer is certified
@@ -592,16 +687,23 @@ class _Query:
 
     def consider(self, rows, tri):
         """Evaluate the pairs (point ``rows[i]``, triangle ``tri[i]``) and keep each point's
-        improvement (rows may repeat). Returns the pairs' squared distances."""
+        improvement (rows may repeat; an equally near triangle of lower id counts as one).
+        Returns the pairs' squared distances."""
         s, h = self.s, self.hits
-        d2, v, w = _evaluate(self.p, rows, s._data, s._degenerate, tri)
+        d2, v, w = _evaluate(self.pt, rows, s._data, s._degenerate, tri)
         if len(rows):
             best = h.d2.copy()
             np.minimum.at(best, rows, d2)
-            win = np.flatnonzero((d2 < h.d2[rows]) & (d2 == best[rows]))
+            # the nearest, and of equally near triangles the lowest id (as the candidate grid)
+            win = np.flatnonzero((d2 == best[rows]) & ((d2 < h.d2[rows]) | (tri < h.tri[rows])))
             pick = np.full(len(h.d2), -1)
-            pick[rows[win]] = win  # one winning pair per point, even on ties
+            pick[rows[win]] = win  # one winning pair per point
             r = np.flatnonzero(pick >= 0)
+            if len(r) < len(win):  # several for one point: the lowest triangle id
+                lowest = np.full(len(h.d2), np.iinfo(np.int64).max)
+                np.minimum.at(lowest, rows[win], tri[win])
+                win = win[tri[win] == lowest[rows[win]]]
+                pick[rows[win]] = win
             j = pick[r]
             h.d2[r], h.tri[r], h.v[r], h.w[r] = d2[j], tri[j], v[j], w[j]
         return d2
@@ -685,32 +787,53 @@ class _Query:
 
     def run_hinted(self):
         """Exact answers for every point once ``hits`` hold a good upper bound of each distance
-        (a hint): the points whose bound is under ``_HINT_NEAR x cover`` in one k-nearest pass
-        bounded at ``(1 + _HINT_NEAR) cover`` (certified when it holds fewer than ``k`` proxies:
-        it then holds every proxy that can beat the bound), the others and the rest in one ball
-        pass over the proxies within their best distance + cover. Array results instead of a
-        ball pass's lists: half the tree time of one ball pass over all."""
-        s = self.s
-        n = len(self.p)
-        reach_near = (1.0 + _HINT_NEAR) * s.cover
-        near = np.flatnonzero(self.hits.d2 <= (_HINT_NEAR * s.cover) ** 2)
-        rest = np.setdiff1d(np.arange(n), near, assume_unique=True)
-        if len(near):
-            k = min(_HINT_K, len(s._owner))
-            dist, idx = s._tree.query(self.p[near], k=k, distance_upper_bound=reach_near)
-            dist, idx = dist.reshape(len(near), k), idx.reshape(len(near), k)
-            found = np.isfinite(dist)
-            rows, col = np.nonzero(found)
-            entry_rows, idx = near[rows], idx[rows, col]
-            lower = dist[rows, col] - s._radius[idx]
-            self.consider_near(entry_rows, idx, lower)
-            full = found[:, -1] if k < len(s._owner) else np.zeros(len(near), dtype=bool)
-            rest = np.union1d(rest, near[full])
+        (a hint, its triangle evaluated): by tiers of that bound (``_HINT_TIERS``), the points
+        whose bound is under ``f x cover`` in one k-nearest pass bounded at ``(1 + f) cover``
+        (certified when it holds fewer than ``k`` proxies: it then holds every proxy that can
+        beat the bound; the others go on to the next tier), the rest in one ball pass over the
+        proxies within their best distance + cover. Array results instead of a ball pass's
+        lists, and a tight bound for the many points nearly on the surface: about half the tree
+        time of one ball pass over all."""
+        s, h = self.s, self.hits
+        left = np.zeros(len(self.p), dtype=bool)
+        left[self.run_grid()] = True
+        for fraction, k in _HINT_TIERS:
+            rows = np.flatnonzero(left & (h.d2 <= (fraction * s.cover) ** 2))
+            if not len(rows):
+                continue
+            k = min(k, len(s._owner))
+            dist, idx = s._tree.query(self.p[rows], k=k, distance_upper_bound=(1.0 + fraction) * s.cover)
+            dist, idx = dist.reshape(len(rows), k), idx.reshape(len(rows), k)
+            # certified: fewer than k proxies within the bound (all of them, then)
+            done = rows[~np.isfinite(dist[:, -1])] if k < len(s._owner) else rows
+            flat = np.flatnonzero(np.isfinite(dist.ravel()))
+            entry_rows, idx, dist = rows[flat // k], idx.ravel()[flat], dist.ravel()[flat]
+            other = np.flatnonzero(s._owner[idx] != h.tri[entry_rows])  # the hint is evaluated already
+            entry_rows, idx = entry_rows[other], idx[other]
+            self.consider_near(entry_rows, idx, dist[other] - s._radius[idx])
+            left[done] = False
+        rest = np.flatnonzero(left)
         if len(rest):
-            reach = np.sqrt(self.hits.d2[rest]) + s.cover * (1.0 + 1e-9)
+            reach = np.sqrt(h.d2[rest]) + s.cover * (1.0 + 1e-9)
             self.search_ball(rest, reach, examined=np.zeros(len(rest)))
         self.exact[:] = True
         return self.hits
+
+    def run_grid(self):
+        """Exact answers from the surface's candidate grid (if built) for the points inside it,
+        the best so far as their upper bounds; returns the rows left (all without a grid)."""
+        grid = self.s._grid
+        if grid is None:
+            return np.arange(len(self.p))
+        from .surface_grid import closest_from_grid
+
+        h = self.hits
+        rows, d2, tri, v, w = closest_from_grid(grid, self.p, self.pt, (h.d2, h.tri, h.v, h.w), self.s._evaluate_pairs)
+        h.d2[rows], h.tri[rows], h.v[rows], h.w[rows] = d2, tri, v, w
+        self.exact[rows] = True
+        left = np.ones(len(self.p), dtype=bool)
+        left[rows] = False
+        return np.flatnonzero(left)
 
     def search_ball(self, rows, reach, examined):
         """Tree pass over ``rows`` with every proxy within ``reach`` (R,): the points are certified
@@ -883,15 +1006,16 @@ class SurfaceWalker:
         s, p = self.surface, as_points(points)
         n = len(p)
         every = np.arange(n)
+        pt = np.ascontiguousarray(p.T)
         if self._tri is None or len(self._tri) != n:
             d2, tri, v, w = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n)
             if start is None:  # the triangle of each point's nearest proxy
-                self._best_of(p, every, s._owner[s._nearest_proxies(p)][:, None], d2, tri, v, w)
+                self._best_of(pt, every, s._owner[s._nearest_proxies(p)][:, None], d2, tri, v, w)
             else:
-                self._best_of(p, every, s.vertex_rings[start], d2, tri, v, w)
+                self._best_of(pt, every, np.take(s.vertex_rings, start, axis=0), d2, tri, v, w)
         else:
             tri = self._tri.copy()
-            d2, v, w = _evaluate(p, every, s._data, s._degenerate, tri)
+            d2, v, w = _evaluate(pt, every, s._data, s._degenerate, tri)
         active = every
         neighbours, rings, faces = s.triangle_neighbours, s.vertex_rings, s.faces
         for _ in range(max(int(rounds), 1)):
@@ -904,20 +1028,34 @@ class SurfaceWalker:
             on_edge = np.flatnonzero(edge >= 0)
             if len(on_edge):
                 rows = active[on_edge]
-                improved.append(self._best_of(p, rows, neighbours[tri[rows], edge[on_edge]][:, None], d2, tri, v, w))
+                improved.append(self._best_of(pt, rows, neighbours[tri[rows], edge[on_edge]][:, None], d2, tri, v, w))
             at_corner = np.flatnonzero(corner >= 0)
             if len(at_corner):
                 rows = active[at_corner]
-                improved.append(self._best_of(p, rows, rings[faces[tri[rows], corner[at_corner]]], d2, tri, v, w))
+                improved.append(self._best_of(pt, rows, np.take(rings, faces[tri[rows], corner[at_corner]], axis=0), d2, tri, v, w))
             active = np.concatenate(improved) if improved else active[:0]
             if not len(active):
                 break
         self._tri = tri
+        self._last = p, d2, tri, v, w
         return s._point_at(tri, v, w), np.sqrt(d2), tri, v, w
 
+    def exact(self):
+        """Certified exact ``(closest (N, 3), distances (N,), triangle_ids (N,))`` of the last
+        call's points: ``Surface.closest_points`` with the walk's triangles as the hint, whose
+        evaluations the walk has already done."""
+        p, d2, tri, v, w = self._last
+        self.surface._count_query(len(p))
+        q = _Query(self.surface, p)
+        h = q.hits
+        h.d2[:], h.tri[:], h.v[:], h.w[:] = d2, tri, v, w
+        hit = q.run_hinted()
+        return hit.closest(self.surface), np.sqrt(hit.d2), hit.tri
+
     def _best_of(self, p, rows, cand, d2, tri, v, w):
-        """Evaluate the candidate triangles ``cand`` (K, D) of points ``rows`` (K,), keep each
-        point's best where it beats ``d2`` (arrays updated in place); returns the rows improved."""
+        """Evaluate the candidate triangles ``cand`` (K, D) of points ``rows`` (K,), columns of ``p``
+        (3, N); keep each point's best where it beats ``d2`` (arrays updated in place); returns the
+        rows improved."""
         s = self.surface
         width = cand.shape[1]
         cd2, cv, cw = _evaluate(p, np.repeat(rows, width), s._data, s._degenerate, cand.ravel())

@@ -181,9 +181,10 @@ def partial_icp(
     sideways = 0.0 if border_pairs_steer else _SIDEWAYS_COS  # 0: no border pair counts as beyond
 
     def step_from(q, closest, dist, normals, pairs):
+        q, closest = np.take(q, pairs, axis=0), np.take(closest, pairs, axis=0)  # 3x faster than q[pairs]
         if step == "point_to_plane":
-            return _point_to_plane_step(q[pairs], closest[pairs], dist[pairs], normals[pairs])
-        return rigid.kabsch(q[pairs], closest[pairs])
+            return _point_to_plane_step(q, closest, dist[pairs], np.take(normals, pairs, axis=0))
+        return rigid.kabsch(q, closest)
 
     # coarse start: steps on a subsample (all of a small probe) paired with nearest vertices,
     # point-to-plane on their normals, until the pose moves less than the exact steps refine
@@ -228,7 +229,7 @@ def partial_icp(
             break  # far from the surface and hardly approaching it: no overlap, decided now
         if iteration == max_iterations - coarse_steps:
             break
-        normals = surface.face_normals[tri]
+        normals = np.take(surface.face_normals, tri, axis=0)
         beyond = surface.on_border(tri, v, w) & _sideways(q - closest, normals, dist, sideways)
         pairs = _steering(kept, dist, beyond, surface.cover)
         d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
@@ -242,9 +243,9 @@ def partial_icp(
     # the final pose: exact distances of every point, and E and the kept pairs from them
     if not evaluated:  # a step or an undone jump after the last evaluation
         q = rigid.apply(p, rotation, translation)
-        closest, dist, tri, v, w = walker.closest_points(q)
+        walker.closest_points(q)
         history.append(None)
-    closest, dist, tri = surface.closest_points(q, hint=tri)
+    closest, dist, tri = walker.exact()  # = surface.closest_points(q, hint=the walk's triangles)
     kept = select(dist)
     history[-1] = _rms(dist[kept])
     if history[-1] > limit:
@@ -268,14 +269,26 @@ def _steering(kept, dist, border, cover):
     itself; point-to-point steps converge slowly without them). E and the kept set are unchanged.
     Every kept pair steers while their median distance exceeds ``_NEAR`` x ``cover``: a probe that
     far off is pulled in as by classic ICP (near pairs alone would leave it stranded)."""
-    if len(kept) < 3 or np.median(dist[kept]) > _NEAR * cover:
+    if len(kept) < 3 or _median(dist[kept]) > _NEAR * cover:
         return kept  # still far off: every pair pulls the probe in, as in classic ICP
     inner = kept[~border[kept]]
     if len(inner) < 3:
         return kept
     d = dist[inner]
-    near = inner[d <= max(_REJECT_SIGMAS * 1.4826 * float(np.median(d)), _REJECT_FLOOR * cover)]
+    near = inner[d <= max(_REJECT_SIGMAS * 1.4826 * _median(d), _REJECT_FLOOR * cover)]
     return near if len(near) >= 3 else inner
+
+
+def _median(x) -> float:
+    """``np.median`` of a non-empty 1-D array, the same value from one partition (a quarter of the
+    time: np.median's generic path dominates at ICP's sizes)."""
+    k = len(x) // 2
+    if len(x) % 2:
+        return float(np.partition(x, k)[k])
+    part = np.partition(x, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2)
+
+
 def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):
     n = len(dist)
     return IcpResult(
@@ -316,7 +329,8 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
             nearest = surface.vertex_ids[rows]
         else:  # the last step's vertices are near: walk from them
             gap, nearest = surface.walk_vertices(q, nearest)
-        n, diff = normals[nearest], q - vertices[nearest]
+        n, at = np.take(normals, nearest, axis=0), np.take(vertices, nearest, axis=0)
+        diff = q - at
         along = np.einsum("ij,ij->i", diff, n)
         on_border = border[nearest]
         # beyond a border vertex or far from the surface: the vertex itself, the residual along
@@ -324,8 +338,10 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
         on_border &= _sideways(diff, n, gap, sideways)
         direct = on_border | (gap > _NEAR * surface.cover)
         dist = np.where(direct, gap, np.abs(along))
-        target = np.where(direct[:, None], vertices[nearest], q - along[:, None] * n)
-        n = np.where(direct[:, None], diff / np.maximum(gap, 1e-300)[:, None], n)
+        target = q - along[:, None] * n
+        rows = np.flatnonzero(direct)  # (masked assignment: np.where broadcast over (N, 3) costs 5x more)
+        target[rows] = at[rows]
+        n[rows] = diff[rows] / np.maximum(gap[rows], 1e-300)[:, None]
         kept = select(dist)
         e = _rms(dist[kept])
         back = accelerator.overshot(e)
@@ -500,9 +516,11 @@ def _point_to_plane_step(q, c, d, face_normals):
     microseconds.) The Jacobian is filled column by column and reduced by one matrix product:
     ``np.cross`` and ``einsum`` reductions cost several times more at these sizes.
     """
-    q, diff = q.T.copy(), (q - c).T  # (3, K) rows: contiguous operands for every operation below
+    q, diff = q.T.copy(), np.subtract(q.T, c.T)  # (3, K) rows: contiguous operands for every operation below
     ok = d > 1e-12 * max(1.0, float(np.abs(c).max()))
-    normals = np.where(ok, diff / np.where(ok, d, 1.0), face_normals.T)
+    normals = diff / np.where(ok, d, 1.0)
+    bad = np.flatnonzero(~ok)
+    normals[:, bad] = face_normals.T[:, bad]
     centre = q.sum(axis=1) / len(d)
     arm = q - centre[:, None]
     scale = float(np.sqrt(np.einsum("ij,ij->", arm, arm) / len(d))) or 1.0
