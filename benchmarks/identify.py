@@ -68,9 +68,11 @@ def timed_ranks(matcher, probes, scoring, pruning):
     return rankings, float(np.median([r.seconds for r in rankings]))
 
 
-def comparison_cost(model, count, p_rates, seed, baseline=None):
+def comparison_cost(model, count, p_rates, seed, baseline=None, grids=True):
     """Median and 90th percentile CPU seconds of one probe-vs-gallery-face ``partial_icp``, per p-rate;
-    with ``baseline`` (a git revision) also its code's, and the median time ratio and E change."""
+    with ``baseline`` (a git revision) also its code's, and the median time ratio and E change.
+    ``grids``: the gallery faces' candidate grids are built first (``Surface.prepare_for_queries``,
+    where the code has it), as a face that answers every probe of a protocol builds its own."""
     import importlib
 
     subjects = max(2, count // 4)
@@ -87,7 +89,11 @@ def comparison_cost(model, count, p_rates, seed, baseline=None):
     for package in packages:
         surface = importlib.import_module(f"{package}.core.geometry.surface")
         icp = importlib.import_module(f"{package}.core.registration.icp").partial_icp
-        codes.append((icp, [surface.Surface(v, f) for v, f in meshes]))
+        surfaces = [surface.Surface(v, f) for v, f in meshes]
+        if grids and hasattr(surface.Surface, "prepare_for_queries"):
+            for s in surfaces:
+                s.prepare_for_queries()
+        codes.append((icp, surfaces))
         icp(pairs[0][0], codes[-1][1][0], p_rates[0])  # warm-up
     out = {}
     for p_rate in p_rates:
@@ -123,12 +129,15 @@ def main():
     ap.add_argument("--comparisons", type=int, default=0, help="time N single comparisons instead (see above)")
     ap.add_argument("--seed", type=int, default=5, help="--comparisons: faces from this seed (5: held-out)")
     ap.add_argument("--baseline", help="--comparisons: also time this git revision's code, in the same process")
+    ap.add_argument("--no-grids", action="store_true",
+                    help="--comparisons: leave the faces' candidate grids unbuilt (a face seen by few probes)")
     args = ap.parse_args()
     model = load_face_model(ICT)
     if args.comparisons:
         cost, probe_n, face_n = comparison_cost(model, args.comparisons, [args.p_rate, "auto"], args.seed,
-                                                args.baseline)
-        print(f"one comparison: probe of {probe_n} points onto a gallery face of {face_n} vertices (index prebuilt), "
+                                                args.baseline, grids=not args.no_grids)
+        print(f"one comparison: probe of {probe_n} points onto a gallery face of {face_n} vertices (index prebuilt"
+              f"{'' if args.no_grids else ', candidate grid built'}), "
               f"{args.comparisons} pairs, seed {args.seed}")
         extra = f" {args.baseline + ' ms':>14} {'ratio':>6} {'|dE|/E median / max':>20}" if args.baseline else ""
         print(f"{'p-rate':>8} {'median CPU ms':>14} {'p90 CPU ms':>11} {'converged':>10}" + extra)
