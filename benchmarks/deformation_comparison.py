@@ -17,7 +17,8 @@ error is the RMS over the reference vertices the scanner saw (within 1 mm of the
 recovered motion ``s R (y + v) + t`` against the true one. "zero field" is the true similarity
 with no field, "sim-only" the method's own similarity with no field, "along surface" the part of
 the true field along the reference surface after its best similarity is taken out (a field along
-the normals cannot follow it, and the surfaces' shape hardly shows it). Development seeds 0.. were
+the normals cannot follow it; the 3-D surface fit recovers it where the surface is curved), "S=30 normal"
+CPD-MM with the EM's field along the normals alone (``field="normal"``, no 3-D surface fit). Development seeds 0.. were
 used to choose the method's parameters; held-out seeds 1000.. (other identities, bumps, poses)
 were not looked at until the method was fixed.
 
@@ -156,7 +157,8 @@ def sliding_floor(ref, truth, seen, similarity):
 def partial(split, pairs, bases):
     """The partial-scan table of one split on both models; rows as dicts."""
     methods = [("icp", {"method": "icp"}), ("cpd", {"method": "cpd"})] + [
-        (f"cpd-mm S={b}", {"method": "cpd-mm", "bases": b}) for b in bases]
+        (f"cpd-mm S={b}", {"method": "cpd-mm", "bases": b}) for b in bases] + [
+        (f"S={bases[-1]} normal", {"method": "cpd-mm", "bases": bases[-1], "field": "normal"})]
     rows = []
     for name in MODELS:
         if not MODELS[name].exists():

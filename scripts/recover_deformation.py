@@ -2,7 +2,7 @@
 
     python scripts/recover_deformation.py --reference REF --scan SCAN [SCAN ...] --out DIR --json OUT.json
         [--bases S] [--weight symmetric|cotangent|uniform|distance] [--method cpd-mm|cpd|icp]
-        [--beta B] [--lambda L] [--outliers W] [--max-iterations N]
+        [--beta B] [--lambda L] [--outliers W] [--max-iterations N] [--field surface|normal]
 
 Mesh files: .ply/.obj/.stl (read through Blender's importers, file coordinates kept; millimetres
 for the reference). Per scan, written to ``--out``:
@@ -34,7 +34,7 @@ import numpy as np
 import _cli
 
 from facerecon.core.deformation import deformation
-from facerecon.core.deformation.options import DEFAULTS, METHODS, WEIGHTS
+from facerecon.core.deformation.options import DEFAULTS, FIELDS, METHODS, WEIGHTS
 from facerecon.core.geometry import rigid
 
 
@@ -59,6 +59,9 @@ def parse_args(argv):
     p.add_argument("--outliers", type=_outliers, default=DEFAULTS.w,
                    help="uniform outlier weight w in [0, 1), or 'auto' to estimate it (default %(default)s)")
     p.add_argument("--max-iterations", type=int, default=DEFAULTS.max_iterations)
+    p.add_argument("--field", choices=FIELDS, default=DEFAULTS.field,
+                   help="surface: the CPD field refined in 3-D on the scan surface; normal: along the "
+                        "reference's normals only (default %(default)s)")
     args = p.parse_args(argv)
     if args.bases < 1:
         p.error(f"--bases must be >= 1, got {args.bases}")
@@ -91,7 +94,8 @@ def main(argv):
         try:
             res = deformation.recover_deformation(
                 ref_v, ref_f, scan_v, scan_f, method=args.method, bases=args.bases, weight=args.weight,
-                beta=args.beta, lam=args.lam, w=args.outliers, max_iterations=args.max_iterations)
+                beta=args.beta, lam=args.lam, w=args.outliers, max_iterations=args.max_iterations,
+                field=args.field)
         except ValueError as exc:
             raise ValueError(f"{path.name}: {exc}") from None
         seconds = time.perf_counter() - t0
@@ -134,6 +138,7 @@ def main(argv):
         "reference": args.reference, "reference_vertices": len(ref_v), "method": args.method,
         "bases": args.bases if args.method == "cpd-mm" else None, "weight": args.weight,
         "beta": args.beta, "lambda": args.lam, "outliers": args.outliers,
+        "field": args.field if args.method != "icp" else None,
         "max_placed_gap": deformation.MAX_PLACED_GAP, "scans": results})
     if refused:
         raise ValueError(f"{len(refused)} of {len(scans)} scans refused; {refused[0]}")

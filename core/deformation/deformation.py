@@ -13,21 +13,31 @@ more surface than it:
 2. Overlap: the reference vertices whose closest scan point, so placed, lies inside the scan and
    near it have a counterpart (``has_counterpart``, ``counterpart_share``); likewise the scan's.
    Only these are fitted.
-3. Field, in the reference's frame (the scan moved back by the similarity): nonrigid CPD with
-   the field along the reference's normals, ``v_m = n_m (G w)_m`` (``cpd.nonrigid_cpd(normals=)``).
-   A free 3-D field between two differently sampled surfaces slides along them following the
-   sampling density (points of one surface, sampled twice at 4 mm, drift millimetres apart),
-   and a similarity re-estimated in the same EM drifts the same way (the paper's combined model
-   ``sR(Y + GW) + t``); sliding along the surface is what the data cannot tell, so the field has
-   none and the similarity of step 1 stays. Methods (``method=``):
+3. Field, in the reference's frame (the scan moved back by the similarity), in two steps that
+   both methods share:
+
+   a. nonrigid CPD with the field along the reference's normals, ``v_m = n_m (G w)_m``
+      (``cpd.nonrigid_cpd(normals=)``): a free 3-D field between two differently sampled point
+      sets slides along them following the sampling density (points of one surface, sampled twice
+      at 4 mm, drift millimetres apart), so the EM, which sees points, moves along the normals only;
+   b. (``field="surface"``, the default) the full 3-D field refined against the scan's exact
+      surface by point-to-plane nonrigid ICP in the same Gaussian kernel plus a linearised
+      similarity (``surface_fit``, after Amberg et al. 2007), weighted by the reference's vertex
+      areas: the closest point on a triangle mesh does not depend on its sampling, and with a
+      smooth field the motion along the surface is pinned where the normal turns (nose, chin, eye
+      sockets), so the part of the motion along the surface that the shape shows is recovered.
+      ``field="normal"`` stops after a.
+
+   Methods (``method=``):
 
    - ``"cpd-mm"`` (multiscale): the overlaps are split by manifold harmonics with ``bases`` (S)
-     frequencies, ``X_L`` and ``Y_L``; the field ``v_L`` is fitted between the low-pass shapes;
+     frequencies, ``X_L`` and ``Y_L``; the EM of a runs between the low-pass shapes; b refines it
+     on the shapes themselves (the low-pass shapes of two differently bounded meshes disagree near
+     their borders, the meshes do not: fitted on the low-pass shapes, b was off by 1.8-3.8 mm);
      the detail is added back by Eq. 2, ``X_H = s R (Y_H + v_H)``, with the correspondence ``c(m)``
-     the scan surface point closest to the reference vertex moved by ``v_L``: so
-     ``Y + v_L + v_H`` lies on the scan. (The paper finds ``c(m)`` on the low-pass shapes; the
-     low-pass shapes of two differently bounded meshes disagree near their borders.)
-   - ``"cpd"`` (single scale): the same field between the overlaps themselves; ``v = G w n``.
+     the scan surface point closest to the reference vertex moved by the smooth field: so
+     ``Y + v_L + v_H`` lies on the scan (with its noise).
+   - ``"cpd"`` (single scale): a and b between the overlaps themselves, no detail stage.
 4. The vertices without a counterpart take the field's harmonic continuation
    (``overlap.harmonic_extension``), and the best similarity of the field over the vertices with a
    counterpart moves into ``s, R, t`` (``cpd.separate_similarity``): a smooth field can imitate a
@@ -50,6 +60,7 @@ Measures:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,8 +72,9 @@ from ..geometry.mesh import remove_unreferenced, validate_mesh, vertex_normals
 from ..registration import cpd
 from . import harmonics
 from . import overlap as overlap_mod
+from . import surface_fit
 from .similarity import refine_similarity
-from .options import DEFAULTS, METHODS, WEIGHTS
+from .options import DEFAULTS, FIELDS, METHODS, WEIGHTS
 
 MAX_PLACED_GAP = 0.1  # see ``check_plausible``
 MIN_PIECE_FRACTION = overlap_mod.MIN_PIECE_FRACTION  # scan pieces smaller than this share are clutter
@@ -234,7 +246,8 @@ def iter_recover_deformation(
     lam: float = DEFAULTS.lam, w=DEFAULTS.w, rank: int | None = DEFAULTS.rank,
     max_iterations: int = DEFAULTS.max_iterations, tolerance: float = DEFAULTS.tolerance,
     step_tolerance: float = DEFAULTS.step_tolerance, min_sigma: float = DEFAULTS.min_sigma,
-    sample: int = DEFAULTS.sample, rounds: int = DEFAULTS.rounds,
+    sample: int = DEFAULTS.sample, rounds: int = DEFAULTS.rounds, field: str = DEFAULTS.field,
+    fit_beta: float = DEFAULTS.fit_beta, fit_lam: float = DEFAULTS.fit_lam, fit_eps: float = DEFAULTS.fit_eps,
 ):
     """``recover_deformation`` as a generator: yields the estimated fraction done (0..1) between
     steps (an EM converges early, so the fraction can jump), returns the ``DeformationResult``.
@@ -243,13 +256,15 @@ def iter_recover_deformation(
     (a number, or "auto": estimated), ``rank``, ``min_sigma``, ``max_iterations``, ``tolerance``,
     ``step_tolerance``: the CPD parameters (``core.registration.cpd``). ``sample``: points of each
     set the EM runs on (``overlap.voxel_subsample``; 0: all). ``rounds``: field stages, each after the
-    first starting from the similarity refined on the deformed reference. ``overlap``: estimate the mixing
-    weights and fit only the vertices with a counterpart (module doc); False fits everything
-    with equal weights, Myronenko's and the paper's model.
-    Raises ValueError for bad meshes, an unknown method or weight, more bases than the
+    first starting from the similarity refined on the deformed reference. ``field``: "surface" refines
+    the EM's normal field in 3-D on the scan surface with the kernel width ``fit_beta`` (a share of
+    the reference's RMS radius), ``fit_lam`` and ``fit_eps`` (``surface_fit``), "normal" keeps it (module doc).
+    Raises ValueError for bad meshes, an unknown method, weight or field, more bases than the
     smaller mesh has vertices, a reference in more pieces than ``bases``, or (ICP) very different
     sizes.
     """
+    if field not in FIELDS:
+        raise ValueError(f"unknown field {field!r}; choose one of {', '.join(FIELDS)}")
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     if weight not in WEIGHTS:
@@ -299,7 +314,7 @@ def iter_recover_deformation(
         scan_surface = Surface(X, Fx)
         for round_ in range(rounds):
             steps = _field(method, Yo, Fyo, (Xo - t) @ R / s, Fxo, bases, weight, sample,
-                           dict(em, beta=beta, lam=lam, rank=rank))
+                           dict(em, beta=beta, lam=lam, rank=rank, fit=dict(field=field, beta=fit_beta, lam=fit_lam, eps=fit_eps)))
             v_o, v_h, reg = yield from _em(steps, 0.35 + 0.65 * round_ / rounds, 0.35 + 0.65 * (round_ + 1) / rounds)
             iterations, converged = iterations + reg.iterations, converged and reg.converged
             if round_ + 1 < rounds:
@@ -354,11 +369,10 @@ def _piece(V, F, mask):
 
 
 def _field(method, Yo, Fyo, Xb, Fxo, bases, weight, sample, options):
-    """The field stage on the overlaps, the scan ``Xb`` already in the reference's frame: a normal
-    field by CPD between the shapes (cpd) or their low-pass shapes (cpd-mm, then the detail of Eq. 2
-    with ``c(m)`` the closest scan point to the reference with its low-frequency field: the
-    low-pass shapes of two differently bounded meshes disagree near their borders, the meshes do
-    not). A generator like the EM's; returns ``(v_low, v_high, CpdResult)`` on ``Yo``."""
+    """The field stage on the overlaps, the scan ``Xb`` already in the reference's frame (module doc,
+    step 3): a normal field by CPD between the shapes (cpd) or their low-pass shapes (cpd-mm), the
+    3-D surface fit on the shapes, and for cpd-mm the detail of Eq. 2. A generator like the EM's;
+    returns ``(v_low, v_high, CpdResult)`` on ``Yo``."""
     from ..geometry.surface import Surface
 
     if method == "cpd-mm":
@@ -368,9 +382,15 @@ def _field(method, Yo, Fyo, Xb, Fxo, bases, weight, sample, options):
     else:
         A, B = Xb, Yo
     normals = vertex_normals(Yo, Fyo)  # the surface's own normals, also for its low-pass shape
+    fit = options.pop("fit")
     jy, jx = overlap_mod.voxel_subsample(B, sample), overlap_mod.voxel_subsample(A, sample)
     reg = yield from cpd.iter_nonrigid_cpd(A[jx], B[jy], same_frame=True, normals=normals[jy], **options)
     v = reg.displacement_at(B, normals)
+    if fit["field"] == "surface":  # the full 3-D field on the exact surfaces, from the EM's (both methods)
+        basis = surface_fit.KernelBasis.on(Yo, fit["beta"], centres=sample or 1000)
+        done = surface_fit.fit_surface_field(Yo, Surface(Xb, Fxo), basis, start=v, areas=harmonics.mixed_areas(Yo, Fyo),
+                                             lam=fit["lam"], eps=fit["eps"])
+        v, reg = done.displacement, dataclasses.replace(reg, converged=reg.converged and done.converged)
     high = Surface(Xb, Fxo).closest_points(Yo + v)[0] - Yo - v if method == "cpd-mm" else np.zeros_like(v)
     return v, high, reg
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 METHODS = ("cpd-mm", "cpd", "icp")  # the paper's multiscale CPD, single-scale CPD, rigid ICP + closest points
+FIELDS = ("surface", "normal")  # the CPD field refined in 3-D on the scan surface, or the EM's normal field alone
 WEIGHTS = ("symmetric", "cotangent", "uniform", "distance")  # Laplacian edge weights (core.deformation.harmonics)
 
 
@@ -29,6 +30,10 @@ class DeformationOptions:
     step_tolerance: float = 5e-4  # or: registered points moved less than this share of the scan RMS radius
     min_sigma: float = 0.0
     rounds: int = 1  # field stages; the similarity is refined on the deformed reference between them (2: no gain measured)
+    field: str = "surface"  # "normal": the EM's field along the reference's normals only
+    fit_beta: float = 0.3  # kernel width of the 3-D surface fit (core.deformation.surface_fit), share of the RMS radius
+    fit_lam: float = 1e-4  # its regularisation
+    fit_eps: float = 0.001  # its point-to-point share
     sample: int = 1200  # points of each set the EM runs on (0: all); the field is then evaluated everywhere
 
 

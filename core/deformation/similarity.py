@@ -9,7 +9,10 @@ least squares for a small rotation ``w``, translation ``u`` and relative scale c
 ``r_i + (q_i x n_i) . w + n_i . u + d n_i . q_i = 0`` (``r_i`` the signed distance along the scan
 normal ``n_i``, ``q_i`` the point about the pairs' centroid; Chen and Medioni's point-to-plane step
 with Umeyama's scale added). The worst pairs beyond 2.5 robust standard deviations do not steer,
-so a deformed region does not pull the whole face.
+so a deformed region does not pull the whole face. The scale stays within ``MAX_SCALE_CHANGE`` of the
+start's: on a shallow surface a uniform scaling about the centroid moves the points mostly along
+it, so the scale is weakly observed and can drift step by step (a 1,000-point face shrank to 0.73
+in 30 steps), while the mixture's bias it corrects is 0.3-1 %.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from ..geometry import rigid
 from . import overlap
 
 _REJECT_SIGMAS = 2.5
+MAX_SCALE_CHANGE = 0.05
 
 
 def refine_similarity(reference, scan_surface, similarity, *, iterations: int = 30, tolerance: float = 1e-6):
@@ -27,6 +31,7 @@ def refine_similarity(reference, scan_surface, similarity, *, iterations: int = 
     ICP with scale on the reference points with a counterpart (module doc). Stops when a step
     moves the points by less than ``tolerance`` x the reference's RMS radius (placed)."""
     s, R, t = float(similarity[0]), np.asarray(similarity[1], dtype=np.float64), np.asarray(similarity[2], dtype=np.float64)
+    s_lo, s_hi = (1.0 - MAX_SCALE_CHANGE) * s, (1.0 + MAX_SCALE_CHANGE) * s
     Y = np.asarray(reference, dtype=np.float64)
     near = overlap.NEAR_FRACTION * overlap.rms_radius(scan_surface.vertices)
     step = 0
@@ -45,7 +50,7 @@ def refine_similarity(reference, scan_surface, similarity, *, iterations: int = 
         q, n = P[use] - centre, normals[use]
         A = np.column_stack([np.cross(q, n), n, np.einsum("ij,ij->i", n, q)])
         x, *_ = np.linalg.lstsq(A, -r[use], rcond=None)
-        w, u, d = x[:3], x[3:6], float(x[6])
+        w, u, d = x[:3], x[3:6], float(np.clip(1.0 + x[6], s_lo / s, s_hi / s) - 1.0)
         dR = rigid.rotation_about_axis(w, np.degrees(np.linalg.norm(w))) if np.linalg.norm(w) > 0 else np.eye(3)
         s, R, t = (1.0 + d) * s, dR @ R, (1.0 + d) * dR @ (t - centre) + centre + u
         moved = np.sqrt(np.mean(np.sum((rigid.apply(Y, R, t, s) - P) ** 2, axis=1)))

@@ -223,12 +223,18 @@ def _kernel_blocks(A, B, beta: float, memory_mb: float):
         yield start, stop, K
 
 
-def gaussian_kernel(Y, beta: float) -> np.ndarray:
-    """The full (M, M) Gaussian kernel ``G`` of a point set (for the exact M-step)."""
-    G = np.empty((len(Y), len(Y)))
-    for start, stop, K in _kernel_blocks(Y, Y, beta, memory_mb=64.0):
+def cross_kernel(A, B, beta: float, memory_mb: float = 64.0) -> np.ndarray:
+    """The (len(A), len(B)) Gaussian kernel ``exp(-|a_i - b_j|^2 / 2 beta^2)`` between two point sets."""
+    G = np.empty((len(A), len(B)))
+    for start, stop, K in _kernel_blocks(np.asarray(A, dtype=np.float64), np.asarray(B, dtype=np.float64),
+                                         beta, memory_mb):
         G[start:stop] = K
     return G
+
+
+def gaussian_kernel(Y, beta: float) -> np.ndarray:
+    """The full (M, M) Gaussian kernel ``G`` of a point set (for the exact M-step)."""
+    return cross_kernel(Y, Y, beta)
 
 
 def kernel_eigs(Y, beta: float, rank: int, memory_mb: float = 128.0, rng=None):

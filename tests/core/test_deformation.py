@@ -85,6 +85,11 @@ def test_scan_in_metres_against_reference_in_mm(face, deformed_scan):
     assert np.sqrt(np.mean(np.sum((res.deformation - field) ** 2, 1))) < 0.5  # in the reference's mm
     with pytest.raises(ValueError, match="ICP has no scale"):
         deformation.recover_deformation(V, F, X / 1000.0, Fx, method="icp")
+    # the 3-D surface fit too answers the same in metres as in millimetres
+    in_m = deformation.recover_deformation(V, F, X / 1000.0, Fx, method="cpd")
+    in_mm = deformation.recover_deformation(V, F, X, Fx, method="cpd")
+    np.testing.assert_allclose(in_m.deformation, in_mm.deformation, atol=0.01)
+    assert in_m.scale == pytest.approx(in_mm.scale / 1000.0, rel=1e-4)
 
 
 def test_scan_clutter_is_dropped_and_indices_kept(face, deformed_scan):
@@ -112,6 +117,8 @@ def test_bad_input(face):
         deformation.recover_deformation(two, two_f, V, F, bases=1)
     with pytest.raises(ValueError, match="unknown method"):
         deformation.recover_deformation(V, F, V, F, method="tps")
+    with pytest.raises(ValueError, match="unknown field"):
+        deformation.recover_deformation(V, F, V, F, field="free")
     with pytest.raises(ValueError, match="unknown Laplacian weight"):
         deformation.recover_deformation(V, F, V, F, weight="heat")
     with pytest.raises(ValueError, match="faces"):
