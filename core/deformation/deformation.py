@@ -78,6 +78,7 @@ from .options import DEFAULTS, FIELDS, METHODS, WEIGHTS
 
 MAX_PLACED_GAP = 0.1  # see ``check_plausible``
 MIN_PIECE_FRACTION = overlap_mod.MIN_PIECE_FRACTION  # scan pieces smaller than this share are clutter
+_FIT_STEPS = 30  # cap of the 3-D surface fit's steps (and never more than max_iterations)
 MIN_OVERLAP = 0.1  # below this share of vertices with a counterpart the whole mesh is fitted
 
 
@@ -389,7 +390,8 @@ def _field(method, Yo, Fyo, Xb, Fxo, bases, weight, sample, options):
     if fit["field"] == "surface":  # the full 3-D field on the exact surfaces, from the EM's (both methods)
         basis = surface_fit.KernelBasis.on(Yo, fit["beta"], centres=sample or 1000)
         done = surface_fit.fit_surface_field(Yo, Surface(Xb, Fxo), basis, start=v, areas=harmonics.mixed_areas(Yo, Fyo),
-                                             lam=fit["lam"], eps=fit["eps"])
+                                             lam=fit["lam"], eps=fit["eps"],
+                                             iterations=min(_FIT_STEPS, options["max_iterations"]))
         v, reg = done.displacement, dataclasses.replace(reg, converged=reg.converged and done.converged)
     high = Surface(Xb, Fxo).closest_points(Yo + v)[0] - Yo - v if method == "cpd-mm" else np.zeros_like(v)
     return v, high, reg
