@@ -22,7 +22,7 @@ import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty,
                        StringProperty)
 
-from ..core.deformation.options import DEFAULTS, FIXED_W, METHODS, WEIGHTS  # plain Python: cheap at registration
+from ..core.deformation.options import DEFAULTS, FIELDS, FIXED_W, METHODS, WEIGHTS  # plain Python: cheap at registration
 from . import inputs, panel
 from .modal_job import ModalJob
 
@@ -39,7 +39,13 @@ _METHOD_TEXT = {  # the UI text of each of core's METHODS
     "cpd": ("CPD", "Single-scale CPD with scale, rotation, translation and a smooth field"),
     "icp": ("ICP", "Rigid ICP, then closest points (baseline)"),
 }
+_FIELD_TEXT = {  # the UI text of each of core's FIELDS
+    "surface": ("Surface Fit", "The CPD field refined in 3-D on the scan's surface: follows motion along the "
+                "surface where the shape shows it"),
+    "normal": ("Along Normals", "The EM's field along the reference's normals only"),
+}
 _WEIGHTS = tuple((w, *_WEIGHT_TEXT[w]) for w in WEIGHTS)
+_FIELDS = tuple((f, *_FIELD_TEXT[f]) for f in FIELDS)
 _METHODS = tuple((m, *_METHOD_TEXT[m]) for m in METHODS)
 
 
@@ -52,6 +58,7 @@ class FaceReconDeformationSettings(bpy.types.PropertyGroup):
     weight: EnumProperty(name="Weight", items=_WEIGHTS, default=DEFAULTS.weight)
     beta: FloatProperty(name="Beta", description="Kernel width of the smooth field, as a fraction of the "
                         "reference's RMS radius", default=DEFAULTS.beta, min=0.01, soft_max=3.0)
+    field: EnumProperty(name="Field", items=_FIELDS, default=DEFAULTS.field)
     lam: FloatProperty(name="Lambda", description="Smoothness regularisation of the field", default=DEFAULTS.lam,
                        min=1e-3, soft_max=100.0)
     outliers: FloatProperty(name="Outliers", description="Weight w of the uniform outlier component "
@@ -109,7 +116,8 @@ class FACERECON_OT_recover_deformation(ModalJob, inputs.ObjectModeOperator, bpy.
         s = _settings(context)
         steps = deformation.iter_recover_deformation(
             ref_v, ref_f, scan_v, scan_f, method=s.method, bases=s.bases, weight=s.weight, beta=s.beta,
-            lam=s.lam, w="auto" if s.estimate_outliers else s.outliers, max_iterations=s.max_iterations)
+            lam=s.lam, w="auto" if s.estimate_outliers else s.outliers, max_iterations=s.max_iterations,
+            field=s.field)
         return reference.name, scan.name, steps, (ref_v, scan_v, scan_f)
 
     def _steps(self, job):
@@ -224,6 +232,7 @@ class FACERECON_PT_deformation(panel.SubPanel, bpy.types.Panel):
         col.enabled = s.method != "icp"
         col.prop(s, "beta")
         col.prop(s, "lam")
+        col.prop(s, "field")
         col.prop(s, "estimate_outliers")
         sub = col.row()
         sub.active = not s.estimate_outliers

@@ -58,6 +58,26 @@ def test_recover_deformation_writes_the_known_field(pair, bridge):
     assert np.sqrt(np.mean(np.sum((rv - sv[::-1]) ** 2, 1))) < 0.5
 
 
+def test_field_setting_reaches_the_core(pair, bridge):
+    """Field "Along Normals" writes the field core's ``recover_deformation(..., field="normal")`` gives
+    on the same meshes and settings, not the default surface fit's."""
+    reference, scan, (_, _, _, field) = pair
+    settings = bpy.context.scene.facerecon_deformation
+    settings.bases, settings.field = 30, "normal"
+    assert bpy.ops.facerecon.recover_deformation() == {"FINISHED"}
+    v = bridge.read_attribute(reference, "fr_deformation")
+    deformation = modules("core.deformation.deformation")["deformation"]
+    (rv, rf), (sv, sf) = bridge.read_mesh(reference), bridge.read_mesh(scan)
+    options = dict(method=settings.method, bases=30, weight=settings.weight, beta=settings.beta, lam=settings.lam,
+                   w="auto" if settings.estimate_outliers else settings.outliers,
+                   max_iterations=settings.max_iterations)
+    normal = deformation.recover_deformation(rv, rf, sv, sf, field="normal", **options).deformation
+    surface = deformation.recover_deformation(rv, rf, sv, sf, field="surface", **options).deformation
+    np.testing.assert_allclose(v, normal, atol=1e-4)
+    assert np.abs(v - surface).max() > 0.01
+    assert np.sqrt(np.mean(np.sum((v - field) ** 2, 1))) < 1.0
+
+
 def test_bad_selection_leaves_the_scene_unchanged(pair):
     reference, scan, _ = pair
     scan.select_set(False)
