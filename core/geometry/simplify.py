@@ -48,6 +48,13 @@ def simplify(vertices, faces, target_vertices: int = 2000, tolerance: float = 0.
     v, f, base = remove_unreferenced(v0, f0)
     if len(v) <= target_vertices:
         return Simplified(vertices=v, faces=f, kept=base, cell=0.0)
+    # clustering on the vertices in lexicographic order of (x, y, z): the cell means' sums and the
+    # nearest-to-mean ties then do not depend on the vertex order, so a renumbered mesh keeps the
+    # same vertices (``core.registration.point_order`` is a layer above geometry)
+    order = np.lexsort((v[:, 2], v[:, 1], v[:, 0]))
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    v, f, base = v[order], rank[f], base[order]
     extent = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
     lo, hi = 1e-4 * extent, extent  # cell sizes giving too many / too few clusters
     cell = hi
@@ -70,8 +77,11 @@ def simplify(vertices, faces, target_vertices: int = 2000, tolerance: float = 0.
     nf = label[f]
     ok = (nf[:, 0] != nf[:, 1]) & (nf[:, 1] != nf[:, 2]) & (nf[:, 0] != nf[:, 2])
     nf = nf[ok]
-    canon = np.sort(nf, axis=1)
-    _, unique_rows = np.unique(canon, axis=0, return_index=True)
-    nf = nf[np.sort(unique_rows)]
+    # each triangle from its smallest corner (orientation kept), one per corner triple: the first of
+    # the sorted rows, so the triangles, their order and which of two opposite ones stays do not
+    # depend on the face order
+    nf = np.unique(np.take_along_axis(nf, (np.argmin(nf, axis=1)[:, None] + np.arange(3)) % 3, axis=1), axis=0)
+    _, unique_rows = np.unique(np.sort(nf, axis=1), axis=0, return_index=True)
+    nf = nf[unique_rows]
     sv, sf, used = remove_unreferenced(v[rep], nf)
     return Simplified(vertices=sv, faces=sf, kept=base[rep[used]], cell=float(cell))

@@ -25,3 +25,12 @@ def lat_long_sphere(radius=80.0, n=40, polar=np.pi):
     b = (i * 2 * n + (j + 1) % (2 * n)).ravel()
     f = np.stack([np.c_[a, b, b + 2 * n], np.c_[a, b + 2 * n, a + 2 * n]], axis=1).reshape(-1, 3)
     return v, f
+
+
+def renumbered(vertices, faces, rng):
+    """The mesh with its vertices and triangles shuffled (corners rotated too): ``(v, f, perm)``,
+    vertex i of the copy being vertex ``perm[i]`` of the input."""
+    perm = rng.permutation(len(vertices))
+    rank = np.empty_like(perm)
+    rank[perm] = np.arange(len(perm))
+    return vertices[perm], rank[faces][rng.permutation(len(faces))][:, [1, 2, 0]], perm

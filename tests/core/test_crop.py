@@ -12,6 +12,8 @@ from facerecon.core.geometry.simplify import simplify
 from facerecon.core.geometry.surface import Surface
 from facerecon.evaluation import scanner
 
+from helpers import renumbered
+
 
 @pytest.fixture(scope="module")
 def face():
@@ -102,3 +104,18 @@ def test_simplify_reaches_the_vertex_budget_with_input_vertices(face):
     assert len(same.vertices) <= 500
     with pytest.raises(ValueError, match="target_vertices"):
         simplify(v, f, 2)
+
+
+def test_simplify_keeps_the_same_vertices_and_triangles_for_any_vertex_and_face_order(face):
+    """A renumbered mesh (vertices and triangles shuffled) simplifies to the same mesh, row by row:
+    the representative of a cell is chosen among vertices at equal distance from its mean, and
+    two collapsed triangles of opposite orientation on one corner triple keep one of them."""
+    v, f = scanner.range_scan(face.vertices, face.faces, spacing=1.5)
+    a = simplify(v, f, 2000)
+    for seed in range(3):
+        sv, sf, perm = renumbered(v, f, np.random.default_rng(seed))
+        b = simplify(sv, sf, 2000)
+        np.testing.assert_array_equal(b.vertices, a.vertices)
+        np.testing.assert_array_equal(b.faces, a.faces)
+        np.testing.assert_array_equal(perm[b.kept], a.kept)
+        assert b.cell == a.cell
