@@ -36,6 +36,7 @@ from ..geometry.surface import Surface
 from ..parallel import pool_context
 from ..registration.depth_registration import depth_stack, register_to_depth
 from ..registration.icp import STATUSES, partial_icp
+from ..registration.point_order import canonical_order
 from ..registration.trim import DEFAULT_P_RATE, check_p_rate, kept_count, trimmed_rms
 
 DEPTH_GRID = DepthGrid(-70.0, 70.0, -70.0, 110.0, 2.0)  # the crop ellipse with 10 mm to spare
@@ -266,7 +267,8 @@ class Pruning:
        depth-image registration (``core.registration.depth_registration``), every face in one numpy batch.
     3. Full, the ``candidates`` best of those: exact partial ICP, as without pruning.
     Each count is ``max(minimum, ceil(fraction * G))``. Stages 1-2 use a fixed random subset of
-    ``points`` probe points and the gallery's depth images (made once per gallery).
+    ``points`` probe points (drawn from them in ``canonical_order``, so the same for any order of
+    them) and the gallery's depth images (made once per gallery).
     """
 
     shortlist: tuple = (100, 0.15)  # (minimum, fraction of the gallery)
@@ -386,7 +388,9 @@ class Matcher:
         shortlist, candidates = pruning.counts(g) if pruning is not None else (g, g)
         best = np.arange(g)
         if candidates < g:
-            subset = probe[np.random.default_rng(0).permutation(len(probe))[: max(3, pruning.points)]]
+            # a fixed random draw from the points in canonical order: the same subset for any point order
+            ordered = probe[canonical_order(probe)]
+            subset = ordered[np.random.default_rng(0).permutation(len(probe))[: max(3, pruning.points)]]
             scores = self.gallery.prefilter_scores(subset, scoring.p_rate)
             stage[:] = PREFILTER
             short = np.argsort(scores, kind="stable")[:shortlist]

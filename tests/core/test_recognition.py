@@ -123,6 +123,20 @@ def test_pruned_ranking_has_the_exhaustive_rank_1_and_scores(gallery, faces):
             assert full.refined.all() and np.all(np.diff(full.scores[full.order]) >= 0)
 
 
+def test_pruned_ranking_is_the_same_for_any_order_of_the_probe_points(gallery, faces):
+    """The pruning stages draw their subset of the probe points by index; drawn from the points in
+    canonical order, a shuffled probe keeps every stage's scores, the stages and the order."""
+    pruning = Pruning(shortlist=(3, 0.0), candidates=(2, 0.0), points=150, iterations=4)
+    with Matcher(gallery) as m:
+        for probe in faces[2][:2]:
+            a = m.rank(probe, Scoring(0.4), pruning)
+            for seed in range(2):
+                b = m.rank(probe[np.random.default_rng(seed).permutation(len(probe))], Scoring(0.4), pruning)
+                np.testing.assert_array_equal(b.scores, a.scores)
+                np.testing.assert_array_equal(b.stage, a.stage)
+                np.testing.assert_array_equal(b.order, a.order)
+
+
 def test_the_depth_prefilter_measures_heights_above_each_face(gallery, faces):
     for i, (v, _) in enumerate(faces[0]):
         scores = gallery.prefilter_scores(v + [0.0, 0.0, 0.5], 0.5)  # the face itself, 0.5 mm in front
