@@ -62,6 +62,7 @@ from ..errors import NotAFace
 from ..geometry import rigid
 from ..geometry.mesh import submesh, validate_mesh
 from ..geometry.surface import Surface
+from ..registration.point_order import canonical_mesh
 from .crop import DEFAULT_ELLIPSE, inside_ellipse
 from .frame import DEFAULT_TILT_DEG, canonical_frame
 from .profile import central_profile, nose_landmarks, tip_candidates
@@ -159,7 +160,7 @@ def align_face(
     """
     if not np.isfinite(tilt_deg):
         raise ValueError(f"tilt_deg must be finite, got {tilt_deg}")
-    v, f = validate_mesh(vertices, faces, "face")
+    v, f = canonical_mesh(*validate_mesh(vertices, faces, "face"))  # the same answer for any vertex order
     f = f[clean_pieces(v, f)]
     v = despike(v, f)
     if segment:

@@ -49,6 +49,20 @@ def canonical_order(points) -> np.ndarray:
     return order
 
 
+def canonical_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh renumbered so its arrays depend only on its geometry: vertices in
+    ``canonical_order``, each triangle written from its smallest vertex index (orientation kept)
+    and the triangles sorted. For a function whose outputs are not per vertex (a frame, a plane,
+    landmarks), run on this it gives the same answer for any vertex and face order."""
+    v, f = np.asarray(vertices), np.asarray(faces)
+    order = canonical_order(v)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    f = rank[f]
+    f = np.take_along_axis(f, (np.argmin(f, axis=1)[:, None] + np.arange(3)) % 3, axis=1)
+    return v[order], f[np.lexsort((f[:, 2], f[:, 1], f[:, 0]))]
+
+
 def to_caller_order(values, order) -> np.ndarray:
     """Per-point ``values`` (N, ...) computed for ``points[order]``, rearranged to the points' own
     order (the inverse of ``canonical_order``'s permutation)."""

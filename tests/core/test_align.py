@@ -10,7 +10,7 @@ from facerecon.core.geometry import rigid
 from facerecon.evaluation import align_eval, scanner
 from facerecon.evaluation.face_model import load_face_model
 
-from helpers import grid, lat_long_sphere
+from helpers import grid, lat_long_sphere, renumbered
 
 
 @pytest.fixture(scope="module")
@@ -89,6 +89,19 @@ def test_segmentation_can_be_skipped_for_a_face_only_mesh(face):
     a = align_face(rigid.apply(face.vertices, r, t), face.faces, segment=False)
     assert np.linalg.norm(a.nose_tip - t) < 1.5
     assert _normal_error_deg(a.plane_normal, r[:, 0]) < 1.0
+
+
+def test_a_renumbered_scan_is_aligned_bit_for_bit(face):
+    """A raw scan in a turned pose, its vertices and triangles shuffled: the same frame, landmarks and
+    profile, and the face the scan is of (nose tip at the moved origin)."""
+    r, t = rigid.euler_xyz(10, -30, 15), np.array([5.0, 6, 7])
+    v, f = scanner.range_scan(rigid.apply(face.vertices, r, t), face.faces, spacing=1.5)
+    a = align_face(v, f)
+    assert np.linalg.norm(a.nose_tip - t) < 1.5
+    b = align_face(*renumbered(v, f, np.random.default_rng(4))[:2])
+    for key in ("rotation", "translation", "nose_tip", "nose_base", "plane_point", "plane_normal", "profile"):
+        np.testing.assert_array_equal(getattr(b, key), getattr(a, key), err_msg=key)
+    assert b.symmetry_residual == a.symmetry_residual and b.nose_prominence == a.nose_prominence
 
 
 def _check_robustness(evaluation):

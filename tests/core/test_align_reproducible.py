@@ -1,7 +1,7 @@
-"""Alignment does not depend on the machine: the same nose tip and plane for a shuffled vertex order,
-a 0.01 mm jitter and another BLAS thread count, on faces turned far enough away that more than one
-symmetry plane passes the face checks (``benchmarks/align_reproducibility.py`` prints the table for
-more cases)."""
+"""Alignment does not depend on the machine: the same frame, nose tip and plane for a shuffled vertex
+order (bit for bit), a 0.01 mm jitter and another BLAS thread count, on faces turned far enough away
+that more than one symmetry plane passes the face checks (``benchmarks/align_reproducibility.py``
+prints the table for more cases)."""
 
 import json
 import os
@@ -71,6 +71,10 @@ def test_alignment_is_the_same_for_any_vertex_order_jitter_and_thread_count(name
         "jittered": align_face(case.vertices + np.random.default_rng(2).normal(0, 0.01, case.vertices.shape),
                                case.faces),
     }
+    # the mesh is aligned in canonical order: a renumbered one gives the same frame and landmarks bit for
+    # bit (up to 0.04 mm of tip and 0.02 degrees of plane apart on these cases before)
+    for key in ("rotation", "translation", "nose_tip", "nose_base", "plane_normal", "profile"):
+        np.testing.assert_array_equal(getattr(runs["shuffled"], key), getattr(first, key), err_msg=key)
     found = {k: (a.nose_tip, a.plane_normal) for k, a in runs.items()}
     found["1 BLAS thread"] = _in_child(name, model_paths, 1)
     tip_mm, plane_deg = CASES[name][2:]

@@ -8,8 +8,10 @@ from facerecon.core.face.synthetic import FaceExpression, synthetic_face
 from facerecon.core.geometry import rigid
 from facerecon.core.geometry.surface import Surface, closest_on_triangles
 from facerecon.core.registration.icp import partial_icp
-from facerecon.core.registration.point_order import canonical_order, to_caller_order
+from facerecon.core.registration.point_order import canonical_mesh, canonical_order, to_caller_order
 from facerecon.evaluation.probes import sample_surface
+
+from helpers import renumbered
 
 P_RATES = (1.0, 0.05, "auto")
 REFERENCE_RTOL = 1e-12  # reordered faces sum vertex normals in another order: rounding only
@@ -91,6 +93,24 @@ def test_canonical_order_depends_only_on_the_coordinates():
     ties[:5] = [0.5, -1.0, 2.0]
     keys = [tuple(p) for p in _same_for_any_order(ties)]
     assert keys == sorted(keys)  # lexicographic on (x, y, z) once keys tie
+
+
+def test_canonical_mesh_is_the_same_mesh_for_any_vertex_and_face_order():
+    mesh = synthetic_face(n_vertices=800)
+    v, f = mesh.vertices, mesh.faces
+    cv, cf = canonical_mesh(v, f)
+    for seed in range(3):
+        sv, sf = canonical_mesh(*renumbered(v, f, np.random.default_rng(seed))[:2])
+        np.testing.assert_array_equal(sv, cv)
+        np.testing.assert_array_equal(sf, cf)
+    # the same triangles with their orientation, each written from its smallest vertex index
+    assert (cf[:, 0] < cf[:, 1:].min(axis=1)).all()
+    assert _oriented_triangles(cv, cf) == _oriented_triangles(v, f)
+
+
+def _oriented_triangles(vertices, faces):
+    """Each triangle's corner coordinates from its least corner on: equal for equal oriented triangles."""
+    return {min(tuple(map(tuple, np.roll(t, -k, axis=0))) for k in range(3)) for t in vertices[faces].tolist()}
 
 
 def test_outputs_go_back_to_the_callers_order():
