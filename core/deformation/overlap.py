@@ -22,6 +22,8 @@ from . import harmonics
 
 MIN_PIECE_FRACTION = 0.02  # pieces of an overlap with fewer vertices than this share are dropped
 NEAR_FRACTION = 0.1  # a counterpart lies within this share of the other surface's RMS radius
+REJECT_SIGMAS = 2.5  # point-to-plane pairs beyond this many robust standard deviations are left out
+MIN_PAIRS = 7  # fewer pairs than this cannot fix a similarity with a field's correction
 
 
 def rms_radius(points) -> float:
@@ -45,6 +47,21 @@ def counterparts_from(surface, closest, dist, tri, near) -> np.ndarray:
     v = surface.vertices
     bary = _barycentric(closest, v[f[:, 0]], v[f[:, 1]], v[f[:, 2]])
     return (dist <= near) & ~surface.on_border(tri, bary[:, 1], bary[:, 2])
+
+
+def plane_pairs(points, surface, near: float, floor: float):
+    """``(closest, normals, residuals, use)`` of ``points`` (N, 3) against ``surface``: the closest
+    points, the surface normals there, the point-to-plane residuals along them, and the pairs a
+    point-to-plane fit should use — those with a counterpart (``counterparts_from``) whose residual
+    lies within ``REJECT_SIGMAS`` robust standard deviations (1.4826 MAD) of the median, or within
+    ``floor`` (noise-free data). ``use`` has fewer than ``MIN_PAIRS`` entries when too few remain."""
+    closest, dist, tri, normals = surface.closest_points_and_normals(points)
+    use = counterparts_from(surface, closest, dist, tri, near)
+    r = np.einsum("ij,ij->i", points - closest, normals)
+    if use.sum() >= MIN_PAIRS:
+        mad = 1.4826 * np.median(np.abs(r[use] - np.median(r[use])))
+        use &= np.abs(r) <= max(REJECT_SIGMAS * mad, floor)
+    return closest, normals, r, use
 
 
 def largest_pieces(vertices, faces, mask) -> np.ndarray:

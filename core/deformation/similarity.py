@@ -22,7 +22,6 @@ import numpy as np
 from ..geometry import rigid
 from . import overlap
 
-_REJECT_SIGMAS = 2.5
 MAX_SCALE_CHANGE = 0.05
 
 
@@ -37,14 +36,8 @@ def refine_similarity(reference, scan_surface, similarity, *, iterations: int = 
     step = 0
     for step in range(1, iterations + 1):
         P = rigid.apply(Y, R, t, s)
-        closest, dist, tri, normals = scan_surface.closest_points_and_normals(P)
-        use = overlap.counterparts_from(scan_surface, closest, dist, tri, near)
-        if use.sum() < 7:
-            break
-        r = np.einsum("ij,ij->i", P - closest, normals)
-        mad = 1.4826 * np.median(np.abs(r[use] - np.median(r[use])))
-        use &= np.abs(r) <= max(_REJECT_SIGMAS * mad, 1e-12)
-        if use.sum() < 7:
+        closest, normals, r, use = overlap.plane_pairs(P, scan_surface, near, 1e-12)
+        if use.sum() < overlap.MIN_PAIRS:
             break
         centre = P[use].mean(axis=0)
         q, n = P[use] - centre, normals[use]

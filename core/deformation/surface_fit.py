@@ -46,8 +46,7 @@ import scipy.linalg
 from ..registration import cpd
 from . import overlap
 
-_REJECT_SIGMAS = 2.5
-_REJECT_FLOOR = 0.005  # ... but never closer than this share of the radius (noise-free data)
+_REJECT_FLOOR = 0.005  # pairs within this share of the radius are never rejected (noise-free data)
 _EIG_FLOOR = 1e-6  # kernel eigenvalues below this share of the largest are dropped (ill-conditioned)
 
 
@@ -140,14 +139,8 @@ def fit_surface_field(points, surface, basis: KernelBasis, *, start=None, areas=
     converged, step = False, 0
     for step in range(1, iterations + 1):
         P = Y + v
-        closest, dist, tri, n = surface.closest_points_and_normals(P)
-        use = overlap.counterparts_from(surface, closest, dist, tri, near)
-        if use.sum() < 7:
-            break
-        r = np.einsum("ij,ij->i", P - closest, n)
-        mad = 1.4826 * np.median(np.abs(r[use] - np.median(r[use])))
-        use &= np.abs(r) <= max(_REJECT_SIGMAS * mad, _REJECT_FLOOR * r0)
-        if use.sum() < 7:
+        closest, n, r, use = overlap.plane_pairs(P, surface, near, _REJECT_FLOOR * r0)
+        if use.sum() < overlap.MIN_PAIRS:
             break
         w = a[use] / use.sum()
         e = (Y[use] - closest[use]) / r0  # y - x, basis units: the field must cancel it
