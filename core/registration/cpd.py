@@ -59,6 +59,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from scipy.spatial import cKDTree
 
 from ..errors import NoOverlap
 from ..geometry.mesh import as_points
@@ -109,8 +110,8 @@ class CpdResult:
 
     ``displacement`` (M, 3) is ``v`` in the reference's units (zeros for rigid CPD);
     ``transformed`` (M, 3) is ``T(Y)`` in the scan's units; ``correspondence`` (M,) the scan
-    index with the largest posterior for each reference point (``argmax_n P_mn``) and
-    ``correspondence_probability`` that posterior; ``sigma2`` in scan units squared.
+    index with the largest posterior for each reference point (``argmax_n P_mn``; the nearest scan
+    point where that posterior underflowed to 0) and ``correspondence_probability`` that posterior; ``sigma2`` in scan units squared.
     """
 
     scale: float
@@ -426,6 +427,7 @@ def _iterate(X, Y, *, rigid, with_scale, nonrigid, w, beta, lam, rank, max_itera
         if converged:
             break
     final = e_step(Xn, TY, sigma2, w_now, memory_mb, mixing=weights)
+    correspondence = _nearest_where_lost(final.best, final.best_p, Xn, TY)
     # back to input units: X = rx Xn + cx, Yn = (Y - cy) / ry
     scale = s * rx / ry
     v = ry * deform.GW if nonrigid else np.zeros_like(Y)
@@ -439,10 +441,22 @@ def _iterate(X, Y, *, rigid, with_scale, nonrigid, w, beta, lam, rank, max_itera
         field = dataclasses.replace(field, split=split)
     return CpdResult(
         scale=float(scale), rotation=R, translation=translation, displacement=v,
-        transformed=rx * TY + cx, correspondence=final.best, correspondence_probability=final.best_p,
+        transformed=rx * TY + cx, correspondence=correspondence, correspondence_probability=final.best_p,
         sigma2=float(sigma2 * rx * rx), iterations=it, converged=converged, objective=float(objective),
         outlier_weight=float(w_now), posterior_mass=final.P1, field=field,
     )
+
+
+def _nearest_where_lost(best, best_p, X, TY) -> np.ndarray:
+    """The E-step's ``argmax_n P_mn`` per centroid, and for a centroid whose posterior underflowed
+    to 0 everywhere (far from every scan point once sigma2 is small) its nearest scan point: a
+    defined answer that does not depend on the scan's point order (its probability stays 0)."""
+    lost = best_p <= 0.0
+    if not lost.any():
+        return best
+    out = best.copy()
+    out[lost] = cKDTree(X).query(TY[lost])[1]
+    return out
 
 
 def separate_similarity(Y, v, scale, rotation, translation, weights=None, return_split=False):

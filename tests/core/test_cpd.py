@@ -54,6 +54,22 @@ def test_rigid_with_scale_recovers_similarity(data):
     assert res.converged
 
 
+def test_a_reference_point_far_from_the_scan_gets_its_nearest_scan_point(data):
+    """Once sigma2 is small, a reference point far from every scan point has a posterior of 0
+    everywhere: its correspondence is its nearest scan point, whatever the scan's point order."""
+    Y, _, _, perm = data
+    far = np.vstack([Y, [[3.7, 11.3, 150.0], [90.0, -110.0, 0.0]]])  # two points no scan point is near
+    answers = []
+    for order in (np.arange(len(Y)), perm):
+        X = Y[order]
+        res = cpd.rigid_cpd(X, far)
+        assert (res.correspondence_probability[-2:] == 0.0).all()
+        nearest = np.argmin(np.linalg.norm(X[None, :, :] - res.transformed[-2:, None, :], axis=2), axis=1)
+        np.testing.assert_array_equal(res.correspondence[-2:], nearest)
+        answers.append(X[res.correspondence])
+    np.testing.assert_array_equal(answers[0], answers[1])
+
+
 def test_rigid_without_scale_keeps_unit_scale(data):
     Y, _, _, perm = data
     R, t, _ = POSE
