@@ -21,39 +21,29 @@ import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(
 
 import argparse
 import importlib.util
-import subprocess
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from _revision import load_revision, submodule
 from facerecon.core.geometry import rigid
 from facerecon.core.geometry.surface import Surface
 from facerecon.core.registration.icp import partial_icp
 
-HERE = Path(__file__).resolve().parent
-
-
-def _load(name, path, package=False):
-    location = path / "__init__.py" if package else path
-    spec = importlib.util.spec_from_file_location(name, location, submodule_search_locations=[str(path)] if package else None)
+def _identify_benchmark():
+    """benchmarks/identify.py as a module (``import identify`` would find scripts/identify.py)."""
+    spec = importlib.util.spec_from_file_location("identify_bench", Path(__file__).resolve().parent / "identify.py")
     module = importlib.util.module_from_spec(spec)
-    if package:
-        sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
 
 
-def baseline(revision, into):
-    """``(Surface, partial_icp)`` of ``revision``, its tree unpacked in ``into``."""
-    archive = subprocess.run(["git", "-C", str(_bootstrap.ROOT), "archive", revision], check=True, capture_output=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
-    _load("facerecon_baseline", Path(into), package=True)
-    from facerecon_baseline.core.geometry.surface import Surface as BaseSurface
-    from facerecon_baseline.core.registration.icp import partial_icp as base_icp
-
-    return BaseSurface, base_icp
+def baseline(revision):
+    """``(Surface, partial_icp)`` of git revision ``revision`` (``_revision.load_revision``)."""
+    package = load_revision(revision)
+    return (submodule(package, "core.geometry.surface").Surface,
+            submodule(package, "core.registration.icp").partial_icp)
 
 
 def _cpu(fn, *args, **kwargs):
@@ -70,14 +60,9 @@ def comparisons(base, count, seed, repeats):
     from facerecon.core.geometry import surface as surface_module
     from facerecon.evaluation.face_model import load_face_model
 
+    bench = _identify_benchmark()
     surface_module._GRID_AFTER = np.inf  # the work tree's grids only where built explicitly
-    bench = _load("identify_bench", HERE / "identify.py")
-    model = load_face_model(bench.ICT)
-    subjects = max(2, count // 4)
-    identities, meshes = bench.make_faces(model, subjects, seed)
-    probes = bench.make_probes(model, identities, count, seed + 4)
-    rng = np.random.default_rng(seed)
-    pairs = [(v, s if k % 2 == 0 else int(rng.integers(subjects))) for k, (s, _, v) in enumerate(probes)]
+    meshes, pairs = bench.comparison_pairs(load_face_model(bench.ICT), count, seed)
     gridded = [Surface(*m) for m in meshes]
     built = [_cpu(s.prepare_for_queries)[1] for s in gridded]
     versions = [(base[1], [base[0](*m) for m in meshes]), (partial_icp, [Surface(*m) for m in meshes]), (partial_icp, gridded)]
@@ -154,13 +139,12 @@ def main(argv=None):
     parser.add_argument("--skip-comparisons", action="store_true")
     parser.add_argument("--skip-scenes", action="store_true")
     args = parser.parse_args(argv)
-    with tempfile.TemporaryDirectory() as into:
-        base = baseline(args.baseline, into)
-        print(f"baseline {args.baseline} against the work tree")
-        if not args.skip_comparisons:
-            comparisons(base, args.comparisons, args.seed, args.repeats)
-        if not args.skip_scenes:
-            scenes(base, args.split, args.sizes, args.repeats)
+    base = baseline(args.baseline)
+    print(f"baseline {args.baseline} against the work tree")
+    if not args.skip_comparisons:
+        comparisons(base, args.comparisons, args.seed, args.repeats)
+    if not args.skip_scenes:
+        scenes(base, args.split, args.sizes, args.repeats)
 
 
 if __name__ == "__main__":

@@ -68,6 +68,16 @@ def timed_ranks(matcher, probes, scoring, pruning):
     return rankings, float(np.median([r.seconds for r in rankings]))
 
 
+def comparison_pairs(model, count, seed):
+    """``(gallery meshes, pairs)``: faces of ``max(2, count // 4)`` subjects and ``count`` pairs
+    ``(probe points, gallery index)``, every other one a genuine pair."""
+    subjects = max(2, count // 4)
+    identities, meshes = make_faces(model, subjects, seed)
+    probes = make_probes(model, identities, count, seed + 4)
+    rng = np.random.default_rng(seed)
+    return meshes, [(v, s if k % 2 == 0 else int(rng.integers(subjects))) for k, (s, _, v) in enumerate(probes)]
+
+
 def comparison_cost(model, count, p_rates, seed, baseline=None, grids=True):
     """Median and 90th percentile CPU seconds of one probe-vs-gallery-face ``partial_icp``, per p-rate;
     with ``baseline`` (a git revision) also its code's, and the median time ratio and E change.
@@ -75,11 +85,7 @@ def comparison_cost(model, count, p_rates, seed, baseline=None, grids=True):
     where the code has it), as a face that answers every probe of a protocol builds its own."""
     import importlib
 
-    subjects = max(2, count // 4)
-    identities, meshes = make_faces(model, subjects, seed)
-    probes = make_probes(model, identities, count, seed + 4)
-    rng = np.random.default_rng(seed)
-    pairs = [(v, s if k % 2 == 0 else int(rng.integers(subjects))) for k, (s, _, v) in enumerate(probes)]
+    meshes, pairs = comparison_pairs(model, count, seed)
     packages = ["facerecon"]
     if baseline:
         from _revision import load_revision

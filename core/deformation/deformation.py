@@ -315,7 +315,7 @@ def iter_recover_deformation(
         scan_surface = Surface(X, Fx)
         for round_ in range(rounds):
             steps = _field(method, Yo, Fyo, (Xo - t) @ R / s, Fxo, bases, weight, sample,
-                           dict(em, beta=beta, lam=lam, rank=rank, fit=dict(field=field, beta=fit_beta, lam=fit_lam, eps=fit_eps)))
+                           dict(em, beta=beta, lam=lam, rank=rank), dict(field=field, beta=fit_beta, lam=fit_lam, eps=fit_eps))
             v_o, v_h, reg = yield from _em(steps, 0.35 + 0.65 * round_ / rounds, 0.35 + 0.65 * (round_ + 1) / rounds)
             iterations, converged = iterations + reg.iterations, converged and reg.converged
             if round_ + 1 < rounds:
@@ -369,11 +369,11 @@ def _piece(V, F, mask):
     return overlap_mod.sub_mesh(V, F, kept)
 
 
-def _field(method, Yo, Fyo, Xb, Fxo, bases, weight, sample, options):
+def _field(method, Yo, Fyo, Xb, Fxo, bases, weight, sample, options, fit):
     """The field stage on the overlaps, the scan ``Xb`` already in the reference's frame (module doc,
     step 3): a normal field by CPD between the shapes (cpd) or their low-pass shapes (cpd-mm), the
-    3-D surface fit on the shapes, and for cpd-mm the detail of Eq. 2. A generator like the EM's;
-    returns ``(v_low, v_high, CpdResult)`` on ``Yo``."""
+    3-D surface fit on the shapes (``fit``: field, beta, lam, eps), and for cpd-mm the detail of
+    Eq. 2. A generator like the EM's; returns ``(v_low, v_high, CpdResult)`` on ``Yo``."""
     from ..geometry.surface import Surface
 
     if method == "cpd-mm":
@@ -383,17 +383,17 @@ def _field(method, Yo, Fyo, Xb, Fxo, bases, weight, sample, options):
     else:
         A, B = Xb, Yo
     normals = vertex_normals(Yo, Fyo)  # the surface's own normals, also for its low-pass shape
-    fit = options.pop("fit")
     jy, jx = overlap_mod.voxel_subsample(B, sample), overlap_mod.voxel_subsample(A, sample)
     reg = yield from cpd.iter_nonrigid_cpd(A[jx], B[jy], same_frame=True, normals=normals[jy], **options)
     v = reg.displacement_at(B, normals)
+    scan = Surface(Xb, Fxo)
     if fit["field"] == "surface":  # the full 3-D field on the exact surfaces, from the EM's (both methods)
         basis = surface_fit.KernelBasis.on(Yo, fit["beta"], centres=sample or 1000)
-        done = surface_fit.fit_surface_field(Yo, Surface(Xb, Fxo), basis, start=v, areas=harmonics.mixed_areas(Yo, Fyo),
+        done = surface_fit.fit_surface_field(Yo, scan, basis, start=v, areas=harmonics.mixed_areas(Yo, Fyo),
                                              lam=fit["lam"], eps=fit["eps"],
                                              iterations=min(_FIT_STEPS, options["max_iterations"]))
         v, reg = done.displacement, dataclasses.replace(reg, converged=reg.converged and done.converged)
-    high = Surface(Xb, Fxo).closest_points(Yo + v)[0] - Yo - v if method == "cpd-mm" else np.zeros_like(v)
+    high = scan.closest_points(Yo + v)[0] - Yo - v if method == "cpd-mm" else np.zeros_like(v)
     return v, high, reg
 
 

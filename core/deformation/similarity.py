@@ -25,6 +25,12 @@ from . import overlap
 MAX_SCALE_CHANGE = 0.05
 
 
+def plane_columns(q, n):
+    """Point-to-plane rows (K, 7) of a linearised similarity at points ``q`` with normals ``n``:
+    ``n . (w x q + u + d q)`` in the unknowns (w, u, d)."""
+    return np.column_stack([np.cross(q, n), n, np.einsum("ij,ij->i", n, q)])
+
+
 def refine_similarity(reference, scan_surface, similarity, *, iterations: int = 30, tolerance: float = 1e-6):
     """``(s, R, t, steps)``: ``similarity = (s, R, t)`` (reference -> scan) refined by point-to-plane
     ICP with scale on the reference points with a counterpart (module doc). Stops when a step
@@ -41,7 +47,7 @@ def refine_similarity(reference, scan_surface, similarity, *, iterations: int = 
             break
         centre = P[use].mean(axis=0)
         q, n = P[use] - centre, normals[use]
-        A = np.column_stack([np.cross(q, n), n, np.einsum("ij,ij->i", n, q)])
+        A = plane_columns(q, n)
         x, *_ = np.linalg.lstsq(A, -r[use], rcond=None)
         w, u, d = x[:3], x[3:6], float(np.clip(1.0 + x[6], s_lo / s, s_hi / s) - 1.0)
         dR = rigid.rotation_about_axis(w, np.degrees(np.linalg.norm(w))) if np.linalg.norm(w) > 0 else np.eye(3)

@@ -45,6 +45,7 @@ import scipy.linalg
 
 from ..registration import cpd
 from . import overlap
+from .similarity import plane_columns
 
 _REJECT_FLOOR = 0.005  # pairs within this share of the radius are never rejected (noise-free data)
 _EIG_FLOOR = 1e-6  # kernel eigenvalues below this share of the largest are dropped (ill-conditioned)
@@ -90,11 +91,6 @@ class SurfaceFit:
     steps: int
     converged: bool
     used: np.ndarray
-
-
-def _similarity_columns(q, n):
-    """Point-to-plane rows of the linearised similarity: ``n . (w x q + u + d q)``."""
-    return np.column_stack([np.cross(q, n), n, np.einsum("ij,ij->i", n, q)])
 
 
 def _point_columns(q):
@@ -146,7 +142,7 @@ def fit_surface_field(points, surface, basis: KernelBasis, *, start=None, areas=
         e = (Y[use] - closest[use]) / r0  # y - x, basis units: the field must cancel it
         nu, Pu, Ju = n[use], Phi[use], J[:, use]
         # point-to-plane rows [n_0 Phi, n_1 Phi, n_2 Phi, similarity] and point-to-point rows per coordinate
-        A1 = np.hstack([nu[:, 0:1] * Pu, nu[:, 1:2] * Pu, nu[:, 2:3] * Pu, _similarity_columns(q[use], nu)])
+        A1 = np.hstack([nu[:, 0:1] * Pu, nu[:, 1:2] * Pu, nu[:, 2:3] * Pu, plane_columns(q[use], nu)])
         H = (A1 * w[:, None]).T @ A1
         g = -(A1 * w[:, None]).T @ np.einsum("ij,ij->i", nu, e)
         PtP = (Pu * w[:, None]).T @ Pu
