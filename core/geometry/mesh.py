@@ -83,10 +83,19 @@ def validate_mesh(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.n
     return v, f
 
 
+def row_norms(x: np.ndarray) -> np.ndarray:
+    """Euclidean length of each row of ``x`` (K, 3): ``np.linalg.norm(x, axis=1)`` bit for bit (the
+    same sums in the same order), in a sixth of the time (numpy reduces a 3-wide axis slowly)."""
+    out = x[:, 0] * x[:, 0]
+    out += x[:, 1] * x[:, 1]
+    out += x[:, 2] * x[:, 2]
+    return np.sqrt(out, out=out)
+
+
 def _cross_and_norm(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a, b, c = (vertices[faces[:, k]] for k in range(3))
     cross = np.cross(b - a, c - a)
-    return cross, np.linalg.norm(cross, axis=1)
+    return cross, row_norms(cross)
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -111,7 +120,7 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_cross: np.ndarr
     # triangles in face order, whatever the vertex order
     index = np.asarray(faces, dtype=np.int64).T.ravel()
     acc = np.stack([np.bincount(index, np.tile(cross[:, k], 3), minlength=len(vertices)) for k in range(3)], axis=1)
-    norm = np.linalg.norm(acc, axis=1)
+    norm = row_norms(acc)
     ok = norm > 0
     acc[ok] /= norm[ok, None]
     return acc
@@ -166,7 +175,7 @@ def boundary_edges(faces: np.ndarray) -> np.ndarray:
 def mean_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Mean length of the unique edges: the mesh's resolution in its units."""
     e = edges(faces)
-    return float(np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1).mean())
+    return float(row_norms(vertices[e[:, 0]] - vertices[e[:, 1]]).mean())
 
 
 def vertex_components(faces: np.ndarray, vertex_count: int) -> tuple[int, np.ndarray]:

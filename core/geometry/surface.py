@@ -38,17 +38,23 @@ closest to a point in it), built by ``prepare_for_queries`` or by itself once it
 queries have asked for ``_GRID_AFTER`` points per triangle: ``closest_points`` and
 ``SurfaceWalker.exact`` then answer the points inside it without a tree pass, the same distances.
 Equally near triangles go to the lowest id, with the grid or without.
+
+A tree pass over many points (``_PARALLEL_POINTS``) runs on two threads in the main process (one
+registration of a 20k-point probe: wall time is what its user waits for), on one in a pool's
+worker process (``_tree_workers``); the answers are the same bit for bit.
 """
 
 from __future__ import annotations
 
 import itertools
+import multiprocessing
+import os
 import threading
 
 import numpy as np
 
 from . import mesh as _mesh
-from .mesh import as_points, validate_mesh
+from .mesh import as_points, row_norms, validate_mesh
 
 _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle has (near) zero area
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
@@ -65,6 +71,21 @@ _GRID_BAND = 3.0  # candidate grid: cells whose centre is within this x cover of
 # (a 9k-vertex scan) points per triangle, so a surface queried that much has paid at most twice
 # the build, one queried less (a single registration: a few points per triangle) never builds it
 _GRID_AFTER = 32
+# a tree pass over at least this many points runs on two threads (see _tree_workers): below it
+# starting the threads costs about what the split saves
+_PARALLEL_POINTS = 4096
+_TREE_THREADS = min(2, os.cpu_count() or 1)
+
+
+def _tree_workers(points: int) -> int:
+    """Threads for one cKDTree pass over ``points`` points: ``_TREE_THREADS`` for a big pass in
+    the main process (a single registration: wall time is what its user waits for), 1 for a
+    small one and always in a worker process of a pool (``core.parallel.pool_context``: the
+    gallery and all-vs-all workers already fill every core, one thread each). cKDTree answers
+    every point on its own, so the results are the same bit for bit for any count."""
+    if points < _PARALLEL_POINTS or _TREE_THREADS <= 1 or multiprocessing.parent_process() is not None:
+        return 1
+    return _TREE_THREADS
 
 
 def closest_on_triangles(points, a, b, c):
@@ -292,6 +313,20 @@ def _proxies(data):
     return np.concatenate(points), np.concatenate(owners), np.concatenate(radii)
 
 
+def _grouped(keys, values, rows):
+    """(rows, D) int64 table whose row k lists the ``values`` of the pairs with key k, in their
+    order, then -1 (D = the largest count, at least 1): one stable sort (a radix sort of 16-bit
+    keys when ``rows`` allows) and one scatter."""
+    order = np.argsort(keys.astype(np.uint16) if rows <= 65536 else keys, kind="stable")
+    counts = np.bincount(keys, minlength=rows)
+    width = max(int(counts.max()), 1) if len(keys) else 1
+    ranked = keys[order]
+    slot = np.arange(len(order)) - (np.cumsum(counts) - counts)[ranked]
+    table = np.full(rows * width, -1, dtype=np.int64)
+    np.put(table, ranked * width + slot, np.take(values, order))
+    return table.reshape(rows, width)
+
+
 class Surface:
     """A triangle mesh with an index for exact closest-point queries; build once, query often.
 
@@ -313,7 +348,7 @@ class Surface:
         self._data = _triangle_data(a, b, c)
         self._degenerate = _degenerate(self._data)
         cross = np.cross(self._data[3:6].T, self._data[6:9].T)  # (b - a) x (c - a), computed once
-        norm = np.linalg.norm(cross, axis=1)
+        norm = row_norms(cross)
         self.face_normals = cross / np.where(norm > 0, norm, 1.0)[:, None]
         self.face_normals[norm == 0] = 0.0
         self.vertex_normals = _mesh.vertex_normals(v, f, face_cross=cross)
@@ -459,17 +494,12 @@ class Surface:
             self._border_data()
             nv = np.int64(len(self.vertices))
             lo, hi = self._edge_keys // nv, self._edge_keys % nv  # every edge once (see _border_data)
-            src, dst = np.concatenate([lo, hi]), np.concatenate([hi, lo])
-            order = np.argsort(src, kind="stable")
-            e = np.stack([src[order], dst[order]], axis=1)
-            counts = np.bincount(e[:, 0], minlength=len(self.vertices))
-            start = np.concatenate([[0], np.cumsum(counts)[:-1]])
-            table = np.repeat(np.arange(len(self.vertices))[:, None], max(int(counts.max()), 1), axis=1)
-            table[e[:, 0], np.arange(len(e)) - start[e[:, 0]]] = e[:, 1]
+            table = _grouped(np.concatenate([lo, hi]), np.concatenate([hi, lo]), len(self.vertices))
+            np.copyto(table, np.arange(len(self.vertices))[:, None], where=table < 0)
             table.flags.writeable = False
             self._neighbour_vertices = table
             # squared half of each vertex's shortest edge, a little less (see walk_vertices)
-            length = np.linalg.norm(self.vertices[lo] - self.vertices[hi], axis=1)
+            length = row_norms(np.take(self.vertices, lo, axis=0) - np.take(self.vertices, hi, axis=0))
             shortest = np.full(len(self.vertices), np.inf)
             np.minimum.at(shortest, lo, length)
             np.minimum.at(shortest, hi, length)
@@ -480,10 +510,10 @@ class Surface:
     def _nearest_proxies(self, points) -> np.ndarray:
         """(N,) the nearest proxy of each point: a pass bounded at ``3 cover``, then an unbounded one
         for the points it left without (see ``nearest_vertices``)."""
-        _, idx = self._tree.query(points, distance_upper_bound=3.0 * self.cover)
+        _, idx = self._tree.query(points, distance_upper_bound=3.0 * self.cover, workers=_tree_workers(len(points)))
         far = np.flatnonzero(idx == self._tree.n)
         if len(far):
-            idx[far] = self._tree.query(points[far])[1]
+            idx[far] = self._tree.query(points[far], workers=_tree_workers(len(far)))[1]
         return idx
 
     @property
@@ -522,9 +552,9 @@ class Surface:
             neighbours.flags.writeable = False
             self._neighbours = neighbours
             vertex = np.zeros(len(self.vertices), dtype=bool)
-            vertex[f[:, [0, 1]][edge[:, 0]]] = True
-            vertex[f[:, [1, 2]][edge[:, 1]]] = True
-            vertex[f[:, [2, 0]][edge[:, 2]]] = True
+            boundary = np.flatnonzero(single)  # the corners starting a boundary edge: both its ends
+            vertex[np.take(start, boundary)] = True
+            vertex[np.take(end, boundary)] = True
             self._boundary_edge, self._boundary_vertex = edge, vertex
             corner = np.take(vertex, f)
             self._border_triangle = corner[:, 0] | corner[:, 1] | corner[:, 2]  # a corner on the border
@@ -607,7 +637,7 @@ class Surface:
         vn = self.vertex_normals
         u = 1.0 - v - w
         n = u[:, None] * vn[f[:, 0]] + v[:, None] * vn[f[:, 1]] + w[:, None] * vn[f[:, 2]]
-        length = np.linalg.norm(n, axis=1)
+        length = row_norms(n)
         ok = length > 1e-12
         n[ok] /= length[ok, None]
         n[~ok] = self.face_normals[triangle_ids[~ok]]
@@ -618,7 +648,7 @@ class Surface:
         distance to the surface."""
         p = as_points(points)
         gap = np.maximum(np.maximum(self.bounds[0] - p, p - self.bounds[1]), 0.0)
-        return np.linalg.norm(gap, axis=1)
+        return row_norms(gap)
 
     def tracker(self) -> "ClosestPointTracker":
         """A closest-point query that remembers candidates for a point set moving step by step."""
@@ -633,17 +663,10 @@ class Surface:
         """(V, D) int: the triangles around each vertex, a row padded by repeating its first one
         (D = the largest valence; rows of vertices no triangle uses are 0). Built with the index."""
         if self._rings is None:
-            f = self.faces
-            order = np.argsort(f.ravel(), kind="stable")
-            corner_vertex = f.ravel()[order]
-            counts = np.bincount(corner_vertex, minlength=len(self.vertices))
-            start = np.concatenate([[0], np.cumsum(counts)[:-1]])
-            width = max(int(counts.max()), 1)
-            slot = np.arange(len(order)) - start[corner_vertex]
-            rings = np.zeros((len(self.vertices), width), dtype=np.int64)
-            used = counts > 0
-            rings[used] = (order // 3)[start[used], None]  # padding: the first triangle
-            rings[corner_vertex, slot] = order // 3
+            corners = self.faces.ravel()
+            rings = _grouped(corners, np.arange(len(corners)) // 3, len(self.vertices))
+            first = rings[:, :1]
+            np.copyto(rings, np.maximum(first, 0), where=rings < 0)  # padding: the first triangle, or 0
             rings.flags.writeable = False
             self._rings = rings
         return self._rings
@@ -727,7 +750,7 @@ class _Query:
         holds every proxy."""
         s = self.s
         limit = 3.0 * s.cover
-        dist, idx = s._tree.query(self.p[rows], k=k, distance_upper_bound=limit)
+        dist, idx = s._tree.query(self.p[rows], k=k, distance_upper_bound=limit, workers=_tree_workers(len(rows)))
         dist, idx = dist.reshape(len(rows), k), idx.reshape(len(rows), k)
         full = np.isfinite(dist[:, -1])
         kth = np.where(full, dist[:, -1], limit) if k < len(s._owner) else np.full(len(rows), np.inf)
@@ -802,7 +825,8 @@ class _Query:
             if not len(rows):
                 continue
             k = min(k, len(s._owner))
-            dist, idx = s._tree.query(self.p[rows], k=k, distance_upper_bound=(1.0 + fraction) * s.cover)
+            dist, idx = s._tree.query(self.p[rows], k=k, distance_upper_bound=(1.0 + fraction) * s.cover,
+                                      workers=_tree_workers(len(rows)))
             dist, idx = dist.reshape(len(rows), k), idx.reshape(len(rows), k)
             # certified: fewer than k proxies within the bound (all of them, then)
             done = rows[~np.isfinite(dist[:, -1])] if k < len(s._owner) else rows
@@ -839,7 +863,7 @@ class _Query:
         """Tree pass over ``rows`` with every proxy within ``reach`` (R,): the points are certified
         afterwards. Proxies nearer than ``examined`` were evaluated before and are skipped."""
         s = self.s
-        lists = s._tree.query_ball_point(self.p[rows], r=reach, return_sorted=False)
+        lists = s._tree.query_ball_point(self.p[rows], r=reach, return_sorted=False, workers=_tree_workers(len(rows)))
         counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(rows))
         idx = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
         entry_rows = np.repeat(rows, counts)

@@ -286,3 +286,39 @@ def test_border_flags_of_a_grid():
     _, dist, _ = tracker.closest_points(points)
     np.testing.assert_array_equal(tracker.on_border(), [False, False, True, True, True, False, True])
     np.testing.assert_allclose(dist, [1.0, 0.5, np.hypot(2.0, 0.3), np.hypot(3.0, 1.0), np.sqrt(2.0), 0.0, 2.0])
+
+
+def _pool_tree_workers(points):
+    from facerecon.core.geometry import surface
+
+    return surface._tree_workers(points)
+
+
+def test_tree_passes_on_two_threads_give_the_same_answers_bit_for_bit(monkeypatch):
+    """A big query's tree passes may run on two threads (a single registration in the main process);
+    cKDTree answers each point on its own, so the exact query, the mesh walk's start and a whole
+    partial ICP come out the same bit for bit as on one thread. Never in a pool's worker process."""
+    from facerecon.core.geometry import rigid, surface
+    from facerecon.core.parallel import pool_context
+    from facerecon.core.registration.icp import partial_icp
+
+    v, f = height_field(n=40, seed=8)
+    rng = np.random.default_rng(8)
+    p = query_points(v, rng, 600)
+    probe = rigid.apply(v[rng.integers(len(v), size=900)] + rng.normal(scale=0.1, size=(900, 3)),
+                        rigid.rotation_about_axis((1, 1, 0), 2.0), np.array([1.0, -0.5, 0.5]))
+    monkeypatch.setattr(surface, "_PARALLEL_POINTS", 64)  # these small queries count as big ones
+    answers = []
+    for threads in (1, 2):
+        monkeypatch.setattr(surface, "_TREE_THREADS", threads)
+        assert surface._tree_workers(100) == threads and surface._tree_workers(10) == 1
+        s = Surface(v, f)
+        walker = s.walker()
+        walker.closest_points(p)
+        r = partial_icp(probe, s, 0.9, coarse_points=100)
+        answers.append((s.closest_points(p), walker.exact(), (r.rotation, r.translation, r.distances, r.kept)))
+    for one, two in zip(*answers):
+        assert all(np.array_equal(x, y) for x, y in zip(one, two))
+    assert_exact(Surface(v, f), p[::20])
+    with pool_context().Pool(1) as pool:  # a worker process keeps to one thread
+        assert pool.apply(_pool_tree_workers, (10**6,)) == 1
