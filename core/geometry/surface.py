@@ -267,14 +267,11 @@ def _enclosing_balls(data):
     wa, wb, wc = la * (lb + lc - la), lb * (lc + la - lb), lc * (la + lb - lc)
     total = wa + wb + wc
     acute = (wa > 0) & (wb > 0) & (wc > 0) & (total > 0)
-    v = np.zeros(len(la))
-    w = np.zeros(len(la))
+    # the longest edge (np.argmax's choice on ties): bc (0), ca (1) or ab (2); its midpoint
+    longest = np.where(la >= lb, np.where(la >= lc, 0, 2), np.where(lb >= lc, 1, 2))
     with np.errstate(divide="ignore", invalid="ignore"):
-        v[acute], w[acute] = wb[acute] / total[acute], wc[acute] / total[acute]
-    longest = np.argmax(np.stack([la, lb, lc]), axis=0)  # edge opposite a, b or c
-    mid = ~acute
-    v[mid] = np.choose(longest[mid], [0.5, 0.0, 0.5])
-    w[mid] = np.choose(longest[mid], [0.5, 0.5, 0.0])
+        v = np.where(acute, wb / total, np.where(longest == 1, 0.0, 0.5))
+        w = np.where(acute, wc / total, np.where(longest == 2, 0.0, 0.5))
     off = v * ab + w * ac  # centre - a
     sq = [np.einsum("ij,ij->j", x, x) for x in (off, ab - off, ac - off)]
     radius = np.sqrt(np.maximum(np.maximum(sq[0], sq[1]), sq[2]))
@@ -292,15 +289,16 @@ def _proxies(data):
     bv, bw, radius = _enclosing_balls(data)
     limit = _SPLIT_RADIUS * max(float(np.median(radius)), 1e-300)
     splits = np.clip(np.ceil(radius / limit), 1, _MAX_SPLIT).astype(np.int64)
-    points, owners, radii = [], [], []
-    for s in np.unique(splits):
+    whole = np.flatnonzero(splits == 1)  # the ball centres themselves, computed field-major
+    a, ab, ac = (np.take(data[k : k + 3], whole, axis=1) for k in (0, 3, 6))
+    ab *= np.take(bv, whole)
+    ac *= np.take(bw, whole)
+    a += ab
+    a += ac
+    points, owners, radii = [a.T], [whole], [np.take(radius, whole)]
+    for s in np.flatnonzero(np.bincount(splits))[1:] if len(whole) < len(splits) else ():
         tri = np.flatnonzero(splits == s)
         a, ab, ac = (np.take(data[k : k + 3], tri, axis=1).T for k in (0, 3, 6))
-        if s == 1:  # the ball centres themselves
-            points.append(a + bv[tri, None] * ab + bw[tri, None] * ac)
-            owners.append(tri)
-            radii.append(radius[tri])
-            continue
         i, j = np.divmod(np.arange(s * s), s)
         up, down = i + j <= s - 1, i + j <= s - 2
         # sub-triangle (i, j) up: corners (i, j) + unit triangle; down: (i+1, j+1) - unit triangle
