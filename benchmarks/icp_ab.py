@@ -10,7 +10,8 @@ probe onto a prebuilt gallery face, CPU time of ``partial_icp``) at p = 0.5 and 
 without the gallery faces' candidate grids (``Surface.prepare_for_queries``), and the scan
 scenes of ``benchmarks/icp.py`` (``icp_scenes``; CPU time of the index build plus ``partial_icp``)
 at p = 1, the scene's p < 1 and auto. Reported: medians of the per-case time ratio (work tree /
-revision, each the median of ``--repeats`` runs), the index build alone, and how far the results
+revision, each the median of ``--repeats`` runs; scenes: CPU and wall time, the wall time showing
+what a second thread gives), the index build alone, and how far the results
 moved: rotation / translation error (scenes) and E (both).
 
     python benchmarks/icp_ab.py [--baseline main] [--comparisons 60 --seed 5]
@@ -98,8 +99,9 @@ def scenes(base, split, sizes, repeats):
         print(f"{icp_scenes.SHARED} has no face models: scan scenes skipped")
         return
     versions = ((base[0], base[1]), (Surface, partial_icp))
-    print(f"\nscan scenes, {split}: CPU ms with the index built, medians over 3 scenes; errors now (baseline)")
-    print(f"{'case':>8s} {'points':>6s} {'p':>5s} {'baseline':>9s} {'now':>7s} {'ratio':>6s} {'index ratio':>11s} "
+    print(f"\nscan scenes, {split}: CPU ms with the index built, medians over 3 scenes (wall ratio: the same runs' "
+          f"wall time, index included); errors now (baseline)")
+    print(f"{'case':>8s} {'points':>6s} {'p':>5s} {'baseline':>9s} {'now':>7s} {'ratio':>6s} {'index ratio':>11s} {'wall ratio':>10s} "
           f"{'rot deg':>16s} {'trans mm':>16s} {'E max rel. change':>17s}")
     for size in sizes:
         for kind in ("clean", "partial"):
@@ -111,20 +113,21 @@ def scenes(base, split, sizes, repeats):
                     for build, icp in versions:
                         samples = []
                         for _ in range(repeats):
+                            wall = time.perf_counter()
                             surface, t_build = _cpu(build, *scene.reference)
                             result, t_icp = _cpu(icp, scene.probe, surface, p_rate, max_iterations=50)
-                            samples.append((t_build + t_icp, t_build))
+                            samples.append((t_build + t_icp, t_build, time.perf_counter() - wall))
                         err = (rigid.rotation_angle_deg(result.rotation, scene.rotation),
                                float(np.linalg.norm(result.translation - scene.translation)))
                         runs.append((*np.median(samples, axis=0), *err, result.rms))
                     rows.append(runs)
-                r = np.array(rows)  # (scene, version, [time, build, rot, trans, E])
+                r = np.array(rows)  # (scene, version, [time, build, wall, rot, trans, E])
                 print(f"{kind:>8s} {size:6d} {p_rate!s:>5s} {1000 * np.median(r[:, 0, 0]):9.1f} "
                       f"{1000 * np.median(r[:, 1, 0]):7.1f} {np.median(r[:, 1, 0] / r[:, 0, 0]):6.3f} "
-                      f"{np.median(r[:, 1, 1] / r[:, 0, 1]):11.3f} "
-                      f"{np.median(r[:, 1, 2]):7.4f} ({np.median(r[:, 0, 2]):.4f}) "
+                      f"{np.median(r[:, 1, 1] / r[:, 0, 1]):11.3f} {np.median(r[:, 1, 2] / r[:, 0, 2]):10.3f} "
                       f"{np.median(r[:, 1, 3]):7.4f} ({np.median(r[:, 0, 3]):.4f}) "
-                      f"{np.max(np.abs(r[:, 1, 4] / r[:, 0, 4] - 1)):17.1e}")
+                      f"{np.median(r[:, 1, 4]):7.4f} ({np.median(r[:, 0, 4]):.4f}) "
+                      f"{np.max(np.abs(r[:, 1, 5] / r[:, 0, 5] - 1)):17.1e}")
                 sys.stdout.flush()
 
 
