@@ -55,3 +55,11 @@ def test_vertex_components_separates_pieces_and_loose_vertices():
     assert count == 3
     assert len(set(labels[: len(v)])) == 1 and len(set(labels[len(v) : 2 * len(v)])) == 1
     assert labels[0] != labels[len(v)] != labels[-1] != labels[0]
+
+
+def test_row_norms_are_numpys_bit_for_bit():
+    """``row_norms`` replaces ``np.linalg.norm(x, axis=1)`` on hot paths: the same values, bit for bit."""
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(1000, 3)) * np.exp(rng.uniform(-30, 30, size=(1000, 1)))
+    x[:5] = [[0, 0, 0], [1e-300, 0, 0], [3, 4, 0], [1e150, 1e150, 0], [-2, 0, 0]]
+    assert np.array_equal(mesh.row_norms(x), np.linalg.norm(x, axis=1))

@@ -322,3 +322,20 @@ def test_tree_passes_on_two_threads_give_the_same_answers_bit_for_bit(monkeypatc
     assert_exact(Surface(v, f), p[::20])
     with pool_context().Pool(1) as pool:  # a worker process keeps to one thread
         assert pool.apply(_pool_tree_workers, (10**6,)) == 1
+
+
+@pytest.mark.parametrize("rows", [50, 70_000])  # a radix-sorted 16-bit key, and an int64 one
+def test_grouped_tables_list_each_keys_values_in_order(rows):
+    """The vertex rings' and neighbour tables' builder: row k holds the values of the pairs with key k
+    in their given order, then -1, the width the largest count."""
+    from facerecon.core.geometry.surface import _grouped
+
+    rng = np.random.default_rng(rows)
+    keys = rng.integers(0, rows, size=3 * rows) if rows < 1000 else np.r_[rng.integers(0, rows, 500), [rows - 1] * 3]
+    values = rng.integers(0, 10**9, size=len(keys))
+    table = _grouped(keys, values, rows)
+    width = max(np.bincount(keys, minlength=rows).max(), 1)
+    assert table.shape == (rows, width)
+    for k in np.unique(np.r_[keys, 0, rows - 1]):
+        mine = values[keys == k]
+        assert np.array_equal(table[k, : len(mine)], mine) and np.all(table[k, len(mine) :] == -1)
