@@ -3,7 +3,8 @@
 Property-based (hypothesis): empty arrays, 1-3 points, NaN/inf, identical, collinear and coplanar
 points, int and float32 dtypes, wrong shapes, huge coordinates and bad face indices. Whatever comes
 in, only ValueError may come out (``numpy.linalg.LinAlgError`` subclasses ValueError but is not a
-message for a user, so it counts as a failure), and no call may take longer than the deadline.
+message for a user, so it counts as a failure), and no call may take longer than the deadline (20 s: a guard against
+hangs, not a timing; a call of the deformation fuzz takes up to 8 s on a loaded 2-core machine).
 Examples are derandomised so every run tries the same cases.
 
 Also here: the wrong-answer cases a fuzzer found (a stray vertex far off, narrow images for the
@@ -29,7 +30,7 @@ from facerecon.core.geometry.mesh_file_check import check_mesh_file
 from facerecon.core.geometry.surface import Surface, closest_on_triangles
 from facerecon.core.face.synthetic import synthetic_face
 
-FUZZ = settings(max_examples=40, deadline=timedelta(seconds=5), derandomize=True, database=None,
+FUZZ = settings(max_examples=40, deadline=timedelta(seconds=20), derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 FEW = settings(FUZZ, max_examples=15)
 
