@@ -16,10 +16,13 @@
    the plane is the most symmetric of it and its tilted neighbours
    (``core.face.symmetry.symmetry_plane_near``): such faces have basins 8-15 degrees beside the right
    plane that pass every check, and which one the search stopped in must not decide the answer. Then
-   re-cut and refine until the plane moves less than ``_SETTLED_DEG`` (at most ``_SETTLE_ROUNDS``
-   more): region, plane and landmarks depend on each other, and with the vertex sample of
-   ``core.face.symmetry.sample_points`` tied to positions, not to the vertex order, the settled answer
-   is the same for a shuffled, jittered or differently threaded run (``benchmarks/align_reproducibility.py``).
+   re-cut and fit the plane to every vertex of the region (``core.face.symmetry.symmetry_plane_fit``)
+   until it moves less than ``_SETTLED_DEG`` (at least once, at most ``_SETTLE_ROUNDS`` times): region,
+   plane and landmarks depend on each other. Mirror registration finds the basin, but on a face
+   turned far away its plane depends on the point sample by up to 1-2 degrees, so a 0.01 mm jitter
+   (which changes the sample) moved it by 0.4-0.5 degrees; the fit is a smooth function of the
+   vertices, the same from any start in the basin, and the settled answer is the same for a
+   shuffled (bit for bit), jittered or differently threaded run (``benchmarks/align_reproducibility.py``).
 6. Nose tip: the paper's eq. 3 point (farthest from the line through the profile's ends) depends
    on where the profile ends. The paper's profiles end where its crop does, so the tip is found
    again by eq. 3 on the part of the profile inside the crop cylinder's y range (chin to forehead:
@@ -67,7 +70,7 @@ from .crop import DEFAULT_ELLIPSE, inside_ellipse
 from .frame import DEFAULT_TILT_DEG, canonical_frame
 from .profile import central_profile, nose_landmarks, tip_candidates
 from .segment import clean_pieces, despike, nose_candidates, piece_nearest, sphere_region
-from .symmetry import plane_angle_deg, symmetry_plane, symmetry_plane_near, symmetry_planes
+from .symmetry import plane_angle_deg, symmetry_plane, symmetry_plane_fit, symmetry_plane_near, symmetry_planes
 
 MAX_RESIDUAL_MM = 2.0  # symmetry residual above which the surface is not taken for a face
 WARN_RESIDUAL_MM = 1.5  # above this the result stands but deserves a look (bad scan?)
@@ -89,6 +92,7 @@ _SETTLE_ROUNDS = 4  # re-cuts after _RECROP_ROUNDS at most, until the plane move
 _SETTLED_DEG = 0.05  # ... this in one re-cut
 _TILT_ROUNDS = 1  # refinement rounds of each leaning start of the final plane check ...
 _SCREEN_VERTICES = 2000  # ... compared on a copy of the face region simplified to this many vertices
+_DISTINCT_DEG = 2.0  # _second_opinion: planes closer than this are one answer
 _MAX_DRIFT_MM = 30.0  # the nose tip found may lie this far from the candidate it started from
 _ALTERNATIVE_PLANES = 3  # symmetry planes tried per nose candidate after its likeliest one
 _TIP_BAND_MM = 0.5  # the nose tip is the centre of the profile's peak within this of its top
@@ -208,10 +212,13 @@ def align_face(
 
 def _second_opinion(v, f, region, found: Alignment, tilt_deg, max_residual) -> Alignment:
     """``found`` or the alignment from the same nose candidate's ``NARROW_RADIUS_MM`` region, whichever
-    is more symmetric (lower ``symmetry_score``). An alignment whose mirror image overlaps little may be
+    is more symmetric (lower ``symmetry_score``) when their planes are more than ``_DISTINCT_DEG``
+    apart. An alignment whose mirror image overlaps little may be
     a wrong plane that passed every check (a plane 60 degrees off through the cheek of a face turned
     away and up has been seen to, overlap 0.52, residual 1.1 mm); the narrower region sees less hair,
-    ear and neck, and there the right plane (overlap 0.76, residual 0.7 mm) is the likelier one."""
+    ear and neck, and there the right plane (overlap 0.76, residual 0.7 mm) is the likelier one.
+    Planes closer than that settled in one basin on regions cut alike: their scores differ by the
+    region's edge (within 0.2 % on a face turned 39 degrees), which is no reason to move the answer."""
     narrow = _Region(v, f, region.start, NARROW_RADIUS_MM)
     for _ in range(1 + _ALTERNATIVE_PLANES):
         try:
@@ -221,6 +228,8 @@ def _second_opinion(v, f, region, found: Alignment, tilt_deg, max_residual) -> A
             other = _align_from(v, f, narrow, plane, tilt_deg, max_residual)
         except ValueError:
             continue
+        if plane_angle_deg(other.plane_normal, found.plane_normal) < _DISTINCT_DEG:
+            return found
         return other if other.symmetry_score < found.symmetry_score else found
     return found
 
@@ -280,15 +289,17 @@ def _align_from(v, f, region, plane, tilt_deg, max_residual, off_centre=False) -
             # plane whose mirror images overlap as much and fit roughly (``symmetry_plane_near``)
             screen = {} if off_centre else {"tilt_rounds": _TILT_ROUNDS, "screen_vertices": _SCREEN_VERTICES}
             plane = symmetry_plane_near(rv, rf, surface, initial=(lm.tip, plane.normal), rounds=1, **screen)
-        else:
+        elif k < _RECROP_ROUNDS:
             plane = symmetry_plane(rv, rf, surface, initial=(plane.point, plane.normal), rounds=1)
+        else:  # settle on the plane fitted to every vertex: it does not depend on a sample
+            plane = symmetry_plane_fit(rv, rf, surface, initial=(plane.point, plane.normal))
         up = frame[0].T @ np.array([0.0, 1.0, 0.0])  # the way up found on the whole segment
         profile = central_profile(rv, rf, plane.point, plane.normal, anchor=lm.tip)
         lm = _nose(profile, forehead=up, near=lm.tip, near_mm=_TRACK_MM)
         frame = canonical_frame(lm.tip, lm.base, plane.normal, lm.outward, tilt_deg)
-        # then re-cut and refine until the plane settles: region, plane and frame depend on each other,
+        # then re-cut and fit until the plane settles: region, plane and frame depend on each other,
         # and stopping while they still move would leave the answer to the vertex order's last digits
-        if k >= _RECROP_ROUNDS - 1 and plane_angle_deg(plane.normal, before) < _SETTLED_DEG:
+        if k >= _RECROP_ROUNDS and plane_angle_deg(plane.normal, before) < _SETTLED_DEG:
             break
     tip = _refined_tip(lm, frame)
     frame = canonical_frame(tip, lm.base, plane.normal, lm.outward, tilt_deg)

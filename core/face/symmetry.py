@@ -14,6 +14,10 @@ them, roughly). Each candidate gets a short registration of a small sample, the 
 these is refined with more points. The axis family matters for scans turned 45 degrees: half of the far cheek is hidden
 and the principal axes of what is left are far from the face's.
 
+The final plane of an alignment comes from ``symmetry_plane_fit`` instead: started in the basin
+mirror registration found, it minimises a smooth, area-weighted loss of every vertex's mirror image
+over the plane itself, so it does not depend on a point sample or on where an iteration stopped.
+
 Symmetry residual: after refinement, the RMS distance from the registered mirror image to the
 surface over the points that have a counterpart (within ``OVERLAP_MM``), and ``overlap``, the share
 of points that have one. A face scan is symmetric to about 1 mm plus noise; a face with one side
@@ -52,6 +56,10 @@ _LOW_OVERLAP = 0.6  # below this overlap the first plane gets _ALTERNATIVE_ROUND
 _DISTINCT_DEG = 2.0  # refined planes closer than this are one
 _TILT_DEG = 12.0  # ``symmetry_plane_near``: the extra starts lean this far from the given plane ...
 _TILTS = 6  # ... in this many directions evenly around it
+_FIT_SCALE_MM = 1.0  # ``symmetry_plane_fit``: the Cauchy loss's scale (a pair this far off counts half)
+_FIT_ITERATIONS = 12
+_FIT_STEP_DEG = 0.01  # ... stops when a step turns the normal less than this and ...
+_FIT_STEP_MM = 0.01  # ... moves the plane less than this
 
 
 @dataclass(frozen=True)
@@ -179,6 +187,65 @@ def symmetry_plane(
     return _refine(v, f, surface, point, normal, rounds, n_candidates)
 
 
+def symmetry_plane_fit(vertices, faces, surface: Surface | None = None, initial=None) -> SymmetryPlane:
+    """The plane nearest ``initial`` = ``(point, normal)`` whose mirror image of every vertex lies
+    closest to the surface: the minimum over the plane (normal and offset) of the area-weighted sum
+    of a Cauchy loss (scale ``_FIT_SCALE_MM``) of the mirrored vertices' distances to the surface,
+    by iteratively reweighted Gauss-Newton on their point-to-plane residuals.
+
+    Mirror registration (``symmetry_plane``) moves the mirror image freely and fits a plane to the
+    midpoints; on a face turned far away its answer depends on which points were sampled and where
+    the registration stopped (up to 1-2 degrees on one region). Here every vertex takes part, with
+    its share of the area, the loss is smooth (points without a counterpart fade out instead of
+    being trimmed) and the iteration runs to convergence, so the plane is a continuous function of
+    the vertices and the same from any start in its basin. ``residual``, ``overlap`` and ``score``
+    are measured as ``symmetry_plane``'s, on its point sample: the face checks' thresholds hold
+    for them (the area-weighted share of a turned face's region that has a counterpart is a few
+    points lower, the long triangles a range scan spans over a depth step weighing in)."""
+    v, f = validate_mesh(vertices, faces, "surface")
+    surface = Surface(v, f) if surface is None else surface
+    point, normal = (np.asarray(x, dtype=np.float64) for x in initial)
+    normal = normal / np.linalg.norm(normal)
+    used = np.unique(f)
+    pts = v[used]
+    weights = np.bincount(f.ravel(), np.repeat(face_areas(v, f) / 3.0, 3), minlength=len(v))[used]
+    weights = weights / weights.mean()
+    offset = float(point @ normal)
+    hint = None
+    for _ in range(_FIT_ITERATIONS):
+        e1, e2 = _perpendicular_basis(normal)
+        side = pts @ normal - offset
+        mirrored = pts - 2.0 * side[:, None] * normal
+        closest, d, hint = surface.closest_points(mirrored, hint=hint)
+        m = np.take(surface.face_normals, hint, axis=0)
+        r = np.einsum("ij,ij->i", mirrored - closest, m)
+        # d mirrored / d(normal += a e) = -2 (side e + (p.e) normal); d mirrored / d offset = 2 normal
+        jac = np.stack([-2.0 * (side * (m @ e) + (pts @ e) * (m @ normal)) for e in (e1, e2)]
+                       + [2.0 * (m @ normal)], axis=1)
+        w = weights / (1.0 + (d / _FIT_SCALE_MM) ** 2)
+        lhs = jac.T @ (jac * w[:, None])
+        step = np.linalg.solve(lhs + 1e-12 * np.trace(lhs) * np.eye(3), -jac.T @ (w * r))
+        turned = normal + step[0] * e1 + step[1] * e2
+        length = np.linalg.norm(turned)
+        normal, offset = turned / length, (offset + step[2]) / length
+        if np.degrees(np.hypot(step[0], step[1])) < _FIT_STEP_DEG and abs(step[2]) < _FIT_STEP_MM:
+            break
+    centre = pts.mean(axis=0)
+    point = centre - (centre @ normal - offset) * normal  # the point of the plane nearest the vertices' centre
+    return _measured(surface, v[sample_points(v, f, _REFINE_POINTS)], point, normal, 0)
+
+
+def _measured(surface, pts, point, normal, n_candidates) -> SymmetryPlane:
+    """The plane with its measures on the points ``pts`` (see ``SymmetryPlane``)."""
+    _, d, _ = surface.closest_points(_mirror(pts, point, normal))
+    good = d <= OVERLAP_MM
+    residual = float(np.sqrt(np.mean(d[good] ** 2))) if good.any() else float("inf")
+    return SymmetryPlane(
+        point=point, normal=normal, residual=residual, overlap=float(good.mean()), candidates=n_candidates,
+        score=_symmetry_score(d),
+    )
+
+
 def symmetry_plane_near(vertices, faces, surface: Surface | None = None, initial=None, rounds: int = _REFINE_ROUNDS,
                         tilt_deg: float = _TILT_DEG, tilts: int = _TILTS,
                         tilt_rounds: int = _ALTERNATIVE_ROUNDS, screen_vertices: int | None = None) -> SymmetryPlane:
@@ -290,13 +357,7 @@ def _refine(v, f, surface, point, normal, rounds, n_candidates) -> SymmetryPlane
         rate = _refine_rate(d)
         result, mirrored = _register_mirror(pts, surface, point, normal, rate, _REFINE_ITERATIONS)
         point, normal = _midplane(pts, result, mirrored, normal)
-    _, d, _ = surface.closest_points(_mirror(pts, point, normal))
-    good = d <= OVERLAP_MM
-    residual = float(np.sqrt(np.mean(d[good] ** 2))) if good.any() else float("inf")
-    return SymmetryPlane(
-        point=point, normal=normal, residual=residual, overlap=float(good.mean()), candidates=n_candidates,
-        score=_symmetry_score(d),
-    )
+    return _measured(surface, pts, point, normal, n_candidates)
 
 
 def _symmetry_score(distances: np.ndarray, lam: float = 2.0) -> float:

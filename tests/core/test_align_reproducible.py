@@ -18,12 +18,12 @@ from facerecon.evaluation import align_eval
 from facerecon.evaluation.face_model import load_face_model
 
 ROOT = Path(__file__).resolve().parents[2]
-# (generator seed, source, tip mm, plane degrees): an ICT face at yaw 43, pitch 13, roll 23 degrees
-# whose plane choice once depended on the CPU (13 mm off on some machines), held to the goal of 0.5 mm
-# and 0.2 degrees; and a Surrey face at yaw -41 whose far half is mostly hidden: its vertex order and
-# thread count no longer matter, but a 0.01 mm jitter changes the refined plane by up to 0.55 degrees
-# (the sample of the mirror registration changes), so its bound is what holds today, not the goal
-CASES = {"ict-yaw43": (27, "ict", 0.5, 0.2), "surrey-yaw41": ([1, 2], "surrey", 1.5, 0.75)}
+# (generator seed, source, tip mm, plane degrees), both held to the goal of 0.5 mm and 0.2 degrees: an
+# ICT face at yaw 43, pitch 13, roll 23 degrees whose plane choice once depended on the CPU (13 mm off on
+# some machines); and a Surrey face at yaw -39, pitch -17 whose far half is mostly hidden, where a
+# 0.01 mm jitter moved the plane by 0.3-0.5 degrees while it came from mirror registration of a point
+# sample (the jitter changes the sample); fitted to every vertex, by 0.01 degrees
+CASES = {"ict-yaw43": (27, "ict", 0.5, 0.2), "surrey-yaw39": ([1, 8], "surrey", 0.5, 0.2)}
 
 
 def _case(name, paths):
