@@ -16,9 +16,10 @@
    the plane is the most symmetric of it and its tilted neighbours
    (``core.face.symmetry.symmetry_plane_near``): such faces have basins 8-15 degrees beside the right
    plane that pass every check, and which one the search stopped in must not decide the answer. Then
-   re-cut and fit the plane to every vertex of the region (``core.face.symmetry.symmetry_plane_fit``)
-   until it moves less than ``_SETTLED_DEG`` (at least once, at most ``_SETTLE_ROUNDS`` times): region,
-   plane and landmarks depend on each other. Mirror registration finds the basin, but on a face
+   re-cut and fit the plane to every vertex of the region (``core.face.symmetry.symmetry_plane_fit``;
+   from the second re-cut on when the first refined the plane by mirror registration) until two fits
+   in a row differ by less than ``_SETTLED_DEG`` (at most ``_RECROP_ROUNDS + _SETTLE_ROUNDS`` re-cuts
+   in all): region, plane and landmarks depend on each other. Mirror registration finds the basin, but on a face
    turned far away its plane depends on the point sample by up to 1-2 degrees, so a 0.01 mm jitter
    (which changes the sample) moved it by 0.4-0.5 degrees; the fit is a smooth function of the
    vertices, the same from any start in the basin, and the settled answer is the same for a
@@ -88,7 +89,7 @@ _FIRST_ROUNDS = 0  # plane refinements before the first re-cut
 _X1, _Y1, _A, _B = DEFAULT_ELLIPSE["x1"], DEFAULT_ELLIPSE["y1"], DEFAULT_ELLIPSE["a"], DEFAULT_ELLIPSE["b"]
 _MAX_CANDIDATES = 5
 _NEAR_OVERLAP = 0.6  # below this overlap (much of one side hidden) the final plane is checked against its neighbours
-_SETTLE_ROUNDS = 4  # re-cuts after _RECROP_ROUNDS at most, until the plane moves less than ...
+_SETTLE_ROUNDS = 4  # re-cuts after _RECROP_ROUNDS at most, until two fitted planes differ by less than ...
 _SETTLED_DEG = 0.05  # ... this in one re-cut
 _TILT_ROUNDS = 1  # refinement rounds of each leaning start of the final plane check ...
 _SCREEN_VERTICES = 2000  # ... compared on a copy of the face region simplified to this many vertices
@@ -279,17 +280,19 @@ def _align_from(v, f, region, plane, tilt_deg, max_residual, off_centre=False) -
     _check_face(plane, lm, rigid.apply(rv, *frame), max_residual, _OFF_CENTRE_OVERLAP)  # fail fast on a wrong candidate
     if plane.overlap < MIN_OVERLAP and not off_centre:
         raise _OffCentre(_overlap_message(plane.overlap))
+    fitted = False  # the plane was fitted (``symmetry_plane_fit``) in the round before
     for k in range(_RECROP_ROUNDS + _SETTLE_ROUNDS):
         rv, rf = _recrop(v, f, frame)
         surface = Surface(rv, rf)
         before = plane.normal
-        if k < _RECROP_ROUNDS and (off_centre or (k == _RECROP_ROUNDS - 1 and plane.overlap < _NEAR_OVERLAP)):
+        near = k < _RECROP_ROUNDS and (off_centre or (k == _RECROP_ROUNDS - 1 and plane.overlap < _NEAR_OVERLAP))
+        if near:
             # the plane must be the most symmetric one around it, whatever basin the search and the
             # refinement stopped in: a face turned far away has basins 8-15 degrees beside the right
             # plane whose mirror images overlap as much and fit roughly (``symmetry_plane_near``)
             screen = {} if off_centre else {"tilt_rounds": _TILT_ROUNDS, "screen_vertices": _SCREEN_VERTICES}
             plane = symmetry_plane_near(rv, rf, surface, initial=(lm.tip, plane.normal), rounds=1, **screen)
-        elif k < _RECROP_ROUNDS:
+        elif k == 0:
             plane = symmetry_plane(rv, rf, surface, initial=(plane.point, plane.normal), rounds=1)
         else:  # settle on the plane fitted to every vertex: it does not depend on a sample
             plane = symmetry_plane_fit(rv, rf, surface, initial=(plane.point, plane.normal))
@@ -299,8 +302,9 @@ def _align_from(v, f, region, plane, tilt_deg, max_residual, off_centre=False) -
         frame = canonical_frame(lm.tip, lm.base, plane.normal, lm.outward, tilt_deg)
         # then re-cut and fit until the plane settles: region, plane and frame depend on each other,
         # and stopping while they still move would leave the answer to the vertex order's last digits
-        if k >= _RECROP_ROUNDS and plane_angle_deg(plane.normal, before) < _SETTLED_DEG:
+        if fitted and plane_angle_deg(plane.normal, before) < _SETTLED_DEG:
             break
+        fitted = k > 0 and not near
     tip = _refined_tip(lm, frame)
     frame = canonical_frame(tip, lm.base, plane.normal, lm.outward, tilt_deg)
     _check_face(plane, lm, rigid.apply(rv, *frame), max_residual)

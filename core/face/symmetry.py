@@ -211,13 +211,13 @@ def symmetry_plane_fit(vertices, faces, surface: Surface | None = None, initial=
     weights = np.bincount(f.ravel(), np.repeat(face_areas(v, f) / 3.0, 3), minlength=len(v))[used]
     weights = weights / weights.mean()
     offset = float(point @ normal)
-    hint = None
+    walker = surface.walker()  # closest points by walking on from the last ones (see SurfaceWalker)
     for _ in range(_FIT_ITERATIONS):
         e1, e2 = _perpendicular_basis(normal)
         side = pts @ normal - offset
         mirrored = pts - 2.0 * side[:, None] * normal
-        closest, d, hint = surface.closest_points(mirrored, hint=hint)
-        m = np.take(surface.face_normals, hint, axis=0)
+        closest, d, tri, _, _ = walker.closest_points(mirrored)
+        m = np.take(surface.face_normals, tri, axis=0)
         r = np.einsum("ij,ij->i", mirrored - closest, m)
         # d mirrored / d(normal += a e) = -2 (side e + (p.e) normal); d mirrored / d offset = 2 normal
         jac = np.stack([-2.0 * (side * (m @ e) + (pts @ e) * (m @ normal)) for e in (e1, e2)]
