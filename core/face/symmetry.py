@@ -191,7 +191,9 @@ def symmetry_plane_fit(vertices, faces, surface: Surface | None = None, initial=
     """The plane nearest ``initial`` = ``(point, normal)`` whose mirror image of every vertex lies
     closest to the surface: the minimum over the plane (normal and offset) of the area-weighted sum
     of a Cauchy loss (scale ``_FIT_SCALE_MM``) of the mirrored vertices' distances to the surface,
-    by iteratively reweighted Gauss-Newton on their point-to-plane residuals.
+    by iteratively reweighted Gauss-Newton on their point-to-plane residuals (closest points walked on
+    from the last step's, ``SurfaceWalker``: a certified query per step cost ten times as much, and a
+    pair the walk leaves a little off is far off and weighs little).
 
     Mirror registration (``symmetry_plane``) moves the mirror image freely and fits a plane to the
     midpoints; on a face turned far away its answer depends on which points were sampled and where
@@ -211,7 +213,7 @@ def symmetry_plane_fit(vertices, faces, surface: Surface | None = None, initial=
     weights = np.bincount(f.ravel(), np.repeat(face_areas(v, f) / 3.0, 3), minlength=len(v))[used]
     weights = weights / weights.mean()
     offset = float(point @ normal)
-    walker = surface.walker()  # closest points by walking on from the last ones (see SurfaceWalker)
+    walker = surface.walker()
     for _ in range(_FIT_ITERATIONS):
         e1, e2 = _perpendicular_basis(normal)
         side = pts @ normal - offset
