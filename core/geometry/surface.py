@@ -998,6 +998,11 @@ class SurfaceWalker:
         self.surface = surface
         self._tri = None
 
+    def seed(self, triangle_ids):
+        """Start the next call of as many points from these triangles, one per point (a previous
+        answer for them, e.g. certified closest triangles at this pose: the walk then stays there)."""
+        self._tri = np.array(triangle_ids, dtype=np.int64)
+
     def closest_points(self, points, rounds: int = 8, start=None):
         """``(closest (N, 3), distances (N,), triangle_ids (N,), v (N,), w (N,))`` with ``closest``
         at barycentric ``(v, w)`` of its triangle (see the class docstring). ``start`` (N,): at the

@@ -12,7 +12,8 @@ pair) costs 12 ICP runs per pair, and any number of extra score rates cost nothi
 
 The paper starts every run from the canonical alignment (``warm_start=False``). With
 ``warm_start=True`` the p-rates of one pair run from the largest down, each starting from the
-previous one's transform: a continuation that needs about a third of the iterations and, at low
+previous one's result (its transform, and its final closest points without a coarse start:
+``partial_icp``'s warm start): a continuation that needs about a third of the iterations and, at low
 p-rates, ends in lower minima than a cold start (the trimmed error has more local minima the
 fewer pairs it keeps). "auto" always starts cold.
 
@@ -181,7 +182,7 @@ def match_scores(probe: np.ndarray, surfaces, scorings, icp_options=None, warm_s
             start = first_initial if p_rate == "auto" else initial
             result = partial_icp(probe, surface, p_rate=p_rate, initial=start, **icp_options)
             if warm_start and p_rate != "auto":
-                initial = (result.rotation, result.translation)
+                initial = result  # its pose and its final closest points (partial_icp's warm start)
             for k in by_rate[p_rate]:
                 out[k, j] = scorings[k].score(result)
                 status[k, j] = STATUSES.index(result.status)

@@ -54,6 +54,21 @@ point the same way and shrink (a slide along the flat valley of the trimmed erro
 extrapolated along them (``_Accelerator``, Besl & McKay 1992) and the jump undone if E rises. A
 match whose E is above ``max_rms`` and falls by less than 5 % in a step stops there as
 ``no_overlap``.
+
+Steps after the coarse start (``_plane_steps``): a point-to-plane step solves the kept pairs it was
+given, but moving the probe changes which pairs the trimming keeps, so plain trimmed ICP crawls to
+its fixed point a kept set at a time (at ~1e-3 of E per step on a face, the pose moving 0.1-0.2 E a
+step in a steady direction). Each step is therefore followed by ``_PLANE_ROUNDS`` re-trim on the
+pairs' tangent planes (the distance of each moved point to the plane through its closest point
+across its residual: exact to first order, no closest-point query) and a second step on the pairs
+kept there, while that changes the kept set. The stop: E changed by at most ``tolerance`` over the
+last step, or came back to within it of E two steps before while the probe turned back (a pose
+cycling between two kept sets, which otherwise runs to ``max_iterations``).
+
+Warm start (``initial`` = a previous ``IcpResult`` of the same points on the same surface, as the
+p-rate sweep of ``core.recognition`` chains them): the pose is that result's, a converged neighbour,
+so the coarse start is skipped, and the first closest points are that result's certified ones (the
+walk starts on its triangles and ends there: the same distances, at one triangle per point).
 """
 
 from __future__ import annotations
@@ -82,6 +97,8 @@ _NEAR = 3.0  # border and far pairs steer while the kept pairs' median distance 
 _ALIGNED_COS = 0.95  # two steps this aligned (18 deg) may be extrapolated (_Accelerator)
 _MAX_RATIO = 0.95  # ... when the second is shorter than this x the first
 _MAX_JUMP = 4.0  # an extrapolation moves at most this x the last step
+_PLANE_ROUNDS = 4  # re-trims on the tangent planes after a step (see _plane_steps)
+_TURNED_COS = -0.9  # a step this opposed to the one before turns the probe back (a cycle, see _cycling)
 
 
 @dataclass(frozen=True)
@@ -137,7 +154,8 @@ def partial_icp(
     """Match ``points`` (N, 3) onto ``surface`` by partial ICP; see the module docstring.
 
     ``p_rate``: kept fraction of pairs in (0, 1], or ``"auto"``. ``initial``: starting transform,
-    ``(R, t)`` or a 4x4 matrix. ``score_rate`` / ``score_pairs``: compute the returned ``score`` from
+    ``(R, t)`` or a 4x4 matrix, or the ``IcpResult`` of these points (in this order) on this surface
+    for a warm start (module docstring: no coarse start, its closest points first). ``score_rate`` / ``score_pairs``: compute the returned ``score`` from
     the best fraction / number of final pairs (the paper's scoring variants, down to the single
     best pair) while ICP itself runs on ``p_rate``. Stops after ``max_iterations`` steps, when E
     changes by at most ``tolerance`` (relative), or when a step moves no probe point by more than
@@ -164,7 +182,8 @@ def partial_icp(
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 0:
         raise ValueError(f"max_iterations must be a non-negative integer, got {max_iterations!r}")
     score_count = _score_count(score_rate, score_pairs, n)
-    rotation, translation = _initial_transform(initial)
+    warm = _warm_triangles(initial, n, surface)
+    rotation, translation = _initial_transform((initial.rotation, initial.translation) if isinstance(initial, IcpResult) else initial)
     limit = 0.05 * surface.diagonal if max_rms is None else float(max_rms)
     step_limit = step_tolerance * surface.diagonal
     centre = p.mean(axis=0)
@@ -190,6 +209,8 @@ def partial_icp(
     # point-to-plane on their normals, until the pose moves less than the exact steps refine
     coarse_steps = 0
     subset = _coarse_subset(n, coarse_points, p_rate)
+    if warm is not None:  # a converged neighbour's pose: no coarse start
+        subset = None
     nearest = None
     if subset is not None:
         coarse_rate = _coarse_rate(p_rate) if len(subset) < n else p_rate
@@ -201,10 +222,13 @@ def partial_icp(
         coarse_steps += taken
 
     walker = surface.walker()
+    if warm is not None:  # the warm start's certified closest points, where the walk starts and stays
+        walker.seed(warm)
     # the coarse steps' last vertices start the walk when they ran on every point
     start = nearest if subset is not None and len(subset) == n else None
     accelerator = _Accelerator(radius)
     history = []
+    motions = []  # the steps as 6-vectors (_motion), for the cycle test
     status = "max_iterations"
     moved = np.inf
     steps, evaluated = 0, False
@@ -222,6 +246,7 @@ def partial_icp(
         evaluated = True  # history[-1] is E at the current pose
         if len(history) > 1 and (
             abs(history[-2] - history[-1]) <= tolerance * history[-2] or moved <= step_limit
+            or _cycling(history, motions, tolerance)
         ):
             status = "converged"
             break
@@ -233,8 +258,12 @@ def partial_icp(
         beyond = surface.on_border(tri, v, w) & _sideways(q - closest, normals, dist, sideways)
         pairs = _steering(kept, dist, beyond, surface.cover)
         d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
+        if step == "point_to_plane":
+            d_rot, d_trans = _plane_steps(q, closest, dist, normals, beyond, kept, select, surface.cover,
+                                          d_rot, d_trans)
         now = rigid.apply(centre, rotation, translation)
         moved = _displacement(d_rot, d_trans, now, radius)
+        motions.append(_motion(d_rot, d_trans, now, radius))
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
         rotation, translation = accelerator.extrapolate(d_rot, d_trans, now, rotation, translation, e)
         evaluated = False
@@ -252,6 +281,65 @@ def partial_icp(
         status = "no_overlap"
     return _result(rotation, translation, dist, kept, score_count, coarse_steps + steps, coarse_steps,
                    status, history, closest, tri)
+
+
+def _plane_steps(q, closest, dist, face_normals, beyond, kept, select, cover, d_rot, d_trans):
+    """The step ``(d_rot, d_trans)`` from the pairs ``kept`` at the points ``q``, refined
+    ``_PLANE_ROUNDS`` times while the kept set moves: each moved point's distance to the plane
+    through its closest point across its residual (the face normal where it lies on the surface)
+    re-trims the pairs, and a point-to-plane step on those planes follows (module docstring)."""
+    n = len(q)
+    ok = dist > 1e-12 * max(1.0, float(np.abs(closest).max()))
+    across = np.where(ok[:, None], (q - closest) / np.where(ok, dist, 1.0)[:, None], face_normals)
+    offset = np.einsum("ij,ij->i", closest, across)
+    used = _mask(kept, n)
+    for _ in range(_PLANE_ROUNDS):
+        moved = rigid.apply(q, d_rot, d_trans)
+        signed = np.einsum("ij,ij->i", moved, across) - offset
+        d = np.abs(signed)
+        now = select(d)
+        mask = _mask(now, n)
+        if np.array_equal(mask, used):
+            break  # the step already solved these pairs
+        used = mask
+        pairs = _steering(now, d, beyond, cover)
+        on_plane = moved - signed[:, None] * across
+        r2, t2 = _point_to_plane_step(np.take(moved, pairs, axis=0), np.take(on_plane, pairs, axis=0), d[pairs],
+                                      np.take(across, pairs, axis=0))
+        d_rot, d_trans = rigid.compose(r2, t2, d_rot, d_trans)
+    return d_rot, d_trans
+
+
+def _cycling(history, motions, tolerance) -> bool:
+    """E came back to within ``tolerance`` (relative) of its value two poses before while the last
+    step turned the probe back (``_TURNED_COS``): the pose cycles between two kept sets."""
+    if len(history) < 3 or len(motions) < 2 or abs(history[-3] - history[-1]) > tolerance * history[-3]:
+        return False
+    a, b = motions[-1], motions[-2]
+    return float(a @ b) < _TURNED_COS * float(np.linalg.norm(a) * np.linalg.norm(b))
+
+
+def _motion(d_rot, d_trans, centre, radius) -> np.ndarray:
+    """A step as a 6-vector for comparing directions: the skew part of ``d_rot`` (sin of its angle
+    about its axis) x ``radius``, and the motion of the point ``centre``."""
+    skew = np.array([d_rot[2, 1] - d_rot[1, 2], d_rot[0, 2] - d_rot[2, 0], d_rot[1, 0] - d_rot[0, 1]])
+    return np.concatenate([skew * (0.5 * radius), d_rot @ centre + d_trans - centre])
+
+
+def _warm_triangles(initial, n, surface):
+    """The final triangles of a warm start's ``IcpResult`` (None for any other ``initial``, or a
+    result that never reached the surface); ValueError when it is not a result of ``n`` points on
+    ``surface``."""
+    if not isinstance(initial, IcpResult):
+        return None
+    tri = np.asarray(initial.triangle_ids)
+    if tri.shape != (n,):
+        raise ValueError(f"initial is the IcpResult of {len(tri)} points, not of these {n}")
+    if tri.min() < 0:
+        return None  # out of reach (no closest points): a plain start at its pose
+    if tri.max() >= surface.triangle_count:
+        raise ValueError("initial is the IcpResult of another surface (triangle ids beyond this one's)")
+    return tri
 
 
 def _sideways(diff, normals, dist, cos=_SIDEWAYS_COS):

@@ -85,6 +85,7 @@ def order_free(*per_point: str):
             except ValueError:
                 return fn(points, *args, **kwargs)
             order = canonical_order(p)
+            kwargs = {key: _in_order(value, per_point, order) for key, value in kwargs.items()}
             result = fn(p[order], *args, **kwargs)
             return dataclasses.replace(
                 result, **{name: to_caller_order(getattr(result, name), order) for name in per_point}
@@ -93,3 +94,15 @@ def order_free(*per_point: str):
         return run
 
     return wrap
+
+
+def _in_order(value, per_point, order):
+    """``value`` with its per-point fields in canonical ``order`` when it is a dataclass holding
+    them for as many points (``order_free``), else unchanged."""
+    if not dataclasses.is_dataclass(value) or isinstance(value, type):
+        return value
+    names = {f.name for f in dataclasses.fields(value)}
+    if not set(per_point) <= names or any(np.ndim(getattr(value, n)) == 0 or len(getattr(value, n)) != len(order)
+                                          for n in per_point):
+        return value
+    return dataclasses.replace(value, **{n: np.asarray(getattr(value, n))[order] for n in per_point})

@@ -165,16 +165,18 @@ def test_bad_input_is_a_clear_error(gallery):
     assert Scoring("auto").label == "p=auto" and Scoring("0.5").p_rate == 0.5
 
 
-def test_warm_start_chains_each_p_rate_from_the_previous_transform(gallery, faces, icp_calls):
+def test_warm_start_chains_each_p_rate_from_the_previous_result(gallery, faces, icp_calls):
+    """Each p-rate of a warm sweep starts from the previous run's result (its pose and closest points,
+    partial_icp's warm start: no coarse steps); the first and "auto" start cold."""
     results = icp_calls
     sweep = [Scoring(p) for p in (0.3, 1.0, 0.6)] + [Scoring("auto")]
     with Matcher(Gallery(faces[0][:1]), icp_options={"max_iterations": 8}, warm_start=True) as m:
         m.scores([faces[2][0]], sweep)
     assert [p for p, _, _ in results] == [1.0, 0.6, 0.3, "auto"]
     assert results[0][2] is None and results[3][2] is None  # the first and "auto" start cold
-    for (_, previous, _), (_, _, initial) in zip(results[:2], results[1:3]):
-        np.testing.assert_array_equal(initial[0], previous.rotation)
-        np.testing.assert_array_equal(initial[1], previous.translation)
+    for (_, previous, _), (_, current, initial) in zip(results[:2], results[1:3]):
+        assert initial is previous
+        assert current.coarse_iterations == 0
 
 
 def test_align_and_crop_preparation_simplifies_to_the_papers_resolution():
