@@ -58,10 +58,10 @@ match whose E is above ``max_rms`` and falls by less than 5 % in a step stops th
 Steps after the coarse start (``_plane_steps``): a point-to-plane step solves the kept pairs it was
 given, but moving the probe changes which pairs the trimming keeps, so plain trimmed ICP crawls to
 its fixed point a kept set at a time (at ~1e-3 of E per step on a face, the pose moving 0.1-0.2 E a
-step in a steady direction). Each step is therefore followed by ``_PLANE_ROUNDS`` re-trim on the
-pairs' tangent planes (the distance of each moved point to the plane through its closest point
-across its residual: exact to first order, no closest-point query) and a second step on the pairs
-kept there, while that changes the kept set. The stop: E changed by at most ``tolerance`` over the
+step in a steady direction). Each step is therefore followed by up to ``_PLANE_ROUNDS`` re-trims on
+the pairs' tangent planes (the distance of each moved point to the plane through its closest point
+across its residual: exact to first order, no closest-point query), each with a further step on the
+pairs kept there, while that changes the kept set. The stop: E changed by at most ``tolerance`` over the
 last step, or came back to within it of E two steps before while the probe turned back (a pose
 cycling between two kept sets, which otherwise runs to ``max_iterations``).
 
@@ -155,11 +155,13 @@ def partial_icp(
 
     ``p_rate``: kept fraction of pairs in (0, 1], or ``"auto"``. ``initial``: starting transform,
     ``(R, t)`` or a 4x4 matrix, or the ``IcpResult`` of these points (in this order) on this surface
-    for a warm start (module docstring: no coarse start, its closest points first). ``score_rate`` / ``score_pairs``: compute the returned ``score`` from
-    the best fraction / number of final pairs (the paper's scoring variants, down to the single
-    best pair) while ICP itself runs on ``p_rate``. Stops after ``max_iterations`` steps, when E
-    changes by at most ``tolerance`` (relative), or when a step moves no probe point by more than
-    ``step_tolerance`` x the surface's diagonal.
+    for a warm start (module docstring: no coarse start, its closest points first). ``score_rate`` /
+    ``score_pairs``: compute the returned ``score`` from the best fraction / number of final pairs
+    (the paper's scoring variants, down to the single best pair) while ICP itself runs on ``p_rate``.
+    Stops after ``max_iterations`` steps, when E changes by at most ``tolerance`` (relative) in a
+    step or comes back to within it of its value two poses before as the probe turns back (a
+    cycle), or when a step moves no probe point by more than ``step_tolerance`` x the surface's
+    diagonal.
 
     ``coarse_points``: the first steps run on a fixed random subsample of that size (all points of
     a probe of at most twice as many; larger for small p-rates, so that at least 50 pairs are kept;
@@ -183,7 +185,9 @@ def partial_icp(
         raise ValueError(f"max_iterations must be a non-negative integer, got {max_iterations!r}")
     score_count = _score_count(score_rate, score_pairs, n)
     warm = _warm_triangles(initial, n, surface)
-    rotation, translation = _initial_transform((initial.rotation, initial.translation) if isinstance(initial, IcpResult) else initial)
+    if isinstance(initial, IcpResult):
+        initial = (initial.rotation, initial.translation)
+    rotation, translation = _initial_transform(initial)
     limit = 0.05 * surface.diagonal if max_rms is None else float(max_rms)
     step_limit = step_tolerance * surface.diagonal
     centre = p.mean(axis=0)

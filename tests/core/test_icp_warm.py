@@ -28,7 +28,8 @@ def case():
     face = synthetic_face(n_vertices=3000)
     probe = partial_probe(face.vertices, face.faces, 3200, np.random.default_rng(7), noise=0.05)
     r_inv, t_inv = rigid.invert(TRUE_R, TRUE_T)
-    return rigid.apply(probe.points, r_inv, t_inv), Surface(probe.reference_vertices, probe.reference_faces), probe.inlier
+    reference = Surface(probe.reference_vertices, probe.reference_faces)
+    return rigid.apply(probe.points, r_inv, t_inv), reference, probe.inlier
 
 
 def test_a_warm_start_begins_at_the_previous_exact_closest_points_and_recovers_the_transform(case):
