@@ -58,10 +58,12 @@ match whose E is above ``max_rms`` and falls by less than 5 % in a step stops th
 Steps after the coarse start (``_plane_steps``): a point-to-plane step solves the kept pairs it was
 given, but moving the probe changes which pairs the trimming keeps, so plain trimmed ICP crawls to
 its fixed point a kept set at a time (at ~1e-3 of E per step on a face, the pose moving 0.1-0.2 E a
-step in a steady direction). Each step is therefore followed by up to ``_PLANE_ROUNDS`` re-trims on
+step in a steady direction). In a warm-started run (below), where that crawl from a neighbour's
+converged pose is the whole cost, each step is therefore followed by up to ``_PLANE_ROUNDS`` re-trims on
 the pairs' tangent planes (the distance of each moved point to the plane through its closest point
 across its residual: exact to first order, no closest-point query), each with a further step on the
-pairs kept there, while that changes the kept set. The stop: E changed by at most ``tolerance`` over the
+pairs kept there, while that changes the kept set (a cold run's coarse start has already rolled most of
+the kept set: there they cost a recognition comparison 7 % more CPU at a fixed p-rate). The stop: E changed by at most ``tolerance`` over the
 last step, or came back to within it of E two steps before while the probe turned back (a pose
 cycling between two kept sets, which otherwise runs to ``max_iterations``).
 
@@ -262,7 +264,7 @@ def partial_icp(
         beyond = surface.on_border(tri, v, w) & _sideways(q - closest, normals, dist, sideways)
         pairs = _steering(kept, dist, beyond, surface.cover)
         d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
-        if step == "point_to_plane":
+        if step == "point_to_plane" and warm is not None:  # re-trims: see the module docstring
             d_rot, d_trans = _plane_steps(q, closest, dist, normals, beyond, kept, select, surface.cover,
                                           d_rot, d_trans)
         now = rigid.apply(centre, rotation, translation)
