@@ -18,7 +18,12 @@ for bit (before that, low p-rates moved by up to 32 %: a probe of more than 2,00
 coarse subsample by index, and low p-rates end in different local minima from slightly different
 paths).
 
-    python benchmarks/sweep_cost.py [--subjects 5] [--seed 7] [--probes 10] [--baseline main | --permuted]
+``--grids`` builds each gallery face's candidate grid first (``Surface.prepare_for_queries``, not timed):
+in the 40-subject experiment every face meets 1,920 sweeps per worker and builds its own after about 5
+(``surface._GRID_AFTER``), while here a face meets only ``--probes`` sweeps and builds it half-way, the
+build's 0.1 s inside one pair: with ``--grids`` the pairs cost what nearly all of the experiment's do.
+
+    python benchmarks/sweep_cost.py [--subjects 5] [--seed 7] [--probes 10] [--grids] [--baseline main | --permuted]
 """
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
@@ -44,13 +49,15 @@ SPEEDUP_2 = 1.98  # 2 local workers (README, all-vs-all row)
 class Version:
     """One revision's recognition code, its gallery surfaces and a record of its ICP calls."""
 
-    def __init__(self, label, package, meshes, permuted=False):
+    def __init__(self, label, package, meshes, permuted=False, grids=False):
         import importlib
 
         self.label = label
         self.rec = importlib.import_module(f"{package}.core.recognition.recognition")
         surface = importlib.import_module(f"{package}.core.geometry.surface")
         self.surfaces = [surface.Surface(v, f) for v, f in meshes]
+        for s in self.surfaces if grids else ():
+            s.prepare_for_queries()
         self.sweep = self.rec.paper_sweep()
         self.permuted = permuted
         self.calls = []  # (p_rate, CPU seconds, steps) of every partial_icp run
@@ -115,16 +122,17 @@ def main():
     group = ap.add_mutually_exclusive_group()
     group.add_argument("--baseline", help="git revision to compare with, in the same process")
     group.add_argument("--permuted", action="store_true", help="compare with this tree on permuted probe points")
+    ap.add_argument("--grids", action="store_true", help="build the faces' candidate grids first (see above)")
     ap.add_argument("--json", default=str(OUT / "sweep_cost.json"))
     args = ap.parse_args()
     gallery, probes, probe_subjects, gallery_subjects = make_pairs(args.subjects, args.seed, args.probes)
-    versions = [Version("this tree", "facerecon", gallery)]
+    versions = [Version("this tree", "facerecon", gallery, grids=args.grids)]
     if args.baseline:
         from _revision import load_revision
 
-        versions.append(Version(args.baseline, load_revision(args.baseline).__name__, gallery))
+        versions.append(Version(args.baseline, load_revision(args.baseline).__name__, gallery, grids=args.grids))
     elif args.permuted:
-        versions.append(Version("permuted", "facerecon", gallery, permuted=True))
+        versions.append(Version("permuted", "facerecon", gallery, permuted=True, grids=args.grids))
     labels = [s.label for s in versions[0].sweep]
     scores = [np.empty((len(labels), len(probes), len(gallery))) for _ in versions]
     seconds = [[] for _ in versions]
@@ -141,8 +149,9 @@ def main():
     pairs = len(probes) * len(gallery)
     print(f"{pairs} probe-face pairs ({len(probes)} probes x {len(gallery)} faces, {args.subjects} ICT subjects, seed "
           f"{args.seed}, prepare truth, median {int(np.median([len(p) for p in probes]))} probe points), "
-          f"13 scorings each (12 ICP runs, warm start, tolerance {TOLERANCE:g})")
-    report = {"pairs": pairs, "subjects": args.subjects, "seed": args.seed, "versions": {}}
+          f"13 scorings each (12 ICP runs, warm start, tolerance {TOLERANCE:g}"
+          f"{', candidate grids prebuilt' if args.grids else ''})")
+    report = {"pairs": pairs, "subjects": args.subjects, "seed": args.seed, "grids": args.grids, "versions": {}}
     print(f"{'code':<12} {'median CPU s/pair':>18} {'mean':>7} {'40 subjects, 2 workers':>23}")
     for v, sec in zip(versions, seconds):
         projected = PAIRS_40 * float(np.mean(sec)) / SPEEDUP_2 / 60
