@@ -19,7 +19,7 @@ coarse subsample by index, and low p-rates end in different local minima from sl
 paths).
 
 ``--grids`` builds each gallery face's candidate grid first (``Surface.prepare_for_queries``, not timed):
-in the 40-subject experiment every face meets about 160 sweeps per worker and builds its own after about 5
+in the 40-subject experiment every face meets 160 or more sweeps per worker and builds its own after about 5
 (``surface._GRID_AFTER``: 32 certified points per triangle, a sweep certifies 12 x 2,000), while here a face meets only ``--probes`` sweeps and builds it half-way, the
 build's 0.1 s inside one pair: with ``--grids`` the pairs cost what nearly all of the experiment's do.
 
