@@ -328,8 +328,15 @@ def _cycling(history, motions, tolerance) -> bool:
 def _motion(d_rot, d_trans, centre, radius) -> np.ndarray:
     """A step as a 6-vector for comparing directions: the skew part of ``d_rot`` (sin of its angle
     about its axis) x ``radius``, and the motion of the point ``centre``."""
+    skew, shift = _step_parts(d_rot, d_trans, centre)
+    return np.concatenate([skew * (0.5 * radius), shift])
+
+
+def _step_parts(d_rot, d_trans, centre):
+    """``(2 sin(angle) x the rotation's axis, the motion of the point centre)`` of the step
+    ``(d_rot, d_trans)``: the skew part of ``d_rot`` and ``d_rot @ centre + d_trans - centre``."""
     skew = np.array([d_rot[2, 1] - d_rot[1, 2], d_rot[0, 2] - d_rot[2, 0], d_rot[1, 0] - d_rot[0, 1]])
-    return np.concatenate([skew * (0.5 * radius), d_rot @ centre + d_trans - centre])
+    return skew, d_rot @ centre + d_trans - centre
 
 
 def _warm_triangles(initial, n, surface):
@@ -483,10 +490,9 @@ class _Accelerator:
         moved on when the last two steps allow (see the class docstring); ``centre``: the probe's
         centroid before the step, ``e``: E before the step."""
         angle = np.radians(rigid.rotation_angle_deg(d_rot))
-        axis = np.array([d_rot[2, 1] - d_rot[1, 2], d_rot[0, 2] - d_rot[2, 0], d_rot[1, 0] - d_rot[0, 1]])
+        axis, shift = _step_parts(d_rot, d_trans, centre)
         norm = float(np.linalg.norm(axis))
         omega = axis * (angle / norm) if norm > 0 else np.zeros(3)
-        shift = d_rot @ centre + d_trans - centre
         step = np.concatenate([omega * self.radius, shift])
         last, self.last = self.last, step
         if _MAX_JUMP <= 0:
