@@ -1,11 +1,11 @@
-"""Build the installable extension: one zip per Blender line and platform, with its scipy and OpenCV wheels.
+"""Build the installable extension: one zip per Blender line and platform, with its scipy, OpenCV and numba wheels.
 
     python scripts/build_extension.py [--bpy-python .venv313/bin/python]   # = make extension
     python scripts/build_extension.py --update-manifest
 
 Two lines (``LINES``): Blender 4.2 - 5.0 (CPython 3.11, numpy 1.26, pins in ``requirements.txt``)
 and Blender 5.1 and later (CPython 3.13, numpy 2, pins in ``requirements-py313.txt``). Steps:
-``pip download --only-binary=:all:`` the pinned scipy and opencv-python-headless of each line for
+``pip download --only-binary=:all:`` the pinned scipy, opencv-python-headless, numba and llvmlite of each line for
 every platform of the manifest into ``wheels/`` (kept as a cache; a wheel already there is not
 fetched again), check that the manifest's ``wheels = [...]`` list names exactly those files
 (``--update-manifest`` rewrites it), build ``dist/facerecon-<version>-<line>-<platform>.zip`` with
@@ -43,7 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MANIFEST = ROOT / "blender_manifest.toml"
 WHEELS = ROOT / "wheels"
 DIST = ROOT / "dist"
-BUNDLED = ("scipy", "opencv-python-headless")
+BUNDLED = ("scipy", "opencv-python-headless", "numba", "llvmlite")
 
 
 @dataclass(frozen=True)
@@ -301,7 +301,7 @@ site = os.path.join(bpy.utils.user_resource("EXTENSIONS"), ".local", "lib",
                     "python{}.{}".format(*sys.version_info[:2]), "site-packages")
 libs = sorted(os.path.basename(d)[: -len(".dist-info")] for d in glob.glob(os.path.join(site, "*.dist-info")))
 ops = sorted(dir(bpy.ops.facerecon))
-ok = res == {"FINISHED"} and enabled and hasattr(bpy.types, "FACERECON_PT_main") and len(libs) == 2
+ok = res == {"FINISHED"} and enabled and hasattr(bpy.types, "FACERECON_PT_main") and len(libs) == int(sys.argv[3])
 print("Blender {} (Python {}.{}): {} enabled={} operators={} wheels={}".format(
     bpy.app.version_string, *sys.version_info[:2], res, enabled, len(ops), ",".join(libs)))
 sys.exit(0 if ok else 1)
@@ -310,7 +310,7 @@ sys.exit(0 if ok else 1)
 
 def check_install(zip_path: Path, python: str | None = None) -> str:
     """Install and enable ``zip_path`` in a fresh bpy process (``python``'s) with a throw-away user folder."""
-    out = subprocess.run([python or sys.executable, "-c", CHECK_INSTALL, str(zip_path), read_manifest()["id"]],
+    out = subprocess.run([python or sys.executable, "-c", CHECK_INSTALL, str(zip_path), read_manifest()["id"], str(len(BUNDLED))],
                          capture_output=True, text=True)
     if out.returncode != 0:
         raise BuildError(f"installing {zip_path.name} failed:\n{out.stdout}{out.stderr[-2000:]}")

@@ -22,7 +22,7 @@ ALLOWED = {
     "surface": {"geometry"},  # the alias packages kept for old callers
     "icp": {"registration"},
 }
-TOP_MODULES = {"errors", "parallel"}  # error classes and the worker-process rule, importable by every subpackage
+TOP_MODULES = {"errors", "parallel", "jit"}  # error classes, the worker-process rule, compiled kernels: importable by every subpackage
 
 
 def _imported_modules(path: Path, root: Path = ROOT) -> set[str]:

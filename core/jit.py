@@ -1,0 +1,22 @@
+"""Compiled kernels: ``kernel`` is numba's ``njit`` with the project's settings.
+
+For the loops numpy cannot vectorise without a call per step: a walk over a mesh, a per-point
+candidate search, a running sum over pairs. At a few thousand points a numpy call costs about as
+much as the arithmetic it does, so partial ICP's steps (~100 calls each) were bound by call
+overhead rather than by work.
+
+Why numba: it is the one well-kept compiler for numpy code that ships wheels (numba + llvmlite) for
+every platform of the manifest (linux-x64, windows-x64, macos-arm64, macos-x64) on both Python ABIs
+of the Blender lines (3.11, 3.13), against their numpy (1.26, 2.3); the extension bundles them.
+
+Settings: ``cache=True`` (machine code cached on disk beside the module, or in the user's cache
+folder where that is read-only: a kernel compiles once per install, not per process or pool
+worker); ``nogil=True`` (threads run beside it: cKDTree's passes, a host application's own);
+no ``fastmath`` and no ``parallel``: IEEE arithmetic in the written order (no reassociation, no
+fused multiply-add), so a kernel gives the same answer bit for bit on every x86-64 CPU, any thread
+count.
+"""
+
+import numba
+
+kernel = numba.njit(cache=True, nogil=True)
