@@ -11,7 +11,8 @@ of the Blender lines (3.11, 3.13), against their numpy (1.26, 2.3); the extensio
 
 Settings: ``cache=True`` (machine code cached on disk beside the module, or in the user's cache
 folder where that is read-only: a kernel compiles once per install, not per process or pool
-worker); ``nogil=True`` (threads run beside it: cKDTree's passes, a host application's own);
+worker); ``error_model="numpy"`` (a division by zero gives inf or nan, as in numpy, not an
+exception); ``nogil=True`` (threads run beside it: cKDTree's passes, a host application's own);
 no ``fastmath`` and no ``parallel``: IEEE arithmetic in the written order (no reassociation, no
 fused multiply-add), so a kernel gives the same answer bit for bit on every x86-64 CPU, any thread
 count.
@@ -19,4 +20,5 @@ count.
 
 import numba
 
-kernel = numba.njit(cache=True, nogil=True)
+OPTIONS = {"nogil": True, "error_model": "numpy"}  # besides the cache: what the machine code depends on
+kernel = numba.njit(cache=True, **OPTIONS)

@@ -49,12 +49,12 @@ from __future__ import annotations
 import itertools
 import multiprocessing
 import os
-import threading
 
 import numpy as np
 
 from . import mesh as _mesh
 from .mesh import as_points, row_norms, validate_mesh
+from .triangle_kernel import evaluate_pairs as _evaluate
 
 _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle has (near) zero area
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
@@ -102,15 +102,14 @@ def closest_on_triangles(points, a, b, c):
         raise ValueError("points and triangle corners must be finite (NaN or infinite coordinates given)")
     data = _triangle_data(a, b, c)
     every = np.arange(len(p))
-    d2, v, w = _evaluate(np.ascontiguousarray(p.T), every, data, _degenerate(data), every)
+    d2, v, w = _evaluate(np.ascontiguousarray(p.T), every, np.ascontiguousarray(data.T), _degenerate(data), every)
     return a + v[:, None] * (b - a) + w[:, None] * (c - a), d2
 
 
 def _triangle_data(a, b, c):
     """Per-triangle constants of the region test, one column per triangle (12, M): a, ab, ac
-    (x, y, z each), |ab|^2, |ac|^2, ab.ac. Field-major, so that gathering the triangles of a chunk
-    (``np.take`` along axis 1) yields the operands of ``_closest`` contiguous at once: gathering
-    rows and transposing them costs ten times more at a chunk's size."""
+    (x, y, z each), |ab|^2, |ac|^2, ab.ac. Field-major for the index's vectorised steps (a field of
+    every triangle at once); the compiled evaluation reads its transpose (``Surface._table``)."""
     ab, ac = b - a, c - a
     out = np.empty((12, len(a)))
     out[0:3], out[3:6], out[6:9] = a.T, ab.T, ac.T
@@ -122,136 +121,6 @@ def _triangle_data(a, b, c):
 def _degenerate(data):
     aa, cc, bc = data[9], data[10], data[11]
     return aa * cc - bc * bc <= _DEGENERATE_SIN2 * aa * cc
-
-
-_CHUNK = 8192  # pairs per evaluation chunk: the workspace stays in cache
-_workspace = threading.local()
-
-
-def _buffers():
-    """This thread's scratch arrays for ``_closest`` (numpy temporaries would be reallocated,
-    and their pages touched afresh, on every operation: twice the time on this hot path)."""
-    ws = getattr(_workspace, "arrays", None)
-    if ws is None:
-        ws = _workspace.arrays = (np.empty((17, _CHUNK)), np.empty((1, _CHUNK), dtype=bool))
-    return ws
-
-
-def _evaluate(points, rows, data, degenerate, tri):
-    """Squared distance and barycentric ``(v, w)`` of ``points[:, rows]`` (points (3, N)) on
-    triangles ``tri`` (columns of ``data`` (12, M)), in chunks gathered one at a time so that
-    nothing larger than a chunk leaves the cache. Returns new arrays ``(d2, v, w)``, each (K,)."""
-    n = len(tri)
-    d2, v, w = np.empty(n), np.empty(n), np.empty(n)
-    for lo in range(0, n, _CHUNK):
-        hi = min(lo + _CHUNK, n)
-        ids = tri[lo:hi]
-        d2[lo:hi], v[lo:hi], w[lo:hi] = _closest(
-            np.take(points, rows[lo:hi], axis=1), np.take(data, ids, axis=1), degenerate[ids]
-        )
-    return d2, v, w
-
-
-def _closest(p, data, degenerate):
-    """Ericson's region method ("Real-Time Collision Detection", 5.1.5) for at most ``_CHUNK``
-    pairs: points ``p`` (3, K) on triangles ``data`` (12, K) (see ``_triangle_data``).
-
-    Two dot products per pair: the other four region tests follow from the precomputed
-    ``|ab|^2, |ac|^2, ab.ac``. Every operation writes into this thread's scratch arrays. The regions
-    are applied in reverse priority, each overriding the previous ones where it holds. Returns
-    views ``(squared distance, v, w)`` (valid until the next call) with closest point
-    ``a + v ab + w ac``.
-    """
-    ax, ay, az, bx, by, bz, cx, cy, cz, aa, cc, bc = data
-    n = p.shape[1]
-    f, b = _buffers()
-    px, py, pz, d1, d2, d3, d4, d5, d6, va, vb, vc, t1, t2, v, w, out = (row[:n] for row in f)
-    m1 = b[0, :n]
-    mul, sub, le, ge = np.multiply, np.subtract, np.less_equal, np.greater_equal
-
-    def dot(x, y, z, into):  # into = x.px + y.py + z.pz
-        mul(x, px, out=into)
-        mul(y, py, out=t1)
-        into += t1
-        mul(z, pz, out=t1)
-        into += t1
-
-    def region(first, second, third=None):  # m1 = first & second (& third)
-        np.logical_and(first, second, out=m1)
-        if third is not None:
-            np.logical_and(m1, third, out=m1)
-
-    sub(p[0], ax, out=px), sub(p[1], ay, out=py), sub(p[2], az, out=pz)  # ap
-    dot(bx, by, bz, d1)  # ab.ap
-    dot(cx, cy, cz, d2)  # ac.ap
-    sub(d1, aa, out=d3), sub(d2, bc, out=d4)  # ab.bp, ac.bp
-    sub(d1, bc, out=d5), sub(d2, cc, out=d6)  # ab.cp, ac.cp
-    for into, (x, y), (z, u) in ((va, (d3, d6), (d5, d4)), (vb, (d5, d2), (d1, d6)), (vc, (d1, d4), (d3, d2))):
-        mul(x, y, out=into)
-        mul(z, u, out=t1)
-        into -= t1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        np.add(va, vb, out=t1)
-        t1 += vc  # |ab x ac|^2 > 0 unless degenerate
-        np.divide(vb, t1, out=v)  # interior
-        np.divide(vc, t1, out=w)
-        sub(d4, d3, out=t1), sub(d5, d6, out=t2)  # edge bc: t = t1 / (t1 + t2)
-        region(le(va, 0), ge(t1, 0), ge(t2, 0))
-        t2 += t1
-        np.divide(t1, t2, out=t2)
-        np.copyto(w, t2, where=m1)
-        sub(1.0, t2, out=t2)
-        np.copyto(v, t2, where=m1)
-        region(le(vb, 0), ge(d2, 0), le(d6, 0))  # edge ac
-        np.divide(d2, cc, out=t2)
-        np.copyto(v, 0.0, where=m1), np.copyto(w, t2, where=m1)
-        region(ge(d6, 0), le(d5, d6))  # vertex c
-        np.copyto(v, 0.0, where=m1), np.copyto(w, 1.0, where=m1)
-        region(le(vc, 0), ge(d1, 0), le(d3, 0))  # edge ab
-        np.divide(d1, aa, out=t2)
-        np.copyto(v, t2, where=m1), np.copyto(w, 0.0, where=m1)
-        region(ge(d3, 0), le(d4, d3))  # vertex b
-        np.copyto(v, 1.0, where=m1), np.copyto(w, 0.0, where=m1)
-        region(le(d1, 0), le(d2, 0))  # vertex a
-        np.copyto(v, 0.0, where=m1), np.copyto(w, 0.0, where=m1)
-    if degenerate.any():
-        ap = np.stack([px[degenerate], py[degenerate], pz[degenerate]], axis=1)
-        ab = np.stack([bx[degenerate], by[degenerate], bz[degenerate]], axis=1)
-        ac = np.stack([cx[degenerate], cy[degenerate], cz[degenerate]], axis=1)
-        v[degenerate], w[degenerate] = _closest_on_edges(ap, ab, ac)
-    out[:] = 0.0
-    for q, x, y in ((px, bx, cx), (py, by, cy), (pz, bz, cz)):  # |ap - v ab - w ac|^2
-        mul(v, x, out=t1)
-        mul(w, y, out=t2)
-        t1 += t2
-        sub(q, t1, out=t1)
-        t1 *= t1
-        out += t1
-    return out, v, w
-
-
-def _closest_on_edges(ap, ab, ac):
-    """Barycentric ``(v, w)`` of the closest point on the three edges (for degenerate triangles,
-    where the region method divides by a zero area)."""
-    best = np.full(len(ap), np.inf)
-    v = np.zeros(len(ap))
-    w = np.zeros(len(ap))
-    # edges a->b, a->c, b->c as (start, direction) in (v, w) coordinates
-    for (sv, sw), (ev, ew) in (((0, 0), (1, 0)), ((0, 0), (0, 1)), ((1, 0), (-1, 1))):
-        start = sv * ab + sw * ac
-        edge = ev * ab + ew * ac
-        length2 = np.einsum("ij,ij->i", edge, edge)
-        rel = ap - start
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(length2 > 0, np.einsum("ij,ij->i", rel, edge) / length2, 0.0)
-        t = np.clip(t, 0.0, 1.0)
-        diff = rel - t[:, None] * edge
-        d2 = np.einsum("ij,ij->i", diff, diff)
-        better = d2 < best
-        best = np.where(better, d2, best)
-        v = np.where(better, sv + t * ev, v)
-        w = np.where(better, sw + t * ew, w)
-    return v, w
 
 
 def _enclosing_balls(data):
@@ -344,6 +213,7 @@ class Surface:
         self.vertices, self.faces = v, f
         a, b, c = (np.take(v, f[:, k], axis=0) for k in range(3))  # (np.take: 3x faster than v[f[:, k]])
         self._data = _triangle_data(a, b, c)
+        self._table = np.ascontiguousarray(self._data.T)  # a triangle's constants together (triangle_kernel)
         self._degenerate = _degenerate(self._data)
         cross = np.cross(self._data[3:6].T, self._data[6:9].T)  # (b - a) x (c - a), computed once
         norm = row_norms(cross)
@@ -404,7 +274,7 @@ class Surface:
 
     def _evaluate_pairs(self, points, rows, tri):
         """``_evaluate`` of the pairs (column ``rows[i]`` of ``points`` (3, N), triangle ``tri[i]``)."""
-        return _evaluate(points, rows, self._data, self._degenerate, tri)
+        return _evaluate(points, rows, self._table, self._degenerate, tri)
 
     @property
     def grid(self):
@@ -711,7 +581,7 @@ class _Query:
         improvement (rows may repeat; an equally near triangle of lower id counts as one).
         Returns the pairs' squared distances."""
         s, h = self.s, self.hits
-        d2, v, w = _evaluate(self.pt, rows, s._data, s._degenerate, tri)
+        d2, v, w = _evaluate(self.pt, rows, s._table, s._degenerate, tri)
         if len(rows):
             best = h.d2.copy()
             np.minimum.at(best, rows, d2)
@@ -1042,7 +912,7 @@ class SurfaceWalker:
                 self._best_of(pt, every, np.take(s.vertex_rings, start, axis=0), d2, tri, v, w)
         else:
             tri = self._tri.copy()
-            d2, v, w = _evaluate(pt, every, s._data, s._degenerate, tri)
+            d2, v, w = _evaluate(pt, every, s._table, s._degenerate, tri)
         active = every
         neighbours, rings, faces = s.triangle_neighbours, s.vertex_rings, s.faces
         for _ in range(max(int(rounds), 1)):
@@ -1085,7 +955,7 @@ class SurfaceWalker:
         rows improved."""
         s = self.surface
         width = cand.shape[1]
-        cd2, cv, cw = _evaluate(p, np.repeat(rows, width), s._data, s._degenerate, cand.ravel())
+        cd2, cv, cw = _evaluate(p, np.repeat(rows, width), s._table, s._degenerate, cand.ravel())
         pick = np.arange(len(rows)) * width + np.argmin(cd2.reshape(-1, width), axis=1)
         better = cd2[pick] < d2[rows]
         won, pick = rows[better], pick[better]

@@ -5,7 +5,9 @@ import platform
 import numpy as np
 import pytest
 
-from facerecon.core.jit import kernel
+import numba
+
+from facerecon.core.jit import OPTIONS, kernel
 
 
 @kernel
@@ -31,5 +33,9 @@ def test_a_kernel_rounds_as_numpy_does_in_order():
 
 @pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="x86-64 instruction names")
 def test_kernels_have_no_fused_multiply_add_instructions():
-    asm = "\n".join(_multiply_add.inspect_asm().values())
+    fresh = numba.njit(**OPTIONS)(_multiply_add.py_func)  # machine code loaded from the cache has no listing
+    out = np.empty(8)
+    fresh(np.ones(8), np.ones(8), np.ones(8), out)
+    asm = "\n".join(fresh.inspect_asm().values())
+    assert "vmulpd" in asm or "vmulsd" in asm or "mulsd" in asm  # the listing is there
     assert "vfmadd" not in asm and "vfmsub" not in asm
