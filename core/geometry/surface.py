@@ -54,6 +54,7 @@ import numpy as np
 
 from . import mesh as _mesh
 from .mesh import as_points, row_norms, validate_mesh
+from .surface_walk import walk as _walk
 from .triangle_kernel import evaluate_pairs as _evaluate
 
 _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle has (near) zero area
@@ -893,49 +894,35 @@ class SurfaceWalker:
     def seed(self, triangle_ids):
         """Start the next call of as many points from these triangles, one per point (a previous
         answer for them, e.g. certified closest triangles at this pose: the walk then stays there)."""
-        self._tri = np.array(triangle_ids, dtype=np.int64)
+        tri = np.array(triangle_ids, dtype=np.int64)
+        if tri.ndim != 1 or (len(tri) and (tri.min() < 0 or tri.max() >= len(self.surface.faces))):
+            raise ValueError(f"seed needs (N,) triangle indices in [0, {len(self.surface.faces)})")
+        self._tri = tri
 
     def closest_points(self, points, rounds: int = 8, start=None):
         """``(closest (N, 3), distances (N,), triangle_ids (N,), v (N,), w (N,))`` with ``closest``
         at barycentric ``(v, w)`` of its triangle (see the class docstring). ``start`` (N,): at the
         first call, a vertex near each point (its nearest, or one the vertex walk found) instead of
-        a tree query."""
+        a tree query. One compiled call (``surface_walk.walk``) after the first call's start."""
         s, p = self.surface, as_points(points)
         n = len(p)
-        every = np.arange(n)
-        pt = np.ascontiguousarray(p.T)
-        if self._tri is None or len(self._tri) != n:
-            d2, tri, v, w = np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n)
-            if start is None:  # the triangle of each point's nearest proxy
-                self._best_of(pt, every, s._owner[s._nearest_proxies(p)][:, None], d2, tri, v, w)
-            else:
-                self._best_of(pt, every, np.take(s.vertex_rings, start, axis=0), d2, tri, v, w)
-        else:
-            tri = self._tri.copy()
-            d2, v, w = _evaluate(pt, every, s._table, s._degenerate, tri)
-        active = every
-        neighbours, rings, faces = s.triangle_neighbours, s.vertex_rings, s.faces
-        for _ in range(max(int(rounds), 1)):
-            eps = 1e-9
-            a_v, a_w = v[active], w[active]
-            ab, ca, bc = a_w <= eps, a_v <= eps, a_v + a_w >= 1.0 - eps
-            corner = np.where(ab & ca, 0, np.where(ab & bc, 1, np.where(ca & bc, 2, -1)))
-            edge = np.where(corner >= 0, -1, np.where(ab, 0, np.where(bc, 1, np.where(ca, 2, -1))))
-            improved = []
-            on_edge = np.flatnonzero(edge >= 0)
-            if len(on_edge):
-                rows = active[on_edge]
-                improved.append(self._best_of(pt, rows, neighbours[tri[rows], edge[on_edge]][:, None], d2, tri, v, w))
-            at_corner = np.flatnonzero(corner >= 0)
-            if len(at_corner):
-                rows = active[at_corner]
-                improved.append(self._best_of(pt, rows, np.take(rings, faces[tri[rows], corner[at_corner]], axis=0), d2, tri, v, w))
-            active = np.concatenate(improved) if improved else active[:0]
-            if not len(active):
-                break
+        fresh = self._tri is None or len(self._tri) != n
+        if not fresh:  # each point from its last triangle
+            cand, index = self._tri[:, None], np.arange(n)
+        elif start is None:  # the triangle of each point's nearest proxy
+            cand, index = s._owner[:, None], s._nearest_proxies(p)
+        else:  # the triangles around each point's start vertex
+            cand, index = s.vertex_rings, np.ascontiguousarray(start, dtype=np.int64)
+            if index.shape != (n,) or (n and (index.min() < 0 or index.max() >= len(cand))):
+                raise ValueError(f"start must be ({n},) vertex indices in [0, {len(cand)})")
+        cand = cand.view()
+        cand.flags.writeable = False  # one type signature whatever the start (vertex_rings is read-only)
+        d2, tri, v, w, closest, dist = _walk(np.ascontiguousarray(p.T), cand, index, fresh, max(int(rounds), 1),
+                                             s._table, s._degenerate, s.triangle_neighbours, s.vertex_rings,
+                                             s.faces)
         self._tri = tri
         self._last = p, d2, tri, v, w
-        return s._point_at(tri, v, w), np.sqrt(d2), tri, v, w
+        return closest, dist, tri, v, w
 
     def exact(self):
         """Certified exact ``(closest (N, 3), distances (N,), triangle_ids (N,))`` of the last
@@ -948,16 +935,3 @@ class SurfaceWalker:
         h.d2[:], h.tri[:], h.v[:], h.w[:] = d2, tri, v, w
         hit = q.run_hinted()
         return hit.closest(self.surface), np.sqrt(hit.d2), hit.tri
-
-    def _best_of(self, p, rows, cand, d2, tri, v, w):
-        """Evaluate the candidate triangles ``cand`` (K, D) of points ``rows`` (K,), columns of ``p``
-        (3, N); keep each point's best where it beats ``d2`` (arrays updated in place); returns the
-        rows improved."""
-        s = self.surface
-        width = cand.shape[1]
-        cd2, cv, cw = _evaluate(p, np.repeat(rows, width), s._table, s._degenerate, cand.ravel())
-        pick = np.arange(len(rows)) * width + np.argmin(cd2.reshape(-1, width), axis=1)
-        better = cd2[pick] < d2[rows]
-        won, pick = rows[better], pick[better]
-        d2[won], tri[won], v[won], w[won] = cd2[pick], cand.ravel()[pick], cv[pick], cw[pick]
-        return won

@@ -1,0 +1,84 @@
+"""The mesh walk of ``surface.SurfaceWalker``, compiled (``core.jit``): every point's walk in one call.
+
+Per point: the best of its start triangles (a strictly smaller distance than none found, the first
+of equal ones), then up to ``rounds`` rounds of: where the closest point on the current triangle
+lies on a corner (both barycentric coordinates of the other two within ``_EPS`` of theirs), every
+triangle around that vertex; on an edge, the triangle across it; the best of those (first strict
+minimum in ring order) replaces the current triangle only if strictly nearer, else the walk ends.
+A walk in numpy needs ~40 calls per step for ~1 triangle evaluation per point; here the arithmetic
+is the step's cost. Evaluations are ``triangle_kernel.closest_on_triangle``, so distances are those
+of the certified query's evaluations bit for bit.
+"""
+
+import numpy as np
+
+from ..jit import kernel
+from .triangle_kernel import closest_on_triangle
+
+_EPS = 1e-9  # a barycentric coordinate within this of 0 (or v + w of 1): on that edge
+
+
+@kernel
+def _best(x, y, z, cand, row, table, degenerate):
+    """``(d2, triangle, v, w)`` of the nearest of the triangles ``cand[row]`` (its first strict minimum;
+    a NaN distance wins as with ``np.argmin``)."""
+    best_t = cand[row, 0]
+    best, bv, bw = closest_on_triangle(x, y, z, table, best_t, degenerate)
+    for j in range(1, cand.shape[1]):
+        if best != best:  # NaN
+            break
+        t = cand[row, j]
+        d2, v, w = closest_on_triangle(x, y, z, table, t, degenerate)
+        if d2 < best or d2 != d2:
+            best, best_t, bv, bw = d2, t, v, w
+    return best, best_t, bv, bw
+
+
+@kernel
+def walk(points, cand, index, fresh, rounds, table, degenerate, neighbours, rings, faces):
+    """Walk every point (column of ``points`` (3, N)) from the triangles ``cand[index[i]]`` ((K, D)
+    int64, ``index`` (N,)): with ``fresh`` the best of them if nearer than infinity (else triangle 0
+    at infinity), without it ``cand[index[i], 0]`` as it evaluates. ``neighbours`` (M, 3): the
+    triangle across edges ab, bc, ca; ``rings`` (V, R): the triangles around each vertex (padded by
+    repeats); ``faces`` (M, 3). Returns ``(d2, tri, v, w, closest (N, 3), distance)``."""
+    n = points.shape[1]
+    d2_out, tri_out = np.empty(n), np.empty(n, dtype=np.int64)
+    v_out, w_out = np.empty(n), np.empty(n)
+    closest, dist = np.empty((n, 3)), np.empty(n)
+    for i in range(n):
+        x, y, z = points[0, i], points[1, i], points[2, i]
+        if fresh:
+            cd2, ct, cv, cw = _best(x, y, z, cand, index[i], table, degenerate)
+            if cd2 < np.inf:
+                d2, t, v, w = cd2, ct, cv, cw
+            else:
+                d2, t, v, w = np.inf, 0, 0.0, 0.0
+        else:
+            t = cand[index[i], 0]
+            d2, v, w = closest_on_triangle(x, y, z, table, t, degenerate)
+        for _ in range(rounds):
+            ab, ca, bc = w <= _EPS, v <= _EPS, v + w >= 1.0 - _EPS
+            if ab and ca:
+                corner = 0
+            elif ab and bc:
+                corner = 1
+            elif ca and bc:
+                corner = 2
+            else:
+                corner = -1
+            if corner >= 0:
+                cd2, ct, cv, cw = _best(x, y, z, rings, faces[t, corner], table, degenerate)
+            elif ab or bc or ca:
+                ct = neighbours[t, 0 if ab else (1 if bc else 2)]
+                cd2, cv, cw = closest_on_triangle(x, y, z, table, ct, degenerate)
+            else:
+                break
+            if not cd2 < d2:
+                break
+            d2, t, v, w = cd2, ct, cv, cw
+        d2_out[i], tri_out[i], v_out[i], w_out[i] = d2, t, v, w
+        closest[i, 0] = table[t, 0] + v * table[t, 3] + w * table[t, 6]
+        closest[i, 1] = table[t, 1] + v * table[t, 4] + w * table[t, 7]
+        closest[i, 2] = table[t, 2] + v * table[t, 5] + w * table[t, 8]
+        dist[i] = np.sqrt(d2)
+    return d2_out, tri_out, v_out, w_out, closest, dist
