@@ -922,7 +922,7 @@ class SurfaceWalker:
                                              s.faces)
         self._tri = tri
         self._last = p, d2, tri, v, w
-        return closest, dist, tri, v, w
+        return closest.T, dist, tri, v, w
 
     def exact(self):
         """Certified exact ``(closest (N, 3), distances (N,), triangle_ids (N,))`` of the last

@@ -40,11 +40,12 @@ def walk(points, cand, index, fresh, rounds, table, degenerate, neighbours, ring
     int64, ``index`` (N,)): with ``fresh`` the best of them if nearer than infinity (else triangle 0
     at infinity), without it ``cand[index[i], 0]`` as it evaluates. ``neighbours`` (M, 3): the
     triangle across edges ab, bc, ca; ``rings`` (V, R): the triangles around each vertex (padded by
-    repeats); ``faces`` (M, 3). Returns ``(d2, tri, v, w, closest (N, 3), distance)``."""
+    repeats); ``faces`` (M, 3). Returns ``(d2, tri, v, w, closest (3, N), distance)`` (``closest.T`` is
+    laid out as numpy's ``(a + v ab + w ac).T`` of the columns, which downstream sums depend on)."""
     n = points.shape[1]
     d2_out, tri_out = np.empty(n), np.empty(n, dtype=np.int64)
     v_out, w_out = np.empty(n), np.empty(n)
-    closest, dist = np.empty((n, 3)), np.empty(n)
+    closest, dist = np.empty((3, n)), np.empty(n)
     for i in range(n):
         x, y, z = points[0, i], points[1, i], points[2, i]
         if fresh:
@@ -77,8 +78,7 @@ def walk(points, cand, index, fresh, rounds, table, degenerate, neighbours, ring
                 break
             d2, t, v, w = cd2, ct, cv, cw
         d2_out[i], tri_out[i], v_out[i], w_out[i] = d2, t, v, w
-        closest[i, 0] = table[t, 0] + v * table[t, 3] + w * table[t, 6]
-        closest[i, 1] = table[t, 1] + v * table[t, 4] + w * table[t, 7]
-        closest[i, 2] = table[t, 2] + v * table[t, 5] + w * table[t, 8]
+        for k in range(3):
+            closest[k, i] = table[t, k] + v * table[t, k + 3] + w * table[t, k + 6]
         dist[i] = np.sqrt(d2)
     return d2_out, tri_out, v_out, w_out, closest, dist
