@@ -12,7 +12,8 @@ scenes of ``benchmarks/icp.py`` (``icp_scenes``; CPU time of the index build plu
 at p = 1, the scene's p < 1 and auto. Reported: medians of the per-case time ratio (work tree /
 revision, each the median of ``--repeats`` runs; scenes: CPU and wall time, the wall time showing
 what a second thread gives), the index build alone, and how far the results
-moved: rotation / translation error (scenes) and E (both).
+moved: rotation / translation error (scenes) and E (both); scenes: "same" counts the scenes whose
+pose, distances and kept pairs equal the revision's bit for bit.
 
     python benchmarks/icp_ab.py [--baseline main] [--comparisons 60 --seed 5]
         [--split held-out --sizes 2000 20000] [--repeats 3] [--skip-comparisons] [--skip-scenes]
@@ -102,14 +103,14 @@ def scenes(base, split, sizes, repeats):
     print(f"\nscan scenes, {split}: CPU ms with the index built, medians over 3 scenes (wall ratio: the same runs' "
           f"wall time, index included); errors now (baseline)")
     print(f"{'case':>8s} {'points':>6s} {'p':>5s} {'baseline':>9s} {'now':>7s} {'ratio':>6s} {'index ratio':>11s} {'wall ratio':>10s} "
-          f"{'rot deg':>16s} {'trans mm':>16s} {'E max rel. change':>17s}")
+          f"{'rot deg':>16s} {'trans mm':>16s} {'E max rel. change':>17s} {'same':>5s}")
     for size in sizes:
         for kind in ("clean", "partial"):
             cases = [icp_scenes.make_scene(kind, size, split, i) for i in range(3)]
             for p_rate in (1.0, cases[0].p_rate, "auto"):
-                rows = []
+                rows, same = [], 0
                 for scene in cases:
-                    runs = []
+                    runs, results = [], []
                     for build, icp in versions:
                         samples = []
                         for _ in range(repeats):
@@ -120,14 +121,17 @@ def scenes(base, split, sizes, repeats):
                         err = (rigid.rotation_angle_deg(result.rotation, scene.rotation),
                                float(np.linalg.norm(result.translation - scene.translation)))
                         runs.append((*np.median(samples, axis=0), *err, result.rms))
+                        results.append(result)
                     rows.append(runs)
+                    same += all(np.array_equal(getattr(results[0], k), getattr(results[1], k))
+                                for k in ("rotation", "translation", "distances", "kept"))
                 r = np.array(rows)  # (scene, version, [time, build, wall, rot, trans, E])
                 print(f"{kind:>8s} {size:6d} {p_rate!s:>5s} {1000 * np.median(r[:, 0, 0]):9.1f} "
                       f"{1000 * np.median(r[:, 1, 0]):7.1f} {np.median(r[:, 1, 0] / r[:, 0, 0]):6.3f} "
                       f"{np.median(r[:, 1, 1] / r[:, 0, 1]):11.3f} {np.median(r[:, 1, 2] / r[:, 0, 2]):10.3f} "
                       f"{np.median(r[:, 1, 3]):7.4f} ({np.median(r[:, 0, 3]):.4f}) "
                       f"{np.median(r[:, 1, 4]):7.4f} ({np.median(r[:, 0, 4]):.4f}) "
-                      f"{np.max(np.abs(r[:, 1, 5] / r[:, 0, 5] - 1)):17.1e}")
+                      f"{np.max(np.abs(r[:, 1, 5] / r[:, 0, 5] - 1)):17.1e} {same:3d}/{len(cases)}")
                 sys.stdout.flush()
 
 
