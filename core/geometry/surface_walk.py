@@ -19,17 +19,19 @@ _EPS = 1e-9  # a barycentric coordinate within this of 0 (or v + w of 1): on tha
 
 
 @kernel
-def _best(x, y, z, cand, row, table, degenerate):
-    """``(d2, triangle, v, w)`` of the nearest of the triangles ``cand[row]`` (its first strict minimum;
-    a NaN distance wins as with ``np.argmin``)."""
-    best_t = cand[row, 0]
-    best, bv, bw = closest_on_triangle(x, y, z, table, best_t, degenerate)
-    for j in range(1, cand.shape[1]):
-        if best != best:  # NaN
-            break
+def _best(x, y, z, cand, row, skip, table, degenerate):
+    """``(d2, triangle, v, w)`` of the nearest of the triangles ``cand[row]`` other than ``skip``
+    (its first strict minimum, a NaN distance winning as with ``np.argmin``; ``(inf, -1, 0, 0)`` if
+    none). Repeats of the row's first triangle (the padding of ``vertex_rings``) are not evaluated
+    again: an equal distance never replaces the first."""
+    best, best_t, bv, bw = np.inf, -1, 0.0, 0.0
+    first = cand[row, 0]
+    for j in range(cand.shape[1]):
         t = cand[row, j]
+        if t == skip or (j > 0 and t == first):
+            continue
         d2, v, w = closest_on_triangle(x, y, z, table, t, degenerate)
-        if d2 < best or d2 != d2:
+        if best_t < 0 or d2 < best or (d2 != d2 and best == best):
             best, best_t, bv, bw = d2, t, v, w
     return best, best_t, bv, bw
 
@@ -49,7 +51,7 @@ def walk(points, cand, index, fresh, rounds, table, degenerate, neighbours, ring
     for i in range(n):
         x, y, z = points[0, i], points[1, i], points[2, i]
         if fresh:
-            cd2, ct, cv, cw = _best(x, y, z, cand, index[i], table, degenerate)
+            cd2, ct, cv, cw = _best(x, y, z, cand, index[i], -1, table, degenerate)
             if cd2 < np.inf:
                 d2, t, v, w = cd2, ct, cv, cw
             else:
@@ -68,7 +70,8 @@ def walk(points, cand, index, fresh, rounds, table, degenerate, neighbours, ring
             else:
                 corner = -1
             if corner >= 0:
-                cd2, ct, cv, cw = _best(x, y, z, rings, faces[t, corner], table, degenerate)
+                # the current triangle is in the ring too: at its own distance it would not be taken
+                cd2, ct, cv, cw = _best(x, y, z, rings, faces[t, corner], t, table, degenerate)
             elif ab or bc or ca:
                 ct = neighbours[t, 0 if ab else (1 if bc else 2)]
                 cd2, cv, cw = closest_on_triangle(x, y, z, table, ct, degenerate)
