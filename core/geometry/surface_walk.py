@@ -1,10 +1,10 @@
 """The mesh walk of ``surface.SurfaceWalker``, compiled (``core.jit``): every point's walk in one call.
 
-Per point: the best of its start triangles (a strictly smaller distance than none found, the first
-of equal ones), then up to ``rounds`` rounds of: where the closest point on the current triangle
-lies on a corner (both barycentric coordinates of the other two within ``_EPS`` of theirs), every
-triangle around that vertex; on an edge, the triangle across it; the best of those (first strict
-minimum in ring order) replaces the current triangle only if strictly nearer, else the walk ends.
+Per point: the nearest of its start triangles (the first of equally near ones), then up to ``rounds``
+rounds of: where the closest point on the current triangle lies on an edge (ab: w <= ``_EPS``, ca:
+v <= ``_EPS``, bc: v + w >= 1 - ``_EPS``), the triangle across it; where it lies on a corner (two of
+them), the other triangles around that vertex; the nearest of those (the first in ring order of
+equally near ones) replaces the current triangle only if strictly nearer, else the walk ends.
 A walk in numpy needs ~40 calls per step for ~1 triangle evaluation per point; here the arithmetic
 is the step's cost. Evaluations are ``triangle_kernel.closest_on_triangle``, so distances are those
 of the certified query's evaluations bit for bit.
