@@ -714,18 +714,12 @@ class _Query:
     def run_grid(self):
         """Exact answers from the surface's candidate grid (if built) for the points inside it,
         the best so far as their upper bounds; returns the rows left (all without a grid)."""
-        grid = self.s._grid
-        if grid is None:
+        s, h = self.s, self.hits
+        if s._grid is None:
             return np.arange(len(self.p))
-        from .surface_grid import closest_from_grid
-
-        h = self.hits
-        rows, d2, tri, v, w = closest_from_grid(grid, self.p, self.pt, (h.d2, h.tri, h.v, h.w), self.s._evaluate_pairs)
-        h.d2[rows], h.tri[rows], h.v[rows], h.w[rows] = d2, tri, v, w
-        self.exact[rows] = True
-        left = np.ones(len(self.p), dtype=bool)
-        left[rows] = False
-        return np.flatnonzero(left)
+        answered = s._grid.closest(self.pt, h.d2, h.tri, h.v, h.w, s._table, s._degenerate)
+        self.exact |= answered
+        return np.flatnonzero(~answered)
 
     def search_ball(self, rows, reach, examined):
         """Tree pass over ``rows`` with every proxy within ``reach`` (R,): the points are certified

@@ -27,6 +27,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..jit import kernel
+from .triangle_kernel import closest_on_triangle
+
 _EPS = 1e-9  # relative slack of every bound (rounding of distances and of cell coordinates)
 _STEPS_PER_CELL = 8  # prefix table: distance levels per cell side
 _BANDS = 8  # the build's dual-tree passes, over bands of the centres' distance bounds
@@ -126,8 +129,8 @@ class CandidateGrid:
         longest = int(table[:, -1].max()) if len(cells) else 0
         self._prefix = table[:, 1:].astype(np.uint8 if longest < 256 else np.uint16 if longest < 65536 else np.int64)
         self._centre_distance = _rounded(dc, np.dtype(np.float32), down=False)
-        # each triangle's enclosing ball for the second filter (centre (3, M), radius (M,))
-        self._ball, self._ball_radius = surface._ball_centres, surface._ball_radius
+        # each triangle's enclosing ball for the second filter: centre and radius in one row (M, 4)
+        self._balls = np.ascontiguousarray(np.c_[surface._ball_centres.T, surface._ball_radius])
 
     def _centres(self, cells):
         ijk = np.stack(np.unravel_index(cells, tuple(self.dims)), axis=1)
@@ -137,80 +140,107 @@ class CandidateGrid:
     def nbytes(self) -> int:
         """Memory held for the grid: its tables and the triangles' enclosing balls."""
         tables = (self._keys, self._offsets, self._tri, self._prefix, self._centre_distance)
-        return sum(a.nbytes for a in tables + (self._ball, self._ball_radius))
+        return sum(a.nbytes for a in tables + (self._balls,))
 
     def __len__(self):
         return len(self._keys)
 
     def locate(self, points):
-        """``(rows (K,), cell ranks (K,), rho (K,))``: the points inside a kept cell, their cell and
-        distance to its centre."""
-        ijk = np.floor((points - self.origin) / self.cell).astype(np.int64)
-        inside = np.flatnonzero(np.all((ijk >= 0) & (ijk < self.dims), axis=1))
-        if not len(self._keys):
-            inside = inside[:0]
-        ijk = ijk[inside]
-        key = (ijk[:, 0] * self.dims[1] + ijk[:, 1]) * self.dims[2] + ijk[:, 2]
-        rank = np.minimum(np.searchsorted(self._keys, key), len(self._keys) - 1)
-        hit = np.flatnonzero(self._keys[rank] == key)
-        rows, rank, ijk = inside[hit], rank[hit], ijk[hit]
-        diff = points[rows] - (self.origin + (ijk + 0.5) * self.cell)
-        rho = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        fits = np.flatnonzero(rho <= self.half_diagonal * (1 + _EPS))  # (rounding at a cell's face)
-        return rows[fits], rank[fits], rho[fits]
+        """``(rows (K,), cell ranks (K,), rho (K,))``: the points (N, 3) inside a kept cell, their cell
+        and distance to its centre."""
+        pt = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
+        rank, rho = _locate(pt, self.origin, self.cell, self.dims, self._keys, self.half_diagonal)
+        rows = np.flatnonzero(rank >= 0)
+        return rows, rank[rows], rho[rows]
 
-    def candidates(self, pt, rows, rank, rho, upper):
-        """Flat ``(entry rows, triangles)``, grouped by row in the order of ``rows``: the triangles
-        that can be nearer to the points ``pt[:, rows]`` (``pt`` (3, N)) than ``upper`` (R,) (an
-        upper bound of the distance) or hold its closest point."""
-        bound = np.minimum(upper, self._centre_distance[rank] + rho)
-        threshold = (bound + rho) * (1 + _EPS) + _EPS * self.cell
-        start = self._offsets[rank]
-        # the sorted prefix with d(c, T) <= threshold, from the table of prefix lengths
-        level = np.minimum(np.ceil(threshold / self.step).astype(np.int64), self._prefix.shape[1] - 1)
-        count = self._prefix[rank, level].astype(np.int64)
-        first = np.cumsum(count) - count
-        entry = np.repeat(np.arange(len(rows)), count)
-        position = np.arange(len(entry)) + np.repeat(start - first, count)
-        tri = self._tri[position].astype(np.int64)
-        # and whose enclosing ball comes within the bound of the point: |x - b| <= bound + radius
-        x = np.take(pt, np.take(rows, entry), axis=1)
-        x -= np.take(self._ball, tri, axis=1)
-        x *= x
-        gap2 = x[0] + x[1] + x[2]
-        reach = np.take(bound, entry) * (1 + _EPS) + _EPS * self.cell + np.take(self._ball_radius, tri)
-        near = np.flatnonzero(gap2 <= reach * reach)
-        return entry[near], tri[near]
+    def closest(self, pt, d2, tri, v, w, table, degenerate):
+        """Exact closest triangles of the points ``pt`` (3, N) inside the kept cells, compiled
+        (``_closest``): ``d2, tri, v, w`` (N,) hold the best found so far (``d2`` inf where none;
+        its triangle is not evaluated again) and are updated in place; ``table``, ``degenerate``:
+        the surface's (``triangle_kernel.closest_on_triangle``). Returns the (N,) bool mask of the
+        points answered; ties between equally near triangles go to the lowest id."""
+        answered = np.zeros(pt.shape[1], dtype=np.bool_)
+        _closest(pt, d2, tri, v, w, answered, self.origin, self.cell, self.dims, self._keys, self._offsets,
+                 self._tri, self._prefix, self._centre_distance, self.step, self.half_diagonal, self._balls,
+                 table, degenerate)
+        return answered
 
 
-def closest_from_grid(grid, points, pt, hint, evaluate):
-    """Exact closest triangles of the ``points`` (N, 3) (``pt``: the same as (3, N)) inside the
-    grid's kept cells.
+@kernel
+def _cell(x, y, z, origin, cell, dims, keys, half_diagonal):
+    """``(rank, rho)`` of the kept cell holding point ``(x, y, z)`` and the point's distance to its
+    centre; rank -1 outside every kept cell."""
+    fi = np.floor((x - origin[0]) / cell)
+    fj = np.floor((y - origin[1]) / cell)
+    fk = np.floor((z - origin[2]) / cell)
+    # (compared as floats: a point far off or not finite has no int64 cell)
+    if not (0 <= fi < dims[0] and 0 <= fj < dims[1] and 0 <= fk < dims[2]) or len(keys) == 0:
+        return -1, 0.0
+    i, j, k = np.int64(fi), np.int64(fj), np.int64(fk)
+    key = (i * dims[1] + j) * dims[2] + k
+    lo, hi = 0, len(keys)
+    while lo < hi:  # binary search: the first key >= key
+        mid = (lo + hi) // 2
+        if keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo == len(keys) or keys[lo] != key:
+        return -1, 0.0
+    dx = x - (origin[0] + (i + 0.5) * cell)
+    dy = y - (origin[1] + (j + 0.5) * cell)
+    dz = z - (origin[2] + (k + 0.5) * cell)
+    rho = np.sqrt(dx * dx + dy * dy + dz * dz)
+    if rho > half_diagonal * (1 + _EPS):  # (rounding at a cell's face)
+        return -1, 0.0
+    return lo, rho
 
-    ``hint``: ``(d2, tri, v, w)`` (N,) each, the best found so far (``d2`` inf where none), whose
-    distance bounds the search and whose triangle is not evaluated again. ``evaluate(pt, rows,
-    triangles)``: squared distances and barycentric ``(v, w)`` of the pairs. Returns ``(rows, d2,
-    tri, v, w)`` of the points answered; ties between equally near triangles go to the lowest id.
-    """
-    hd2, htri, hv, hw = hint
-    rows, rank, rho = grid.locate(points)
-    entry, tri = grid.candidates(pt, rows, rank, rho, np.sqrt(hd2[rows]))
-    at = rows[entry]
-    other = np.flatnonzero((tri != htri[at]) | np.isinf(hd2[at]))  # the hint's triangle is evaluated already
-    entry, tri = entry[other], tri[other]
-    d2, v, w = evaluate(pt, rows[entry], tri)
-    out = hd2[rows], htri[rows], hv[rows], hw[rows]
-    if len(entry):
-        starts = np.flatnonzero(np.r_[True, entry[1:] != entry[:-1]])
-        best = np.minimum.reduceat(d2, starts)
-        counts = np.diff(np.r_[starts, len(entry)])
-        tied = d2 == np.repeat(best, counts)
-        lowest = np.minimum.reduceat(np.where(tied, tri, np.iinfo(np.int64).max), starts)
-        pick = np.flatnonzero(tied & (tri == np.repeat(lowest, counts)))
-        at = entry[starts]
-        won = np.flatnonzero((best < out[0][at]) | ((best == out[0][at]) & (lowest < out[1][at])))
-        at, pick = at[won], pick[won]
-        for column, value in zip(out, (d2, tri, v, w)):
-            column[at] = value[pick]
-    answered = np.flatnonzero(np.isfinite(out[0]))  # (all: a point's closest triangle is a candidate)
-    return (rows[answered], *(column[answered] for column in out))
+
+@kernel
+def _locate(pt, origin, cell, dims, keys, half_diagonal):
+    n = pt.shape[1]
+    rank, rho = np.empty(n, dtype=np.int64), np.empty(n)
+    for i in range(n):
+        rank[i], rho[i] = _cell(pt[0, i], pt[1, i], pt[2, i], origin, cell, dims, keys, half_diagonal)
+    return rank, rho
+
+
+@kernel
+def _closest(pt, d2, tri, v, w, answered, origin, cell, dims, keys, offsets, tris, prefix, centre_distance,
+             step, half_diagonal, balls, table, degenerate):
+    """Per point inside a kept cell: its cell's list in order of the lower bound, level by level
+    while the level's bound ``l(c, T) <= U + rho`` can hold the answer, each triangle whose
+    enclosing ball comes within ``U`` evaluated, ``U`` the best distance so far (the hint's, or
+    ``d(c) + rho``, shrinking as better ones turn up; the bounds keep ties). The least
+    ``(d2, triangle id)`` of the hint and the evaluated ones is the answer."""
+    slack = _EPS * cell
+    last = prefix.shape[1] - 1
+    for i in range(pt.shape[1]):
+        x, y, z = pt[0, i], pt[1, i], pt[2, i]
+        rank, rho = _cell(x, y, z, origin, cell, dims, keys, half_diagonal)
+        if rank < 0:
+            continue
+        best, best_t, best_v, best_w = d2[i], tri[i], v[i], w[i]
+        hinted = np.isfinite(best)  # the hint's triangle is evaluated already
+        bound = min(np.sqrt(best), np.float64(centre_distance[rank]) + rho)
+        start = offsets[rank]
+        pos, level = start, 0
+        while level <= min(np.int64(np.ceil(((bound + rho) * (1 + _EPS) + slack) / step)), last):
+            end = start + np.int64(prefix[rank, level])
+            level += 1
+            while pos < end:
+                t = np.int64(tris[pos])
+                pos += 1
+                if hinted and t == tri[i]:
+                    continue
+                gx, gy, gz = x - balls[t, 0], y - balls[t, 1], z - balls[t, 2]
+                reach = bound * (1 + _EPS) + slack + balls[t, 3]
+                if gx * gx + gy * gy + gz * gz > reach * reach:
+                    continue
+                e, ev, ew = closest_on_triangle(x, y, z, table, t, degenerate)
+                if e < best or (e == best and t < best_t):
+                    best, best_t, best_v, best_w = e, t, ev, ew
+                    bound = min(bound, np.sqrt(e))
+        if np.isfinite(best):  # (always: a point's closest triangle is in its cell's list)
+            d2[i], tri[i], v[i], w[i] = best, best_t, best_v, best_w
+            answered[i] = True
