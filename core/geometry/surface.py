@@ -5,43 +5,43 @@ the surface's triangles (the paper computes "the nearest distance from point to 
 nearest distance between vertices"). The index is built once per surface and reused by every
 query, so a gallery face is indexed once and matched against every probe.
 
-Why a query is exact: every triangle is represented in a scipy cKDTree by proxy points (the
-centre of its smallest enclosing ball; a triangle much larger than the median is split into
-``s x s`` similar sub-triangles and contributes each one's centre), such that every point of the
-triangle lies within its proxy's radius, at most ``cover``, of a proxy. A point's ``k`` nearest
-proxies give candidate triangles; a candidate is evaluated exactly (Ericson's region method)
-unless its bound ``proxy distance - radius`` already exceeds the best distance found. Any triangle
-without a proxy among them is at least ``d_k - cover`` away (``d_k`` = k-th proxy distance). When
-the best exact distance is within that bound the answer is certified; otherwise one more tree
-pass takes every proxy within ``best + cover`` of the point, which certifies it. Degenerate
-(zero-area) triangles are evaluated as their three edges.
+Why a query is exact: every triangle is represented by proxy points (the centre of its smallest
+enclosing ball; a triangle much larger than the median is split into ``s x s`` similar
+sub-triangles and contributes each one's centre), such that every point of the triangle lies
+within its proxy's radius, at most ``cover``, of a proxy: a triangle at distance ``d`` has a proxy
+with ``proxy distance - radius <= d``. ``closest_points`` and ``SurfaceWalker.exact`` search a
+compiled tree over the proxies (``proxy_tree.ProxyTree``, built at the first certified query) from
+the best distance so far (a hint's triangle), evaluating exactly (Ericson's region method) every
+triangle whose bound can still beat it, the bound shrinking as better triangles turn up: one
+compiled pass per query, certified. Degenerate (zero-area) triangles are evaluated as their
+three edges.
 
 ``ClosestPointTracker`` keeps each point's candidates between calls for a point set that moves a
-little at a time (ICP): a point that moved by ``delta`` since its candidates were found is still
-certified while its best distance is within ``d_k - delta - cover``, so most ICP iterations need
-no tree query at all. Each cached candidate keeps a lower bound of its triangle's distance (the
-exact distance once evaluated), so after a small move only the near-ties of the last best
-triangle are evaluated again. Ball passes reach a little further than needed (twice the last
-move) so that far points stay certified too. With ``exact_count`` it refines only the points
-that may be among the ``exact_count`` nearest (what trimmed ICP keeps), from lower bounds of the
-others' distances; a later call at the very same positions completes only the points left open.
-
-Candidates are handled as flat (point, proxy) pairs throughout (tree pass, ragged ball lists, the
-tracker's cache): one lower-bound filter, one batched triangle evaluation and a per-point
-minimum per pass, whatever the number of candidates of each point. The first tree pass asks for
-the ``k`` nearest proxies within ``3 cover`` only: a point with fewer there is far from the
-surface and certified by its ball pass anyway.
+little at a time, from cKDTree passes over the same proxies (``_Query.run``: the ``k`` nearest
+proxies, within ``3 cover``; any triangle without a proxy among them is at least ``d_k - cover``
+away, ``d_k`` the k-th proxy distance; a point not certified by that gets one more pass over
+every proxy within ``best + cover``): a point that moved by ``delta`` since its candidates were
+found is still certified while its best distance is within ``d_k - delta - cover``, so most
+calls need no tree query at all. Each cached candidate keeps a lower bound of its triangle's
+distance (the exact distance once evaluated), so after a small move only the near-ties of the
+last best triangle are evaluated again. Ball passes reach a little further than needed (twice
+the last move) so that far points stay certified too. With ``exact_count`` it refines only the
+points that may be among the ``exact_count`` nearest (what trimmed ICP keeps), from lower bounds
+of the others' distances; a later call at the very same positions completes only the points left
+open. Its candidates are flat (point, proxy) pairs (tree pass, ragged ball lists, the cache): one
+lower-bound filter and one compiled evaluation keeping each point's nearest per pass.
 
 A surface that answers many queries (a gallery face) also gets a candidate grid
 (``surface_grid.CandidateGrid``: per cell of a grid near the surface, the triangles that can be
 closest to a point in it), built by ``prepare_for_queries`` or by itself once its certified
 queries have asked for ``_GRID_AFTER`` points per triangle: ``closest_points`` and
-``SurfaceWalker.exact`` then answer the points inside it without a tree pass, the same distances.
-Equally near triangles go to the lowest id, with the grid or without.
+``SurfaceWalker.exact`` then answer the points inside it from their cell's list (compiled), the
+others from the proxy tree, the same answers. Equally near triangles go to the lowest id, with
+the grid or without, by the proxy tree or the tracker.
 
-A tree pass over many points (``_PARALLEL_POINTS``) runs on two threads in the main process (one
-registration of a 20k-point probe: wall time is what its user waits for), on one in a pool's
-worker process (``_tree_workers``); the answers are the same bit for bit.
+A query (a tree pass) over many points (``_PARALLEL_POINTS``) runs on two threads in the main
+process (one registration of a 20k-point probe: wall time is what its user waits for), on one in
+a pool's worker process (``_tree_workers``); the answers are the same bit for bit.
 """
 
 from __future__ import annotations
@@ -55,15 +55,12 @@ import numpy as np
 from . import mesh as _mesh
 from .mesh import as_points, row_norms, validate_mesh
 from .triangle_kernel import evaluate_pairs as _evaluate
+from .triangle_kernel import keep_nearest as _keep_nearest
 
 _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle has (near) zero area
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
 _BALL_SLACK = 1.0  # tracker ball passes reach this x cover further (the k-pass reaches about as far)
 _MAX_SPLIT = 32  # at most 32 x 32 proxies per triangle (exactness holds beyond; only speed drops)
-# a hinted query certifies the points nearer than f x cover in one k-nearest pass of k proxies
-# bounded at (1 + f) cover, tier by tier (a flat patch holds about 11 proxies within 1.25 cover;
-# these two tiers take 6-7 % less time than one at 0.25 x cover)
-_HINT_TIERS = ((0.1, 12), (0.5, 24))
 _GRID_CELL = 1.5  # candidate grid: cube side, x the mean edge length
 _GRID_BAND = 3.0  # candidate grid: cells whose centre is within this x cover of the surface
 # a surface builds its candidate grid by itself once its certified queries have asked for this many
@@ -204,6 +201,8 @@ class Surface:
     nearest proxy).
     """
 
+    _proxy_tree = None  # built by the first certified query (see proxy_tree)
+
     def __init__(self, vertices, faces):
         from scipy.spatial import cKDTree
 
@@ -275,6 +274,16 @@ class Surface:
     def _evaluate_pairs(self, points, rows, tri):
         """``_evaluate`` of the pairs (column ``rows[i]`` of ``points`` (3, N), triangle ``tri[i]``)."""
         return _evaluate(points, rows, self._table, self._degenerate, tri)
+
+    @property
+    def proxy_tree(self):
+        """The compiled tree over the proxies (``proxy_tree.ProxyTree``) that certifies the
+        closest points the candidate grid does not answer; built at the first certified query."""
+        if self._proxy_tree is None:
+            from .proxy_tree import ProxyTree
+
+            self._proxy_tree = ProxyTree(self._tree.data, self._radius, self._owner, self.cover)
+        return self._proxy_tree
 
     @property
     def grid(self):
@@ -464,9 +473,8 @@ class Surface:
 
         Returns ``(closest (N, 3), distances (N,), triangle_ids (N,))``. ``hint`` (N,): a triangle
         per point likely to hold its closest point (e.g. ``SurfaceWalker``'s): evaluated first, its
-        distance bounds the search, which is then one pass over the proxies within that distance
-        + ``cover`` (instead of a k-nearest pass and a second pass for the points it leaves open);
-        the answer is the same.
+        distance bounds the search from the start (fewer triangles evaluated); the answer is the
+        same.
         """
         p = as_points(points)
         self._count_query(len(p))
@@ -476,16 +484,13 @@ class Surface:
             if hint.shape != (len(p),) or (len(hint) and (hint.min() < 0 or hint.max() >= len(self.faces))):
                 raise ValueError(f"hint must be ({len(p)},) triangle indices in [0, {len(self.faces)})")
             q.consider(np.arange(len(p)), hint)
-            hit = q.run_hinted()
-        else:
-            left = q.run_grid()
-            hit = q.run(left) if len(left) else q.hits
+        hit = q.run_hinted()
         return hit.closest(self), np.sqrt(hit.d2), hit.tri
 
     def closest_points_and_normals(self, points):
         """``closest_points`` plus the smooth normal at each closest point (N, 3): the vertex
         normals interpolated with the closest point's barycentric coordinates."""
-        hit = _Query(self, as_points(points)).run()
+        hit = _Query(self, as_points(points)).run_hinted()
         return hit.closest(self), np.sqrt(hit.d2), hit.tri, self.normals_at(hit.tri, hit.v, hit.w)
 
     def signed_distances(self, points) -> np.ndarray:
@@ -577,27 +582,12 @@ class _Query:
         self.passes = []
 
     def consider(self, rows, tri):
-        """Evaluate the pairs (point ``rows[i]``, triangle ``tri[i]``) and keep each point's
-        improvement (rows may repeat; an equally near triangle of lower id counts as one).
+        """Evaluate the pairs (point ``rows[i]``, triangle ``tri[i]``) and keep each point's least
+        (squared distance, triangle id) (``triangle_kernel.keep_nearest``; rows may repeat).
         Returns the pairs' squared distances."""
         s, h = self.s, self.hits
-        d2, v, w = _evaluate(self.pt, rows, s._table, s._degenerate, tri)
-        if len(rows):
-            best = h.d2.copy()
-            np.minimum.at(best, rows, d2)
-            # the nearest, and of equally near triangles the lowest id (as the candidate grid)
-            win = np.flatnonzero((d2 == best[rows]) & ((d2 < h.d2[rows]) | (tri < h.tri[rows])))
-            pick = np.full(len(h.d2), -1)
-            pick[rows[win]] = win  # one winning pair per point
-            r = np.flatnonzero(pick >= 0)
-            if len(r) < len(win):  # several for one point: the lowest triangle id
-                lowest = np.full(len(h.d2), np.iinfo(np.int64).max)
-                np.minimum.at(lowest, rows[win], tri[win])
-                win = win[tri[win] == lowest[rows[win]]]
-                pick[rows[win]] = win
-            j = pick[r]
-            h.d2[r], h.tri[r], h.v[r], h.w[r] = d2[j], tri[j], v[j], w[j]
-        return d2
+        return _keep_nearest(self.pt, np.asarray(rows, dtype=np.int64), np.asarray(tri, dtype=np.int64),
+                             s._table, s._degenerate, h.d2, h.tri, h.v, h.w)
 
     def consider_near(self, rows, idx, lower, reach=None):
         """Evaluate the proxies ``idx`` of points ``rows`` (flat) whose triangle may beat the
@@ -677,39 +667,17 @@ class _Query:
         return self.hits
 
     def run_hinted(self):
-        """Exact answers for every point once ``hits`` hold a good upper bound of each distance
-        (a hint, its triangle evaluated): by tiers of that bound (``_HINT_TIERS``), the points
-        whose bound is under ``f x cover`` in one k-nearest pass bounded at ``(1 + f) cover``
-        (certified when it holds fewer than ``k`` proxies: it then holds every proxy that can
-        beat the bound; the others go on to the next tier), the rest in one ball pass over the
-        proxies within their best distance + cover. Array results instead of a ball pass's
-        lists, and a tight bound for the many points nearly on the surface: about half the tree
-        time of one ball pass over all."""
+        """Exact answers for every point, from ``hits`` as the best so far (a hint, its triangle
+        evaluated, or nothing: infinite): the candidate grid for the points inside it, the
+        compiled proxy tree (``proxy_tree.ProxyTree``) for the others, one pass each, the bound
+        shrinking as better triangles turn up."""
         s, h = self.s, self.hits
-        left = np.zeros(len(self.p), dtype=bool)
-        left[self.run_grid()] = True
-        for fraction, k in _HINT_TIERS:
-            rows = np.flatnonzero(left & (h.d2 <= (fraction * s.cover) ** 2))
-            if not len(rows):
-                continue
-            k = min(k, len(s._owner))
-            dist, idx = s._tree.query(self.p[rows], k=k, distance_upper_bound=(1.0 + fraction) * s.cover,
-                                      workers=_tree_workers(len(rows)))
-            dist, idx = dist.reshape(len(rows), k), idx.reshape(len(rows), k)
-            # certified: fewer than k proxies within the bound (all of them, then)
-            done = rows[~np.isfinite(dist[:, -1])] if k < len(s._owner) else rows
-            flat = np.flatnonzero(np.isfinite(dist.ravel()))
-            entry_rows, idx, dist = rows[flat // k], idx.ravel()[flat], dist.ravel()[flat]
-            other = np.flatnonzero(s._owner[idx] != h.tri[entry_rows])  # the hint is evaluated already
-            entry_rows, idx = entry_rows[other], idx[other]
-            self.consider_near(entry_rows, idx, dist[other] - s._radius[idx])
-            left[done] = False
-        rest = np.flatnonzero(left)
-        if len(rest):
-            reach = np.sqrt(h.d2[rest]) + s.cover * (1.0 + 1e-9)
-            self.search_ball(rest, reach, examined=np.zeros(len(rest)))
+        left = self.run_grid()
+        if len(left):
+            s.proxy_tree.closest(self.pt, left, h.d2, h.tri, h.v, h.w, s._table, s._degenerate,
+                                 workers=_tree_workers(len(left)))
         self.exact[:] = True
-        return self.hits
+        return h
 
     def run_grid(self):
         """Exact answers from the surface's candidate grid (if built) for the points inside it,

@@ -5,7 +5,8 @@ Detection", 5.1.5, on the per-triangle constants of ``surface._triangle_data``) 
 so the answers are the same bit for bit; degenerate (zero-area) triangles as the union of their
 edges, as ``surface._closest_on_edges`` (to rounding: its dot products may sum in another order). ``closest_on_triangle`` is the building block of the
 compiled walks and searches; ``evaluate_pairs`` is ``surface._evaluate`` without its chunks and
-scratch arrays.
+scratch arrays; ``keep_nearest`` evaluates pairs and keeps each point's nearest (a query's
+per-point minimum).
 """
 
 import numpy as np
@@ -85,3 +86,19 @@ def evaluate_pairs(points, rows, table, degenerate, tri):
         r = rows[i]
         d2[i], v[i], w[i] = closest_on_triangle(points[0, r], points[1, r], points[2, r], table, tri[i], degenerate)
     return d2, v, w
+
+
+@kernel
+def keep_nearest(points, rows, tri, table, degenerate, d2, best, v, w):
+    """Evaluate the pairs ``(points[:, rows[i]], triangle tri[i])`` and keep each point's least
+    ``(squared distance, triangle id)`` of its best so far ``d2, best, v, w`` (N,), updated in place
+    (rows may repeat; equally near triangles: the lowest id, whatever the pairs' order). Returns the
+    pairs' squared distances (K,)."""
+    out = np.empty(len(tri))
+    for i in range(len(tri)):
+        r, t = rows[i], tri[i]
+        e, ev, ew = closest_on_triangle(points[0, r], points[1, r], points[2, r], table, t, degenerate)
+        out[i] = e
+        if e < d2[r] or (e == d2[r] and t < best[r]):
+            d2[r], best[r], v[r], w[r] = e, t, ev, ew
+    return out

@@ -49,13 +49,13 @@ def test_grid_answers_are_the_brute_force_closest_points_near_and_far():
     closest, d, t = gridded.closest_points(p)
     np.testing.assert_array_equal(d, dist)
     np.testing.assert_array_equal(d, plain.closest_points(p)[1])
-    np.testing.assert_array_equal(t[inside], tri[inside])
+    np.testing.assert_array_equal(t, tri)
     np.testing.assert_allclose(np.linalg.norm(p - closest, axis=1), d, atol=1e-9 * gridded.diagonal)
     # seeded with a wrong triangle as the hint (as SurfaceWalker.exact seeds it): the same answers
     hint = np.random.default_rng(2).integers(len(f), size=len(p))
     _, dh, th = gridded.closest_points(p, hint=hint)
     np.testing.assert_array_equal(dh, dist)
-    np.testing.assert_array_equal(th[inside], tri[inside])
+    np.testing.assert_array_equal(th, tri)
 
 
 def test_ties_go_to_the_lowest_triangle_id_in_any_face_order():
@@ -103,7 +103,7 @@ def test_points_outside_a_narrow_grid_fall_back_to_the_tree():
     dist, tri = brute_force(v, f, p)
     _, d, t = s.closest_points(p)
     np.testing.assert_array_equal(d, dist)
-    np.testing.assert_array_equal(t[inside], tri[inside])
+    np.testing.assert_array_equal(t, tri)  # the proxy tree keeps equally near triangles too: the lowest id
 
 
 def test_partial_icp_is_the_same_with_the_grid():

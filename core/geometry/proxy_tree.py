@@ -1,0 +1,182 @@
+"""A compiled bounding-volume tree over a surface's proxies: certified closest points in one pass.
+
+The proxies of ``surface._proxies`` (every point of a triangle within its proxy's radius of one of
+them) sorted along a Morton curve, ``LEAF`` to a leaf, the leaves under an implicit complete binary
+tree (node ``n``'s children ``2n`` and ``2n + 1``, the root 1); each node keeps the box of its
+proxies and their largest radius. A query point starts from its best distance so far ``U`` (a hint's
+triangle, or none: infinite) and visits the nodes whose box, less that radius, comes within ``U``
+of it, the nearer child first; a leaf's proxy whose lower bound ``|x - q| - r`` is within ``U`` has
+its triangle evaluated (Ericson's region method, ``triangle_kernel``), and ``U`` shrinks to each
+better distance found. Exact: a triangle at distance ``d <= U`` has a proxy ``q`` with
+``|x - q| - r <= d``, so neither that proxy nor a node holding it is passed over; ties (equal
+distances) go to the lowest triangle id, the bounds keeping equally near triangles (slack
+``_EPS``). The same answers as the cKDTree's passes of ``surface._Query`` (a k-nearest pass, then
+a ball pass for the points it leaves open), in one compiled call instead of tree passes, Python
+lists of neighbours and numpy steps over the flat candidate pairs.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from ..jit import kernel
+from .triangle_kernel import closest_on_triangle
+
+LEAF = 8  # proxies per leaf
+_EPS = 1e-9  # relative slack of every bound (rounding of distances and boxes)
+_STACK = 128  # nodes pending per point: at most the tree's depth + 1 (2^127 leaves)
+
+
+@kernel
+def _spread(c):
+    """The 21 low bits of ``c`` (uint64) two zero bits apart."""
+    c &= np.uint64(0x1FFFFF)
+    c = (c | (c << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
+    c = (c | (c << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
+    c = (c | (c << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
+    c = (c | (c << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
+    return (c | (c << np.uint64(2))) & np.uint64(0x1249249249249249)
+
+
+@kernel
+def _morton(points):
+    """(P,) uint64 Morton codes of the points (P, 3) in their bounding box: 21 bits per
+    coordinate, interleaved."""
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for i in range(len(points)):
+        for axis in range(3):
+            lo[axis] = min(lo[axis], points[i, axis])
+            hi[axis] = max(hi[axis], points[i, axis])
+    extent = max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
+    scale = 2097151.0 / extent if extent > 0 else 0.0
+    out = np.empty(len(points), dtype=np.uint64)
+    for i in range(len(points)):
+        code = np.uint64(0)
+        for axis in range(3):
+            c = np.uint64(min(max((points[i, axis] - lo[axis]) * scale, 0.0), 2097151.0))
+            code |= _spread(c) << np.uint64(axis)
+        out[i] = code
+    return out
+
+
+@kernel
+def _build(points, radius, owner, order, leaves):
+    """The proxies in ``order`` (P, 4: x, y, z, radius), their owners (P,) and the (2 L, 7) node
+    rows ``lo (3), hi (3), largest radius`` of the implicit tree over ``leaves`` (L, a power of
+    two) leaves of ``LEAF`` consecutive proxies; empty nodes get an empty box (lo inf, hi -inf)."""
+    p = len(order)
+    proxies, owners = np.empty((p, 4)), np.empty(p, dtype=np.int64)
+    for j in range(p):
+        k = order[j]
+        proxies[j, 0], proxies[j, 1], proxies[j, 2], proxies[j, 3] = points[k, 0], points[k, 1], points[k, 2], radius[k]
+        owners[j] = owner[k]
+    nodes = np.empty((2 * leaves, 7))
+    for n in range(2 * leaves):
+        nodes[n, 0:3], nodes[n, 3:6], nodes[n, 6] = np.inf, -np.inf, 0.0
+    for k in range(leaves):
+        n = leaves + k
+        for j in range(k * LEAF, min((k + 1) * LEAF, p)):
+            for axis in range(3):
+                nodes[n, axis] = min(nodes[n, axis], proxies[j, axis])
+                nodes[n, 3 + axis] = max(nodes[n, 3 + axis], proxies[j, axis])
+            nodes[n, 6] = max(nodes[n, 6], proxies[j, 3])
+    for n in range(leaves - 1, 0, -1):
+        for axis in range(3):
+            nodes[n, axis] = min(nodes[2 * n, axis], nodes[2 * n + 1, axis])
+            nodes[n, 3 + axis] = max(nodes[2 * n, 3 + axis], nodes[2 * n + 1, 3 + axis])
+        nodes[n, 6] = max(nodes[2 * n, 6], nodes[2 * n + 1, 6])
+    return proxies, owners, nodes
+
+
+@kernel
+def _box_distance2(x, y, z, nodes, n):
+    """Squared distance from the point to node ``n``'s box (inf for an empty node)."""
+    if nodes[n, 0] > nodes[n, 3]:
+        return np.inf
+    dx = max(nodes[n, 0] - x, 0.0, x - nodes[n, 3])
+    dy = max(nodes[n, 1] - y, 0.0, y - nodes[n, 4])
+    dz = max(nodes[n, 2] - z, 0.0, z - nodes[n, 5])
+    return dx * dx + dy * dy + dz * dz
+
+
+@kernel
+def _closest(pt, rows, d2, tri, v, w, nodes, leaves, proxies, owner, table, degenerate, slack):
+    """Certified closest triangles of the points ``pt[:, rows]`` (see the module docstring); ``d2,
+    tri, v, w`` (N,) hold each point's best so far (``d2`` inf where none; a finite one's
+    triangle is not evaluated again) and are updated in place. A node (a proxy) is passed over
+    when the squared distance to its box (to the proxy) exceeds ``(U + radius)^2``."""
+    stack = np.empty(_STACK, dtype=np.int64)
+    gaps = np.empty(_STACK)  # the squared box distance of each pending node
+    p = len(proxies)
+    for i in rows:
+        x, y, z = pt[0, i], pt[1, i], pt[2, i]
+        best, best_t, best_v, best_w = d2[i], tri[i], v[i], w[i]
+        hint = tri[i] if np.isfinite(best) else -1
+        bound = np.sqrt(best) * (1 + _EPS) + slack
+        stack[0], gaps[0], top = 1, _box_distance2(x, y, z, nodes, 1), 1
+        while top > 0:
+            top -= 1
+            n = stack[top]
+            reach = bound + nodes[n, 6]
+            if gaps[top] > reach * reach:
+                continue
+            if n < leaves:  # the children within reach, the nearer on top
+                a, b = 2 * n, 2 * n + 1
+                ga, gb = _box_distance2(x, y, z, nodes, a), _box_distance2(x, y, z, nodes, b)
+                if ga <= gb:
+                    a, b, ga, gb = b, a, gb, ga
+                ra, rb = bound + nodes[a, 6], bound + nodes[b, 6]
+                if ga <= ra * ra:
+                    stack[top], gaps[top] = a, ga
+                    top += 1
+                if gb <= rb * rb:
+                    stack[top], gaps[top] = b, gb
+                    top += 1
+                continue
+            first = (n - leaves) * LEAF
+            for j in range(first, min(first + LEAF, p)):
+                gx, gy, gz = x - proxies[j, 0], y - proxies[j, 1], z - proxies[j, 2]
+                reach = bound + proxies[j, 3]
+                if gx * gx + gy * gy + gz * gz > reach * reach:
+                    continue
+                t = owner[j]
+                if t == hint:
+                    continue
+                e, ev, ew = closest_on_triangle(x, y, z, table, t, degenerate)
+                if e < best or (e == best and t < best_t):
+                    best, best_t, best_v, best_w = e, t, ev, ew
+                    bound = min(bound, np.sqrt(e) * (1 + _EPS) + slack)
+        d2[i], tri[i], v[i], w[i] = best, best_t, best_v, best_w
+
+
+class ProxyTree:
+    """The tree over ``points`` (P, 3) with ``radius`` (P,) and ``owner`` triangles (P,) (the
+    surface's proxies), built once per surface (a Morton sort, a few ms for 40k proxies)."""
+
+    def __init__(self, points, radius, owner, scale):
+        """``scale``: a length of the surface (its cover) for the absolute slack of the bounds."""
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        # (the order of equal codes does not matter: the answers do not depend on the tree's shape)
+        order = np.argsort(_morton(points))
+        self._leaves = 1 << int(np.ceil(np.log2(max(-(-len(points) // LEAF), 1))))
+        self._proxies, self._owner, self._nodes = _build(
+            points, np.ascontiguousarray(radius, dtype=np.float64), np.ascontiguousarray(owner, dtype=np.int64),
+            order, self._leaves)
+        self._slack = _EPS * float(scale)
+
+    def closest(self, pt, rows, d2, tri, v, w, table, degenerate, workers=1):
+        """Certified closest triangles of the points ``pt[:, rows]`` (``pt`` (3, N), ``rows``
+        distinct); ``d2, tri, v, w`` (N,) hold the best so far (``d2`` inf where none) and are
+        updated in place. ``workers`` > 1: that many threads take a share of the rows each (the
+        kernel releases the GIL; every point is answered on its own, the same bit for bit)."""
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        args = (self._nodes, self._leaves, self._proxies, self._owner, table, degenerate, self._slack)
+        parts = np.array_split(rows, max(int(workers), 1))
+        threads = [threading.Thread(target=_closest, args=(pt, part, d2, tri, v, w, *args)) for part in parts[1:]]
+        for thread in threads:
+            thread.start()
+        _closest(pt, parts[0], d2, tri, v, w, *args)
+        for thread in threads:
+            thread.join()
