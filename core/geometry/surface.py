@@ -55,6 +55,7 @@ import numpy as np
 from . import mesh as _mesh
 from .mesh import as_points, row_norms, validate_mesh
 from .triangle_kernel import evaluate_pairs as _evaluate
+from .vertex_walk import walk as _walk
 
 _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle has (near) zero area
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
@@ -315,43 +316,21 @@ class Surface:
 
     def walk_vertices(self, points, start, rounds: int = 6) -> tuple[np.ndarray, np.ndarray]:
         """``(distances (N,), vertex indices (N,))``: from vertices ``start`` (N,), each point walks
-        to the nearest of its vertex's neighbours while that is nearer, at most ``rounds`` times;
-        points still walking then, and those that walked to an inner vertex farther than ``2 cover``,
-        are looked up in ``vertex_tree``. A local minimum of the vertex distance near the surface, the nearest
-        vertex whenever the mesh leads there (nearly always for a point that moved by less than an
-        edge since ``start``): partial ICP's coarse steps."""
+        to the nearest of its vertex's neighbours while that is nearer, at most ``rounds`` times
+        (``vertex_walk.walk``, compiled); points still walking then, and those that walked to an
+        inner vertex farther than ``2 cover``, are looked up in ``vertex_tree``. A local minimum of
+        the vertex distance near the surface, the nearest vertex whenever the mesh leads there
+        (nearly always for a point that moved by less than an edge since ``start``): partial ICP's
+        coarse steps. (Beyond a border the nearest vertex is on it and the walk follows the border;
+        far at an inner vertex, the walk may have stopped short at a fold.)"""
         nbrs = self.vertex_neighbours
-        columns = self._vertex_columns  # (3, V): one gather per coordinate, several times faster than rows
-        start = np.asarray(start, dtype=np.int64)
-        near = start.copy()
-        diff = points - np.take(self.vertices, near, axis=0)  # (np.take: 3x faster than rows by index)
-        d2 = np.einsum("ij,ij->i", diff, diff)
-        # a point nearer to its vertex than half the vertex's shortest edge is nearer to it than
-        # to any neighbour (triangle inequality): it stays, without a walk
-        active = np.flatnonzero(d2 >= np.take(self._stay2, near))
-        coords = np.ascontiguousarray(points.T)
-        for _ in range(max(int(rounds), 1)):
-            cand = np.take(nbrs, near[active], axis=0)  # (K, D)
-            cd2 = np.zeros(cand.shape)
-            for axis in range(3):
-                gap = np.take(columns[axis], cand)
-                np.subtract(gap, coords[axis, active][:, None], out=gap)
-                gap *= gap
-                cd2 += gap
-            j = np.argmin(cd2, axis=1)
-            best = cd2[np.arange(len(active)), j]
-            better = best < d2[active]
-            active, best, j, cand = active[better], best[better], j[better], cand[better]
-            near[active], d2[active] = cand[np.arange(len(active)), j], best
-            if not len(active):
-                break
-        # still walking, or far from the surface at an inner vertex (a walk that stopped short at
-        # a fold; beyond a border the nearest vertex is on it, and the walk follows it): the tree
-        stuck = np.flatnonzero((d2 > (2.0 * self.cover) ** 2) & ~self.boundary_vertices[near] & (near != start))
-        active = np.union1d(active, stuck)
-        if len(active):
-            gap, rows = self.nearest_vertices(points[active])
-            near[active], d2[active] = self.vertex_ids[rows], gap * gap
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        d2, near, lookup = _walk(points, np.ascontiguousarray(start, dtype=np.int64), self._vertex_columns, nbrs,
+                                 self._stay2, max(int(rounds), 1), (2.0 * self.cover) ** 2, self.boundary_vertices)
+        rows = np.flatnonzero(lookup)
+        if len(rows):
+            gap, found = self.nearest_vertices(points[rows])
+            near[rows], d2[rows] = self.vertex_ids[found], gap * gap
         return np.sqrt(d2), near
 
     @property

@@ -82,6 +82,7 @@ import numpy as np
 from ..geometry import rigid
 from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
+from .plane_kernel import normal_equations as _normal_equations, vertex_pairs as _vertex_pairs
 from .point_order import order_free
 from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, trimmed_rms
 
@@ -206,10 +207,9 @@ def partial_icp(
     sideways = 0.0 if border_pairs_steer else _SIDEWAYS_COS  # 0: no border pair counts as beyond
 
     def step_from(q, closest, dist, normals, pairs):
-        q, closest = np.take(q, pairs, axis=0), np.take(closest, pairs, axis=0)  # 3x faster than q[pairs]
         if step == "point_to_plane":
-            return _point_to_plane_step(q, closest, dist[pairs], np.take(normals, pairs, axis=0))
-        return rigid.kabsch(q, closest)
+            return _point_to_plane_step(q, closest, dist, normals, pairs)
+        return rigid.kabsch(np.take(q, pairs, axis=0), np.take(closest, pairs, axis=0))  # (3x faster than q[pairs])
 
     # coarse start: steps on a subsample (all of a small probe) paired with nearest vertices,
     # point-to-plane on their normals, until the pose moves less than the exact steps refine
@@ -310,8 +310,7 @@ def _plane_steps(q, closest, dist, face_normals, beyond, kept, select, cover, d_
         used = mask
         pairs = _steering(now, d, beyond, cover)
         on_plane = moved - signed[:, None] * across
-        r2, t2 = _point_to_plane_step(np.take(moved, pairs, axis=0), np.take(on_plane, pairs, axis=0), d[pairs],
-                                      np.take(across, pairs, axis=0))
+        r2, t2 = _point_to_plane_step(moved, on_plane, d, across, pairs)
         d_rot, d_trans = rigid.compose(r2, t2, d_rot, d_trans)
     return d_rot, d_trans
 
@@ -418,6 +417,7 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
     (``_steering``), until a step moves no point by more than ``stop`` or stops lowering E.
     Returns ``(rotation, translation, steps taken, the last step's nearest vertices)``."""
     normals, border, vertices = surface.vertex_normals, surface.boundary_vertices, surface.vertices
+    far = _NEAR * surface.cover
     centre = points.mean(axis=0)
     radius = float(np.linalg.norm(points - centre, axis=1).max())
     previous = np.inf
@@ -430,19 +430,9 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
             nearest = surface.vertex_ids[rows]
         else:  # the last step's vertices are near: walk from them
             gap, nearest = surface.walk_vertices(q, nearest)
-        n, at = np.take(normals, nearest, axis=0), np.take(vertices, nearest, axis=0)
-        diff = q - at
-        along = np.einsum("ij,ij->i", diff, n)
-        on_border = border[nearest]
         # beyond a border vertex or far from the surface: the vertex itself, the residual along
         # the direction to it (the tangent plane there says little about where the surface is)
-        on_border &= _sideways(diff, n, gap, sideways)
-        direct = on_border | (gap > _NEAR * surface.cover)
-        dist = np.where(direct, gap, np.abs(along))
-        target = q - along[:, None] * n
-        rows = np.flatnonzero(direct)  # (masked assignment: np.where broadcast over (N, 3) costs 5x more)
-        target[rows] = at[rows]
-        n[rows] = diff[rows] / np.maximum(gap[rows], 1e-300)[:, None]
+        dist, target, n, on_border = _vertex_pairs(q, nearest, gap, normals, vertices, border, sideways, far)
         kept = select(dist)
         e = _rms(dist[kept])
         back = accelerator.overshot(e)
@@ -605,35 +595,20 @@ def _initial_transform(initial):
     return rotation, translation
 
 
-def _point_to_plane_step(q, c, d, face_normals):
-    """Gauss-Newton step minimising ``sum (n . (R q + t - c))^2`` linearised about the kept
-    points' centroid; ``n = (q - c) / |q - c|`` (face normal where q is on the surface).
+def _point_to_plane_step(q, c, d, face_normals, pairs):
+    """Gauss-Newton step of the pairs ``pairs`` (rows of ``q``, ``c``, ``d``, ``face_normals``)
+    minimising ``sum (n . (R q + t - c))^2`` linearised about their centroid; ``n = (q - c) / |q - c|``
+    (``face_normals`` where q is on the surface).
 
-    Solved through the 6 x 6 normal equations with the rotation columns scaled by the points'
-    RMS radius (well conditioned), by eigendecomposition: directions the data do not constrain
-    (points on a plane or a line) get no motion, the least-norm solution. (``lstsq`` on the N x 6
-    system, or LAPACK ``gesv`` through a threaded BLAS, costs milliseconds here; this costs
-    microseconds.) The Jacobian is filled column by column and reduced by one matrix product:
-    ``np.cross`` and ``einsum`` reductions cost several times more at these sizes.
+    The 6 x 6 normal equations, with the rotation columns scaled by the points' RMS radius (well
+    conditioned), are accumulated in one pass over the pairs (``plane_kernel.normal_equations``)
+    and solved by eigendecomposition: directions the data do not constrain (points on a plane or a
+    line) get no motion, the least-norm solution. (``lstsq`` on the N x 6 system, or LAPACK
+    ``gesv`` through a threaded BLAS, costs milliseconds here; this costs microseconds.)
     """
-    q, diff = q.T.copy(), np.subtract(q.T, c.T)  # (3, K) rows: contiguous operands for every operation below
-    ok = d > 1e-12 * max(1.0, float(np.abs(c).max()))
-    normals = diff / np.where(ok, d, 1.0)
-    bad = np.flatnonzero(~ok)
-    normals[:, bad] = face_normals.T[:, bad]
-    centre = q.sum(axis=1) / len(d)
-    arm = q - centre[:, None]
-    scale = float(np.sqrt(np.einsum("ij,ij->", arm, arm) / len(d))) or 1.0
-    arm /= scale
-    jac = np.empty((7, len(d)))
-    for row, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):  # arm x normal
-        np.multiply(arm[i], normals[j], out=jac[row])
-        jac[row] -= arm[j] * normals[i]
-    jac[3:6] = normals
-    np.einsum("ij,ij->j", diff, normals, out=jac[6])  # residuals, so one product gives J^T r too
-    normal_matrix = jac @ jac[:6].T
-    values, vectors = np.linalg.eigh(normal_matrix[:6])
-    projected = vectors.T @ -normal_matrix[6]
+    a, b, centre, scale = _normal_equations(q, np.ascontiguousarray(c), d, face_normals, pairs)
+    values, vectors = np.linalg.eigh(a)
+    projected = vectors.T @ -b
     keep = values > 1e-10 * max(values[-1], 1e-300)
     x = vectors @ np.where(keep, projected / np.where(keep, values, 1.0), 0.0)
     omega, shift = x[:3] / scale, x[3:]

@@ -1,0 +1,98 @@
+"""Partial ICP's per-pair work, compiled (``core.jit``): one call per step instead of ~20 numpy calls.
+
+``vertex_pairs``: the coarse steps' residuals on nearest vertices (``icp._vertex_steps``), the
+same arithmetic as the numpy code it replaced, in the same order (the dot products summed
+``x + z + y``, as ``einsum`` pairs the lanes), so bit for bit. ``normal_equations``: the 6 x 6
+point-to-plane system of the kept pairs (``icp._point_to_plane_step``), accumulated pair by pair;
+it was a matrix product, whose summation order is BLAS's, so the sums differ from it by rounding
+(the step at about 1e-16 relative, E at 1e-15).
+"""
+
+import numpy as np
+
+from ..jit import kernel
+
+
+@kernel
+def vertex_pairs(q, nearest, gap, normals, vertices, border, sideways, far):
+    """``(dist (N,), target (N, 3), direction (N, 3), beyond (N,) bool)`` of points ``q`` (N, 3)
+    paired with the vertices ``nearest`` at distances ``gap``: the distance to the vertex's tangent
+    plane (``normals``), its foot and the normal; at a ``border`` vertex with the residual within
+    ``sideways`` (a cosine) of the plane (``beyond``), or farther than ``far``, the distance to the
+    vertex itself, the vertex and the unit direction to the point."""
+    n = q.shape[0]
+    dist = np.empty(n)
+    target = np.empty((n, 3))
+    direction = np.empty((n, 3))
+    beyond = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        k = nearest[i]
+        nx, ny, nz = normals[k, 0], normals[k, 1], normals[k, 2]
+        ax, ay, az = vertices[k, 0], vertices[k, 1], vertices[k, 2]
+        dx, dy, dz = q[i, 0] - ax, q[i, 1] - ay, q[i, 2] - az
+        along = (dx * nx + dz * nz) + dy * ny
+        g = gap[i]
+        side = border[k] and abs(along) < sideways * g
+        beyond[i] = side
+        if side or g > far:
+            dist[i] = g
+            target[i, 0], target[i, 1], target[i, 2] = ax, ay, az
+            s = max(g, 1e-300)
+            direction[i, 0], direction[i, 1], direction[i, 2] = dx / s, dy / s, dz / s
+        else:
+            dist[i] = abs(along)
+            target[i, 0], target[i, 1], target[i, 2] = q[i, 0] - along * nx, q[i, 1] - along * ny, q[i, 2] - along * nz
+            direction[i, 0], direction[i, 1], direction[i, 2] = nx, ny, nz
+    return dist, target, direction, beyond
+
+
+@kernel
+def normal_equations(q, c, d, fallback, pairs):
+    """``(A (6, 6), b (6,), centre (3,), scale)`` of the point-to-plane step of the pairs ``pairs``
+    (rows of ``q``, ``c`` (N, 3), ``d`` (N,)): ``A = J^T J`` and ``b = J^T r`` of the residuals
+    ``r = n . (q - c)`` along ``n = (q - c) / d`` (``fallback`` (N, 3) where ``d`` is below 1e-12 x
+    the largest coordinate of the ``c``, at least 1e-12), linearised about the pairs' centroid
+    ``centre`` with the arms divided by their RMS length ``scale`` (1 when they are all zero)."""
+    k = len(pairs)
+    biggest = 1.0
+    cx = cy = cz = 0.0
+    for m in range(k):
+        i = pairs[m]
+        biggest = max(biggest, abs(c[i, 0]), abs(c[i, 1]), abs(c[i, 2]))
+        cx += q[i, 0]
+        cy += q[i, 1]
+        cz += q[i, 2]
+    cx, cy, cz = cx / k, cy / k, cz / k
+    spread = 0.0
+    for m in range(k):
+        i = pairs[m]
+        ux, uy, uz = q[i, 0] - cx, q[i, 1] - cy, q[i, 2] - cz
+        spread += ux * ux + uy * uy + uz * uz
+    scale = np.sqrt(spread / k)
+    if scale == 0.0:
+        scale = 1.0
+    tiny = 1e-12 * biggest
+    a = np.zeros((6, 6))
+    b = np.zeros(6)
+    row = np.empty(6)
+    for m in range(k):
+        i = pairs[m]
+        ex, ey, ez = q[i, 0] - c[i, 0], q[i, 1] - c[i, 1], q[i, 2] - c[i, 2]
+        if d[i] > tiny:
+            nx, ny, nz = ex / d[i], ey / d[i], ez / d[i]
+        else:
+            nx, ny, nz = fallback[i, 0], fallback[i, 1], fallback[i, 2]
+        ux, uy, uz = (q[i, 0] - cx) / scale, (q[i, 1] - cy) / scale, (q[i, 2] - cz) / scale
+        row[0], row[1], row[2] = uy * nz - uz * ny, uz * nx - ux * nz, ux * ny - uy * nx  # arm x normal
+        row[3], row[4], row[5] = nx, ny, nz
+        r = ex * nx + ey * ny + ez * nz
+        for s in range(6):
+            b[s] += row[s] * r
+            for t in range(s, 6):
+                a[s, t] += row[s] * row[t]
+    for s in range(6):
+        for t in range(s):
+            a[s, t] = a[t, s]
+    centre = np.empty(3)
+    centre[0], centre[1], centre[2] = cx, cy, cz
+    return a, b, centre, scale

@@ -1,0 +1,93 @@
+"""Partial ICP's compiled per-step work (core.registration.plane_kernel, core.geometry.vertex_walk)
+against plain references written here."""
+
+import numpy as np
+
+from facerecon.core.geometry.surface import Surface
+from facerecon.core.registration.plane_kernel import normal_equations, vertex_pairs
+from helpers import lat_long_sphere
+
+
+def test_normal_equations_match_the_jacobian_products():
+    rng = np.random.default_rng(4)
+    n = 500
+    q = rng.normal(scale=30.0, size=(n, 3)) + [5.0, -3.0, 40.0]
+    c = q + rng.normal(scale=0.5, size=(n, 3))
+    c[:7] = q[:7]  # on the surface: the fallback normal
+    d = np.linalg.norm(q - c, axis=1)
+    fallback = rng.normal(size=(n, 3))
+    fallback /= np.linalg.norm(fallback, axis=1)[:, None]
+    pairs = rng.permutation(n)[:400]
+    pairs[:5] = np.arange(5)
+    a, b, centre, scale = normal_equations(q, c, d, fallback, pairs)
+
+    qp, cp, dp = q[pairs], c[pairs], d[pairs]
+    normal = np.where((dp > 1e-12 * max(1.0, np.abs(cp).max()))[:, None], (qp - cp) / np.maximum(dp, 1e-300)[:, None],
+                      fallback[pairs])
+    mid = qp.mean(axis=0)
+    arm = qp - mid
+    rms = np.sqrt(np.mean(np.sum(arm * arm, axis=1)))
+    jac = np.c_[np.cross(arm / rms, normal), normal]
+    residual = np.sum((qp - cp) * normal, axis=1)
+    np.testing.assert_allclose(centre, mid, rtol=1e-13)
+    assert abs(scale - rms) <= 1e-13 * rms
+    np.testing.assert_allclose(a, jac.T @ jac, rtol=1e-11, atol=1e-11 * np.abs(a).max())
+    np.testing.assert_allclose(b, jac.T @ residual, rtol=1e-11, atol=1e-11 * np.abs(b).max())
+    assert np.array_equal(a, a.T)
+
+
+def test_vertex_pairs_are_tangent_planes_except_beyond_borders_and_far():
+    v, f = lat_long_sphere(radius=80.0, n=30, polar=np.pi / 2)  # open at the rim
+    s = Surface(v, f)
+    rng = np.random.default_rng(2)
+    q = v[rng.integers(len(v), size=600)] + rng.normal(scale=2.0, size=(600, 3))
+    q[:50] *= 1.5  # far off
+    gap, rows = s.nearest_vertices(q)
+    near = s.vertex_ids[rows]
+    far = 3.0 * s.cover
+    dist, target, direction, beyond = vertex_pairs(q, near, gap, s.vertex_normals, s.vertices,
+                                                   s.boundary_vertices, 0.3, far)
+    n, at = s.vertex_normals[near], s.vertices[near]
+    diff = q - at
+    along = np.einsum("ij,ij->i", diff, n)
+    expect_beyond = s.boundary_vertices[near] & (np.abs(along) < 0.3 * gap)
+    direct = expect_beyond | (gap > far)
+    assert np.array_equal(beyond, expect_beyond) and expect_beyond.any() and (~expect_beyond & direct).any()
+    # bit for bit the numpy expressions: plane distance and foot, or the vertex and the direction to it
+    assert np.array_equal(dist, np.where(direct, gap, np.abs(along)))
+    assert np.array_equal(target, np.where(direct[:, None], at, q - along[:, None] * n))
+    assert np.array_equal(direction, np.where(direct[:, None], diff / np.maximum(gap, 1e-300)[:, None], n))
+
+
+def _reference_walk(s, points, start, rounds):
+    """Greedy walk, one point at a time: to the first strictly nearest neighbour while nearer."""
+    v, nbrs = s.vertices, s.vertex_neighbours
+    out_d, out_v = np.empty(len(points)), start.copy()
+    for i, p in enumerate(points):
+        at = start[i]
+        d2 = float(np.sum((p - v[at]) ** 2))
+        moved = 0
+        while moved < rounds and d2 >= s._stay2[at]:
+            e = np.sum((v[nbrs[at]] - p) ** 2, axis=1)
+            j = int(np.argmin(e))
+            if not e[j] < d2:
+                break
+            at, d2, moved = nbrs[at][j], float(e[j]), moved + 1
+        out_d[i], out_v[i] = d2, at
+    return np.sqrt(out_d), out_v
+
+
+def test_vertex_walk_is_the_greedy_walk():
+    """Points that moved less than an edge walk as the plain greedy walk does (no tree lookups:
+    all end within 2 cover, none walks ``rounds`` times)."""
+    v, f = lat_long_sphere(radius=80.0, n=40)
+    s = Surface(v, f)
+    rng = np.random.default_rng(6)
+    p = v[rng.integers(len(v), size=400)] + rng.normal(scale=1.0, size=(400, 3))
+    start = s.vertex_ids[s.nearest_vertices(p)[1]]
+    moved = p + rng.normal(scale=1.5, size=(400, 3))
+    gap, near = s.walk_vertices(moved, start, rounds=20)
+    ref_gap, ref_near = _reference_walk(s, moved, start, 20)
+    assert (near != start).sum() > 100
+    np.testing.assert_allclose(gap, ref_gap, rtol=1e-14)
+    assert np.array_equal(near, ref_near)
