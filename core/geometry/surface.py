@@ -55,7 +55,7 @@ import numpy as np
 from . import mesh as _mesh
 from .mesh import as_points, row_norms, validate_mesh
 from .triangle_kernel import evaluate_pairs as _evaluate
-from .vertex_walk import walk as _walk
+from .vertex_walk import nearest_rows as _nearest_rows, walk as _walk
 
 _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle has (near) zero area
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
@@ -76,6 +76,9 @@ _GRID_AFTER = 32
 # starting the threads costs about what the split saves
 _PARALLEL_POINTS = 4096
 _TREE_THREADS = min(2, os.cpu_count() or 1)
+# nearest_vertices of at most this many (point, vertex) pairs by brute force: about a tree pass's fixed
+# cost (~0.05 ms; 16 points of a 2k-vertex face)
+_BRUTE_PAIRS = 32768
 
 
 def _tree_workers(points: int) -> int:
@@ -306,8 +309,12 @@ class Surface:
         One bounded tree pass (``3 cover``: a point near the surface has a vertex that close; an
         unbounded query of a point far off visits most of the tree, four times the cost of the
         whole pass), then an unbounded one for the points with no vertex within the bound: the
-        same answer as one unbounded query."""
+        same answer as one unbounded query. A handful of points (``_BRUTE_PAIRS``: the walk's
+        stragglers) are compared with every vertex instead (``vertex_walk.nearest_rows``, compiled),
+        the tree's answer without its fixed cost (equally near vertices: the lowest row)."""
         tree = self.vertex_tree
+        if len(points) * tree.n <= _BRUTE_PAIRS:
+            return _nearest_rows(np.ascontiguousarray(points, dtype=np.float64), tree.data)
         gap, nearest = tree.query(points, distance_upper_bound=3.0 * self.cover)
         far = np.flatnonzero(nearest == tree.n)
         if len(far):
