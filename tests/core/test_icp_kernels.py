@@ -91,3 +91,15 @@ def test_vertex_walk_is_the_greedy_walk():
     assert (near != start).sum() > 100
     np.testing.assert_allclose(gap, ref_gap, rtol=1e-14)
     assert np.array_equal(near, ref_near)
+
+
+def test_nearest_vertices_of_a_few_points_are_the_trees():
+    """Few points are compared with every vertex (no tree pass): the tree's rows and distances."""
+    v, f = lat_long_sphere(radius=80.0, n=20, polar=np.pi / 2)
+    s = Surface(v, f)
+    rng = np.random.default_rng(9)
+    for scale in (1.0, 30.0, 300.0):  # near, off, far beyond the tree's bounded pass
+        p = v[rng.integers(len(v), size=12)] + rng.normal(scale=scale, size=(12, 3))
+        gap, rows = s.nearest_vertices(p)
+        ref_gap, ref_rows = s.vertex_tree.query(p)
+        assert np.array_equal(rows, ref_rows) and np.array_equal(gap, ref_gap)
