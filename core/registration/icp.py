@@ -82,7 +82,8 @@ import numpy as np
 from ..geometry import rigid
 from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
-from .plane_kernel import normal_equations as _normal_equations, vertex_pairs as _vertex_pairs
+from .plane_kernel import normal_equations as _normal_equations, plane_motion as _plane_motion
+from .plane_kernel import vertex_pairs as _vertex_pairs
 from .point_order import order_free
 from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, trimmed_rms
 
@@ -268,10 +269,11 @@ def partial_icp(
             d_rot, d_trans = _plane_steps(q, closest, dist, normals, beyond, kept, select, surface.cover,
                                           d_rot, d_trans)
         now = rigid.apply(centre, rotation, translation)
-        moved = _displacement(d_rot, d_trans, now, radius)
-        motions.append(_motion(d_rot, d_trans, now, radius))
+        parts = _step_parts(d_rot, d_trans, now)
+        moved = _displacement(parts, radius)
+        motions.append(_motion(parts, radius))
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
-        rotation, translation = accelerator.extrapolate(d_rot, d_trans, now, rotation, translation, e)
+        rotation, translation = accelerator.extrapolate(parts, now, rotation, translation, e)
         evaluated = False
         steps += 1
 
@@ -324,18 +326,19 @@ def _cycling(history, motions, tolerance) -> bool:
     return float(a @ b) < _TURNED_COS * float(np.linalg.norm(a) * np.linalg.norm(b))
 
 
-def _motion(d_rot, d_trans, centre, radius) -> np.ndarray:
-    """A step as a 6-vector for comparing directions: the skew part of ``d_rot`` (sin of its angle
-    about its axis) x ``radius``, and the motion of the point ``centre``."""
-    skew, shift = _step_parts(d_rot, d_trans, centre)
+def _motion(parts, radius) -> np.ndarray:
+    """A step (its ``_step_parts``) as a 6-vector for comparing directions: the skew part of its
+    rotation (sin of its angle about its axis) x ``radius``, and the motion of its centre point."""
+    _, skew, shift = parts
     return np.concatenate([skew * (0.5 * radius), shift])
 
 
 def _step_parts(d_rot, d_trans, centre):
-    """``(2 sin(angle) x the rotation's axis, the motion of the point centre)`` of the step
-    ``(d_rot, d_trans)``: the skew part of ``d_rot`` and ``d_rot @ centre + d_trans - centre``."""
+    """``(angle (radians), 2 sin(angle) x the rotation's axis, the motion of the point centre)`` of
+    the step ``(d_rot, d_trans)``: the skew part of ``d_rot`` and ``d_rot @ centre + d_trans - centre``,
+    once per step for the stopping tests and the accelerator."""
     skew = np.array([d_rot[2, 1] - d_rot[1, 2], d_rot[0, 2] - d_rot[2, 0], d_rot[1, 0] - d_rot[0, 1]])
-    return skew, d_rot @ centre + d_trans - centre
+    return np.radians(rigid.rotation_angle_deg(d_rot)), skew, d_rot @ centre + d_trans - centre
 
 
 def _warm_triangles(initial, n, surface):
@@ -442,12 +445,13 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
         pairs = _steering(kept, dist, on_border, surface.cover)
         d_rot, d_trans = step_from(q, target, dist, n, pairs)
         now = rigid.apply(centre, rotation, translation)
-        moved = _displacement(d_rot, d_trans, now, radius)
+        parts = _step_parts(d_rot, d_trans, now)
+        moved = _displacement(parts, radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
         if moved <= stop or e >= previous * (1.0 - _APPROXIMATE_GAIN):
             return rotation, translation, taken, nearest
         previous = e
-        rotation, translation = accelerator.extrapolate(d_rot, d_trans, now, rotation, translation, e)
+        rotation, translation = accelerator.extrapolate(parts, now, rotation, translation, e)
     return rotation, translation, max(budget, 0), nearest
 
 
@@ -475,12 +479,11 @@ class _Accelerator:
         self.pause = 2
         return back[:2]
 
-    def extrapolate(self, d_rot, d_trans, centre, rotation, translation, e):
-        """The pose after the step ``(d_rot, d_trans)`` (already in ``rotation, translation``),
+    def extrapolate(self, parts, centre, rotation, translation, e):
+        """The pose after the step of ``_step_parts`` ``parts`` (already in ``rotation, translation``),
         moved on when the last two steps allow (see the class docstring); ``centre``: the probe's
         centroid before the step, ``e``: E before the step."""
-        angle = np.radians(rigid.rotation_angle_deg(d_rot))
-        axis, shift = _step_parts(d_rot, d_trans, centre)
+        angle, axis, shift = parts
         norm = float(np.linalg.norm(axis))
         omega = axis * (angle / norm) if norm > 0 else np.zeros(3)
         step = np.concatenate([omega * self.radius, shift])
@@ -602,22 +605,18 @@ def _point_to_plane_step(q, c, d, face_normals, pairs):
 
     The 6 x 6 normal equations, with the rotation columns scaled by the points' RMS radius (well
     conditioned), are accumulated in one pass over the pairs (``plane_kernel.normal_equations``)
-    and solved by eigendecomposition: directions the data do not constrain (points on a plane or a
-    line) get no motion, the least-norm solution. (``lstsq`` on the N x 6 system, or LAPACK
-    ``gesv`` through a threaded BLAS, costs milliseconds here; this costs microseconds.)
+    and solved by eigendecomposition (``plane_kernel.plane_motion``): directions the data do not
+    constrain (points on a plane or a line) get no motion, the least-norm solution. (``lstsq`` on
+    the N x 6 system, or LAPACK ``gesv`` through a threaded BLAS, costs milliseconds here; this
+    costs microseconds.)
     """
     a, b, centre, scale = _normal_equations(q, np.ascontiguousarray(c), d, face_normals, pairs)
     values, vectors = np.linalg.eigh(a)
-    projected = vectors.T @ -b
-    keep = values > 1e-10 * max(values[-1], 1e-300)
-    x = vectors @ np.where(keep, projected / np.where(keep, values, 1.0), 0.0)
-    omega, shift = x[:3] / scale, x[3:]
-    angle = float(np.linalg.norm(omega))
-    d_rot = rigid.rotation_about_axis(omega, np.degrees(angle)) if angle > 0 else np.eye(3)
-    return d_rot, centre - d_rot @ centre + shift
+    return _plane_motion(values, vectors, b, centre, scale)
 
 
-def _displacement(d_rot, d_trans, centre, radius) -> float:
-    """Upper bound on how far the step moves any probe point (all lie within ``radius`` of ``centre``)."""
-    angle = np.radians(rigid.rotation_angle_deg(d_rot))
-    return float(np.linalg.norm(d_rot @ centre + d_trans - centre) + 2 * np.sin(angle / 2) * radius)
+def _displacement(parts, radius) -> float:
+    """Upper bound on how far the step of ``_step_parts`` ``parts`` moves any probe point (all lie
+    within ``radius`` of the centre point)."""
+    angle, _, shift = parts
+    return float(np.linalg.norm(shift) + 2 * np.sin(angle / 2) * radius)

@@ -96,3 +96,38 @@ def normal_equations(q, c, d, fallback, pairs):
     centre = np.empty(3)
     centre[0], centre[1], centre[2] = cx, cy, cz
     return a, b, centre, scale
+
+
+@kernel
+def plane_motion(values, vectors, b, centre, scale):
+    """``(d_rot (3, 3), d_trans (3,))`` of the normal equations' eigendecomposition ``values``
+    (ascending), ``vectors`` (6, 6) and right side ``b`` (``normal_equations``): the least-norm
+    solution of ``A x = -b`` over the eigenvalues above 1e-10 x the largest (directions the pairs do
+    not constrain get no motion), its rotation part ``x[:3] / scale`` about ``centre`` as a matrix
+    (``rigid.rotation_about_axis``'s formula) and its translation ``x[3:]``."""
+    floor = 1e-10 * max(values[5], 1e-300)
+    y = np.zeros(6)
+    for j in range(6):
+        if values[j] > floor:
+            projected = 0.0
+            for i in range(6):
+                projected -= vectors[i, j] * b[i]
+            y[j] = projected / values[j]
+    x = np.zeros(6)
+    for i in range(6):
+        for j in range(6):
+            x[i] += vectors[i, j] * y[j]
+    ox, oy, oz = x[0] / scale, x[1] / scale, x[2] / scale
+    angle = np.sqrt(ox * ox + oy * oy + oz * oz)
+    rot = np.eye(3)
+    if angle > 0:
+        ux, uy, uz = ox / angle, oy / angle, oz / angle
+        c, s = np.cos(angle), np.sin(angle)
+        k = 1.0 - c
+        rot[0, 0], rot[0, 1], rot[0, 2] = c + ux * ux * k, ux * uy * k - uz * s, ux * uz * k + uy * s
+        rot[1, 0], rot[1, 1], rot[1, 2] = uy * ux * k + uz * s, c + uy * uy * k, uy * uz * k - ux * s
+        rot[2, 0], rot[2, 1], rot[2, 2] = uz * ux * k - uy * s, uz * uy * k + ux * s, c + uz * uz * k
+    trans = np.empty(3)
+    for i in range(3):
+        trans[i] = centre[i] - (rot[i, 0] * centre[0] + rot[i, 1] * centre[1] + rot[i, 2] * centre[2]) + x[3 + i]
+    return rot, trans
