@@ -54,6 +54,7 @@ import numpy as np
 
 from . import mesh as _mesh
 from .mesh import as_points, row_norms, validate_mesh
+from .border_kernel import on_border as _on_border
 from .triangle_kernel import evaluate_pairs as _evaluate
 from .vertex_walk import nearest_rows as _nearest_rows, walk as _walk
 
@@ -425,20 +426,11 @@ class Surface:
         as the region method clamps them onto edges and corners exactly) lie on an open border: on a
         boundary edge, or at a boundary vertex. Beyond a border the residual to such a point runs
         along the surface rather than across it. Only the triangles with a corner on the border are
-        looked at (a boundary edge has both ends there)."""
+        looked at (a boundary edge has both ends there): ``border_kernel.on_border``, compiled."""
         self._border_data()
-        out = np.zeros(len(triangle_ids), dtype=bool)
-        rows = np.flatnonzero(np.take(self._border_triangle, triangle_ids))
-        if not len(rows):
-            return out
-        t, v, w = triangle_ids[rows], v[rows], w[rows]
-        eps = 1e-9
-        ab, ac, bc = w <= eps, v <= eps, v + w >= 1.0 - eps
-        edge, vertex, f = self._boundary_edge[t], self._boundary_vertex, self.faces[t]
-        on_edge = (ab & edge[:, 0]) | (bc & edge[:, 1]) | (ac & edge[:, 2])
-        at_vertex = (ab & ac & vertex[f[:, 0]]) | (ab & bc & vertex[f[:, 1]]) | (ac & bc & vertex[f[:, 2]])
-        out[rows] = on_edge | at_vertex
-        return out
+        return _on_border(np.ascontiguousarray(triangle_ids, dtype=np.int64), np.ascontiguousarray(v, dtype=np.float64),
+                          np.ascontiguousarray(w, dtype=np.float64), self._border_triangle, self._boundary_edge,
+                          self._boundary_vertex, self.faces)
 
     def _point_at(self, triangle_ids, v, w):
         """Points at barycentric ``(v, w)`` of triangles: ``a + v ab + w ac`` (K, 3)."""

@@ -83,7 +83,7 @@ from ..geometry import rigid
 from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
 from .plane_kernel import normal_equations as _normal_equations, plane_motion as _plane_motion
-from .plane_kernel import vertex_pairs as _vertex_pairs
+from .plane_kernel import surface_pairs as _surface_pairs, vertex_pairs as _vertex_pairs
 from .point_order import order_free
 from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, trimmed_rms
 
@@ -261,8 +261,9 @@ def partial_icp(
             break  # far from the surface and hardly approaching it: no overlap, decided now
         if iteration == max_iterations - coarse_steps:
             break
-        normals = np.take(surface.face_normals, tri, axis=0)
-        beyond = surface.on_border(tri, v, w) & _sideways(q - closest, normals, dist, sideways)
+        closest = np.ascontiguousarray(closest)
+        normals, beyond = _surface_pairs(q, closest, dist, tri, surface.face_normals, surface.on_border(tri, v, w),
+                                         sideways)
         pairs = _steering(kept, dist, beyond, surface.cover)
         d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
         if step == "point_to_plane" and warm is not None:  # re-trims: see the module docstring
@@ -355,12 +356,6 @@ def _warm_triangles(initial, n, surface):
     if tri.max() >= surface.triangle_count:
         raise ValueError("initial is the IcpResult of another surface (triangle ids beyond this one's)")
     return tri
-
-
-def _sideways(diff, normals, dist, cos=_SIDEWAYS_COS):
-    """(K,) bool: the residuals ``diff`` (K, 3) of length ``dist`` run more along the surface than
-    across it (``normals``): a point beyond a border rather than in front of it."""
-    return np.abs(np.einsum("ij,ij->i", diff, normals)) < cos * dist
 
 
 def _steering(kept, dist, border, cover):
@@ -610,7 +605,7 @@ def _point_to_plane_step(q, c, d, face_normals, pairs):
     the N x 6 system, or LAPACK ``gesv`` through a threaded BLAS, costs milliseconds here; this
     costs microseconds.)
     """
-    a, b, centre, scale = _normal_equations(q, np.ascontiguousarray(c), d, face_normals, pairs)
+    a, b, centre, scale = _normal_equations(q, c, d, face_normals, pairs)
     values, vectors = np.linalg.eigh(a)
     return _plane_motion(values, vectors, b, centre, scale)
 

@@ -131,3 +131,22 @@ def plane_motion(values, vectors, b, centre, scale):
     for i in range(3):
         trans[i] = centre[i] - (rot[i, 0] * centre[0] + rot[i, 1] * centre[1] + rot[i, 2] * centre[2]) + x[3 + i]
     return rot, trans
+
+
+@kernel
+def surface_pairs(q, closest, dist, tri, face_normals, border, sideways):
+    """``(normals (N, 3), beyond (N,) bool)`` of points ``q`` paired with their ``closest`` points
+    on triangles ``tri`` at distances ``dist``: each triangle's normal, and whether the pair's
+    closest point is on the open ``border`` with the residual within ``sideways`` (a cosine) of
+    the surface (a point beyond the border rather than in front of it)."""
+    n = q.shape[0]
+    normals = np.empty((n, 3))
+    beyond = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        t = tri[i]
+        nx, ny, nz = face_normals[t, 0], face_normals[t, 1], face_normals[t, 2]
+        normals[i, 0], normals[i, 1], normals[i, 2] = nx, ny, nz
+        if border[i]:
+            dx, dy, dz = q[i, 0] - closest[i, 0], q[i, 1] - closest[i, 1], q[i, 2] - closest[i, 2]
+            beyond[i] = abs((dx * nx + dz * nz) + dy * ny) < sideways * dist[i]
+    return normals, beyond

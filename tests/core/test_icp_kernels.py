@@ -4,7 +4,8 @@ against plain references written here."""
 import numpy as np
 
 from facerecon.core.geometry.surface import Surface
-from facerecon.core.registration.plane_kernel import normal_equations, vertex_pairs
+from facerecon.core.geometry import rigid
+from facerecon.core.registration.plane_kernel import normal_equations, plane_motion, surface_pairs, vertex_pairs
 from helpers import lat_long_sphere
 
 
@@ -34,6 +35,59 @@ def test_normal_equations_match_the_jacobian_products():
     np.testing.assert_allclose(a, jac.T @ jac, rtol=1e-11, atol=1e-11 * np.abs(a).max())
     np.testing.assert_allclose(b, jac.T @ residual, rtol=1e-11, atol=1e-11 * np.abs(b).max())
     assert np.array_equal(a, a.T)
+
+
+def _least_norm_step(a, b, centre, scale):
+    """The plain solution: pseudo-inverse of ``A`` (eigenvalues below 1e-10 x the largest dropped)."""
+    x = -np.linalg.pinv(a, rcond=1e-10, hermitian=True) @ b
+    omega = x[:3] / scale
+    angle = np.linalg.norm(omega)
+    rot = rigid.rotation_about_axis(omega, np.degrees(angle)) if angle > 0 else np.eye(3)
+    return rot, centre - rot @ centre + x[3:]
+
+
+def test_plane_motion_is_the_least_norm_step_and_recovers_a_small_motion():
+    """Pairs of points and their tangent planes after a known small motion: one step recovers it to
+    first order; points on one plane leave the in-plane motion and the turn about its normal free,
+    and the step then does not move along them."""
+    rng = np.random.default_rng(5)
+    x = rng.normal(scale=20.0, size=(300, 3))
+    normals = rng.normal(size=(300, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    true_r, true_t = rigid.rotation_about_axis([0.3, -1.0, 0.5], 0.01), np.array([0.002, -0.001, 0.003])
+    q = rigid.apply(x, *rigid.invert(true_r, true_t))  # the probe, moved away
+    c = x - 0.01 * np.cross(normals, [1.0, 0.0, 0.0])  # a foot on each point's plane
+    d = np.abs(np.einsum("ij,ij->i", q - c, normals))
+    on_plane = q - np.einsum("ij,ij->i", q - c, normals)[:, None] * normals  # the plane's closest point
+    every = np.arange(300)
+    a, b, centre, scale = normal_equations(q, on_plane, d, normals, every)
+    values, vectors = np.linalg.eigh(a)
+    rot, trans = plane_motion(values, vectors, b, centre, scale)
+    ref_rot, ref_trans = _least_norm_step(a, b, centre, scale)
+    np.testing.assert_allclose(rot, ref_rot, atol=1e-14)
+    np.testing.assert_allclose(trans, ref_trans, atol=1e-12)
+    assert rigid.rotation_angle_deg(rot, true_r) < 1e-5 and np.linalg.norm(trans - true_t) < 1e-5
+
+    flat = x * [1.0, 1.0, 0.0]  # on the plane z = 0, probe 0.5 above it
+    up = np.tile([0.0, 0.0, 1.0], (300, 1))
+    a, b, centre, scale = normal_equations(flat + [0.0, 0.0, 0.5], flat, np.full(300, 0.5), up, every)
+    values, vectors = np.linalg.eigh(a)
+    rot, trans = plane_motion(values, vectors, b, centre, scale)
+    np.testing.assert_allclose(rot, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(trans, [0.0, 0.0, -0.5], atol=1e-12)
+
+
+def test_surface_pairs_mark_border_pairs_whose_residual_runs_along_the_surface():
+    v, f = lat_long_sphere(radius=80.0, n=30, polar=np.pi / 2)
+    s = Surface(v, f)
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(800, 3)) * [60.0, 60.0, 30.0] + [0.0, 0.0, 40.0]
+    closest, dist, tri = s.closest_points(q)
+    border = rng.random(800) < 0.5
+    normals, beyond = surface_pairs(q, closest, dist, tri, s.face_normals, border, 0.3)
+    expect = border & (np.abs(np.einsum("ij,ij->i", q - closest, s.face_normals[tri])) < 0.3 * dist)
+    assert np.array_equal(normals, s.face_normals[tri]) and np.array_equal(beyond, expect)
+    assert 0 < beyond.sum() < border.sum()
 
 
 def test_vertex_pairs_are_tangent_planes_except_beyond_borders_and_far():
