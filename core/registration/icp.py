@@ -82,8 +82,9 @@ import numpy as np
 from ..geometry import rigid
 from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
-from .plane_kernel import normal_equations as _normal_equations, plane_motion as _plane_motion
-from .plane_kernel import surface_pairs as _surface_pairs, vertex_pairs as _vertex_pairs
+from .plane_kernel import normal_equations as _normal_equations, plane_distances as _plane_distances
+from .plane_kernel import plane_motion as _plane_motion, surface_pairs as _surface_pairs
+from .plane_kernel import tangent_planes as _tangent_planes, vertex_pairs as _vertex_pairs
 from .point_order import order_free
 from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, trimmed_rms
 
@@ -261,7 +262,6 @@ def partial_icp(
             break  # far from the surface and hardly approaching it: no overlap, decided now
         if iteration == max_iterations - coarse_steps:
             break
-        closest = np.ascontiguousarray(closest)
         normals, beyond = _surface_pairs(q, closest, dist, tri, surface.face_normals, surface.on_border(tri, v, w),
                                          sideways)
         pairs = _steering(kept, dist, beyond, surface.cover)
@@ -298,21 +298,17 @@ def _plane_steps(q, closest, dist, face_normals, beyond, kept, select, cover, d_
     through its closest point across its residual (the face normal where it lies on the surface)
     re-trims the pairs, and a point-to-plane step on those planes follows (module docstring)."""
     n = len(q)
-    ok = dist > 1e-12 * max(1.0, float(np.abs(closest).max()))
-    across = np.where(ok[:, None], (q - closest) / np.where(ok, dist, 1.0)[:, None], face_normals)
-    offset = np.einsum("ij,ij->i", closest, across)
+    across, offset = _tangent_planes(q, closest, dist, face_normals)
     used = _mask(kept, n)
     for _ in range(_PLANE_ROUNDS):
         moved = rigid.apply(q, d_rot, d_trans)
-        signed = np.einsum("ij,ij->i", moved, across) - offset
-        d = np.abs(signed)
+        d, on_plane = _plane_distances(moved, across, offset)
         now = select(d)
         mask = _mask(now, n)
         if np.array_equal(mask, used):
             break  # the step already solved these pairs
         used = mask
         pairs = _steering(now, d, beyond, cover)
-        on_plane = moved - signed[:, None] * across
         r2, t2 = _point_to_plane_step(moved, on_plane, d, across, pairs)
         d_rot, d_trans = rigid.compose(r2, t2, d_rot, d_trans)
     return d_rot, d_trans

@@ -1,11 +1,13 @@
 """Partial ICP's per-pair work, compiled (``core.jit``): one call per step instead of ~20 numpy calls.
 
-``vertex_pairs``: the coarse steps' residuals on nearest vertices (``icp._vertex_steps``), the
-same arithmetic as the numpy code it replaced, in the same order (the dot products summed
-``x + z + y``, as ``einsum`` pairs the lanes), so bit for bit. ``normal_equations``: the 6 x 6
-point-to-plane system of the kept pairs (``icp._point_to_plane_step``), accumulated pair by pair;
-it was a matrix product, whose summation order is BLAS's, so the sums differ from it by rounding
-(the step at about 1e-16 relative, E at 1e-15).
+``vertex_pairs``, ``surface_pairs``, ``tangent_planes``, ``plane_distances``: the residuals, border
+tests and tangent planes of ``icp``'s steps and re-trims, the same arithmetic as the numpy code they
+replaced, in the same order (dot products summed ``x + z + y`` where ``einsum`` paired the lanes of
+row-major operands, ``x + y + z`` where it read column-major ones), so bit for bit.
+``normal_equations`` / ``plane_motion``: the 6 x 6 point-to-plane system of the kept pairs
+(``icp._point_to_plane_step``), accumulated pair by pair, and its solution as a step; the system
+was a matrix product, whose summation order is BLAS's, so the sums differ from it by rounding (the
+step at about 1e-16 relative, E at 1e-15).
 """
 
 import numpy as np
@@ -150,3 +152,43 @@ def surface_pairs(q, closest, dist, tri, face_normals, border, sideways):
             dx, dy, dz = q[i, 0] - closest[i, 0], q[i, 1] - closest[i, 1], q[i, 2] - closest[i, 2]
             beyond[i] = abs((dx * nx + dz * nz) + dy * ny) < sideways * dist[i]
     return normals, beyond
+
+
+@kernel
+def tangent_planes(q, closest, dist, face_normals):
+    """``(across (N, 3), offset (N,))``: the plane through each closest point across its residual,
+    ``across . x = offset``, ``across = (q - closest) / dist`` (``face_normals`` where the point
+    lies on the surface, ``dist`` at most 1e-12 x the largest coordinate of the closest points, at
+    least 1e-12)."""
+    n = q.shape[0]
+    biggest = 1.0
+    for i in range(n):
+        biggest = max(biggest, abs(closest[i, 0]), abs(closest[i, 1]), abs(closest[i, 2]))
+    tiny = 1e-12 * biggest
+    across = np.empty((n, 3))
+    offset = np.empty(n)
+    for i in range(n):
+        cx, cy, cz = closest[i, 0], closest[i, 1], closest[i, 2]
+        if dist[i] > tiny:
+            ax, ay, az = (q[i, 0] - cx) / dist[i], (q[i, 1] - cy) / dist[i], (q[i, 2] - cz) / dist[i]
+        else:
+            ax, ay, az = face_normals[i, 0], face_normals[i, 1], face_normals[i, 2]
+        across[i, 0], across[i, 1], across[i, 2] = ax, ay, az
+        offset[i] = (cx * ax + cy * ay) + cz * az  # (einsum's order on column-major closest points)
+    return across, offset
+
+
+@kernel
+def plane_distances(moved, across, offset):
+    """``(d (N,), on_plane (N, 3))``: each moved point's distance to its plane (``tangent_planes``)
+    and its foot there."""
+    n = moved.shape[0]
+    d = np.empty(n)
+    on_plane = np.empty((n, 3))
+    for i in range(n):
+        x, y, z = moved[i, 0], moved[i, 1], moved[i, 2]
+        ax, ay, az = across[i, 0], across[i, 1], across[i, 2]
+        signed = ((x * ax + z * az) + y * ay) - offset[i]
+        d[i] = abs(signed)
+        on_plane[i, 0], on_plane[i, 1], on_plane[i, 2] = x - signed * ax, y - signed * ay, z - signed * az
+    return d, on_plane

@@ -5,7 +5,8 @@ import numpy as np
 
 from facerecon.core.geometry.surface import Surface
 from facerecon.core.geometry import rigid
-from facerecon.core.registration.plane_kernel import normal_equations, plane_motion, surface_pairs, vertex_pairs
+from facerecon.core.registration.plane_kernel import (normal_equations, plane_distances, plane_motion, surface_pairs,
+                                                      tangent_planes, vertex_pairs)
 from helpers import lat_long_sphere
 
 
@@ -88,6 +89,28 @@ def test_surface_pairs_mark_border_pairs_whose_residual_runs_along_the_surface()
     expect = border & (np.abs(np.einsum("ij,ij->i", q - closest, s.face_normals[tri])) < 0.3 * dist)
     assert np.array_equal(normals, s.face_normals[tri]) and np.array_equal(beyond, expect)
     assert 0 < beyond.sum() < border.sum()
+
+
+def test_tangent_planes_and_the_distances_of_moved_points_to_them():
+    v, f = lat_long_sphere(radius=80.0, n=30, polar=np.pi / 2)
+    s = Surface(v, f)
+    rng = np.random.default_rng(8)
+    q = v[rng.integers(len(v), size=500)] + rng.normal(scale=2.0, size=(500, 3))
+    q[:20] = v[rng.integers(len(v), size=20)]  # on the surface: the face normal
+    closest, dist, tri = s.closest_points(q)
+    across, offset = tangent_planes(q, closest, dist, s.face_normals[tri])
+    residual = (q - closest) / np.maximum(dist, 1e-300)[:, None]
+    on = dist <= 1e-12 * max(1.0, np.abs(closest).max())
+    assert on[:20].all() and not on[20:].any()
+    np.testing.assert_array_equal(across, np.where(on[:, None], s.face_normals[tri], residual))
+    np.testing.assert_array_equal(offset, (closest[:, 0] * across[:, 0] + closest[:, 1] * across[:, 1])
+                                  + closest[:, 2] * across[:, 2])
+    moved = q + rng.normal(scale=0.3, size=(500, 3))
+    d, foot = plane_distances(moved, across, offset)
+    signed = np.einsum("ij,ij->i", moved, across) - offset
+    np.testing.assert_array_equal(d, np.abs(signed))
+    np.testing.assert_array_equal(foot, moved - signed[:, None] * across)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", foot - closest, across), 0.0, atol=1e-10)  # on the plane
 
 
 def test_vertex_pairs_are_tangent_planes_except_beyond_borders_and_far():
