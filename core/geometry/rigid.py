@@ -55,10 +55,13 @@ def random_rotation(rng: np.random.Generator, max_degrees: float | None = None) 
 
 
 def apply(points: np.ndarray, rotation: np.ndarray, translation=None, scale: float = 1.0) -> np.ndarray:
-    """``scale * points @ R.T + t``."""
-    out = scale * (np.asarray(points, dtype=np.float64) @ np.asarray(rotation).T)
+    """``scale * points @ R.T + t`` (no multiplication by a scale of 1, the translation added in
+    place: the same values, two temporaries fewer on ICP's per-step path)."""
+    out = np.asarray(points, dtype=np.float64) @ np.asarray(rotation).T
+    if scale != 1.0:
+        out = scale * out
     if translation is not None:
-        out = out + np.asarray(translation)
+        out += np.asarray(translation)
     return out
 
 
@@ -90,7 +93,7 @@ def rotation_angle_deg(r_a: np.ndarray, r_b: np.ndarray | None = None) -> float:
     """Angle (degrees) of the rotation ``r_a @ r_b.T`` (of ``r_a`` alone when ``r_b`` is None)."""
     r = np.asarray(r_a) if r_b is None else np.asarray(r_a) @ np.asarray(r_b).T
     c = (np.trace(r) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+    return float(np.degrees(np.arccos(min(max(c, -1.0), 1.0))))  # (np.clip's scalar path costs more than the rest)
 
 
 def kabsch(source: np.ndarray, target: np.ndarray, weights=None, with_scale: bool = False):

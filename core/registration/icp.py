@@ -83,7 +83,7 @@ from ..geometry import rigid
 from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
 from .plane_kernel import normal_equations as _normal_equations, plane_distances as _plane_distances
-from .plane_kernel import plane_motion as _plane_motion, surface_pairs as _surface_pairs
+from .plane_kernel import plane_motion as _plane_motion, steering as _steering_pairs, surface_pairs as _surface_pairs
 from .plane_kernel import tangent_planes as _tangent_planes, vertex_pairs as _vertex_pairs
 from .point_order import order_free
 from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, trimmed_rms
@@ -362,25 +362,9 @@ def _steering(kept, dist, border, cover):
     of the others and than ``_REJECT_FLOOR`` x ``cover`` (nearer pairs carry the misalignment
     itself; point-to-point steps converge slowly without them). E and the kept set are unchanged.
     Every kept pair steers while their median distance exceeds ``_NEAR`` x ``cover``: a probe that
-    far off is pulled in as by classic ICP (near pairs alone would leave it stranded)."""
-    if len(kept) < 3 or _median(dist[kept]) > _NEAR * cover:
-        return kept  # still far off: every pair pulls the probe in, as in classic ICP
-    inner = kept[~border[kept]]
-    if len(inner) < 3:
-        return kept
-    d = dist[inner]
-    near = inner[d <= max(_REJECT_SIGMAS * 1.4826 * _median(d), _REJECT_FLOOR * cover)]
-    return near if len(near) >= 3 else inner
-
-
-def _median(x) -> float:
-    """``np.median`` of a non-empty 1-D array, the same value from one partition (a quarter of the
-    time: np.median's generic path dominates at ICP's sizes)."""
-    k = len(x) // 2
-    if len(x) % 2:
-        return float(np.partition(x, k)[k])
-    part = np.partition(x, (k - 1, k))
-    return float((part[k - 1] + part[k]) / 2)
+    far off is pulled in as by classic ICP (near pairs alone would leave it stranded). Compiled
+    (``plane_kernel.steering``): the same pairs in the same order as numpy's masks gave."""
+    return _steering_pairs(kept, dist, border, _NEAR * cover, _REJECT_FLOOR * cover, _REJECT_SIGMAS * 1.4826)
 
 
 def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):

@@ -192,3 +192,36 @@ def plane_distances(moved, across, offset):
         d[i] = abs(signed)
         on_plane[i, 0], on_plane[i, 1], on_plane[i, 2] = x - signed * ax, y - signed * ay, z - signed * az
     return d, on_plane
+
+
+@kernel
+def steering(kept, dist, border, near, floor, sigmas):
+    """The kept pairs that steer a step (``icp._steering``), in ``kept``'s order: all of them while
+    their median distance exceeds ``near``; else those not on the ``border`` and not farther than
+    ``sigmas`` x the median distance of those (and than ``floor``); the ones not on the border when
+    fewer than 3 remain, all when fewer than 3 are not on it."""
+    k = len(kept)
+    if k < 3:
+        return kept
+    d = np.empty(k)
+    for m in range(k):
+        d[m] = dist[kept[m]]
+    if np.median(d) > near:
+        return kept
+    inner = np.empty(k, dtype=kept.dtype)
+    count = 0
+    for m in range(k):
+        if not border[kept[m]]:
+            inner[count] = kept[m]
+            d[count] = d[m]
+            count += 1
+    if count < 3:
+        return kept
+    limit = max(sigmas * np.median(d[:count]), floor)
+    close = np.empty(count, dtype=kept.dtype)
+    found = 0
+    for m in range(count):
+        if d[m] <= limit:
+            close[found] = inner[m]
+            found += 1
+    return close[:found] if found >= 3 else inner[:count]

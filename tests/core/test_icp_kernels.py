@@ -5,8 +5,8 @@ import numpy as np
 
 from facerecon.core.geometry.surface import Surface
 from facerecon.core.geometry import rigid
-from facerecon.core.registration.plane_kernel import (normal_equations, plane_distances, plane_motion, surface_pairs,
-                                                      tangent_planes, vertex_pairs)
+from facerecon.core.registration.plane_kernel import (normal_equations, plane_distances, plane_motion, steering,
+                                                      surface_pairs, tangent_planes, vertex_pairs)
 from helpers import lat_long_sphere
 
 
@@ -111,6 +111,30 @@ def test_tangent_planes_and_the_distances_of_moved_points_to_them():
     np.testing.assert_array_equal(d, np.abs(signed))
     np.testing.assert_array_equal(foot, moved - signed[:, None] * across)
     np.testing.assert_allclose(np.einsum("ij,ij->i", foot - closest, across), 0.0, atol=1e-10)  # on the plane
+
+
+def _reference_steering(kept, dist, border, near, floor, sigmas):
+    if len(kept) < 3 or np.median(dist[kept]) > near:
+        return kept
+    inner = kept[~border[kept]]
+    if len(inner) < 3:
+        return kept
+    close = inner[dist[inner] <= max(sigmas * np.median(dist[inner]), floor)]
+    return close if len(close) >= 3 else inner
+
+
+def test_steering_pairs_drop_border_and_far_pairs_in_order():
+    rng = np.random.default_rng(11)
+    for n in (2, 3, 4, 50, 501, 1000):
+        dist = np.abs(rng.standard_cauchy(n)) * 0.05
+        border = rng.random(n) < 0.2
+        kept = rng.permutation(n)[: max(2, int(0.7 * n))]
+        for near in (0.01, 10.0):  # far off: every kept pair; near: border and far pairs dropped
+            got = steering(kept, dist, border, near, 0.02, 2.5 * 1.4826)
+            ref = _reference_steering(kept, dist, border, near, 0.02, 2.5 * 1.4826)
+            assert np.array_equal(got, ref)
+    border[:] = True  # fewer than 3 off the border: all of them
+    assert np.array_equal(steering(kept, dist, border, 10.0, 0.02, 3.7), kept)
 
 
 def test_vertex_pairs_are_tangent_planes_except_beyond_borders_and_far():
