@@ -55,13 +55,19 @@ def random_rotation(rng: np.random.Generator, max_degrees: float | None = None) 
 
 
 def apply(points: np.ndarray, rotation: np.ndarray, translation=None, scale: float = 1.0) -> np.ndarray:
-    """``scale * points @ R.T + t`` (no multiplication by a scale of 1, the translation added in
-    place: the same values, two temporaries fewer on ICP's per-step path)."""
+    """``scale * points @ R.T + t`` (no multiplication by a scale of 1; the translation added in
+    place, a column at a time for many points: a broadcast (N, 3) + (3,) runs numpy's inner loop
+    once per row, twice the matrix product's cost on ICP's per-step path; the same values)."""
     out = np.asarray(points, dtype=np.float64) @ np.asarray(rotation).T
     if scale != 1.0:
         out = scale * out
     if translation is not None:
-        out += np.asarray(translation)
+        t = np.asarray(translation)
+        if out.ndim == 2 and len(out) > 64 and t.shape == (3,):
+            for k in range(3):
+                out[:, k] += t[k]
+        else:
+            out += t
     return out
 
 
