@@ -53,7 +53,13 @@ E, the kept pairs and every reported distance come from it: all exact. Where two
 point the same way and shrink (a slide along the flat valley of the trimmed error), the pose is
 extrapolated along them (``_Accelerator``, Besl & McKay 1992) and the jump undone if E rises. A
 match whose E is above ``max_rms`` and falls by less than 5 % in a step stops there as
-``no_overlap``.
+``no_overlap``. A step's per-pair work (the vertex walk and the brute-force lookup of its few
+stragglers, the residuals on vertex normals, the border tests, the steering pairs, the point-to-plane
+normal equations and their solution, the re-trims' tangent planes) runs in compiled kernels
+(``plane_kernel``, ``geometry.vertex_walk``, ``geometry.border_kernel``): at 1-2k points each of the
+~20 numpy calls a step made cost about as much as its arithmetic, and the coarse stage was mostly
+that. The answers are the numpy code's bit for bit except the normal equations' sums (accumulated
+pair by pair, not in BLAS's order: E moves at about 1e-15).
 
 Steps after the coarse start (``_plane_steps``): a point-to-plane step solves the kept pairs it was
 given, but moving the probe changes which pairs the trimming keeps, so plain trimmed ICP crawls to
