@@ -54,9 +54,11 @@ import numpy as np
 
 from . import mesh as _mesh
 from .mesh import as_points, row_norms, validate_mesh
-from .surface_walk import walk as _walk
+from .border_kernel import on_border as _on_border
+from .surface_walk import walk as _surface_walk
 from .triangle_kernel import evaluate_pairs as _evaluate
 from .triangle_kernel import keep_nearest as _keep_nearest
+from .vertex_walk import nearest_rows as _nearest_rows, walk as _vertex_walk
 
 _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle has (near) zero area
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
@@ -73,6 +75,9 @@ _GRID_AFTER = 32
 # starting the threads costs about what the split saves
 _PARALLEL_POINTS = 4096
 _TREE_THREADS = min(2, os.cpu_count() or 1)
+# nearest_vertices of at most this many (point, vertex) pairs by brute force: about a tree pass's fixed
+# cost (~0.05 ms; 16 points of a 2k-vertex face)
+_BRUTE_PAIRS = 32768
 
 
 def _tree_workers(points: int) -> int:
@@ -315,8 +320,12 @@ class Surface:
         One bounded tree pass (``3 cover``: a point near the surface has a vertex that close; an
         unbounded query of a point far off visits most of the tree, four times the cost of the
         whole pass), then an unbounded one for the points with no vertex within the bound: the
-        same answer as one unbounded query."""
+        same answer as one unbounded query. A handful of points (``_BRUTE_PAIRS``: the walk's
+        stragglers) are compared with every vertex instead (``vertex_walk.nearest_rows``, compiled),
+        the tree's answer without its fixed cost (equally near vertices: the lowest row)."""
         tree = self.vertex_tree
+        if len(points) * tree.n <= _BRUTE_PAIRS:
+            return _nearest_rows(np.ascontiguousarray(points, dtype=np.float64), tree.data)
         gap, nearest = tree.query(points, distance_upper_bound=3.0 * self.cover)
         far = np.flatnonzero(nearest == tree.n)
         if len(far):
@@ -325,43 +334,21 @@ class Surface:
 
     def walk_vertices(self, points, start, rounds: int = 6) -> tuple[np.ndarray, np.ndarray]:
         """``(distances (N,), vertex indices (N,))``: from vertices ``start`` (N,), each point walks
-        to the nearest of its vertex's neighbours while that is nearer, at most ``rounds`` times;
-        points still walking then, and those that walked to an inner vertex farther than ``2 cover``,
-        are looked up in ``vertex_tree``. A local minimum of the vertex distance near the surface, the nearest
-        vertex whenever the mesh leads there (nearly always for a point that moved by less than an
-        edge since ``start``): partial ICP's coarse steps."""
+        to the nearest of its vertex's neighbours while that is nearer, at most ``rounds`` times
+        (``vertex_walk.walk``, compiled); points still walking then, and those that walked to an
+        inner vertex farther than ``2 cover``, are looked up in ``vertex_tree``. A local minimum of
+        the vertex distance near the surface, the nearest vertex whenever the mesh leads there
+        (nearly always for a point that moved by less than an edge since ``start``): partial ICP's
+        coarse steps. (Beyond a border the nearest vertex is on it and the walk follows the border;
+        far at an inner vertex, the walk may have stopped short at a fold.)"""
         nbrs = self.vertex_neighbours
-        columns = self._vertex_columns  # (3, V): one gather per coordinate, several times faster than rows
-        start = np.asarray(start, dtype=np.int64)
-        near = start.copy()
-        diff = points - np.take(self.vertices, near, axis=0)  # (np.take: 3x faster than rows by index)
-        d2 = np.einsum("ij,ij->i", diff, diff)
-        # a point nearer to its vertex than half the vertex's shortest edge is nearer to it than
-        # to any neighbour (triangle inequality): it stays, without a walk
-        active = np.flatnonzero(d2 >= np.take(self._stay2, near))
-        coords = np.ascontiguousarray(points.T)
-        for _ in range(max(int(rounds), 1)):
-            cand = np.take(nbrs, near[active], axis=0)  # (K, D)
-            cd2 = np.zeros(cand.shape)
-            for axis in range(3):
-                gap = np.take(columns[axis], cand)
-                np.subtract(gap, coords[axis, active][:, None], out=gap)
-                gap *= gap
-                cd2 += gap
-            j = np.argmin(cd2, axis=1)
-            best = cd2[np.arange(len(active)), j]
-            better = best < d2[active]
-            active, best, j, cand = active[better], best[better], j[better], cand[better]
-            near[active], d2[active] = cand[np.arange(len(active)), j], best
-            if not len(active):
-                break
-        # still walking, or far from the surface at an inner vertex (a walk that stopped short at
-        # a fold; beyond a border the nearest vertex is on it, and the walk follows it): the tree
-        stuck = np.flatnonzero((d2 > (2.0 * self.cover) ** 2) & ~self.boundary_vertices[near] & (near != start))
-        active = np.union1d(active, stuck)
-        if len(active):
-            gap, rows = self.nearest_vertices(points[active])
-            near[active], d2[active] = self.vertex_ids[rows], gap * gap
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        d2, near, lookup = _vertex_walk(points, np.ascontiguousarray(start, dtype=np.int64), self._vertex_columns, nbrs,
+                                 self._stay2, max(int(rounds), 1), (2.0 * self.cover) ** 2, self.boundary_vertices)
+        rows = np.flatnonzero(lookup)
+        if len(rows):
+            gap, found = self.nearest_vertices(points[rows])
+            near[rows], d2[rows] = self.vertex_ids[found], gap * gap
         return np.sqrt(d2), near
 
     @property
@@ -449,20 +436,11 @@ class Surface:
         as the region method clamps them onto edges and corners exactly) lie on an open border: on a
         boundary edge, or at a boundary vertex. Beyond a border the residual to such a point runs
         along the surface rather than across it. Only the triangles with a corner on the border are
-        looked at (a boundary edge has both ends there)."""
+        looked at (a boundary edge has both ends there): ``border_kernel.on_border``, compiled."""
         self._border_data()
-        out = np.zeros(len(triangle_ids), dtype=bool)
-        rows = np.flatnonzero(np.take(self._border_triangle, triangle_ids))
-        if not len(rows):
-            return out
-        t, v, w = triangle_ids[rows], v[rows], w[rows]
-        eps = 1e-9
-        ab, ac, bc = w <= eps, v <= eps, v + w >= 1.0 - eps
-        edge, vertex, f = self._boundary_edge[t], self._boundary_vertex, self.faces[t]
-        on_edge = (ab & edge[:, 0]) | (bc & edge[:, 1]) | (ac & edge[:, 2])
-        at_vertex = (ab & ac & vertex[f[:, 0]]) | (ab & bc & vertex[f[:, 1]]) | (ac & bc & vertex[f[:, 2]])
-        out[rows] = on_edge | at_vertex
-        return out
+        return _on_border(np.ascontiguousarray(triangle_ids, dtype=np.int64), np.ascontiguousarray(v, dtype=np.float64),
+                          np.ascontiguousarray(w, dtype=np.float64), self._border_triangle, self._boundary_edge,
+                          self._boundary_vertex, self.faces)
 
     def _point_at(self, triangle_ids, v, w):
         """Points at barycentric ``(v, w)`` of triangles: ``a + v ab + w ac`` (K, 3)."""
@@ -879,7 +857,7 @@ class SurfaceWalker:
                 raise ValueError(f"start must be ({n},) vertex indices in [0, {len(cand)})")
         cand = cand.view()
         cand.flags.writeable = False  # one type signature whatever the start (vertex_rings is read-only)
-        d2, tri, v, w, closest, dist = _walk(np.ascontiguousarray(p.T), cand, index, fresh, max(int(rounds), 1),
+        d2, tri, v, w, closest, dist = _surface_walk(np.ascontiguousarray(p.T), cand, index, fresh, max(int(rounds), 1),
                                              s._table, s._degenerate, s.triangle_neighbours, s.vertex_rings,
                                              s.faces)
         self._tri = tri

@@ -53,7 +53,13 @@ E, the kept pairs and every reported distance come from it: all exact. Where two
 point the same way and shrink (a slide along the flat valley of the trimmed error), the pose is
 extrapolated along them (``_Accelerator``, Besl & McKay 1992) and the jump undone if E rises. A
 match whose E is above ``max_rms`` and falls by less than 5 % in a step stops there as
-``no_overlap``.
+``no_overlap``. A step's per-pair work (the vertex walk and the brute-force lookup of its few
+stragglers, the residuals on vertex normals, the border tests, the steering pairs, the point-to-plane
+normal equations and their solution, the re-trims' tangent planes) runs in compiled kernels
+(``plane_kernel``, ``geometry.vertex_walk``, ``geometry.border_kernel``): at 1-2k points each of the
+~20 numpy calls a step made cost about as much as its arithmetic, and the coarse stage was mostly
+that. The answers are the numpy code's bit for bit except the normal equations' sums (accumulated
+pair by pair, not in BLAS's order: E moves at about 1e-15).
 
 Steps after the coarse start (``_plane_steps``): a point-to-plane step solves the kept pairs it was
 given, but moving the probe changes which pairs the trimming keeps, so plain trimmed ICP crawls to
@@ -82,6 +88,9 @@ import numpy as np
 from ..geometry import rigid
 from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
+from .plane_kernel import normal_equations as _normal_equations, plane_distances as _plane_distances
+from .plane_kernel import plane_motion as _plane_motion, steering as _steering_pairs, surface_pairs as _surface_pairs
+from .plane_kernel import tangent_planes as _tangent_planes, vertex_pairs as _vertex_pairs
 from .point_order import order_free
 from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, trimmed_rms
 
@@ -206,10 +215,9 @@ def partial_icp(
     sideways = 0.0 if border_pairs_steer else _SIDEWAYS_COS  # 0: no border pair counts as beyond
 
     def step_from(q, closest, dist, normals, pairs):
-        q, closest = np.take(q, pairs, axis=0), np.take(closest, pairs, axis=0)  # 3x faster than q[pairs]
         if step == "point_to_plane":
-            return _point_to_plane_step(q, closest, dist[pairs], np.take(normals, pairs, axis=0))
-        return rigid.kabsch(q, closest)
+            return _point_to_plane_step(q, closest, dist, normals, pairs)
+        return rigid.kabsch(np.take(q, pairs, axis=0), np.take(closest, pairs, axis=0))  # (3x faster than q[pairs])
 
     # coarse start: steps on a subsample (all of a small probe) paired with nearest vertices,
     # point-to-plane on their normals, until the pose moves less than the exact steps refine
@@ -260,18 +268,19 @@ def partial_icp(
             break  # far from the surface and hardly approaching it: no overlap, decided now
         if iteration == max_iterations - coarse_steps:
             break
-        normals = np.take(surface.face_normals, tri, axis=0)
-        beyond = surface.on_border(tri, v, w) & _sideways(q - closest, normals, dist, sideways)
+        normals, beyond = _surface_pairs(q, closest, dist, tri, surface.face_normals, surface.on_border(tri, v, w),
+                                         sideways)
         pairs = _steering(kept, dist, beyond, surface.cover)
         d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
         if step == "point_to_plane" and warm is not None:  # re-trims: see the module docstring
             d_rot, d_trans = _plane_steps(q, closest, dist, normals, beyond, kept, select, surface.cover,
                                           d_rot, d_trans)
         now = rigid.apply(centre, rotation, translation)
-        moved = _displacement(d_rot, d_trans, now, radius)
-        motions.append(_motion(d_rot, d_trans, now, radius))
+        parts = _step_parts(d_rot, d_trans, now)
+        moved = _displacement(parts, radius)
+        motions.append(_motion(parts, radius))
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
-        rotation, translation = accelerator.extrapolate(d_rot, d_trans, now, rotation, translation, e)
+        rotation, translation = accelerator.extrapolate(parts, now, rotation, translation, e)
         evaluated = False
         steps += 1
 
@@ -295,23 +304,18 @@ def _plane_steps(q, closest, dist, face_normals, beyond, kept, select, cover, d_
     through its closest point across its residual (the face normal where it lies on the surface)
     re-trims the pairs, and a point-to-plane step on those planes follows (module docstring)."""
     n = len(q)
-    ok = dist > 1e-12 * max(1.0, float(np.abs(closest).max()))
-    across = np.where(ok[:, None], (q - closest) / np.where(ok, dist, 1.0)[:, None], face_normals)
-    offset = np.einsum("ij,ij->i", closest, across)
+    across, offset = _tangent_planes(q, closest, dist, face_normals)
     used = _mask(kept, n)
     for _ in range(_PLANE_ROUNDS):
         moved = rigid.apply(q, d_rot, d_trans)
-        signed = np.einsum("ij,ij->i", moved, across) - offset
-        d = np.abs(signed)
+        d, on_plane = _plane_distances(moved, across, offset)
         now = select(d)
         mask = _mask(now, n)
         if np.array_equal(mask, used):
             break  # the step already solved these pairs
         used = mask
         pairs = _steering(now, d, beyond, cover)
-        on_plane = moved - signed[:, None] * across
-        r2, t2 = _point_to_plane_step(np.take(moved, pairs, axis=0), np.take(on_plane, pairs, axis=0), d[pairs],
-                                      np.take(across, pairs, axis=0))
+        r2, t2 = _point_to_plane_step(moved, on_plane, d, across, pairs)
         d_rot, d_trans = rigid.compose(r2, t2, d_rot, d_trans)
     return d_rot, d_trans
 
@@ -325,18 +329,19 @@ def _cycling(history, motions, tolerance) -> bool:
     return float(a @ b) < _TURNED_COS * float(np.linalg.norm(a) * np.linalg.norm(b))
 
 
-def _motion(d_rot, d_trans, centre, radius) -> np.ndarray:
-    """A step as a 6-vector for comparing directions: the skew part of ``d_rot`` (sin of its angle
-    about its axis) x ``radius``, and the motion of the point ``centre``."""
-    skew, shift = _step_parts(d_rot, d_trans, centre)
+def _motion(parts, radius) -> np.ndarray:
+    """A step (its ``_step_parts``) as a 6-vector for comparing directions: the skew part of its
+    rotation (sin of its angle about its axis) x ``radius``, and the motion of its centre point."""
+    _, skew, shift = parts
     return np.concatenate([skew * (0.5 * radius), shift])
 
 
 def _step_parts(d_rot, d_trans, centre):
-    """``(2 sin(angle) x the rotation's axis, the motion of the point centre)`` of the step
-    ``(d_rot, d_trans)``: the skew part of ``d_rot`` and ``d_rot @ centre + d_trans - centre``."""
+    """``(angle (radians), 2 sin(angle) x the rotation's axis, the motion of the point centre)`` of
+    the step ``(d_rot, d_trans)``: the skew part of ``d_rot`` and ``d_rot @ centre + d_trans - centre``,
+    once per step for the stopping tests and the accelerator."""
     skew = np.array([d_rot[2, 1] - d_rot[1, 2], d_rot[0, 2] - d_rot[2, 0], d_rot[1, 0] - d_rot[0, 1]])
-    return skew, d_rot @ centre + d_trans - centre
+    return np.radians(rigid.rotation_angle_deg(d_rot)), skew, d_rot @ centre + d_trans - centre
 
 
 def _warm_triangles(initial, n, surface):
@@ -355,12 +360,6 @@ def _warm_triangles(initial, n, surface):
     return tri
 
 
-def _sideways(diff, normals, dist, cos=_SIDEWAYS_COS):
-    """(K,) bool: the residuals ``diff`` (K, 3) of length ``dist`` run more along the surface than
-    across it (``normals``): a point beyond a border rather than in front of it."""
-    return np.abs(np.einsum("ij,ij->i", diff, normals)) < cos * dist
-
-
 def _steering(kept, dist, border, cover):
     """The kept pairs that steer a step (Turk & Levoy 1994; Rusinkiewicz & Levoy 2001): not those
     ``border`` marks (closest point on the surface's open border, residual within 17.5 deg of the
@@ -369,25 +368,9 @@ def _steering(kept, dist, border, cover):
     of the others and than ``_REJECT_FLOOR`` x ``cover`` (nearer pairs carry the misalignment
     itself; point-to-point steps converge slowly without them). E and the kept set are unchanged.
     Every kept pair steers while their median distance exceeds ``_NEAR`` x ``cover``: a probe that
-    far off is pulled in as by classic ICP (near pairs alone would leave it stranded)."""
-    if len(kept) < 3 or _median(dist[kept]) > _NEAR * cover:
-        return kept  # still far off: every pair pulls the probe in, as in classic ICP
-    inner = kept[~border[kept]]
-    if len(inner) < 3:
-        return kept
-    d = dist[inner]
-    near = inner[d <= max(_REJECT_SIGMAS * 1.4826 * _median(d), _REJECT_FLOOR * cover)]
-    return near if len(near) >= 3 else inner
-
-
-def _median(x) -> float:
-    """``np.median`` of a non-empty 1-D array, the same value from one partition (a quarter of the
-    time: np.median's generic path dominates at ICP's sizes)."""
-    k = len(x) // 2
-    if len(x) % 2:
-        return float(np.partition(x, k)[k])
-    part = np.partition(x, (k - 1, k))
-    return float((part[k - 1] + part[k]) / 2)
+    far off is pulled in as by classic ICP (near pairs alone would leave it stranded). Compiled
+    (``plane_kernel.steering``): the same pairs in the same order as numpy's masks gave."""
+    return _steering_pairs(kept, dist, border, _NEAR * cover, _REJECT_FLOOR * cover, _REJECT_SIGMAS * 1.4826)
 
 
 def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):
@@ -418,6 +401,7 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
     (``_steering``), until a step moves no point by more than ``stop`` or stops lowering E.
     Returns ``(rotation, translation, steps taken, the last step's nearest vertices)``."""
     normals, border, vertices = surface.vertex_normals, surface.boundary_vertices, surface.vertices
+    far = _NEAR * surface.cover
     centre = points.mean(axis=0)
     radius = float(np.linalg.norm(points - centre, axis=1).max())
     previous = np.inf
@@ -430,19 +414,9 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
             nearest = surface.vertex_ids[rows]
         else:  # the last step's vertices are near: walk from them
             gap, nearest = surface.walk_vertices(q, nearest)
-        n, at = np.take(normals, nearest, axis=0), np.take(vertices, nearest, axis=0)
-        diff = q - at
-        along = np.einsum("ij,ij->i", diff, n)
-        on_border = border[nearest]
         # beyond a border vertex or far from the surface: the vertex itself, the residual along
         # the direction to it (the tangent plane there says little about where the surface is)
-        on_border &= _sideways(diff, n, gap, sideways)
-        direct = on_border | (gap > _NEAR * surface.cover)
-        dist = np.where(direct, gap, np.abs(along))
-        target = q - along[:, None] * n
-        rows = np.flatnonzero(direct)  # (masked assignment: np.where broadcast over (N, 3) costs 5x more)
-        target[rows] = at[rows]
-        n[rows] = diff[rows] / np.maximum(gap[rows], 1e-300)[:, None]
+        dist, target, n, on_border = _vertex_pairs(q, nearest, gap, normals, vertices, border, sideways, far)
         kept = select(dist)
         e = _rms(dist[kept])
         back = accelerator.overshot(e)
@@ -452,12 +426,13 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
         pairs = _steering(kept, dist, on_border, surface.cover)
         d_rot, d_trans = step_from(q, target, dist, n, pairs)
         now = rigid.apply(centre, rotation, translation)
-        moved = _displacement(d_rot, d_trans, now, radius)
+        parts = _step_parts(d_rot, d_trans, now)
+        moved = _displacement(parts, radius)
         rotation, translation = rigid.compose(d_rot, d_trans, rotation, translation)
         if moved <= stop or e >= previous * (1.0 - _APPROXIMATE_GAIN):
             return rotation, translation, taken, nearest
         previous = e
-        rotation, translation = accelerator.extrapolate(d_rot, d_trans, now, rotation, translation, e)
+        rotation, translation = accelerator.extrapolate(parts, now, rotation, translation, e)
     return rotation, translation, max(budget, 0), nearest
 
 
@@ -485,12 +460,11 @@ class _Accelerator:
         self.pause = 2
         return back[:2]
 
-    def extrapolate(self, d_rot, d_trans, centre, rotation, translation, e):
-        """The pose after the step ``(d_rot, d_trans)`` (already in ``rotation, translation``),
+    def extrapolate(self, parts, centre, rotation, translation, e):
+        """The pose after the step of ``_step_parts`` ``parts`` (already in ``rotation, translation``),
         moved on when the last two steps allow (see the class docstring); ``centre``: the probe's
         centroid before the step, ``e``: E before the step."""
-        angle = np.radians(rigid.rotation_angle_deg(d_rot))
-        axis, shift = _step_parts(d_rot, d_trans, centre)
+        angle, axis, shift = parts
         norm = float(np.linalg.norm(axis))
         omega = axis * (angle / norm) if norm > 0 else np.zeros(3)
         step = np.concatenate([omega * self.radius, shift])
@@ -605,44 +579,25 @@ def _initial_transform(initial):
     return rotation, translation
 
 
-def _point_to_plane_step(q, c, d, face_normals):
-    """Gauss-Newton step minimising ``sum (n . (R q + t - c))^2`` linearised about the kept
-    points' centroid; ``n = (q - c) / |q - c|`` (face normal where q is on the surface).
+def _point_to_plane_step(q, c, d, face_normals, pairs):
+    """Gauss-Newton step of the pairs ``pairs`` (rows of ``q``, ``c``, ``d``, ``face_normals``)
+    minimising ``sum (n . (R q + t - c))^2`` linearised about their centroid; ``n = (q - c) / |q - c|``
+    (``face_normals`` where q is on the surface).
 
-    Solved through the 6 x 6 normal equations with the rotation columns scaled by the points'
-    RMS radius (well conditioned), by eigendecomposition: directions the data do not constrain
-    (points on a plane or a line) get no motion, the least-norm solution. (``lstsq`` on the N x 6
-    system, or LAPACK ``gesv`` through a threaded BLAS, costs milliseconds here; this costs
-    microseconds.) The Jacobian is filled column by column and reduced by one matrix product:
-    ``np.cross`` and ``einsum`` reductions cost several times more at these sizes.
+    The 6 x 6 normal equations, with the rotation columns scaled by the points' RMS radius (well
+    conditioned), are accumulated in one pass over the pairs (``plane_kernel.normal_equations``)
+    and solved by eigendecomposition (``plane_kernel.plane_motion``): directions the data do not
+    constrain (points on a plane or a line) get no motion, the least-norm solution. (``lstsq`` on
+    the N x 6 system, or LAPACK ``gesv`` through a threaded BLAS, costs milliseconds here; this
+    costs microseconds.)
     """
-    q, diff = q.T.copy(), np.subtract(q.T, c.T)  # (3, K) rows: contiguous operands for every operation below
-    ok = d > 1e-12 * max(1.0, float(np.abs(c).max()))
-    normals = diff / np.where(ok, d, 1.0)
-    bad = np.flatnonzero(~ok)
-    normals[:, bad] = face_normals.T[:, bad]
-    centre = q.sum(axis=1) / len(d)
-    arm = q - centre[:, None]
-    scale = float(np.sqrt(np.einsum("ij,ij->", arm, arm) / len(d))) or 1.0
-    arm /= scale
-    jac = np.empty((7, len(d)))
-    for row, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):  # arm x normal
-        np.multiply(arm[i], normals[j], out=jac[row])
-        jac[row] -= arm[j] * normals[i]
-    jac[3:6] = normals
-    np.einsum("ij,ij->j", diff, normals, out=jac[6])  # residuals, so one product gives J^T r too
-    normal_matrix = jac @ jac[:6].T
-    values, vectors = np.linalg.eigh(normal_matrix[:6])
-    projected = vectors.T @ -normal_matrix[6]
-    keep = values > 1e-10 * max(values[-1], 1e-300)
-    x = vectors @ np.where(keep, projected / np.where(keep, values, 1.0), 0.0)
-    omega, shift = x[:3] / scale, x[3:]
-    angle = float(np.linalg.norm(omega))
-    d_rot = rigid.rotation_about_axis(omega, np.degrees(angle)) if angle > 0 else np.eye(3)
-    return d_rot, centre - d_rot @ centre + shift
+    a, b, centre, scale = _normal_equations(q, c, d, face_normals, pairs)
+    values, vectors = np.linalg.eigh(a)
+    return _plane_motion(values, vectors, b, centre, scale)
 
 
-def _displacement(d_rot, d_trans, centre, radius) -> float:
-    """Upper bound on how far the step moves any probe point (all lie within ``radius`` of ``centre``)."""
-    angle = np.radians(rigid.rotation_angle_deg(d_rot))
-    return float(np.linalg.norm(d_rot @ centre + d_trans - centre) + 2 * np.sin(angle / 2) * radius)
+def _displacement(parts, radius) -> float:
+    """Upper bound on how far the step of ``_step_parts`` ``parts`` moves any probe point (all lie
+    within ``radius`` of the centre point)."""
+    angle, _, shift = parts
+    return float(np.linalg.norm(shift) + 2 * np.sin(angle / 2) * radius)

@@ -1,0 +1,206 @@
+"""Partial ICP's compiled per-step work (core.registration.plane_kernel, core.geometry.vertex_walk)
+against plain references written here."""
+
+import numpy as np
+
+from facerecon.core.geometry.surface import Surface
+from facerecon.core.geometry import rigid
+from facerecon.core.registration.plane_kernel import (normal_equations, plane_distances, plane_motion, steering,
+                                                      surface_pairs, tangent_planes, vertex_pairs)
+from helpers import lat_long_sphere
+
+
+def test_normal_equations_match_the_jacobian_products():
+    rng = np.random.default_rng(4)
+    n = 500
+    q = rng.normal(scale=30.0, size=(n, 3)) + [5.0, -3.0, 40.0]
+    c = q + rng.normal(scale=0.5, size=(n, 3))
+    c[:7] = q[:7]  # on the surface: the fallback normal
+    d = np.linalg.norm(q - c, axis=1)
+    fallback = rng.normal(size=(n, 3))
+    fallback /= np.linalg.norm(fallback, axis=1)[:, None]
+    pairs = rng.permutation(n)[:400]
+    pairs[:5] = np.arange(5)
+    a, b, centre, scale = normal_equations(q, c, d, fallback, pairs)
+
+    qp, cp, dp = q[pairs], c[pairs], d[pairs]
+    normal = np.where((dp > 1e-12 * max(1.0, np.abs(cp).max()))[:, None], (qp - cp) / np.maximum(dp, 1e-300)[:, None],
+                      fallback[pairs])
+    mid = qp.mean(axis=0)
+    arm = qp - mid
+    rms = np.sqrt(np.mean(np.sum(arm * arm, axis=1)))
+    jac = np.c_[np.cross(arm / rms, normal), normal]
+    residual = np.sum((qp - cp) * normal, axis=1)
+    np.testing.assert_allclose(centre, mid, rtol=1e-13)
+    assert abs(scale - rms) <= 1e-13 * rms
+    np.testing.assert_allclose(a, jac.T @ jac, rtol=1e-11, atol=1e-11 * np.abs(a).max())
+    np.testing.assert_allclose(b, jac.T @ residual, rtol=1e-11, atol=1e-11 * np.abs(b).max())
+    assert np.array_equal(a, a.T)
+
+
+def _least_norm_step(a, b, centre, scale):
+    """The plain solution: pseudo-inverse of ``A`` (eigenvalues below 1e-10 x the largest dropped)."""
+    x = -np.linalg.pinv(a, rcond=1e-10, hermitian=True) @ b
+    omega = x[:3] / scale
+    angle = np.linalg.norm(omega)
+    rot = rigid.rotation_about_axis(omega, np.degrees(angle)) if angle > 0 else np.eye(3)
+    return rot, centre - rot @ centre + x[3:]
+
+
+def test_plane_motion_is_the_least_norm_step_and_recovers_a_small_motion():
+    """Pairs of points and their tangent planes after a known small motion: one step recovers it to
+    first order; points on one plane leave the in-plane motion and the turn about its normal free,
+    and the step then does not move along them."""
+    rng = np.random.default_rng(5)
+    x = rng.normal(scale=20.0, size=(300, 3))
+    normals = rng.normal(size=(300, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    true_r, true_t = rigid.rotation_about_axis([0.3, -1.0, 0.5], 0.01), np.array([0.002, -0.001, 0.003])
+    q = rigid.apply(x, *rigid.invert(true_r, true_t))  # the probe, moved away
+    c = x - 0.01 * np.cross(normals, [1.0, 0.0, 0.0])  # a foot on each point's plane
+    d = np.abs(np.einsum("ij,ij->i", q - c, normals))
+    on_plane = q - np.einsum("ij,ij->i", q - c, normals)[:, None] * normals  # the plane's closest point
+    every = np.arange(300)
+    a, b, centre, scale = normal_equations(q, on_plane, d, normals, every)
+    values, vectors = np.linalg.eigh(a)
+    rot, trans = plane_motion(values, vectors, b, centre, scale)
+    ref_rot, ref_trans = _least_norm_step(a, b, centre, scale)
+    np.testing.assert_allclose(rot, ref_rot, atol=1e-14)
+    np.testing.assert_allclose(trans, ref_trans, atol=1e-12)
+    assert rigid.rotation_angle_deg(rot, true_r) < 1e-5 and np.linalg.norm(trans - true_t) < 1e-5
+
+    flat = x * [1.0, 1.0, 0.0]  # on the plane z = 0, probe 0.5 above it
+    up = np.tile([0.0, 0.0, 1.0], (300, 1))
+    a, b, centre, scale = normal_equations(flat + [0.0, 0.0, 0.5], flat, np.full(300, 0.5), up, every)
+    values, vectors = np.linalg.eigh(a)
+    rot, trans = plane_motion(values, vectors, b, centre, scale)
+    np.testing.assert_allclose(rot, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(trans, [0.0, 0.0, -0.5], atol=1e-12)
+
+
+def test_surface_pairs_mark_border_pairs_whose_residual_runs_along_the_surface():
+    v, f = lat_long_sphere(radius=80.0, n=30, polar=np.pi / 2)
+    s = Surface(v, f)
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(800, 3)) * [60.0, 60.0, 30.0] + [0.0, 0.0, 40.0]
+    closest, dist, tri = s.closest_points(q)
+    border = rng.random(800) < 0.5
+    normals, beyond = surface_pairs(q, closest, dist, tri, s.face_normals, border, 0.3)
+    expect = border & (np.abs(np.einsum("ij,ij->i", q - closest, s.face_normals[tri])) < 0.3 * dist)
+    assert np.array_equal(normals, s.face_normals[tri]) and np.array_equal(beyond, expect)
+    assert 0 < beyond.sum() < border.sum()
+
+
+def test_tangent_planes_and_the_distances_of_moved_points_to_them():
+    v, f = lat_long_sphere(radius=80.0, n=30, polar=np.pi / 2)
+    s = Surface(v, f)
+    rng = np.random.default_rng(8)
+    q = v[rng.integers(len(v), size=500)] + rng.normal(scale=2.0, size=(500, 3))
+    q[:20] = v[rng.integers(len(v), size=20)]  # on the surface: the face normal
+    closest, dist, tri = s.closest_points(q)
+    across, offset = tangent_planes(q, closest, dist, s.face_normals[tri])
+    residual = (q - closest) / np.maximum(dist, 1e-300)[:, None]
+    on = dist <= 1e-12 * max(1.0, np.abs(closest).max())
+    assert on[:20].all() and not on[20:].any()
+    np.testing.assert_array_equal(across, np.where(on[:, None], s.face_normals[tri], residual))
+    np.testing.assert_array_equal(offset, (closest[:, 0] * across[:, 0] + closest[:, 1] * across[:, 1])
+                                  + closest[:, 2] * across[:, 2])
+    moved = q + rng.normal(scale=0.3, size=(500, 3))
+    d, foot = plane_distances(moved, across, offset)
+    signed = np.einsum("ij,ij->i", moved, across) - offset
+    np.testing.assert_array_equal(d, np.abs(signed))
+    np.testing.assert_array_equal(foot, moved - signed[:, None] * across)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", foot - closest, across), 0.0, atol=1e-10)  # on the plane
+
+
+def _reference_steering(kept, dist, border, near, floor, sigmas):
+    if len(kept) < 3 or np.median(dist[kept]) > near:
+        return kept
+    inner = kept[~border[kept]]
+    if len(inner) < 3:
+        return kept
+    close = inner[dist[inner] <= max(sigmas * np.median(dist[inner]), floor)]
+    return close if len(close) >= 3 else inner
+
+
+def test_steering_pairs_drop_border_and_far_pairs_in_order():
+    rng = np.random.default_rng(11)
+    for n in (2, 3, 4, 50, 501, 1000):
+        dist = np.abs(rng.standard_cauchy(n)) * 0.05
+        border = rng.random(n) < 0.2
+        kept = rng.permutation(n)[: max(2, int(0.7 * n))]
+        for near in (0.01, 10.0):  # far off: every kept pair; near: border and far pairs dropped
+            got = steering(kept, dist, border, near, 0.02, 2.5 * 1.4826)
+            ref = _reference_steering(kept, dist, border, near, 0.02, 2.5 * 1.4826)
+            assert np.array_equal(got, ref)
+    border[:] = True  # fewer than 3 off the border: all of them
+    assert np.array_equal(steering(kept, dist, border, 10.0, 0.02, 3.7), kept)
+
+
+def test_vertex_pairs_are_tangent_planes_except_beyond_borders_and_far():
+    v, f = lat_long_sphere(radius=80.0, n=30, polar=np.pi / 2)  # open at the rim
+    s = Surface(v, f)
+    rng = np.random.default_rng(2)
+    q = v[rng.integers(len(v), size=600)] + rng.normal(scale=2.0, size=(600, 3))
+    q[:50] *= 1.5  # far off
+    gap, rows = s.nearest_vertices(q)
+    near = s.vertex_ids[rows]
+    far = 3.0 * s.cover
+    dist, target, direction, beyond = vertex_pairs(q, near, gap, s.vertex_normals, s.vertices,
+                                                   s.boundary_vertices, 0.3, far)
+    n, at = s.vertex_normals[near], s.vertices[near]
+    diff = q - at
+    along = np.einsum("ij,ij->i", diff, n)
+    expect_beyond = s.boundary_vertices[near] & (np.abs(along) < 0.3 * gap)
+    direct = expect_beyond | (gap > far)
+    assert np.array_equal(beyond, expect_beyond) and expect_beyond.any() and (~expect_beyond & direct).any()
+    # bit for bit the numpy expressions: plane distance and foot, or the vertex and the direction to it
+    assert np.array_equal(dist, np.where(direct, gap, np.abs(along)))
+    assert np.array_equal(target, np.where(direct[:, None], at, q - along[:, None] * n))
+    assert np.array_equal(direction, np.where(direct[:, None], diff / np.maximum(gap, 1e-300)[:, None], n))
+
+
+def _reference_walk(s, points, start, rounds):
+    """Greedy walk, one point at a time: to the first strictly nearest neighbour while nearer."""
+    v, nbrs = s.vertices, s.vertex_neighbours
+    out_d, out_v = np.empty(len(points)), start.copy()
+    for i, p in enumerate(points):
+        at = start[i]
+        d2 = float(np.sum((p - v[at]) ** 2))
+        moved = 0
+        while moved < rounds and d2 >= s._stay2[at]:
+            e = np.sum((v[nbrs[at]] - p) ** 2, axis=1)
+            j = int(np.argmin(e))
+            if not e[j] < d2:
+                break
+            at, d2, moved = nbrs[at][j], float(e[j]), moved + 1
+        out_d[i], out_v[i] = d2, at
+    return np.sqrt(out_d), out_v
+
+
+def test_vertex_walk_is_the_greedy_walk():
+    """Points that moved less than an edge walk as the plain greedy walk does (no tree lookups:
+    all end within 2 cover, none walks ``rounds`` times)."""
+    v, f = lat_long_sphere(radius=80.0, n=40)
+    s = Surface(v, f)
+    rng = np.random.default_rng(6)
+    p = v[rng.integers(len(v), size=400)] + rng.normal(scale=1.0, size=(400, 3))
+    start = s.vertex_ids[s.nearest_vertices(p)[1]]
+    moved = p + rng.normal(scale=1.5, size=(400, 3))
+    gap, near = s.walk_vertices(moved, start, rounds=20)
+    ref_gap, ref_near = _reference_walk(s, moved, start, 20)
+    assert (near != start).sum() > 100
+    np.testing.assert_allclose(gap, ref_gap, rtol=1e-14)
+    assert np.array_equal(near, ref_near)
+
+
+def test_nearest_vertices_of_a_few_points_are_the_trees():
+    """Few points are compared with every vertex (no tree pass): the tree's rows and distances."""
+    v, f = lat_long_sphere(radius=80.0, n=20, polar=np.pi / 2)
+    s = Surface(v, f)
+    rng = np.random.default_rng(9)
+    for scale in (1.0, 30.0, 300.0):  # near, off, far beyond the tree's bounded pass
+        p = v[rng.integers(len(v), size=12)] + rng.normal(scale=scale, size=(12, 3))
+        gap, rows = s.nearest_vertices(p)
+        ref_gap, ref_rows = s.vertex_tree.query(p)
+        assert np.array_equal(rows, ref_rows) and np.array_equal(gap, ref_gap)
