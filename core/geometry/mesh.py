@@ -115,15 +115,13 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_cross: np.ndarray | None = None) -> np.ndarray:
     """Area-weighted unit vertex normals (N, 3); zero for vertices no triangle uses.
     ``face_cross`` (M, 3): the triangles' ``(b - a) x (c - a)`` when the caller has them already."""
+    from .index_kernel import vertex_normal_sums
+
     cross = _cross_and_norm(vertices, faces)[0] if face_cross is None else face_cross
-    # per-vertex sums by np.bincount (several times faster than np.add.at); the sum runs over the
-    # triangles in face order, whatever the vertex order
-    index = np.asarray(faces, dtype=np.int64).T.ravel()
-    acc = np.stack([np.bincount(index, np.tile(cross[:, k], 3), minlength=len(vertices)) for k in range(3)], axis=1)
-    norm = row_norms(acc)
-    ok = norm > 0
-    acc[ok] /= norm[ok, None]
-    return acc
+    # per-vertex sums over the triangles in face order (corner 0's, then 1's, then 2's), whatever
+    # the vertex order; compiled: numpy needs a bincount per coordinate and a normalisation pass
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    return vertex_normal_sums(faces, np.ascontiguousarray(cross, dtype=np.float64), len(vertices))
 
 
 def referenced_vertices(faces: np.ndarray, vertex_count: int) -> np.ndarray:

@@ -52,6 +52,7 @@ import os
 
 import numpy as np
 
+from . import index_kernel as _index
 from . import mesh as _mesh
 from .mesh import as_points, row_norms, validate_mesh
 from .triangle_kernel import evaluate_pairs as _evaluate
@@ -100,22 +101,24 @@ def closest_on_triangles(points, a, b, c):
                          f"{p.shape}, {a.shape}, {b.shape}, {c.shape}")
     if not all(np.isfinite(x).all() for x in (p, a, b, c)):
         raise ValueError("points and triangle corners must be finite (NaN or infinite coordinates given)")
-    data = _triangle_data(a, b, c)
+    data, table = _triangle_arrays(a, b, c)[:2]
     every = np.arange(len(p))
-    d2, v, w = _evaluate(np.ascontiguousarray(p.T), every, np.ascontiguousarray(data.T), _degenerate(data), every)
+    d2, v, w = _evaluate(np.ascontiguousarray(p.T), every, table, _degenerate(data), every)
     return a + v[:, None] * (b - a) + w[:, None] * (c - a), d2
+
+
+def _triangle_arrays(a, b, c):
+    """``index_kernel.triangle_arrays`` of the triangles ``(a[i], b[i], c[i])`` (M, 3 each)."""
+    m = len(a)
+    corners = np.ascontiguousarray(np.concatenate([a, b, c]), dtype=np.float64)
+    return _index.triangle_arrays(corners, np.arange(3 * m, dtype=np.int64).reshape(3, m).T.copy())
 
 
 def _triangle_data(a, b, c):
     """Per-triangle constants of the region test, one column per triangle (12, M): a, ab, ac
     (x, y, z each), |ab|^2, |ac|^2, ab.ac. Field-major for the index's vectorised steps (a field of
     every triangle at once); the compiled evaluation reads its transpose (``Surface._table``)."""
-    ab, ac = b - a, c - a
-    out = np.empty((12, len(a)))
-    out[0:3], out[3:6], out[6:9] = a.T, ab.T, ac.T
-    for row, (x, y) in zip((9, 10, 11), ((ab, ab), (ac, ac), (ab, ac))):
-        np.einsum("ij,ij->i", x, y, out=out[row])
-    return out
+    return _triangle_arrays(a, b, c)[0]
 
 
 def _degenerate(data):
@@ -123,75 +126,20 @@ def _degenerate(data):
     return aa * cc - bc * bc <= _DEGENERATE_SIN2 * aa * cc
 
 
-def _enclosing_balls(data):
-    """Smallest ball around each triangle (``data`` (12, M), see ``_triangle_data``): centre as
-    barycentric ``(v, w)`` and radius (the largest distance from the centre to a corner).
-
-    Acute triangles: the circumcircle; right, obtuse and degenerate ones: the longest edge's
-    midpoint. Tighter than the centroid ball, so fewer candidates per query.
-    """
-    ab, ac = data[3:6], data[6:9]
-    bc = ac - ab
-    la, lb, lc = np.einsum("ij,ij->j", bc, bc), data[10], data[9]  # |bc|^2, |ca|^2, |ab|^2
-    wa, wb, wc = la * (lb + lc - la), lb * (lc + la - lb), lc * (la + lb - lc)
-    total = wa + wb + wc
-    acute = (wa > 0) & (wb > 0) & (wc > 0) & (total > 0)
-    # the longest edge (np.argmax's choice on ties): bc (0), ca (1) or ab (2); its midpoint
-    longest = np.where(la >= lb, np.where(la >= lc, 0, 2), np.where(lb >= lc, 1, 2))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v = np.where(acute, wb / total, np.where(longest == 1, 0.0, 0.5))
-        w = np.where(acute, wc / total, np.where(longest == 2, 0.0, 0.5))
-    off = v * ab + w * ac  # centre - a
-    sq = [np.einsum("ij,ij->j", x, x) for x in (off, ab - off, ac - off)]
-    radius = np.sqrt(np.maximum(np.maximum(sq[0], sq[1]), sq[2]))
-    return v, w, radius
-
-
-def _proxies(data):
+def _proxies(data, bv, bw, centres, radius):
     """Proxy points for the tree: (points (P, 3), owner triangle (P,), radius (P,)) of the
-    triangles ``data`` (12, M).
+    triangles ``data`` (12, M) with smallest enclosing balls ``a + bv ab + bw ac`` = ``centres``
+    (3, M) of ``radius`` (M,) (``index_kernel.triangle_arrays``: acute triangles the circumcircle,
+    right, obtuse and degenerate ones the longest edge's midpoint, tighter than the centroid ball,
+    so fewer candidates per query).
 
     Every point of a triangle lies within its proxies' radius of one of them: the centre of its
     smallest enclosing ball, or, for a triangle larger than ``_SPLIT_RADIUS`` x the median, the
     ball centres of its ``s x s`` similar sub-triangles (radius ``r / s``).
     """
-    bv, bw, radius = _enclosing_balls(data)
     limit = _SPLIT_RADIUS * max(float(np.median(radius)), 1e-300)
     splits = np.clip(np.ceil(radius / limit), 1, _MAX_SPLIT).astype(np.int64)
-    whole = np.flatnonzero(splits == 1)  # the ball centres themselves, computed field-major
-    a, ab, ac = (np.take(data[k : k + 3], whole, axis=1) for k in (0, 3, 6))
-    ab *= np.take(bv, whole)
-    ac *= np.take(bw, whole)
-    a += ab
-    a += ac
-    points, owners, radii = [a.T], [whole], [np.take(radius, whole)]
-    for s in np.flatnonzero(np.bincount(splits))[1:] if len(whole) < len(splits) else ():
-        tri = np.flatnonzero(splits == s)
-        a, ab, ac = (np.take(data[k : k + 3], tri, axis=1).T for k in (0, 3, 6))
-        i, j = np.divmod(np.arange(s * s), s)
-        up, down = i + j <= s - 1, i + j <= s - 2
-        # sub-triangle (i, j) up: corners (i, j) + unit triangle; down: (i+1, j+1) - unit triangle
-        sv = (np.r_[i[up], i[down] + 1][None, :] + np.r_[1.0 * up[up], -1.0 * down[down]][None, :] * bv[tri, None]) / s
-        sw = (np.r_[j[up], j[down] + 1][None, :] + np.r_[1.0 * up[up], -1.0 * down[down]][None, :] * bw[tri, None]) / s
-        pts = a[:, None, :] + sv[..., None] * ab[:, None, :] + sw[..., None] * ac[:, None, :]
-        points.append(pts.reshape(-1, 3))
-        owners.append(np.repeat(tri, sv.shape[1]))
-        radii.append(np.repeat(radius[tri] / s, sv.shape[1]))
-    return np.concatenate(points), np.concatenate(owners), np.concatenate(radii)
-
-
-def _grouped(keys, values, rows):
-    """(rows, D) int64 table whose row k lists the ``values`` of the pairs with key k, in their
-    order, then -1 (D = the largest count, at least 1): one stable sort (a radix sort of 16-bit
-    keys when ``rows`` allows) and one scatter."""
-    order = np.argsort(keys.astype(np.uint16) if rows <= 65536 else keys, kind="stable")
-    counts = np.bincount(keys, minlength=rows)
-    width = max(int(counts.max()), 1) if len(keys) else 1
-    ranked = keys[order]
-    slot = np.arange(len(order)) - (np.cumsum(counts) - counts)[ranked]
-    table = np.full(rows * width, -1, dtype=np.int64)
-    np.put(table, ranked * width + slot, np.take(values, order))
-    return table.reshape(rows, width)
+    return _index.proxies(data, bv, bw, centres, radius, splits)
 
 
 class Surface:
@@ -211,20 +159,22 @@ class Surface:
         v.flags.writeable = False
         f.flags.writeable = False
         self.vertices, self.faces = v, f
-        a, b, c = (np.take(v, f[:, k], axis=0) for k in range(3))  # (np.take: 3x faster than v[f[:, k]])
-        self._data = _triangle_data(a, b, c)
-        self._table = np.ascontiguousarray(self._data.T)  # a triangle's constants together (triangle_kernel)
-        self._degenerate = _degenerate(self._data)
-        cross = np.cross(self._data[3:6].T, self._data[6:9].T)  # (b - a) x (c - a), computed once
-        norm = row_norms(cross)
-        self.face_normals = cross / np.where(norm > 0, norm, 1.0)[:, None]
-        self.face_normals[norm == 0] = 0.0
+        data, self._table, cross, norm, self.face_normals, bv, bw, centres, radius = _index.triangle_arrays(
+            np.ascontiguousarray(v), f)
+        self._data = data
+        self._degenerate = _degenerate(data)
+        self._ball_centres, self._ball_radius = centres, radius  # (surface_grid)
         self.vertex_normals = _mesh.vertex_normals(v, f, face_cross=cross)
-        self._vertex_ids = np.flatnonzero(_mesh.referenced_vertices(f, len(v)))  # = np.unique(f), faster
-        used = np.take(v.T, self._vertex_ids, axis=1)  # (3, U): reductions along rows are faster
+        (self._rings, self._neighbour_vertices, self._stay2, self._neighbours, self._boundary_edge,
+         self._boundary_vertex, self._border_triangle, used) = _index.topology(np.ascontiguousarray(v), f)
+        for table in (self._rings, self._neighbour_vertices, self._neighbours):
+            table.flags.writeable = False
+        self._vertex_columns = np.ascontiguousarray(v.T)  # (3, V): one gather per coordinate (walk_vertices)
+        self._vertex_ids = np.flatnonzero(used)  # = np.unique(f)
+        used = np.take(self._vertex_columns, self._vertex_ids, axis=1)  # (3, U): reductions along rows are faster
         self.bounds = (used.min(axis=1), used.max(axis=1))
         self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
-        proxies, self._owner, self._radius = _proxies(self._data)
+        proxies, self._owner, self._radius = _proxies(data, bv, bw, centres, radius)
         self.cover = float(self._radius.max())
         # leaves of 32: ball passes of far points take 15 % less tree time than with 16; the
         # sliding-midpoint split (not balanced) builds in 60 % of the time and queries as fast
@@ -236,14 +186,10 @@ class Surface:
         self._density = density = len(proxies) / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
-        self._vertex_tree = self._boundary_vertex = self._boundary_edge = None
-        self._rings = self._neighbour_vertices = None
+        self._vertex_tree = None
         self._grid = None
         self._queried = 0  # points of the certified queries so far (see _count_query)
-        self._border_data()  # part of the index: partial ICP reads them on every match
-        self.vertex_tree  # noqa: B018
-        self.vertex_rings  # noqa: B018
-        self.vertex_neighbours  # noqa: B018
+        self.vertex_tree  # noqa: B018 (partial ICP's coarse steps start from it)
 
     @property
     def triangle_count(self) -> int:
@@ -266,8 +212,6 @@ class Surface:
         band = _GRID_BAND * self.cover if band is None else band
         if not (np.isfinite(cell) and cell > 0 and np.isfinite(band) and band >= 0):
             raise ValueError(f"cell must be > 0 and band >= 0, got {cell!r} and {band!r}")
-        bv, bw, self._ball_radius = _enclosing_balls(self._data)
-        self._ball_centres = self._data[0:3] + bv * self._data[3:6] + bw * self._data[6:9]
         self._grid = None  # its build queries the tree
         self._grid = CandidateGrid(self, cell, band, self._evaluate_pairs)
         return self._grid
@@ -356,23 +300,9 @@ class Surface:
 
     @property
     def vertex_neighbours(self) -> np.ndarray:
-        """(V, D) int: the vertices sharing an edge with each vertex, a row padded with the vertex
-        itself (D = the largest degree). Built with the index."""
-        if self._neighbour_vertices is None:
-            self._border_data()
-            nv = np.int64(len(self.vertices))
-            lo, hi = self._edge_keys // nv, self._edge_keys % nv  # every edge once (see _border_data)
-            table = _grouped(np.concatenate([lo, hi]), np.concatenate([hi, lo]), len(self.vertices))
-            np.copyto(table, np.arange(len(self.vertices))[:, None], where=table < 0)
-            table.flags.writeable = False
-            self._neighbour_vertices = table
-            # squared half of each vertex's shortest edge, a little less (see walk_vertices)
-            length = row_norms(np.take(self.vertices, lo, axis=0) - np.take(self.vertices, hi, axis=0))
-            shortest = np.full(len(self.vertices), np.inf)
-            np.minimum.at(shortest, lo, length)
-            np.minimum.at(shortest, hi, length)
-            self._stay2 = np.square(0.5 * (1.0 - 1e-6) * shortest)
-            self._vertex_columns = np.ascontiguousarray(self.vertices.T)
+        """(V, D) int: the vertices sharing an edge with each vertex, those of higher index first,
+        then the lower ones, each ascending, a row padded with the vertex itself (D = the largest
+        degree). Built with the index (``index_kernel.topology``)."""
         return self._neighbour_vertices
 
     def _nearest_proxies(self, points) -> np.ndarray:
@@ -392,46 +322,12 @@ class Surface:
     @property
     def boundary_vertices(self) -> np.ndarray:
         """(N,) bool: the vertex lies on an open border of the mesh (an edge one triangle uses)."""
-        self._border_data()
         return self._boundary_vertex
-
-    def _border_data(self):
-        if self._boundary_vertex is None:
-            f = self.faces
-            start, end = f.T.ravel(), f[:, [1, 2, 0]].T.ravel()  # edges ab, bc, ca of every triangle
-            # one integer per undirected edge: smaller vertex index x V + larger
-            key = np.minimum(start, end) * np.int64(len(self.vertices)) + np.maximum(start, end)
-            # np.unique(key, return_inverse=True, return_counts=True) from one stable sort, which
-            # is also the corners' order by edge below (np.unique would need a second sort)
-            order = np.argsort(key, kind="stable")
-            ordered = key[order]
-            first = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
-            self._edge_keys = ordered[first]
-            counts = np.diff(np.r_[first, len(key)])
-            single = np.empty(len(key), dtype=bool)
-            single[order] = np.repeat(counts == 1, counts)  # the edge's count is 1, by corner
-            edge = single.reshape(3, -1).T  # (M, 3): edges ab, bc, ca
-            # the triangle across each edge shared by exactly two (itself elsewhere)
-            m = len(f)
-            pairs = order[np.repeat(counts == 2, counts)].reshape(-1, 2)
-            across = np.tile(np.arange(m), 3)
-            across[pairs[:, 0]], across[pairs[:, 1]] = pairs[:, 1] % m, pairs[:, 0] % m
-            neighbours = across.reshape(3, -1).T.copy()
-            neighbours.flags.writeable = False
-            self._neighbours = neighbours
-            vertex = np.zeros(len(self.vertices), dtype=bool)
-            boundary = np.flatnonzero(single)  # the corners starting a boundary edge: both its ends
-            vertex[np.take(start, boundary)] = True
-            vertex[np.take(end, boundary)] = True
-            self._boundary_edge, self._boundary_vertex = edge, vertex
-            corner = np.take(vertex, f)
-            self._border_triangle = corner[:, 0] | corner[:, 1] | corner[:, 2]  # a corner on the border
 
     @property
     def triangle_neighbours(self) -> np.ndarray:
         """(M, 3) int: the triangle across edge ab, bc and ca of each triangle (itself across an
         open border or an edge more than two triangles share)."""
-        self._border_data()
         return self._neighbours
 
     def on_border(self, triangle_ids, v, w) -> np.ndarray:
@@ -440,7 +336,6 @@ class Surface:
         boundary edge, or at a boundary vertex. Beyond a border the residual to such a point runs
         along the surface rather than across it. Only the triangles with a corner on the border are
         looked at (a boundary edge has both ends there)."""
-        self._border_data()
         out = np.zeros(len(triangle_ids), dtype=bool)
         rows = np.flatnonzero(np.take(self._border_triangle, triangle_ids))
         if not len(rows):
@@ -528,15 +423,9 @@ class Surface:
 
     @property
     def vertex_rings(self) -> np.ndarray:
-        """(V, D) int: the triangles around each vertex, a row padded by repeating its first one
-        (D = the largest valence; rows of vertices no triangle uses are 0). Built with the index."""
-        if self._rings is None:
-            corners = self.faces.ravel()
-            rings = _grouped(corners, np.arange(len(corners)) // 3, len(self.vertices))
-            first = rings[:, :1]
-            np.copyto(rings, np.maximum(first, 0), where=rings < 0)  # padding: the first triangle, or 0
-            rings.flags.writeable = False
-            self._rings = rings
+        """(V, D) int: the triangles around each vertex in ascending order, a row padded by repeating
+        its first one (D = the largest valence; rows of vertices no triangle uses are 0). Built with
+        the index (``index_kernel.topology``)."""
         return self._rings
 
 

@@ -324,18 +324,80 @@ def test_tree_passes_on_two_threads_give_the_same_answers_bit_for_bit(monkeypatc
         assert pool.apply(_pool_tree_workers, (10**6,)) == 1
 
 
-@pytest.mark.parametrize("rows", [50, 70_000])  # a radix-sorted 16-bit key, and an int64 one
-def test_grouped_tables_list_each_keys_values_in_order(rows):
-    """The vertex rings' and neighbour tables' builder: row k holds the values of the pairs with key k
-    in their given order, then -1, the width the largest count."""
-    from facerecon.core.geometry.surface import _grouped
+def _plain_topology(v, f):
+    """The topology tables by their definitions, one loop at a time (see ``Surface.vertex_rings``,
+    ``vertex_neighbours``, ``triangle_neighbours``, ``boundary_vertices``)."""
+    n, m = len(v), len(f)
+    corners = [[] for _ in range(n)]
+    for t in range(m):
+        for k in range(3):
+            corners[f[t, k]].append(t)
+    edges = {}  # undirected edge -> its corners (edge k of triangle t), in the order (k, t)
+    for k in range(3):
+        for t in range(m):
+            edges.setdefault(frozenset((f[t, k], f[t, (k + 1) % 3])), []).append((t, k))
+    links = [set() for _ in range(n)]
+    loop = [False] * n
+    shortest = [np.inf] * n
+    for edge in edges:
+        a, b = (min(edge), max(edge)) if len(edge) == 2 else (min(edge),) * 2
+        loop[a] = loop[a] or bool(a == b)
+        links[a].add(b), links[b].add(a)
+        length = float(np.sqrt(np.sum((v[a] - v[b]) ** 2)))
+        shortest[a], shortest[b] = min(shortest[a], length), min(shortest[b], length)
+    rows = []
+    for x in range(n):
+        others = sorted(links[x] - {x})
+        rows.append([x] * loop[x] + [y for y in others if y > x] + [y for y in others if y < x] + [x] * loop[x])
+    valence, degree = max(1, max(map(len, corners))), max(1, max(map(len, rows)))
+    rings = np.array([(c + [c[0] if c else 0] * valence)[:valence] for c in corners])
+    neighbours = np.array([(r + [x] * degree)[:degree] for x, r in enumerate(rows)])
+    across = np.tile(np.arange(m)[:, None], (1, 3))
+    border = np.zeros((m, 3), dtype=bool)
+    for users in edges.values():
+        if len(users) == 2:
+            (t, k), (u, q) = users
+            across[t, k], across[u, q] = u, t
+        border[tuple(np.array(users).T)] = len(users) == 1
+    vertex = np.zeros(n, dtype=bool)
+    vertex[f[border]] = True
+    vertex[f[np.roll(border, 1, axis=1)]] = True  # edge k ends at corner k + 1
+    stay2 = np.square(0.5 * (1.0 - 1e-6) * np.array(shortest))
+    return rings, neighbours, across, border, vertex, stay2
 
-    rng = np.random.default_rng(rows)
-    keys = rng.integers(0, rows, size=3 * rows) if rows < 1000 else np.r_[rng.integers(0, rows, 500), [rows - 1] * 3]
-    values = rng.integers(0, 10**9, size=len(keys))
-    table = _grouped(keys, values, rows)
-    width = max(np.bincount(keys, minlength=rows).max(), 1)
-    assert table.shape == (rows, width)
-    for k in np.unique(np.r_[keys, 0, rows - 1]):
-        mine = values[keys == k]
-        assert np.array_equal(table[k, : len(mine)], mine) and np.all(table[k, len(mine) :] == -1)
+
+def test_topology_tables_match_their_definitions():
+    """Vertex rings, vertex neighbours (higher ones first, then lower, each ascending), the triangle
+    across each edge, open borders and the walk's stay radius on a mesh with every oddity: a
+    repeated corner, a triangle of one vertex, an edge of three triangles, a duplicated
+    triangle, an unused vertex, shuffled vertex ids."""
+    v, f = height_field(n=7, seed=2)
+    rng = np.random.default_rng(2)
+    order = rng.permutation(len(v))
+    f = np.argsort(order)[f]
+    v = np.r_[v[order], [[9.0, 9.0, 9.0]]]  # the last vertex: no triangle uses it
+    f = np.r_[f, [[3, 3, 10], [5, 5, 5], [f[0, 0], f[0, 1], 40]], f[7:8]]
+    s = Surface(v, f)
+    rings, neighbours, across, border, vertex, stay2 = _plain_topology(v, f)
+    assert np.array_equal(s.vertex_rings, rings)
+    assert np.array_equal(s.vertex_neighbours, neighbours)
+    assert np.array_equal(s.triangle_neighbours, across)
+    assert np.array_equal(s._boundary_edge, border) and np.array_equal(s.boundary_vertices, vertex)
+    assert np.array_equal(s._border_triangle, vertex[f].any(axis=1))
+    assert np.array_equal(s._stay2, stay2)
+    assert np.array_equal(s.vertex_ids, np.unique(f))
+    for table in (s.vertex_rings, s.vertex_neighbours, s.triangle_neighbours):
+        assert not table.flags.writeable
+
+
+def test_a_surface_pickled_to_a_worker_answers_the_same():
+    """Pool workers get gallery faces pickled: the copy holds the same index and answers alike."""
+    import pickle
+
+    v, f = height_field(n=12, seed=4)
+    s = Surface(v, f)
+    copy = pickle.loads(pickle.dumps(s))
+    for name in ("_table", "_owner", "_radius", "vertex_normals", "_rings", "_neighbour_vertices", "_neighbours"):
+        assert np.array_equal(getattr(copy, name), getattr(s, name))
+    p = query_points(v, np.random.default_rng(4), 60)
+    assert all(np.array_equal(x, y) for x, y in zip(copy.closest_points(p), s.closest_points(p)))

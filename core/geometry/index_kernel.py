@@ -1,0 +1,277 @@
+"""The loop-shaped parts of a ``Surface``'s index, compiled (``core.jit``): one pass over the
+triangles for their constants, normals and enclosing balls, one over the corners and vertices for
+the mesh's topology (vertex rings, vertex neighbours, the triangle across each edge, the border).
+
+Numpy built these from a dozen whole-array steps each (an argsort of the edge keys, scatters,
+``np.minimum.at``): for the 10-20k triangles of a face scan the index took about 15 ms, two thirds of
+it outside the two cKDTree builds. The arithmetic is numpy's in the same order (no fused
+multiply-add, the same sums left to right), so the arrays are the same bit for bit.
+"""
+
+import numpy as np
+
+from ..jit import kernel
+
+
+@kernel
+def triangle_arrays(v, f):
+    """Per-triangle arrays of the vertices ``v`` (N, 3) float64 and faces ``f`` (M, 3) int64:
+    ``data`` (12, M) (a, ab, ac, |ab|^2, |ac|^2, ab.ac; see ``surface._triangle_data``), its
+    transpose ``table`` (M, 12), ``cross`` (M, 3) = ab x ac, its length ``norm`` (M,), the unit ``normals`` (M, 3, zero where
+    ``norm`` is), and each triangle's smallest enclosing ball (``surface._enclosing_balls``):
+    barycentric centre ``bv``, ``bw`` (M,), ``centres`` (3, M), ``radius`` (M,)."""
+    m = len(f)
+    data, table = np.empty((12, m)), np.empty((m, 12))
+    cross, norm, normals = np.empty((m, 3)), np.empty(m), np.empty((m, 3))
+    bv, bw, centres, radius = np.empty(m), np.empty(m), np.empty((3, m)), np.empty(m)
+    for t in range(m):
+        i, j, k = f[t, 0], f[t, 1], f[t, 2]
+        ax, ay, az = v[i, 0], v[i, 1], v[i, 2]
+        bx, by, bz = v[j, 0] - ax, v[j, 1] - ay, v[j, 2] - az  # ab
+        cx, cy, cz = v[k, 0] - ax, v[k, 1] - ay, v[k, 2] - az  # ac
+        # x + z first, then y: the order of np.einsum("ij,ij->i") over rows of three (numpy 1.26
+        # and 2.x), which built these before
+        aa = (bx * bx + bz * bz) + by * by
+        cc = (cx * cx + cz * cz) + cy * cy
+        bc = (bx * cx + bz * cz) + by * cy
+        row = (ax, ay, az, bx, by, bz, cx, cy, cz, aa, cc, bc)
+        for r in range(12):
+            data[r, t] = row[r]
+            table[t, r] = row[r]
+        # np.cross's order: a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0
+        nx, ny, nz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx
+        cross[t, 0], cross[t, 1], cross[t, 2] = nx, ny, nz
+        length = np.sqrt(nx * nx + ny * ny + nz * nz)
+        norm[t] = length
+        if length > 0:
+            normals[t, 0], normals[t, 1], normals[t, 2] = nx / length, ny / length, nz / length
+        else:
+            normals[t, 0], normals[t, 1], normals[t, 2] = 0.0, 0.0, 0.0
+        # enclosing ball: acute, the circumcentre; else the longest edge's midpoint (bc, ca, ab
+        # on ties, as np.argmax)
+        ex, ey, ez = cx - bx, cy - by, cz - bz  # bc
+        la, lb, lc = ex * ex + ey * ey + ez * ez, cc, aa
+        wa, wb, wc = la * (lb + lc - la), lb * (lc + la - lb), lc * (la + lb - lc)
+        total = wa + wb + wc
+        if wa > 0 and wb > 0 and wc > 0 and total > 0:
+            cv, cw = wb / total, wc / total
+        else:
+            longest = (0 if la >= lc else 2) if la >= lb else (1 if lb >= lc else 2)
+            cv = 0.0 if longest == 1 else 0.5
+            cw = 0.0 if longest == 2 else 0.5
+        ox, oy, oz = cv * bx + cw * cx, cv * by + cw * cy, cv * bz + cw * cz  # centre - a
+        s0 = ox * ox + oy * oy + oz * oz
+        px, py, pz = bx - ox, by - oy, bz - oz
+        s1 = px * px + py * py + pz * pz
+        qx, qy, qz = cx - ox, cy - oy, cz - oz
+        s2 = qx * qx + qy * qy + qz * qz
+        bv[t], bw[t] = cv, cw
+        radius[t] = np.sqrt(max(max(s0, s1), s2))
+        centres[0, t] = ax + cv * bx + cw * cx
+        centres[1, t] = ay + cv * by + cw * cy
+        centres[2, t] = az + cv * bz + cw * cz
+    return data, table, cross, norm, normals, bv, bw, centres, radius
+
+
+@kernel
+def proxies(data, bv, bw, centres, radius, splits):
+    """The tree's proxy points of the triangles ``data`` (12, M) with enclosing balls
+    (``triangle_arrays``) split ``splits`` (M,) ``s x s`` times: ``(points (P, 3), owner (P,),
+    radius (P,))``, first the ball centres of the whole triangles (``s = 1``), then for each ``s``
+    ascending, triangle by triangle, the ball centres of its ``s x s`` similar sub-triangles
+    (radius ``r / s``): (i, j) for ``i + j <= s - 1`` (corners ``(i, j)`` + the unit triangle, row
+    by row), then the inverted ones for ``i + j <= s - 2`` (``(i + 1, j + 1)`` - the unit triangle)."""
+    m = len(radius)
+    top = 1
+    total = 0
+    for t in range(m):
+        top = max(top, splits[t])
+        total += splits[t] * splits[t]
+    points, owner, radii = np.empty((total, 3)), np.empty(total, dtype=np.int64), np.empty(total)
+    out = 0
+    for t in range(m):
+        if splits[t] == 1:
+            points[out, 0], points[out, 1], points[out, 2] = centres[0, t], centres[1, t], centres[2, t]
+            owner[out], radii[out] = t, radius[t]
+            out += 1
+    for s in range(2, top + 1):
+        for t in range(m):
+            if splits[t] != s:
+                continue
+            r = radius[t] / s
+            for down in range(2):
+                for i in range(s):
+                    for j in range(s):
+                        if i + j > s - 1 - down:
+                            continue
+                        if down:
+                            sv, sw = (i + 1 - bv[t]) / s, (j + 1 - bw[t]) / s
+                        else:
+                            sv, sw = (i + bv[t]) / s, (j + bw[t]) / s
+                        for c in range(3):
+                            points[out, c] = data[c, t] + sv * data[3 + c, t] + sw * data[6 + c, t]
+                        owner[out], radii[out] = t, r
+                        out += 1
+    return points, owner, radii
+
+
+@kernel
+def vertex_normal_sums(faces, cross, count):
+    """(count, 3): the sum of ``cross`` (M, 3) over the triangles around each vertex, corner 0 of
+    every triangle first, then corner 1, then corner 2 (``np.bincount``'s order over
+    ``faces.T.ravel()``), normalised where it is not zero."""
+    acc = np.zeros((count, 3))
+    for k in range(3):
+        for t in range(len(faces)):
+            x = faces[t, k]
+            acc[x, 0] += cross[t, 0]
+            acc[x, 1] += cross[t, 1]
+            acc[x, 2] += cross[t, 2]
+    for x in range(count):
+        length = np.sqrt(acc[x, 0] * acc[x, 0] + acc[x, 1] * acc[x, 1] + acc[x, 2] * acc[x, 2])
+        if length > 0:
+            acc[x, 0], acc[x, 1], acc[x, 2] = acc[x, 0] / length, acc[x, 1] / length, acc[x, 2] / length
+    return acc
+
+
+@kernel
+def _rings(f, count):
+    """Vertex rings by a counting sort of the corners: ``(table (count, D), start (count + 1,),
+    flat (3M,))``, ``flat[start[x]:start[x + 1]]`` the triangles of vertex ``x``'s corners in
+    corner order (ascending; a triangle with two corners there twice), ``table`` the same rows
+    padded with their first (0 for a vertex no triangle uses), D = the largest count, at least 1."""
+    m = len(f)
+    start = np.zeros(count + 1, dtype=np.int64)
+    for t in range(m):
+        for k in range(3):
+            start[f[t, k] + 1] += 1
+    width = 1
+    for x in range(count):
+        width = max(width, start[x + 1])
+        start[x + 1] += start[x]
+    fill = start[:-1].copy()
+    flat = np.empty(3 * m, dtype=np.int64)
+    for t in range(m):
+        for k in range(3):
+            x = f[t, k]
+            flat[fill[x]] = t
+            fill[x] += 1
+    table = np.zeros((count, width), dtype=np.int64)
+    for x in range(count):
+        lo, hi = start[x], start[x + 1]
+        for j in range(width):
+            table[x, j] = flat[lo + j] if lo + j < hi else (flat[lo] if hi > lo else 0)
+    return table, start, flat
+
+
+@kernel
+def _edges(f, n):
+    """The undirected edges of faces ``f`` (M, 3) over ``n`` vertices, sorted by (lower, higher)
+    end: ``(lo (E,), hi (E,), count (E,), corner (E,))``, ``count`` the corners (edge ab, bc or ca
+    of a triangle, corner ``k M + t`` for edge k of triangle t) that have it, ``corner`` the first
+    of them; ``later (3M,)``: each corner's next corner of the same edge, or -1. A counting sort of
+    the corners by their lower end, then each vertex's few by the higher end (stable: corners of
+    one edge stay in corner order), as one stable sort of the edge keys ``lo n + hi`` would."""
+    m = len(f)
+    start = np.zeros(n + 1, dtype=np.int64)
+    for k in range(3):
+        for t in range(m):
+            start[min(f[t, k], f[t, (k + 1) % 3]) + 1] += 1
+    for x in range(n):
+        start[x + 1] += start[x]
+    fill = start[:-1].copy()
+    corner, high = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
+    for k in range(3):
+        for t in range(m):
+            s, e = f[t, k], f[t, (k + 1) % 3]
+            lo = min(s, e)
+            at = fill[lo]
+            fill[lo] += 1
+            # insertion by the higher end among the corners of lo so far (corner order within one)
+            hi = max(s, e)
+            while at > start[lo] and high[at - 1] > hi:
+                corner[at], high[at] = corner[at - 1], high[at - 1]
+                at -= 1
+            corner[at], high[at] = k * m + t, hi
+    lo_out, hi_out = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
+    count, first = np.zeros(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
+    later = np.full(3 * m, -1, dtype=np.int64)
+    edges = 0
+    for x in range(n):
+        for j in range(start[x], start[x + 1]):
+            if j > start[x] and high[j] == high[j - 1]:
+                count[edges - 1] += 1
+                later[corner[j - 1]] = corner[j]
+                continue
+            lo_out[edges], hi_out[edges], first[edges] = x, high[j], corner[j]
+            count[edges] = 1
+            edges += 1
+    return lo_out[:edges], hi_out[:edges], count[:edges], first[:edges], later
+
+
+@kernel
+def topology(v, f):
+    """The mesh's topology from vertices ``v`` (N, 3) and faces ``f`` (M, 3) int64:
+
+    - ``rings`` (N, D): ``_rings``' table;
+    - ``neighbours`` (N, D'): the vertices sharing an edge with each vertex, those of higher index
+      first, then the lower ones, each ascending (a vertex with a zero-length edge, two equal
+      corners, lists itself first and last), padded with the vertex itself: a stable sort of the
+      sorted unique edges by either end;
+    - ``stay2`` (N,): the square of just under half the vertex's shortest edge (inf without one);
+    - ``across`` (M, 3): the triangle across edge ab, bc and ca (itself across an open border or an
+      edge of more than two triangles);
+    - ``boundary_edge`` (M, 3), ``boundary_vertex`` (N,), ``border_triangle`` (M,) bool: an edge
+      one triangle uses, its ends, the triangles with a corner among them;
+    - ``used`` (N,) bool: some triangle uses the vertex."""
+    n, m = len(v), len(f)
+    rings, start, _ = _rings(f, n)
+    lo, hi, count, first, later = _edges(f, n)
+    lower = np.zeros(n, dtype=np.int64)  # edges to a higher vertex (or itself), then to a lower one
+    degree = np.zeros(n, dtype=np.int64)
+    for e in range(len(lo)):
+        lower[lo[e]] += 1
+        degree[lo[e]] += 1
+        degree[hi[e]] += 1
+    width = 1
+    for x in range(n):
+        width = max(width, degree[x])
+    neighbours = np.empty((n, width), dtype=np.int64)
+    up, down = np.zeros(n, dtype=np.int64), lower.copy()
+    shortest = np.full(n, np.inf)
+    across = np.empty((m, 3), dtype=np.int64)
+    for t in range(m):
+        across[t, 0], across[t, 1], across[t, 2] = t, t, t
+    boundary_edge = np.zeros((m, 3), dtype=np.bool_)
+    boundary_vertex = np.zeros(n, dtype=np.bool_)
+    for e in range(len(lo)):
+        a, b = lo[e], hi[e]
+        neighbours[a, up[a]] = b
+        up[a] += 1
+        neighbours[b, down[b]] = a
+        down[b] += 1
+        dx, dy, dz = v[a, 0] - v[b, 0], v[a, 1] - v[b, 1], v[a, 2] - v[b, 2]
+        length = np.sqrt(dx * dx + dy * dy + dz * dz)
+        shortest[a] = min(shortest[a], length)
+        shortest[b] = min(shortest[b], length)
+        c = first[e]
+        if count[e] == 1:
+            boundary_edge[c % m, c // m] = True
+            boundary_vertex[a] = True
+            boundary_vertex[b] = True
+        elif count[e] == 2:
+            d = later[c]
+            across[c % m, c // m], across[d % m, d // m] = d % m, c % m
+    for x in range(n):
+        for r in range(down[x], width):
+            neighbours[x, r] = x
+    half = 0.5 * (1.0 - 1e-6)
+    stay2 = np.empty(n)
+    for x in range(n):
+        s = half * shortest[x]
+        stay2[x] = s * s
+    border_triangle = np.empty(m, dtype=np.bool_)
+    for t in range(m):
+        border_triangle[t] = boundary_vertex[f[t, 0]] or boundary_vertex[f[t, 1]] or boundary_vertex[f[t, 2]]
+    used = start[1:] > start[:-1]
+    return rings, neighbours, stay2, across, boundary_edge, boundary_vertex, border_triangle, used
