@@ -167,32 +167,32 @@ def _rings(f, count):
 @kernel
 def _edges(f, n):
     """The undirected edges of faces ``f`` (M, 3) over ``n`` vertices, sorted by (lower, higher)
-    end: ``(lo (E,), hi (E,), count (E,), corner (E,))``, ``count`` the corners (edge ab, bc or ca
-    of a triangle, corner ``k M + t`` for edge k of triangle t) that have it, ``corner`` the first
-    of them; ``later (3M,)``: each corner's next corner of the same edge, or -1. A counting sort of
-    the corners by their lower end, then each vertex's few by the higher end (stable: corners of
-    one edge stay in corner order), as one stable sort of the edge keys ``lo n + hi`` would."""
+    end: ``(lo (E,), hi (E,), count (E,), corner (E,), later (3M,))``, ``count`` the corners (edge
+    ab, bc or ca of a triangle, corner ``3 t + k`` for edge k of triangle t) that have it,
+    ``corner`` the first of them, ``later`` each corner's next corner of the same edge, or -1. A
+    counting sort of the corners by their lower end, then each vertex's few by the higher end: the
+    edges in the order of a sort of the edge keys ``lo n + hi``."""
     m = len(f)
     start = np.zeros(n + 1, dtype=np.int64)
-    for k in range(3):
-        for t in range(m):
+    for t in range(m):
+        for k in range(3):
             start[min(f[t, k], f[t, (k + 1) % 3]) + 1] += 1
     for x in range(n):
         start[x + 1] += start[x]
     fill = start[:-1].copy()
     corner, high = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
-    for k in range(3):
-        for t in range(m):
+    for t in range(m):
+        for k in range(3):
             s, e = f[t, k], f[t, (k + 1) % 3]
             lo = min(s, e)
             at = fill[lo]
             fill[lo] += 1
-            # insertion by the higher end among the corners of lo so far (corner order within one)
+            # insertion by the higher end among the corners of lo so far
             hi = max(s, e)
             while at > start[lo] and high[at - 1] > hi:
                 corner[at], high[at] = corner[at - 1], high[at - 1]
                 at -= 1
-            corner[at], high[at] = k * m + t, hi
+            corner[at], high[at] = 3 * t + k, hi
     lo_out, hi_out = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
     count, first = np.zeros(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
     later = np.full(3 * m, -1, dtype=np.int64)
@@ -256,12 +256,12 @@ def topology(v, f):
         shortest[b] = min(shortest[b], length)
         c = first[e]
         if count[e] == 1:
-            boundary_edge[c % m, c // m] = True
+            boundary_edge[c // 3, c % 3] = True
             boundary_vertex[a] = True
             boundary_vertex[b] = True
         elif count[e] == 2:
             d = later[c]
-            across[c % m, c // m], across[d % m, d // m] = d % m, c % m
+            across[c // 3, c % 3], across[d // 3, d % 3] = d // 3, c // 3
     for x in range(n):
         for r in range(down[x], width):
             neighbours[x, r] = x
