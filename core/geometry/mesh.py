@@ -121,6 +121,8 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_cross: np.ndarr
     # per-vertex sums over the triangles in face order (corner 0's, then 1's, then 2's), whatever
     # the vertex order; compiled: numpy needs a bincount per coordinate and a normalisation pass
     faces = np.ascontiguousarray(faces, dtype=np.int64)
+    if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):  # (the kernel does not check)
+        raise BadMesh(f"faces index vertices {int(faces.min())}..{int(faces.max())}, but there are {len(vertices)} vertices")
     return vertex_normal_sums(faces, np.ascontiguousarray(cross, dtype=np.float64), len(vertices))
 
 

@@ -35,6 +35,8 @@ def test_vertex_normals_of_an_octahedron_in_any_vertex_order():
     np.testing.assert_allclose(mesh.vertex_normals(v[order], inverse[f]), expected[order], atol=1e-12)
     cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     np.testing.assert_array_equal(mesh.vertex_normals(v, f, face_cross=cross), mesh.vertex_normals(v, f))
+    with pytest.raises(ValueError, match="index vertices"):
+        mesh.vertex_normals(v[:5], f, face_cross=cross)
 
 
 def test_submesh_drops_unreferenced_vertices_and_maps_back():
