@@ -39,6 +39,10 @@ queries have asked for ``_GRID_AFTER`` points per triangle: ``closest_points`` a
 ``SurfaceWalker.exact`` then answer the points inside it without a tree pass, the same distances.
 Equally near triangles go to the lowest id, with the grid or without.
 
+The build is two cKDTrees (the proxies, the vertices) and compiled passes over the triangles and
+corners for everything else (``index_kernel``: triangle constants, normals, enclosing balls,
+proxies, vertex rings and neighbours, the triangle across each edge, the border).
+
 A tree pass over many points (``_PARALLEL_POINTS``) runs on two threads in the main process (one
 registration of a 20k-point probe: wall time is what its user waits for), on one in a pool's
 worker process (``_tree_workers``); the answers are the same bit for bit.
