@@ -16,10 +16,12 @@ from ..jit import kernel
 @kernel
 def triangle_arrays(v, f):
     """Per-triangle arrays of the vertices ``v`` (N, 3) float64 and faces ``f`` (M, 3) int64:
-    ``data`` (12, M) (a, ab, ac, |ab|^2, |ac|^2, ab.ac; see ``surface._triangle_data``), its
-    transpose ``table`` (M, 12), ``cross`` (M, 3) = ab x ac, its length ``norm`` (M,), the unit ``normals`` (M, 3, zero where
-    ``norm`` is), and each triangle's smallest enclosing ball (``surface._enclosing_balls``):
-    barycentric centre ``bv``, ``bw`` (M,), ``centres`` (3, M), ``radius`` (M,)."""
+    ``data`` (12, M): a, ab, ac (x, y, z each), |ab|^2, |ac|^2, ab.ac (the constants of the region
+    test, field-major), its transpose ``table`` (M, 12), ``cross`` (M, 3) = ab x ac, its length
+    ``norm`` (M,), the unit ``normals`` (M, 3, zero where ``norm`` is), and each triangle's smallest
+    enclosing ball: barycentric centre ``bv``, ``bw`` (M,), ``centres`` (3, M), ``radius`` (M,) (the
+    largest distance from the centre to a corner; acute triangles: the circumcircle; right, obtuse
+    and degenerate ones: the longest edge's midpoint)."""
     m = len(f)
     data, table = np.empty((12, m)), np.empty((m, 12))
     cross, norm, normals = np.empty((m, 3)), np.empty(m), np.empty((m, 3))
