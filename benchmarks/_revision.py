@@ -6,6 +6,7 @@
 new, in one process on the same data (machine load then affects both alike).
 """
 
+import argparse
 import importlib
 import importlib.util
 import io
@@ -42,3 +43,13 @@ def load_revision(rev: str, paths=("__init__.py", "core")):
 def submodule(package, dotted: str):
     """``package``'s submodule ``dotted`` (e.g. ``"core.recognition.recognition"``)."""
     return importlib.import_module(f"{package.__name__}.{dotted}")
+
+
+def comparison_parser(doc: str, repeats: int) -> argparse.ArgumentParser:
+    """The arguments of a same-process comparison on the scan scenes: ``--baseline`` (a git revision),
+    ``--split`` (development or held-out scenes) and ``--repeats``; ``doc``'s first paragraph describes it."""
+    parser = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    parser.add_argument("--baseline", default="main", help="git revision to compare the work tree with")
+    parser.add_argument("--split", choices=["development", "held-out"], default="held-out")
+    parser.add_argument("--repeats", type=int, default=repeats)
+    return parser

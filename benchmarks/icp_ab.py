@@ -21,14 +21,13 @@ pose, distances and kept pairs equal the revision's bit for bit.
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
 
-import argparse
 import importlib.util
 import time
 from pathlib import Path
 
 import numpy as np
 
-from _revision import load_revision, submodule
+from _revision import comparison_parser, load_revision, submodule
 from facerecon.core.geometry import rigid
 from facerecon.core.geometry.surface import Surface
 from facerecon.core.registration.icp import partial_icp
@@ -136,13 +135,10 @@ def scenes(base, split, sizes, repeats):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--baseline", default="main", help="git revision to compare the work tree with")
+    parser = comparison_parser(__doc__, repeats=3)
     parser.add_argument("--comparisons", type=int, default=60)
     parser.add_argument("--seed", type=int, default=5, help="comparisons: faces from this seed (5: held-out)")
-    parser.add_argument("--split", choices=["development", "held-out"], default="held-out")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 20000])
-    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--skip-comparisons", action="store_true")
     parser.add_argument("--skip-scenes", action="store_true")
     args = parser.parse_args(argv)

@@ -13,14 +13,13 @@ subprocess, once.
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
 
-import argparse
 import subprocess
 import time
 
 import numpy as np
 
 import icp_scenes
-from _revision import load_revision, submodule
+from _revision import comparison_parser, load_revision, submodule
 from facerecon.core.geometry.surface import Surface
 
 _FIRST = """
@@ -68,10 +67,7 @@ def first_build(reference):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--baseline", default="main", help="git revision to compare the work tree with")
-    parser.add_argument("--split", choices=["development", "held-out"], default="held-out")
-    parser.add_argument("--repeats", type=int, default=15)
+    parser = comparison_parser(__doc__, repeats=15)
     args = parser.parse_args(argv)
     if not icp_scenes.available():
         print(f"{icp_scenes.SHARED} has no face models: nothing to measure")

@@ -14,12 +14,11 @@ before the table.
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
 
-import argparse
 import time
 
 import numpy as np
 
-from _revision import load_revision, submodule
+from _revision import comparison_parser, load_revision, submodule
 from facerecon.core.geometry import rigid
 from facerecon.core.geometry.surface import Surface
 
@@ -58,11 +57,8 @@ def same(a, b):
 def main(argv=None):
     import icp_scenes
 
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--baseline", default="main", help="git revision to compare the work tree with")
-    parser.add_argument("--split", choices=["development", "held-out"], default="held-out")
+    parser = comparison_parser(__doc__, repeats=5)
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 20000])
-    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args(argv)
     if not icp_scenes.available():
         print(f"{icp_scenes.SHARED} has no face models: nothing to measure")
