@@ -3,10 +3,10 @@
 The references of ``benchmarks/icp_scenes.py`` (range scans of 7-10k vertices, clean and with the
 cheek cut, three identities per split): CPU and wall time of ``Surface(vertices, faces)``, the work
 tree's and the revision's interleaved (medians of ``--repeats`` builds after a warm-up), and the
-part of the work tree's build that is its two scipy cKDTree builds (the proxy tree and the vertex
-tree, rebuilt from the surface's own points with the same parameters). The first build in a fresh
-process (numba's start and the compiled kernels' cache loads; ``core.jit``) is timed in a
-subprocess, once.
+part of the work tree's build that is its scipy cKDTree build (the vertex tree, rebuilt from the
+surface's own points with the same parameters; the proxies' cKDTree is built at its first use, not
+by the build). The first build in a fresh process (numba's start and the compiled kernels' cache
+loads; ``core.jit``) is timed in a subprocess, once.
 
     python benchmarks/index_build.py [--baseline main] [--split held-out|development] [--repeats 15]
 """
@@ -47,11 +47,11 @@ def _times(fn, repeats):
 
 
 def _trees(surface):
-    """The two cKDTree builds of ``surface``'s index, again, from its own points."""
+    """The cKDTree build of ``surface``'s index (the vertex tree), again, from its own points."""
     from scipy.spatial import cKDTree
 
-    proxies, vertices = np.array(surface._tree.data), np.array(surface.vertex_tree.data)
-    return lambda: (cKDTree(proxies, leafsize=32, balanced_tree=False), cKDTree(vertices, balanced_tree=False))
+    vertices = np.array(surface.vertex_tree.data)
+    return lambda: cKDTree(vertices, balanced_tree=False)
 
 
 def first_build(reference):
@@ -96,7 +96,7 @@ def main(argv=None):
         sys.stdout.flush()
     r = np.array(rows)
     print(f"median CPU {1000 * np.median(r[:, 0]):.2f} -> {1000 * np.median(r[:, 2]):.2f} ms "
-          f"(ratio {np.median(r[:, 2] / r[:, 0]):.3f}), of which the two cKDTree builds {1000 * np.median(r[:, 4]):.2f} ms")
+          f"(ratio {np.median(r[:, 2] / r[:, 0]):.3f}), of which the cKDTree build {1000 * np.median(r[:, 4]):.2f} ms")
     imported, first, second = first_build(references[0])
     print(f"fresh process: import {1000 * imported:.0f} ms, first build {1000 * first:.0f} ms "
           f"(numba's start and the kernels' cache loads), second {1000 * second:.1f} ms")

@@ -39,9 +39,11 @@ queries have asked for ``_GRID_AFTER`` points per triangle: ``closest_points`` a
 others from the proxy tree, the same answers. Equally near triangles go to the lowest id, with
 the grid or without, by the proxy tree or the tracker.
 
-The build is two cKDTrees (the proxies, the vertices) and compiled passes over the triangles and
-corners for everything else (``index_kernel``: triangle constants, normals, enclosing balls,
-proxies, vertex rings and neighbours, the triangle across each edge, the border).
+The build is a cKDTree of the vertices and compiled passes over the triangles and corners for
+everything else (``index_kernel``: triangle constants, normals, enclosing balls, proxies, vertex
+rings and neighbours, the triangle across each edge, the border). The proxies' cKDTree (the
+tracker's passes, ``_nearest_proxies``, the grid's build) is built at its first use: a
+registration does not ask for it.
 
 A query (a tree pass) over many points (``_PARALLEL_POINTS``) runs on two threads in the main
 process (one registration of a 20k-point probe: wall time is what its user waits for), on one in
@@ -162,7 +164,6 @@ class Surface:
     _proxy_tree = None  # built by the first certified query (see proxy_tree)
 
     def __init__(self, vertices, faces):
-        from scipy.spatial import cKDTree
 
         v, f = validate_mesh(vertices, faces, "surface")
         v.flags.writeable = False
@@ -185,9 +186,8 @@ class Surface:
         self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         proxies, self._owner, self._radius = _proxies(data, bv, bw, centres, radius)
         self.cover = float(self._radius.max())
-        # leaves of 32: ball passes of far points take 15 % less tree time than with 16; the
-        # sliding-midpoint split (not balanced) builds in 60 % of the time and queries as fast
-        self._tree = cKDTree(proxies, leafsize=32, balanced_tree=False)
+        self._proxies = proxies
+        self._proxy_kdtree = None  # built by its first use (see _tree)
         # first-pass candidates: the proxies within 1.25 x cover on a flat patch (an estimate;
         # exactness does not depend on it; 1.5 x certifies a few more points but costs more
         # tree time than they save)
@@ -230,13 +230,26 @@ class Surface:
         return _evaluate(points, rows, self._table, self._degenerate, tri)
 
     @property
+    def _tree(self):
+        """cKDTree of the proxies, for the tracker's passes, ``_nearest_proxies`` and the candidate
+        grid's build; built at its first use (one registration never asks for it: the walk starts
+        from the coarse stage's vertices and the compiled ``proxy_tree`` certifies)."""
+        if self._proxy_kdtree is None:
+            from scipy.spatial import cKDTree
+
+            # leaves of 32: ball passes of far points take 15 % less tree time than with 16; the
+            # sliding-midpoint split (not balanced) builds in 60 % of the time and queries as fast
+            self._proxy_kdtree = cKDTree(self._proxies, leafsize=32, balanced_tree=False)
+        return self._proxy_kdtree
+
+    @property
     def proxy_tree(self):
         """The compiled tree over the proxies (``proxy_tree.ProxyTree``) that certifies the
         closest points the candidate grid does not answer; built at the first certified query."""
         if self._proxy_tree is None:
             from .proxy_tree import ProxyTree
 
-            self._proxy_tree = ProxyTree(self._tree.data, self._radius, self._owner, self.cover)
+            self._proxy_tree = ProxyTree(self._proxies, self._radius, self._owner, self.cover)
         return self._proxy_tree
 
     @property
@@ -569,7 +582,7 @@ class _Query:
         counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(rows))
         idx = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
         entry_rows = np.repeat(rows, counts)
-        diff = self.p[entry_rows] - s._tree.data[idx]
+        diff = self.p[entry_rows] - s._proxies[idx]
         dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         lower = dist - s._radius[idx]
         # the earlier pass held every proxy nearer than ``examined``; the margin keeps a proxy tied
