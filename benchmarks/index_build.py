@@ -3,9 +3,8 @@
 The references of ``benchmarks/icp_scenes.py`` (range scans of 7-10k vertices, clean and with the
 cheek cut, three identities per split): CPU and wall time of ``Surface(vertices, faces)``, the work
 tree's and the revision's interleaved (medians of ``--repeats`` builds after a warm-up), and the
-part of the work tree's build that is its scipy cKDTree build (the vertex tree, rebuilt from the
-surface's own points with the same parameters; the proxies' cKDTree is built at its first use, not
-by the build). The first build in a fresh process (numba's start and the compiled kernels' cache
+part of the work tree's build that is its vertex tree (``vertex_tree.VertexTree``, rebuilt from the
+surface's own points; the proxies' cKDTree is built at its first use, not by the build). The first build in a fresh process (numba's start and the compiled kernels' cache
 loads; ``core.jit``) is timed in a subprocess, once.
 
     python benchmarks/index_build.py [--baseline main] [--split held-out|development] [--repeats 15]
@@ -47,11 +46,11 @@ def _times(fn, repeats):
 
 
 def _trees(surface):
-    """The cKDTree build of ``surface``'s index (the vertex tree), again, from its own points."""
-    from scipy.spatial import cKDTree
+    """The vertex tree of ``surface``'s index, built again from its own points."""
+    from facerecon.core.geometry.vertex_tree import VertexTree
 
-    vertices = np.array(surface.vertex_tree.data)
-    return lambda: cKDTree(vertices, balanced_tree=False)
+    vertices = surface.vertices[surface.vertex_ids]
+    return lambda: VertexTree(vertices)
 
 
 def first_build(reference):
@@ -80,7 +79,7 @@ def main(argv=None):
     references = [icp_scenes.make_scene(kind, 2000, args.split, i).reference for kind in ("clean", "partial") for i in range(3)]
     print(f"Surface build, {args.split} scan references, baseline {args.baseline}: ms, medians of {args.repeats}")
     print(f"{'vertices':>8s} {'triangles':>9s} {'base CPU':>8s} {'now CPU':>7s} {'ratio':>6s} {'base wall':>9s} "
-          f"{'now wall':>8s} {'ratio':>6s} {'trees':>6s} {'rest':>6s}")
+          f"{'now wall':>8s} {'ratio':>6s} {'vtree':>6s} {'rest':>6s}")
     rows = []
     for v, f in references:
         old(v, f), Surface(v, f)  # warm-up: compiled kernels loaded
@@ -96,7 +95,7 @@ def main(argv=None):
         sys.stdout.flush()
     r = np.array(rows)
     print(f"median CPU {1000 * np.median(r[:, 0]):.2f} -> {1000 * np.median(r[:, 2]):.2f} ms "
-          f"(ratio {np.median(r[:, 2] / r[:, 0]):.3f}), of which the cKDTree build {1000 * np.median(r[:, 4]):.2f} ms")
+          f"(ratio {np.median(r[:, 2] / r[:, 0]):.3f}), of which the vertex tree {1000 * np.median(r[:, 4]):.2f} ms")
     imported, first, second = first_build(references[0])
     print(f"fresh process: import {1000 * imported:.0f} ms, first build {1000 * first:.0f} ms "
           f"(numba's start and the kernels' cache loads), second {1000 * second:.1f} ms")

@@ -39,9 +39,9 @@ queries have asked for ``_GRID_AFTER`` points per triangle: ``closest_points`` a
 others from the proxy tree, the same answers. Equally near triangles go to the lowest id, with
 the grid or without, by the proxy tree or the tracker.
 
-The build is a cKDTree of the vertices and compiled passes over the triangles and corners for
-everything else (``index_kernel``: triangle constants, normals, enclosing balls, proxies, vertex
-rings and neighbours, the triangle across each edge, the border). The proxies' cKDTree (the
+The build is compiled passes over the triangles and corners (``index_kernel``: triangle
+constants, normals, enclosing balls, proxies, vertex rings and neighbours, the triangle across each
+edge, the border) and the vertices' compiled tree (``vertex_tree``). The proxies' cKDTree (the
 tracker's passes, ``_nearest_proxies``, the grid's build) is built at its first use: a
 registration does not ask for it.
 
@@ -65,7 +65,8 @@ from .border_kernel import on_border as _on_border
 from .surface_walk import walk as _surface_walk
 from .triangle_kernel import evaluate_pairs as _evaluate
 from .triangle_kernel import keep_nearest as _keep_nearest
-from .vertex_walk import nearest_rows as _nearest_rows, walk as _vertex_walk
+from .vertex_tree import VertexTree
+from .vertex_walk import walk as _vertex_walk
 
 _DEGENERATE_SIN2 = 1e-12  # |ab x ac|^2 <= this * |ab|^2 |ac|^2: the triangle has (near) zero area
 _SPLIT_RADIUS = 1.5  # triangles larger than this x the median enclosing radius get several proxies
@@ -82,9 +83,6 @@ _GRID_AFTER = 32
 # starting the threads costs about what the split saves
 _PARALLEL_POINTS = 4096
 _TREE_THREADS = min(2, os.cpu_count() or 1)
-# nearest_vertices of at most this many (point, vertex) pairs by brute force: about a tree pass's fixed
-# cost (~0.05 ms; 16 points of a 2k-vertex face)
-_BRUTE_PAIRS = 32768
 
 
 def _tree_workers(points: int) -> int:
@@ -195,10 +193,9 @@ class Surface:
         self._density = density = len(proxies) / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
-        self._vertex_tree = None
+        self._vertex_tree = VertexTree(np.take(v, self._vertex_ids, axis=0))  # partial ICP's coarse steps
         self._grid = None
         self._queried = 0  # points of the certified queries so far (see _count_query)
-        self.vertex_tree  # noqa: B018 (partial ICP's coarse steps start from it)
 
     @property
     def triangle_count(self) -> int:
@@ -266,32 +263,17 @@ class Surface:
             self.prepare_for_queries()
 
     @property
-    def vertex_tree(self):
-        """cKDTree of the vertices triangles use (``vertex_ids`` maps its rows to vertex indices),
-        built with the index (a gallery face builds it once): partial ICP's coarse steps pair
-        points with their nearest vertex."""
-        if self._vertex_tree is None:
-            from scipy.spatial import cKDTree
-
-            self._vertex_tree = cKDTree(self.vertices[self._vertex_ids], balanced_tree=False)  # see _tree
+    def vertex_tree(self) -> VertexTree:
+        """The compiled tree (``vertex_tree.VertexTree``) of the vertices triangles use
+        (``vertex_ids`` maps its rows to vertex indices), built with the index (a gallery face
+        builds it once): partial ICP's coarse steps pair points with their nearest vertex."""
         return self._vertex_tree
 
     def nearest_vertices(self, points) -> tuple[np.ndarray, np.ndarray]:
-        """``(distances (N,), rows (N,))``: each point's nearest vertex, as a row of ``vertex_tree``.
-        One bounded tree pass (``3 cover``: a point near the surface has a vertex that close; an
-        unbounded query of a point far off visits most of the tree, four times the cost of the
-        whole pass), then an unbounded one for the points with no vertex within the bound: the
-        same answer as one unbounded query. A handful of points (``_BRUTE_PAIRS``: the walk's
-        stragglers) are compared with every vertex instead (``vertex_walk.nearest_rows``, compiled),
-        the tree's answer without its fixed cost (equally near vertices: the lowest row)."""
-        tree = self.vertex_tree
-        if len(points) * tree.n <= _BRUTE_PAIRS:
-            return _nearest_rows(np.ascontiguousarray(points, dtype=np.float64), tree.data)
-        gap, nearest = tree.query(points, distance_upper_bound=3.0 * self.cover)
-        far = np.flatnonzero(nearest == tree.n)
-        if len(far):
-            gap[far], nearest[far] = tree.query(points[far])
-        return gap, nearest
+        """``(distances (N,), rows (N,))``: each point's nearest vertex, as a row of ``vertex_tree``
+        (equally near vertices: the lowest row); cKDTree's ``query`` answers bit for bit, one
+        compiled call (``vertex_tree.VertexTree.nearest``)."""
+        return self._vertex_tree.nearest(points)
 
     def walk_vertices(self, points, start, rounds: int = 6) -> tuple[np.ndarray, np.ndarray]:
         """``(distances (N,), vertex indices (N,))``: from vertices ``start`` (N,), each point walks
@@ -330,7 +312,6 @@ class Surface:
 
     @property
     def vertex_ids(self) -> np.ndarray:
-        self.vertex_tree  # noqa: B018 (built with the tree)
         return self._vertex_ids
 
     @property

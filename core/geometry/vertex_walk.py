@@ -1,5 +1,4 @@
-"""The greedy vertex walk of ``Surface.walk_vertices``, compiled (``core.jit``): one call per step;
-and the brute-force nearest vertex of the few points it leaves to ``Surface.nearest_vertices``.
+"""The greedy vertex walk of ``Surface.walk_vertices``, compiled (``core.jit``): one call per step.
 
 Each point walks from its start vertex to the nearest of the vertex's neighbours while that is
 strictly nearer (the first of equally near neighbours in the row's order), at most ``rounds``
@@ -48,25 +47,3 @@ def walk(points, start, columns, neighbours, stay2, rounds, far2, boundary):
         vertex[i] = at
         lookup[i] = walking or (d2 > far2 and not boundary[at] and at != start[i])
     return d2_out, vertex, lookup
-
-
-@kernel
-def nearest_rows(points, data):
-    """``(distances (N,), rows (N,))``: each point's nearest row of ``data`` (U, 3) by brute force
-    (equally near: the lowest row), distances ``sqrt(dx^2 + dy^2 + dz^2)`` summed in that order as
-    cKDTree sums them: its answer for a handful of points at a fraction of a tree pass's
-    fixed cost."""
-    n = points.shape[0]
-    gap = np.empty(n)
-    found = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        x, y, z = points[i, 0], points[i, 1], points[i, 2]
-        best, row = np.inf, -1
-        for k in range(data.shape[0]):
-            dx, dy, dz = data[k, 0] - x, data[k, 1] - y, data[k, 2] - z
-            e = dx * dx + dy * dy + dz * dz
-            if e < best:
-                best, row = e, k
-        gap[i] = np.sqrt(best)
-        found[i] = row
-    return gap, found

@@ -2,6 +2,7 @@
 against plain references written here."""
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from facerecon.core.geometry.surface import Surface
 from facerecon.core.geometry import rigid
@@ -194,13 +195,34 @@ def test_vertex_walk_is_the_greedy_walk():
     assert np.array_equal(near, ref_near)
 
 
-def test_nearest_vertices_of_a_few_points_are_the_trees():
-    """Few points are compared with every vertex (no tree pass): the tree's rows and distances."""
+def test_nearest_vertices_are_the_kdtrees():
+    """The compiled vertex tree gives cKDTree's distances bit for bit and its vertices, near the
+    surface, off it and far away, for one point and for many (the sphere's poles repeat a vertex:
+    there the lowest row, where cKDTree may give another copy)."""
     v, f = lat_long_sphere(radius=80.0, n=20, polar=np.pi / 2)
     s = Surface(v, f)
+    tree = cKDTree(v[s.vertex_ids])
     rng = np.random.default_rng(9)
-    for scale in (1.0, 30.0, 300.0):  # near, off, far beyond the tree's bounded pass
-        p = v[rng.integers(len(v), size=12)] + rng.normal(scale=scale, size=(12, 3))
-        gap, rows = s.nearest_vertices(p)
-        ref_gap, ref_rows = s.vertex_tree.query(p)
-        assert np.array_equal(rows, ref_rows) and np.array_equal(gap, ref_gap)
+    for count in (1, 12, 500):
+        for scale in (1.0, 30.0, 300.0):
+            p = v[rng.integers(len(v), size=count)] + rng.normal(scale=scale, size=(count, 3))
+            gap, rows = s.nearest_vertices(p)
+            ref_gap, ref_rows = tree.query(p)
+            assert np.array_equal(gap, ref_gap) and np.array_equal(tree.data[rows], tree.data[ref_rows])
+            assert np.mean(rows == ref_rows) > 0.9
+
+
+def test_equally_near_vertices_go_to_the_lowest_row():
+    """A point above the centre of a grid square is equally near its four corners: the lowest row,
+    whatever the vertex order."""
+    xs, ys = np.meshgrid(np.arange(8.0), np.arange(8.0))
+    v = np.column_stack([xs.ravel(), ys.ravel(), np.zeros(64)])
+    quads = [(8 * j + i, 8 * j + i + 1, 8 * j + i + 9, 8 * j + i + 8) for j in range(7) for i in range(7)]
+    f = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))])
+    centres = np.array([[i + 0.5, j + 0.5, 2.0] for j in range(7) for i in range(7)])
+    corners = np.array(quads)
+    for order in (np.arange(64), np.random.default_rng(3).permutation(64)):
+        rank = np.argsort(order)  # new index of each old vertex
+        s = Surface(v[order], rank[f])
+        _, rows = s.nearest_vertices(centres)
+        assert np.array_equal(s.vertex_ids[rows], rank[corners].min(axis=1))

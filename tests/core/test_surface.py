@@ -3,6 +3,7 @@ degenerate triangles, mixed triangle sizes and points far from the surface."""
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from facerecon.core.geometry import mesh
 from facerecon.core.geometry.surface import Surface, closest_on_triangles
@@ -211,10 +212,11 @@ def test_vertex_walk_finds_the_nearest_vertex():
     start = s.vertex_ids[rows]
     moved = p + np.array([1.5, 1.0, 0.2])
     gap, near = s.walk_vertices(moved, start)
-    ref, _ = s.vertex_tree.query(moved)
+    tree = cKDTree(v[s.vertex_ids])
+    ref, _ = tree.query(moved)
     assert np.all(gap >= ref - 1e-9) and np.mean(gap <= ref + 1e-9) >= 0.98  # 299 of 300 here
     np.testing.assert_allclose(np.linalg.norm(moved - v[near], axis=1), gap, atol=1e-9)
-    np.testing.assert_allclose(gap0, s.vertex_tree.query(p)[0], atol=1e-12)
+    np.testing.assert_allclose(gap0, tree.query(p)[0], atol=1e-12)
 
 
 def test_normals_and_signed_distances():

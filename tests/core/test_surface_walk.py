@@ -81,7 +81,7 @@ def test_walk_follows_its_rules_point_by_point_while_points_move(start):
         first = s._owner[s._nearest_proxies(p)][:, None]
         kw = {}
     elif start == "vertex":
-        near = s.vertex_ids[s.vertex_tree.query(p)[1]]
+        near = s.vertex_ids[s.nearest_vertices(p)[1]]
         first, kw = s.vertex_rings[near], {"start": near}
     else:
         seeds = rng.integers(0, len(f), len(p))
