@@ -62,6 +62,29 @@ def _morton(points):
 
 
 @kernel
+def morton_order(points):
+    """(P,) int64: the points (P, 3) in the order of their Morton codes' top 33 bits (11 per
+    coordinate: boxes of 1/2048 of the extent; equal keys in their given order), by a radix
+    sort of three 11-bit digits (a few times faster than ``np.argsort`` of the codes)."""
+    keys = _morton(points) >> np.uint64(30)
+    p = len(keys)
+    order, spare = np.arange(p), np.empty(p, dtype=np.int64)
+    count = np.empty(2049, dtype=np.int64)
+    for shift in (0, 11, 22):
+        count[:] = 0
+        for j in range(p):
+            count[((keys[order[j]] >> np.uint64(shift)) & np.uint64(2047)) + 1] += 1
+        for d in range(2048):
+            count[d + 1] += count[d]
+        for j in range(p):
+            d = (keys[order[j]] >> np.uint64(shift)) & np.uint64(2047)
+            spare[count[d]] = order[j]
+            count[d] += 1
+        order, spare = spare, order
+    return order
+
+
+@kernel
 def _build(points, radius, owner, order, leaves):
     """The proxies in ``order`` (P, 4: x, y, z, radius), their owners (P,) and the (2 L, 7) node
     rows ``lo (3), hi (3), largest radius`` of the implicit tree over ``leaves`` (L, a power of
@@ -159,7 +182,7 @@ class ProxyTree:
         """``scale``: a length of the surface (its cover) for the absolute slack of the bounds."""
         points = np.ascontiguousarray(points, dtype=np.float64)
         # (the order of equal codes does not matter: the answers do not depend on the tree's shape)
-        order = np.argsort(_morton(points))
+        order = morton_order(points)
         self._leaves = 1 << int(np.ceil(np.log2(max(-(-len(points) // LEAF), 1))))
         self._proxies, self._owner, self._nodes = _build(
             points, np.ascontiguousarray(radius, dtype=np.float64), np.ascontiguousarray(owner, dtype=np.int64),

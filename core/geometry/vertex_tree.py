@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..jit import kernel
-from .proxy_tree import LEAF, _STACK, _box_distance2, _build, _morton
+from .proxy_tree import LEAF, _STACK, _box_distance2, _build, morton_order
 
 
 @kernel
@@ -64,7 +64,7 @@ class VertexTree:
     def __init__(self, points):
         points = np.ascontiguousarray(points, dtype=np.float64)
         self.n = len(points)
-        order = np.argsort(_morton(points))
+        order = morton_order(points)
         self._leaves = 1 << int(np.ceil(np.log2(max(-(-self.n // LEAF), 1))))
         self._data, self._rows, self._nodes = _build(points, np.zeros(self.n), np.arange(self.n, dtype=np.int64),
                                                      order, self._leaves)

@@ -226,3 +226,15 @@ def test_equally_near_vertices_go_to_the_lowest_row():
         s = Surface(v[order], rank[f])
         _, rows = s.nearest_vertices(centres)
         assert np.array_equal(s.vertex_ids[rows], rank[corners].min(axis=1))
+
+
+def test_morton_order_sorts_the_codes():
+    """The trees' radix sort: a permutation whose Morton keys (top 33 bits) ascend, equal keys in
+    their given order (as a stable argsort)."""
+    from facerecon.core.geometry.proxy_tree import _morton, morton_order
+
+    rng = np.random.default_rng(4)
+    points = np.concatenate([rng.normal(size=(3000, 3)), np.zeros((5, 3)), rng.integers(0, 3, (40, 3)) * 1.0])
+    keys = _morton(points) >> np.uint64(30)
+    assert np.array_equal(morton_order(points), np.argsort(keys, kind="stable"))
+    assert len(morton_order(points[:0])) == 0
