@@ -210,6 +210,8 @@ def test_nearest_vertices_are_the_kdtrees():
             ref_gap, ref_rows = tree.query(p)
             assert np.array_equal(gap, ref_gap) and np.array_equal(tree.data[rows], tree.data[ref_rows])
             assert np.mean(rows == ref_rows) > 0.9
+            shuffle = rng.permutation(count)  # searched in Morton order from each other's answers
+            assert np.array_equal(s.nearest_vertices(p[shuffle])[1], rows[shuffle])
 
 
 def test_equally_near_vertices_go_to_the_lowest_row():
