@@ -1,7 +1,7 @@
 """Which closest points lie on a surface's open border (``Surface.on_border``), compiled (``core.jit``).
 
-Partial ICP asks it at every step of every point; the numpy version took a dozen gathers and masks
-over the points whose triangle touches the border. The same tests in the same order: a point on a
+Partial ICP asks it at every step of every point (in numpy a dozen gathers and masks over the
+points whose triangle touches the border). The tests, in order: a point on a
 boundary edge (its barycentric coordinate across that edge at most ``1e-9``), or at a boundary vertex
 (two of them).
 """

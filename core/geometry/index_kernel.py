@@ -2,10 +2,10 @@
 triangles for their constants, normals and enclosing balls, one over the corners and vertices for
 the mesh's topology (vertex rings, vertex neighbours, the triangle across each edge, the border).
 
-Numpy built these from a dozen whole-array steps each (an argsort of the edge keys, scatters,
-``np.minimum.at``): for the 10-20k triangles of a face scan the index took about 15 ms, two thirds of
-it outside the two cKDTree builds. The arithmetic is numpy's in the same order (no fused
-multiply-add, the same sums left to right), so the arrays are the same bit for bit.
+In numpy each is a dozen whole-array steps (an argsort of the edge keys, scatters,
+``np.minimum.at``), about 10 ms for the 10-20k triangles of a face scan; here one pass each, with the
+arithmetic in numpy's order (no fused multiply-add, the same sums left to right), so the arrays
+equal a numpy formulation's bit for bit.
 """
 
 import numpy as np
