@@ -5,7 +5,7 @@ candidate search, a running sum over pairs. At a few thousand points a numpy cal
 much as the arithmetic it does, so partial ICP's steps (~100 calls each) were bound by call
 overhead rather than by work.
 
-Why numba: it is the one well-kept compiler for numpy code that ships wheels (numba + llvmlite) for
+Why numba: a well-kept compiler for numpy code that ships wheels (numba + llvmlite) for
 every platform of the manifest (linux-x64, windows-x64, macos-arm64, macos-x64) on both Python ABIs
 of the Blender lines (3.11, 3.13), against their numpy (1.26, 2.3); the extension bundles them.
 
