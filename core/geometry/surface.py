@@ -190,7 +190,7 @@ class Surface:
         # exactness does not depend on it; 1.5 x certifies a few more points but costs more
         # tree time than they save)
         area = 0.5 * float(norm.sum())
-        self._density = density = len(proxies) / area if area > 0 else 1.0
+        density = len(proxies) / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
         self._vertex_tree = VertexTree(np.take(v, self._vertex_ids, axis=0))  # partial ICP's coarse steps
@@ -219,7 +219,7 @@ class Surface:
         if not (np.isfinite(cell) and cell > 0 and np.isfinite(band) and band >= 0):
             raise ValueError(f"cell must be > 0 and band >= 0, got {cell!r} and {band!r}")
         self._grid = None  # its build queries the tree
-        self._grid = CandidateGrid(self, cell, band, self._evaluate_pairs)
+        self._grid = CandidateGrid(self, cell, band)
         return self._grid
 
     def _evaluate_pairs(self, points, rows, tri):

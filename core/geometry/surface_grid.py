@@ -50,9 +50,7 @@ class CandidateGrid:
     ``band`` the largest centre distance of a kept cell.
     """
 
-    def __init__(self, surface, cell: float, band: float, evaluate):
-        """``evaluate(points (3, K), rows (E,), triangles (E,))``: squared distances, v, w of the
-        pairs (``surface._evaluate``-like)."""
+    def __init__(self, surface, cell: float, band: float):
         from scipy import ndimage
         from scipy.spatial import cKDTree
 
@@ -102,7 +100,7 @@ class CandidateGrid:
         rows, tri, lower = np.concatenate(rows), np.concatenate(tri), np.concatenate(lower)
         # d(c) exactly, from the triangles that can be nearer than ``upper``
         maybe = np.flatnonzero(lower <= upper[rows] * (1 + _EPS) + _EPS * h)
-        d2, _, _ = evaluate(np.ascontiguousarray(centres.T), rows[maybe], tri[maybe])
+        d2, _, _ = surface._evaluate_pairs(np.ascontiguousarray(centres.T), rows[maybe], tri[maybe])
         dc = np.full(len(cells), np.inf)
         np.minimum.at(dc, rows[maybe], np.sqrt(d2))
         kept = dc <= band
