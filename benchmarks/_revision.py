@@ -47,9 +47,11 @@ def submodule(package, dotted: str):
 
 def comparison_parser(doc: str, repeats: int) -> argparse.ArgumentParser:
     """The arguments of a same-process comparison on the scan scenes: ``--baseline`` (a git revision),
-    ``--split`` (development or held-out scenes) and ``--repeats``; ``doc``'s first paragraph describes it."""
+    ``--split`` (a split of ``icp_scenes``) and ``--repeats``; ``doc``'s first paragraph describes it."""
+    from icp_scenes import SPLITS
+
     parser = argparse.ArgumentParser(description=doc.split("\n\n")[0])
     parser.add_argument("--baseline", default="main", help="git revision to compare the work tree with")
-    parser.add_argument("--split", choices=["development", "held-out"], default="held-out")
+    parser.add_argument("--split", choices=list(SPLITS), default="held-out")
     parser.add_argument("--repeats", type=int, default=repeats)
     return parser

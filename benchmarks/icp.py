@@ -31,7 +31,7 @@ target cloud's construction), and the ratio of wall time with index to Open3D at
 only run for the report.
 
     python benchmarks/icp.py [--runs 5] [--sizes 2000 20000] [--cases scan-clean scan-partial clean partial]
-        [--split held-out|development] [--scenes 3] [--json benchmarks/out/icp.json]
+        [--split held-out|development|development-surrey] [--scenes 3] [--repeats 3] [--json benchmarks/out/icp.json]
 """
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
@@ -267,9 +267,10 @@ def _timed(fn, *args):
     return out, time.perf_counter() - start, time.process_time() - cpu
 
 
-def bench_scenes(kind, size, split, count, have):
+def bench_scenes(kind, size, split, count, have, repeats=3):
     """Every method on ``count`` scenes (one identity each) of ``kind``: median errors and times,
-    with (``build``) and without the reference index built inside the timing."""
+    with (``build``) and without the reference index built inside the timing. Each scene is timed
+    ``repeats`` times per method (its median kept); the errors are the first run's."""
     import icp_scenes
 
     scenes = [icp_scenes.make_scene(kind, size, split, i) for i in range(count)]
@@ -278,16 +279,21 @@ def bench_scenes(kind, size, split, count, have):
         run(scenes[0].probe, prepare(*scenes[0].reference))
     keys = ("wall", "cpu", "wall_build", "cpu_build", "rot", "trans", "its")
     samples = {name: {k: [] for k in keys} for name in runners}
-    for scene in scenes:  # methods interleaved, so load changes hit all alike
-        for name, (prepare, run) in runners.items():
-            target, build_wall, build_cpu = _timed(prepare, *scene.reference)
-            (r, t, n), wall, cpu = _timed(run, scene.probe, target)
-            s = samples[name]
-            s["wall"].append(wall), s["cpu"].append(cpu)
-            s["wall_build"].append(wall + build_wall), s["cpu_build"].append(cpu + build_cpu)
-            s["rot"].append(rigid.rotation_angle_deg(r, scene.rotation))
-            s["trans"].append(float(np.linalg.norm(t - scene.translation)))
-            s["its"].append(n)
+    for scene in scenes:
+        times = {name: [] for name in runners}
+        for repeat in range(repeats):  # methods interleaved, so load changes hit all alike
+            for name, (prepare, run) in runners.items():
+                target, build_wall, build_cpu = _timed(prepare, *scene.reference)
+                (r, t, n), wall, cpu = _timed(run, scene.probe, target)
+                times[name].append((wall, cpu, wall + build_wall, cpu + build_cpu))
+                if repeat == 0:
+                    s = samples[name]
+                    s["rot"].append(rigid.rotation_angle_deg(r, scene.rotation))
+                    s["trans"].append(float(np.linalg.norm(t - scene.translation)))
+                    s["its"].append(n)
+        for name, runs in times.items():
+            for key, value in zip(("wall", "cpu", "wall_build", "cpu_build"), np.median(runs, axis=0)):
+                samples[name][key].append(float(value))
     rows = {name: {k: float(np.median(v)) for k, v in s.items()} | {"rot_max": float(np.max(s["rot"])),
                                                                   "trans_max": float(np.max(s["trans"]))}
             for name, s in samples.items()}
@@ -321,18 +327,20 @@ def _importable(name):
 
 
 def main(argv=None):
+    import icp_scenes
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=5, help="poses per synthetic case (median over them)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 20000])
     parser.add_argument("--cases", nargs="+", default=["scan-clean", "scan-partial", "clean", "partial"],
                         choices=["scan-clean", "scan-partial", "clean", "partial"])
-    parser.add_argument("--split", choices=["development", "held-out"], default="held-out",
+    parser.add_argument("--split", choices=list(icp_scenes.SPLITS), default="held-out",
                         help="scan scenes: the identities tuned on, or the held-out ones (see icp_scenes)")
     parser.add_argument("--scenes", type=int, default=3, help="scan scenes per case (one identity each)")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs per scan scene and method (median)")
     parser.add_argument("--json", type=Path, default=OUT / "icp.json")
     args = parser.parse_args(argv)
     have = {name: _importable(name) for name in ("open3d", "small_gicp")}
-    import icp_scenes
 
     results = []
     for size in args.sizes:
@@ -341,7 +349,7 @@ def main(argv=None):
                 if not icp_scenes.available():
                     print(f"{icp_scenes.SHARED} has no face models: scan scenes skipped")
                     continue
-                result = bench_scenes(kind[5:], size, args.split, args.scenes, have)
+                result = bench_scenes(kind[5:], size, args.split, args.scenes, have, args.repeats)
                 print_scene_table(result)
             else:
                 result = bench(kind, size, args.runs if size <= 5000 else max(3, args.runs // 2), have["open3d"])

@@ -10,9 +10,11 @@ cheek (scan triangles reaching more than 45 mm to the far side), the probe lacks
 5 % of the probe are outliers lifted 5-25 mm off the surface along its normal. The probe starts
 5 deg (random axis through the nose tip) and 5 mm (random direction) off the truth.
 
-Splits (see ``SPLITS``): "development", the ICT model with identity seeds 0-2, is what the
-method was tuned on; "held-out", the Surrey model with identity seeds 100-102 and the view
-turned the other way, was run only for the report.
+Splits (see ``SPLITS``; scene ``i`` is identity seed ``first_seed + i``): "development", the ICT model
+with identity seeds 0, 1, 2 ..., is what the method was tuned on; "development-surrey", the Surrey
+model with identity seeds 10, 11 ... and the ICT view, is where the coarser model's scans were
+studied; "held-out", the Surrey model with identity seeds 100, 101 ... and the view turned the other
+way, was run only for the report.
 """
 
 from __future__ import annotations
@@ -31,8 +33,9 @@ from facerecon.evaluation.scanner import range_scan
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 MODELS = {"ict": SHARED / "ict_face_model", "surrey": SHARED / "surrey_face_model"}
 SPLITS = {
-    "development": {"model": "ict", "seeds": (0, 1, 2), "yaw": 15.0},
-    "held-out": {"model": "surrey", "seeds": (100, 101, 102), "yaw": -15.0},
+    "development": {"model": "ict", "first_seed": 0, "yaw": 15.0},
+    "development-surrey": {"model": "surrey", "first_seed": 10, "yaw": 15.0},
+    "held-out": {"model": "surrey", "first_seed": 100, "yaw": -15.0},
 }
 START_DEG, START_MM = 5.0, 5.0
 NOISE = 0.1
@@ -67,9 +70,9 @@ def available() -> bool:
 
 
 def make_scene(kind: str, size: int, split: str, index: int) -> Scene:
-    """Scene ``index`` (0, 1, 2: one identity each) of ``kind`` "clean" or "partial"."""
+    """Scene ``index`` (0, 1, 2 ...: one identity each) of ``kind`` "clean" or "partial"."""
     spec = SPLITS[split]
-    seed = spec["seeds"][index % len(spec["seeds"])]
+    seed = spec["first_seed"] + index
     model = _model(spec["model"])
     v, f = model.face(model.random_identity(np.random.default_rng(seed)), None, region="face")
     rng = np.random.default_rng([seed, size, 0 if kind == "clean" else 1])
