@@ -23,6 +23,7 @@ ALLOWED = {
     "icp": {"registration"},
 }
 TOP_MODULES = {"errors", "parallel", "jit"}  # error classes, the worker-process rule, compiled kernels: importable by every subpackage
+ENTRY_MODULES = {"warm_up"}  # at the top, importing subpackages (the kernels' warm-up): no subpackage imports them
 
 
 def _imported_modules(path: Path, root: Path = ROOT) -> set[str]:
@@ -63,7 +64,7 @@ def _graph():
 def test_every_subpackage_is_listed():
     found = {p.name for p in CORE.iterdir() if (p / "__init__.py").exists()}
     assert found == set(ALLOWED)
-    assert {p.stem for p in CORE.glob("*.py")} == {"__init__"} | TOP_MODULES  # no other module at the top
+    assert {p.stem for p in CORE.glob("*.py")} == {"__init__"} | TOP_MODULES | ENTRY_MODULES  # no other module at the top
 
 
 def test_core_imports_only_downward_and_never_evaluation_or_the_addon():
