@@ -38,11 +38,13 @@ def kernels() -> dict:
 def _calls():
     """The first calls: a tiny face and a moved half of its vertices through every kernel path."""
     from .face.synthetic import synthetic_face
+    from .geometry.mesh import vertex_normals
     from .geometry.surface import Surface
     from .registration.icp import partial_icp
 
     face = synthetic_face(n_vertices=300)
-    surface = Surface(face.vertices, face.faces)  # the index kernels
+    surface = Surface(face.vertices, face.faces)  # the index kernels (on its read-only copies)
+    vertex_normals(face.vertices, face.faces)  # on writable faces (the face alignment's)
     angle = np.radians(2.0)
     turn = np.array([[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])
     points = face.vertices[::2] @ turn.T + [0.5, -0.3, 0.2]

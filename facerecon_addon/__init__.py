@@ -16,6 +16,9 @@ Each feature module exposes a ``classes`` tuple (registered in order) and may de
 ``register_properties()`` / ``unregister_properties()`` for the scene properties it owns.
 The order of ``_MODULE_NAMES`` is the registration order: the main panel comes before the
 feature sub-panels that hang under it.
+
+``register()`` ends by starting the kernels' warm-up child (``warm_up.py``: fills their on-disk
+cache so the first Match / Identify does not compile them); ``unregister()`` ends it first.
 """
 
 import importlib
@@ -45,10 +48,17 @@ def register():
         hook = getattr(module, "register_properties", None)
         if hook is not None:
             hook()
+    from . import warm_up
+
+    warm_up.start()
 
 
 def unregister():
     import bpy
+
+    from . import warm_up
+
+    warm_up.stop()
 
     for module in reversed(_modules):
         hook = getattr(module, "unregister_properties", None)

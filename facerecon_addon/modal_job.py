@@ -9,15 +9,19 @@ An operator mixes in ``ModalJob`` and defines three methods:
 ``execute()`` (scripts, background mode, where Blender never calls ``invoke``/``modal``) drains
 the generator; ``invoke()`` in the UI steps it from a timer for ``STEP_SECONDS`` per event with a
 progress bar, and Esc closes it before ``_finish`` so the scene stays as it was. The job itself
-touches bpy only in ``_prepare`` and ``_finish``, on the main thread.
+touches bpy only in ``_prepare`` and ``_finish``, on the main thread. While the kernels' warm-up
+still compiles, ``invoke()`` first waits for it (``warm_up.WaitsForKernels``): ``_prepare``
+already builds surfaces, which runs kernels.
 """
 
 import time
 
+from .warm_up import WaitsForKernels
+
 STEP_SECONDS = 0.05  # work per modal timer event, so the UI stays responsive
 
 
-class ModalJob:
+class ModalJob(WaitsForKernels):
     job_label = "Job"  # used in the cancel message
 
     def _start(self, context):
@@ -41,7 +45,9 @@ class ModalJob:
         self._finish(context, job, time.perf_counter() - start)
         return {"FINISHED"}
 
-    def invoke(self, context, event):
+    def _when_ready(self, context, event, in_modal):
+        """``invoke()`` once no warm-up is running; ``in_modal``: called from the wait's ``modal()``,
+        whose handler then steps the job."""
         if context.window is None:  # no UI to step in (background): do it all now
             return self.execute(context)
         self._job = self._start(context)
@@ -52,7 +58,8 @@ class ModalJob:
         wm = context.window_manager
         wm.progress_begin(0, 1000)
         self._timer = wm.event_timer_add(0.01, window=context.window)
-        wm.modal_handler_add(self)
+        if not in_modal:
+            wm.modal_handler_add(self)
         return {"RUNNING_MODAL"}
 
     def _end(self, context):
@@ -61,7 +68,7 @@ class ModalJob:
         wm.progress_end()
         self._gen.close()
 
-    def modal(self, context, event):
+    def _modal_ready(self, context, event):
         if event.type == "ESC":
             self._end(context)
             self.report({"WARNING"}, f"{self.job_label} cancelled; nothing changed")

@@ -24,7 +24,7 @@ from bpy.props import BoolProperty, FloatProperty, IntProperty, PointerProperty,
 
 from ..core.face.crop import DEFAULT_ELLIPSE  # numpy-only modules: cheap at registration
 from ..core.face.frame import DEFAULT_TILT_DEG
-from . import inputs, panel
+from . import inputs, panel, warm_up
 
 CANONICAL_MATRIX = "fr_canonical_matrix"
 RESIDUAL = "fr_symmetry_residual"
@@ -148,7 +148,7 @@ def alignment_world_to_local(obj):
     return rigid.from_matrix4(np.linalg.inv(bridge.world_matrix(obj)))
 
 
-class _EachSelectedFace(inputs.ObjectModeOperator):
+class _EachSelectedFace(warm_up.WaitsForKernels, inputs.ObjectModeOperator):
     """Align Face and Crop Face share this: Object Mode, every selected face mesh, all or nothing
     (each mesh is planned first; a mesh that fails cancels the whole with the scene unchanged)."""
 

@@ -20,7 +20,7 @@ wrong or the probe has no overlap with the reference (no iteration brings it wit
 import bpy
 from bpy.props import BoolProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import icp_settings, inputs, panel
+from . import icp_settings, inputs, panel, warm_up
 from .icp_settings import IcpSettings
 
 DEPTH_COLOR_PERCENTILE = 99.0
@@ -46,7 +46,7 @@ def _settings(context):
     return context.scene.facerecon_match
 
 
-class FACERECON_OT_match_faces(inputs.ObjectModeOperator, bpy.types.Operator):
+class FACERECON_OT_match_faces(warm_up.WaitsForKernels, inputs.ObjectModeOperator, bpy.types.Operator):
     """Match the selected probe mesh onto the active reference mesh by partial ICP"""
 
     bl_idname = "facerecon.match_faces"
