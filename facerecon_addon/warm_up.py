@@ -3,8 +3,10 @@
 After an install or an upgrade the kernels (``core/jit.py``) compile at their first call, about
 14 s in all: the first Match / Identify / Align would freeze the UI that long. ``start()`` (called
 by ``register()``) runs ``core.warm_up`` in a child process of Blender's own Python
-(``sys.executable``: the bundled ``python3.x`` of a Blender build, the interpreter itself with the
-bpy module) so the operators later load the kernels from the cache (about 0.3 s) instead.
+(``sys.executable`` with ``bpy.app.python_args``, ``-I``, as Blender's own extension manager starts
+``blender_ext.py``: the bundled ``python3.x`` of a Blender build, since 2.92 no longer the Blender
+binary; the venv's interpreter with the bpy module) so the operators later load the kernels from
+the cache (about 0.3 s) instead.
 
 - A process, not a thread: numba's compiler is Python code that holds the GIL (a thread would make
   the UI stutter for the whole compile, and an operator started meanwhile would wait on numba's
@@ -87,11 +89,14 @@ def start(python=None):
     _why = _reason_not_to_start() if python is None else None
     if _why is not None:
         return
+    import bpy
+
     name, folder = _package()
     flags = getattr(subprocess, "CREATE_NO_WINDOW", 0) | getattr(subprocess, "BELOW_NORMAL_PRIORITY_CLASS", 0)
+    command = [python or sys.executable, *bpy.app.python_args, "-c", CHILD, name, folder, os.pathsep.join(sys.path)]
     _log = tempfile.TemporaryFile()
     try:
-        _child = subprocess.Popen([python or sys.executable, "-I", "-c", CHILD, name, folder, os.pathsep.join(sys.path)],
+        _child = subprocess.Popen(command,
                                   stdin=subprocess.DEVNULL, stdout=_log, stderr=subprocess.STDOUT,
                                   creationflags=flags)
     except OSError as exc:
@@ -167,14 +172,23 @@ class WaitsForKernels:
     stays live, ``WAITING`` in the status bar, Esc cancels), then calls ``self._when_ready(context,
     event, in_modal)``; ``modal()`` passes the events of the operator's own modal work to
     ``self._modal_ready(context, event)``. Without a window (background) or a running child it
-    goes straight on."""
+    goes straight on, with the wait cursor when no warm-up finished (failed, off: the kernels may
+    compile now)."""
 
     _wait_timer = None
 
     def invoke(self, context, event):
         self._wait_timer = None
-        if context.window is None or not running():
+        if context.window is None:
             return self._when_ready(context, event, False)
+        if not running():
+            if state() == "done":
+                return self._when_ready(context, event, False)
+            context.window.cursor_modal_set("WAIT")  # no warm-up done: this run may compile
+            try:
+                return self._when_ready(context, event, False)
+            finally:
+                context.window.cursor_modal_restore()
         wm = context.window_manager
         self._wait_timer = wm.event_timer_add(0.2, window=context.window)
         wm.modal_handler_add(self)

@@ -7,8 +7,9 @@ folder there, so every kernel is new to this process and the disk. ``--warm-up``
 its warm-up child (``FACERECON_WARM_UP=1``; off by default in background mode) and the script
 waits for it before the operators run (``--no-wait``: they run at once, beside it). Then Match
 Faces, Identify (two gallery faces), Align Face and Recover Deformation, each timed, and which kernels this process
-compiled or loaded from the cache. Last, the warm-up is started again and the add-on disabled,
-to show unregister ends the child. Used by tests/blender/test_warm_up.py and benchmarks/first_use.py.
+compiled or loaded from the cache. With ``--warm-up`` the child then runs once more (as at the
+next Blender start: it only loads the cache). Last, the warm-up is started again and the add-on
+disabled at once, to show unregister ends the child. Used by tests/blender/test_warm_up.py and benchmarks/first_use.py.
 """
 
 import argparse
@@ -100,7 +101,16 @@ out["compiled"] = {n: [str(sig) for sig in k.stats.cache_misses] for n, k in sor
 out["loaded"] = sorted(n for n, k in kernels.items() if k.stats.cache_hits)
 out["index_files_after"] = index_files()
 
-# unregister ends a running child: start one (it only loads the cache now) and disable at once
+# the next Blender start, nothing changed: the child only loads the cache
+if args.warm_up:
+    cpu0, start = children_cpu(), time.perf_counter()
+    warm.start(python=sys.executable)
+    out["rewarm_state"] = warm.wait(900)
+    out["rewarm_wall_s"] = round(time.perf_counter() - start, 2)
+    out["rewarm_cpu_s"] = round(children_cpu() - cpu0, 2)
+    out["rewarm_output"] = warm.output()
+
+# unregister ends a running child: start one and disable at once
 warm.start(python=sys.executable)
 child, out["restarted"] = warm._child, warm.running()
 addon_utils.disable(PACKAGE, default_set=True)

@@ -73,3 +73,62 @@ def uninstall_extension():
     repo = next(r for r in bpy.context.preferences.extensions.repos if r.module == REPO)
     result = bpy.ops.extensions.package_uninstall(repo_directory=repo.directory, pkg_id=EXTENSION_ID)
     assert result == {"FINISHED"}, result
+
+
+# ---- stand-ins for the UI objects a modal operator touches (background mode never runs modal())
+
+class StandInWindowManager:
+    def __init__(self):
+        self.progress = []
+        self.ended = False
+        self.timers, self.handlers = [], []  # the live timers, the operators given modal handlers
+
+    def progress_begin(self, a, b):
+        pass
+
+    def progress_update(self, value):
+        self.progress.append(value)
+
+    def progress_end(self):
+        self.ended = True
+
+    def event_timer_add(self, step, window=None):
+        self.timers.append(object())
+        return self.timers[-1]
+
+    def event_timer_remove(self, timer):
+        self.timers.remove(timer)
+
+    def modal_handler_add(self, op):
+        self.handlers.append(op)
+
+
+class StandInWorkspace:
+    def __init__(self):
+        self.status = []
+
+    def status_text_set(self, text):
+        self.status.append(text)
+
+
+class StandInWindow:
+    def __init__(self):
+        self.cursors = []  # the modal cursors set and not restored
+
+    def cursor_modal_set(self, cursor):
+        self.cursors.append(cursor)
+
+    def cursor_modal_restore(self):
+        self.cursors.pop()
+
+
+class StandInContext:
+    def __init__(self):
+        self.window = StandInWindow()
+        self.window_manager = StandInWindowManager()
+        self.workspace = StandInWorkspace()
+
+
+class StandInEvent:
+    def __init__(self, kind):
+        self.type = kind

@@ -8,7 +8,7 @@ import bpy
 import numpy as np
 import pytest
 
-from helpers import PACKAGE, modules, scene_state, select
+from helpers import PACKAGE, StandInContext, StandInEvent, modules, scene_state, select
 
 
 @pytest.fixture
@@ -178,41 +178,6 @@ def test_script_bad_input_exits_2(tmp_path):
 
 # ---- the modal stepping (the UI path, which background mode never takes), with stand-in objects
 
-class _WindowManager:
-    def __init__(self):
-        self.progress = []
-        self.ended = False
-
-    def progress_begin(self, a, b):
-        pass
-
-    def progress_update(self, value):
-        self.progress.append(value)
-
-    def progress_end(self):
-        self.ended = True
-
-    def event_timer_add(self, step, window=None):
-        return "timer"
-
-    def event_timer_remove(self, timer):
-        pass
-
-    def modal_handler_add(self, op):
-        pass
-
-
-class _Context:
-    def __init__(self):
-        self.window = "window"
-        self.window_manager = _WindowManager()
-
-
-class _Event:
-    def __init__(self, kind):
-        self.type = kind
-
-
 def _job_operator(fr, fail_at=None):
     modal_job = importlib.import_module(f"{PACKAGE}.facerecon_addon.modal_job")
 
@@ -241,30 +206,30 @@ def _job_operator(fr, fail_at=None):
 
 
 def test_modal_job_steps_reports_progress_and_finishes(fr):
-    op, ctx = _job_operator(fr), _Context()
-    assert op.invoke(ctx, _Event("NONE")) == {"RUNNING_MODAL"}
-    assert op.modal(ctx, _Event("MOUSEMOVE")) == {"PASS_THROUGH"}
+    op, ctx = _job_operator(fr), StandInContext()
+    assert op.invoke(ctx, StandInEvent("NONE")) == {"RUNNING_MODAL"}
+    assert op.modal(ctx, StandInEvent("MOUSEMOVE")) == {"PASS_THROUGH"}
     state = {"RUNNING_MODAL"}
     while state == {"RUNNING_MODAL"}:
-        state = op.modal(ctx, _Event("TIMER"))
+        state = op.modal(ctx, StandInEvent("TIMER"))
     assert state == {"FINISHED"} and op.finished == 4
     assert ctx.window_manager.progress[-1] == 1000 and ctx.window_manager.ended
 
 
 def test_modal_job_escape_cancels_before_finishing(fr):
-    op, ctx = _job_operator(fr), _Context()
-    op.invoke(ctx, _Event("NONE"))
-    assert op.modal(ctx, _Event("ESC")) == {"CANCELLED"}
+    op, ctx = _job_operator(fr), StandInContext()
+    op.invoke(ctx, StandInEvent("NONE"))
+    assert op.modal(ctx, StandInEvent("ESC")) == {"CANCELLED"}
     assert op.finished is None and ctx.window_manager.ended
     assert "cancelled" in op.reports[-1][1]
-    failing, ctx = _job_operator(fr, fail_at=2), _Context()
-    failing.invoke(ctx, _Event("NONE"))
+    failing, ctx = _job_operator(fr, fail_at=2), StandInContext()
+    failing.invoke(ctx, StandInEvent("NONE"))
     state = {"RUNNING_MODAL"}
     while state == {"RUNNING_MODAL"}:
-        state = failing.modal(ctx, _Event("TIMER"))
+        state = failing.modal(ctx, StandInEvent("TIMER"))
     assert state == {"CANCELLED"} and failing.reports[-1] == ({"ERROR"}, "bad step")
-    assert failing.execute(_Context()) == {"CANCELLED"}
-    assert _job_operator(fr).execute(_Context()) == {"FINISHED"}
+    assert failing.execute(StandInContext()) == {"CANCELLED"}
+    assert _job_operator(fr).execute(StandInContext()) == {"FINISHED"}
 
 
 def test_script_refuses_nan_parameters_and_scans_of_one_name_before_any_work(tmp_path, core):
