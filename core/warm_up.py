@@ -9,8 +9,9 @@ signatures are the ones real calls use. The Blender add-on runs it in a child pr
 enabled (``facerecon_addon/warm_up.py``); from a shell: ``python scripts/warm_up.py``.
 
 ``kernels()`` lists every kernel of the imported ``core`` modules; ``run()`` first imports every
-module whose source defines one (``kernel_modules()``) and afterwards checks that each got a compiled signature, so a kernel added to ``core`` that
-these calls do not reach is reported rather than left to compile at its first use.
+module whose source defines one (``kernel_modules()``) and afterwards checks that each was called
+or is named by one that was, so a kernel added to ``core`` that these calls do not reach is
+reported rather than left to compile at its first use.
 """
 
 import importlib
@@ -20,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 
 def kernels() -> dict:
     """``{"module.function": dispatcher}`` of every numba kernel in the imported ``core`` modules."""

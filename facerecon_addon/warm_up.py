@@ -13,9 +13,10 @@ the cache (about 0.3 s) instead.
   compiler lock anyway); a process runs beside Blender at a lower priority, can be ended at
   ``unregister()`` and needs nothing joined at exit.
 - The same cache: numba keys a kernel by its source file's path and stamp, its name, line, type
-  signature and CPU, not by the module name, so the child loads the very files Blender imported
-  (the package folder, under the package's own name) with Blender's ``sys.path`` (the extension's
-  bundled wheels) and its environment (``NUMBA_CACHE_DIR``).
+  signature and CPU (the cache folder follows the file's path), so the child loads the very files
+  Blender imported (the package folder; under the package's own name too, so whatever numba records
+  by module name matches) with Blender's ``sys.path`` (the extension's bundled wheels) and its
+  environment (``NUMBA_CACHE_DIR``).
 - Not in background mode (``blender --background``, the bpy module): a batch script compiles what
   it uses, and a child would only take a core from it. ``FACERECON_WARM_UP=1`` starts it there too
   (the tests), ``=0`` never.
@@ -30,7 +31,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 
 ENV = "FACERECON_WARM_UP"
 WAITING = "FaceRecon: compiling its kernels for their first use after an install (once, about 15 s); Esc cancels"
@@ -60,7 +60,6 @@ sys.exit(importlib.import_module(name + ".core.warm_up").main())
 _child = None  # the running or finished subprocess.Popen
 _log = None  # its stdout + stderr (a temporary file)
 _why = "not started"  # state() when there is no child
-_started = 0.0
 
 
 def _package():
@@ -83,8 +82,9 @@ def _reason_not_to_start():
 
 
 def start(python=None):
-    """Start the child (``python``: another interpreter, for tests), unless ``_reason_not_to_start``."""
-    global _child, _log, _why, _started
+    """Start the child, unless ``_reason_not_to_start``; ``python``: that interpreter instead of
+    ``sys.executable``, started in any mode (tests)."""
+    global _child, _log, _why
     stop()
     _why = _reason_not_to_start() if python is None else None
     if _why is not None:
@@ -102,8 +102,6 @@ def start(python=None):
     except OSError as exc:
         _why = f"failed to start: {exc}"
         _close_log()
-        return
-    _started = time.monotonic()
 
 
 def running() -> bool:
