@@ -10,10 +10,13 @@ scans of one person.
 E is reported as an RMS in millimetres, ``sqrt(mean(d_kept^2))``: the square root of the paper's
 eq. (1), so rankings by it are the paper's.
 
-Steps: ``"point_to_plane"`` (default), a Gauss-Newton step on the point-to-surface distance
-(each kept pair's residual is measured along ``(q - c) / |q - c|``, the gradient of the distance
-to the surface, which is the face normal when ``c`` is inside a triangle); ``"point_to_point"``,
-the paper's closed-form least-squares step (Kabsch) onto the closest points.
+Steps: ``"point_to_plane"`` (default), a Gauss-Newton step on the distance to the surface, each
+pair's residual measured on the Phong tessellation (Boubekeur & Alexa 2008) of its closest point's
+triangle, along the interpolated vertex normal (``_phong_step_pairs``: a scan's triangles are
+chords of the face, and exact point-to-chord residuals shift the fixed point by their systematic
+offsets), the pairs that steer ranked by that residual; pairs beyond the border or far off keep the
+exact residual along ``(q - c) / |q - c|``. ``"point_to_point"``, the paper's closed-form
+least-squares step (Kabsch) onto the closest points.
 
 Automatic overlap (``p_rate="auto"``): each iteration keeps the fraction ``xi`` that minimises
 ``e(xi) / xi^(1 + lambda)`` with ``e`` the trimmed mean squared distance and ``lambda = 2``
@@ -90,7 +93,7 @@ from ..geometry.mesh import as_points
 from ..geometry.surface import Surface
 from .plane_kernel import normal_equations as _normal_equations, plane_distances as _plane_distances
 from .plane_kernel import plane_motion as _plane_motion, steering as _steering_pairs, surface_pairs as _surface_pairs
-from .plane_kernel import tangent_planes as _tangent_planes, vertex_pairs as _vertex_pairs
+from .plane_kernel import phong_pairs as _phong_pairs, tangent_planes as _tangent_planes, vertex_pairs as _vertex_pairs
 from .point_order import order_free
 from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, trimmed_rms
 
@@ -110,6 +113,7 @@ _MAX_RATIO = 0.95  # ... when the second is shorter than this x the first
 _MAX_JUMP = 4.0  # an extrapolation moves at most this x the last step
 _PLANE_ROUNDS = 4  # re-trims on the tangent planes after a step (see _plane_steps)
 _TURNED_COS = -0.9  # a step this opposed to the one before turns the probe back (a cycle, see _cycling)
+_PHONG_ALPHA = 0.75  # Phong tessellation's shape factor (Boubekeur & Alexa's default; see _phong_step_pairs)
 
 
 @dataclass(frozen=True)
@@ -270,10 +274,14 @@ def partial_icp(
             break
         normals, beyond = _surface_pairs(q, closest, dist, tri, surface.face_normals, surface.on_border(tri, v, w),
                                          sideways)
-        pairs = _steering(kept, dist, beyond, surface.cover)
-        d_rot, d_trans = step_from(q, closest, dist, normals, pairs)
+        foot, residual, ranked = closest, dist, kept
+        if step == "point_to_plane":  # the step's residuals on the Phong patches: see _phong_step_pairs
+            foot, residual, normals, ranked = _phong_step_pairs(q, closest, dist, tri, v, w, normals, beyond, kept,
+                                                                surface)
+        pairs = _steering(ranked, residual, beyond, surface.cover)
+        d_rot, d_trans = step_from(q, foot, residual, normals, pairs)
         if step == "point_to_plane" and warm is not None:  # re-trims: see the module docstring
-            d_rot, d_trans = _plane_steps(q, closest, dist, normals, beyond, kept, select, surface.cover,
+            d_rot, d_trans = _plane_steps(q, foot, residual, normals, beyond, ranked, select, surface.cover,
                                           d_rot, d_trans)
         now = rigid.apply(centre, rotation, translation)
         parts = _step_parts(d_rot, d_trans, now)
@@ -318,6 +326,27 @@ def _plane_steps(q, closest, dist, face_normals, beyond, kept, select, cover, d_
         r2, t2 = _point_to_plane_step(moved, on_plane, d, across, pairs)
         d_rot, d_trans = rigid.compose(r2, t2, d_rot, d_trans)
     return d_rot, d_trans
+
+
+def _phong_step_pairs(q, closest, dist, tri, v, w, normals, beyond, kept, surface):
+    """``(foot, residual, direction, ranked)``: the pairs a point-to-plane step solves. Each residual
+    is measured on the Phong tessellation of its closest point's triangle (``plane_kernel.phong_pairs``,
+    shape factor ``_PHONG_ALPHA``), along the interpolated vertex normal: a scan's flat triangles are
+    chords of the face, inside it where it bulges and outside where it dips (by up to about a tenth
+    of a millimetre at 1.5 mm spacing), and the steps' fixed point follows those systematic offsets
+    (0.005-0.01 deg of rotation on a 20k-point scan scene, about the noise's own share); the
+    patch through the corners along their normals follows the face more closely. Pairs beyond
+    the border (``beyond``) or farther than ``_NEAR`` x cover keep their exact residual. ``ranked``:
+    as many pairs as ``kept`` (the trimming of the exact distances), the ones with the smallest
+    step residuals (a trimming of exact distances would prefer, among the chords' offsets, the
+    pairs whose noise cancels them, and bring the offsets back). E and the kept pairs are not
+    touched."""
+    exact = beyond | (dist > _NEAR * surface.cover)
+    foot, residual, direction = _phong_pairs(q, closest, dist, tri, v, w, surface.faces, surface.vertices,
+                                             surface.vertex_normals, normals, exact, _PHONG_ALPHA)
+    count = len(kept)
+    ranked = kept if count == len(q) else np.argpartition(residual, count - 1)[:count]
+    return foot, residual, direction, ranked
 
 
 def _cycling(history, motions, tolerance) -> bool:

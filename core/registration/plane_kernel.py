@@ -225,3 +225,45 @@ def steering(kept, dist, border, near, floor, sigmas):
             close[found] = inner[m]
             found += 1
     return close[:found] if found >= 3 else inner[:count]
+
+
+@kernel
+def phong_pairs(q, closest, dist, tri, v, w, faces, vertices, vertex_normals, fallback, exact, alpha):
+    """``(foot (N, 3), residual (N,), direction (N, 3))``: each point's step residual measured on
+    the Phong tessellation of its closest point's triangle (Boubekeur & Alexa 2008, shape factor
+    ``alpha``). The closest point at barycentric ``(1 - v - w, v, w)`` of triangle ``tri`` is moved
+    by ``alpha`` x the weighted sum of its offsets to the corners' tangent planes (the patch through
+    the corners that meets their ``vertex_normals`` there), the direction is the interpolated
+    vertex normal, the residual the point's distance to the patch's plane there and the foot the
+    point moved onto that plane. Where ``exact`` is True (or the interpolated normal vanishes):
+    the closest point, ``dist`` and ``fallback`` unchanged."""
+    n = q.shape[0]
+    foot = np.empty((n, 3))
+    residual = np.empty(n)
+    direction = np.empty((n, 3))
+    for i in range(n):
+        cx, cy, cz = closest[i, 0], closest[i, 1], closest[i, 2]
+        t = tri[i]
+        ox = oy = oz = 0.0  # the patch's offset from the flat triangle
+        mx = my = mz = 0.0  # the interpolated normal
+        if not exact[i]:
+            for k in range(3):
+                weight = 1.0 - v[i] - w[i] if k == 0 else (v[i] if k == 1 else w[i])
+                j = faces[t, k]
+                nx, ny, nz = vertex_normals[j, 0], vertex_normals[j, 1], vertex_normals[j, 2]
+                h = weight * ((cx - vertices[j, 0]) * nx + (cy - vertices[j, 1]) * ny + (cz - vertices[j, 2]) * nz)
+                ox, oy, oz = ox - h * nx, oy - h * ny, oz - h * nz
+                mx, my, mz = mx + weight * nx, my + weight * ny, mz + weight * nz
+        length = np.sqrt(mx * mx + my * my + mz * mz)
+        if exact[i] or not length > 1e-12:
+            foot[i, 0], foot[i, 1], foot[i, 2] = cx, cy, cz
+            residual[i] = dist[i]
+            direction[i, 0], direction[i, 1], direction[i, 2] = fallback[i, 0], fallback[i, 1], fallback[i, 2]
+            continue
+        mx, my, mz = mx / length, my / length, mz / length
+        px, py, pz = cx + alpha * ox, cy + alpha * oy, cz + alpha * oz
+        r = (q[i, 0] - px) * mx + (q[i, 1] - py) * my + (q[i, 2] - pz) * mz
+        foot[i, 0], foot[i, 1], foot[i, 2] = q[i, 0] - r * mx, q[i, 1] - r * my, q[i, 2] - r * mz
+        residual[i] = abs(r)
+        direction[i, 0], direction[i, 1], direction[i, 2] = mx, my, mz
+    return foot, residual, direction

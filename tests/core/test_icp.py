@@ -181,6 +181,31 @@ def test_a_probe_covering_more_than_the_reference_is_not_dragged_by_its_border(w
     assert result.rms == pytest.approx(float(np.sqrt(np.mean(result.distances[result.kept] ** 2))))
 
 
+@pytest.fixture(scope="module")
+def chord_case():
+    """A coarse reference (a 300-vertex face: its flat triangles are chords of the face, 0.3 mm
+    RMS off it) and 2600 points sampled on the smooth face (a 20k-vertex mesh of it), no noise,
+    where the reference covers them."""
+    coarse, fine = synthetic_face(n_vertices=300), synthetic_face(n_vertices=20000)
+    ref = Surface(coarse.vertices, coarse.faces)
+    points = sample_surface(fine.vertices, fine.faces, 3000, np.random.default_rng(3))[0]
+    points = points[ref.closest_points(points)[1] < 1.0]
+    return moved_away(points), ref
+
+
+@pytest.mark.parametrize("p_rate", [1.0, 0.8, "auto"])
+def test_the_chords_of_a_coarse_reference_do_not_shift_the_pose(chord_case, p_rate):
+    # the point-to-plane steps measure on the Phong patches through the corners: exact
+    # point-to-chord residuals left the pose 0.15-0.25 mm and up to 0.05 deg off here
+    probe, ref = chord_case
+    result = partial_icp(probe, ref, p_rate=p_rate)
+    rot, trans = errors(result)
+    assert rot < 0.025 and trans < 0.1, (rot, trans)
+    # E and the distances stay the exact ones to the flat triangles
+    np.testing.assert_allclose(result.distances, ref.closest_points(result.transform(probe))[1], atol=1e-9)
+    assert result.rms == pytest.approx(float(np.sqrt(np.mean(result.distances[result.kept] ** 2))))
+
+
 def test_a_probe_overlapping_nothing_is_decided_early(face, surface):
     """A sphere around the face (within reach of its box, so it is iterated): reported as no
     overlap after a few steps rather than after every allowed one."""

@@ -6,8 +6,8 @@ from scipy.spatial import cKDTree
 
 from facerecon.core.geometry.surface import Surface
 from facerecon.core.geometry import rigid
-from facerecon.core.registration.plane_kernel import (normal_equations, plane_distances, plane_motion, steering,
-                                                      surface_pairs, tangent_planes, vertex_pairs)
+from facerecon.core.registration.plane_kernel import (normal_equations, phong_pairs, plane_distances, plane_motion,
+                                                      steering, surface_pairs, tangent_planes, vertex_pairs)
 from helpers import lat_long_sphere
 
 
@@ -112,6 +112,56 @@ def test_tangent_planes_and_the_distances_of_moved_points_to_them():
     np.testing.assert_array_equal(d, np.abs(signed))
     np.testing.assert_array_equal(foot, moved - signed[:, None] * across)
     np.testing.assert_allclose(np.einsum("ij,ij->i", foot - closest, across), 0.0, atol=1e-10)  # on the plane
+
+
+def test_phong_pairs_follow_the_curved_surface_through_the_corners():
+    # a coarse sphere: its flat triangles are chords, up to ~0.4 mm inside the true sphere
+    v, f = lat_long_sphere(radius=80.0, n=30, polar=np.pi / 2)
+    s = Surface(v, f)
+    rng = np.random.default_rng(4)
+    direction = v[rng.integers(len(v), size=600)] + rng.normal(scale=4.0, size=(600, 3))
+    q = 80.0 * direction / np.linalg.norm(direction, axis=1)[:, None]  # on the true sphere
+    q[:50] *= 1.0 + rng.uniform(-0.01, 0.01, size=(50, 1))  # off it by up to 0.8 mm
+    closest, dist, tri, bv, bw = s.walker().closest_points(q)
+    closest, dist, tri = s.closest_points(q, hint=tri)
+    bv, bw = _barycentric(s, tri, closest)
+    exact = np.zeros(600, dtype=bool)
+    exact[-30:] = True
+    fallback = s.face_normals[tri]
+    foot, residual, direction = phong_pairs(q, closest, dist, tri, bv, bw, s.faces, s.vertices, s.vertex_normals,
+                                            fallback, exact, 0.75)
+    # the plain formula: the closest point moved by 0.75 x the weighted offsets to the corners' tangent planes
+    weights = np.stack([1.0 - bv - bw, bv, bw], axis=1)
+    corners, normals = s.vertices[s.faces[tri]], s.vertex_normals[s.faces[tri]]
+    heights = np.einsum("ikj,ikj->ik", closest[:, None] - corners, normals) * weights
+    patch = closest - 0.75 * np.einsum("ik,ikj->ij", heights, normals)
+    n = np.einsum("ik,ikj->ij", weights, normals)
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    r = np.einsum("ij,ij->i", q - patch, n)
+    np.testing.assert_allclose(residual[:-30], np.abs(r)[:-30], atol=1e-12)
+    np.testing.assert_allclose(direction[:-30], n[:-30], atol=1e-12)
+    np.testing.assert_allclose(foot[:-30], (q - r[:, None] * n)[:-30], atol=1e-12)
+    # flagged pairs keep the exact pair
+    assert np.array_equal(foot[-30:], closest[-30:]) and np.array_equal(residual[-30:], dist[-30:])
+    assert np.array_equal(direction[-30:], fallback[-30:])
+    # on the true sphere the patch is about twice as near as the chords; off it, the offset
+    true_gap = np.abs(np.linalg.norm(q, axis=1) - 80.0)
+    inside = ~s.on_border(tri, bv, bw)  # (beyond the cap's rim the residual is not the gap)
+    on = inside & (np.arange(600) >= 50) & ~exact
+    off = inside & (np.arange(600) < 50)
+    assert on.sum() > 400 and off.sum() > 30
+    assert np.median(residual[on]) < 0.6 * np.median(dist[on])
+    np.testing.assert_allclose(residual[off], true_gap[off], atol=0.1)
+    assert np.abs(residual[off] - true_gap[off]).mean() < np.abs(dist[off] - true_gap[off]).mean()
+
+
+def _barycentric(s, tri, x):
+    a, b, c = (s.vertices[s.faces[tri, k]] for k in range(3))
+    e1, e2, d = b - a, c - a, x - a
+    d11, d12, d22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+    d1, d2 = (d * e1).sum(1), (d * e2).sum(1)
+    den = d11 * d22 - d12 * d12
+    return (d22 * d1 - d12 * d2) / den, (d11 * d2 - d12 * d1) / den
 
 
 def _reference_steering(kept, dist, border, near, floor, sigmas):
