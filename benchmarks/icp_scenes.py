@@ -54,6 +54,9 @@ class Scene:
     rotation: np.ndarray
     translation: np.ndarray
     p_rate: float  # the fixed p-rate below 1 for this scene: about its overlap (0.8 clean, 0.7 partial)
+    on_face: np.ndarray = None  # (N, 3) the probe's points at the true pose before the noise (outliers lifted)
+    face_normals: np.ndarray = None  # (N, 3) the model face's normal under each of them
+    outlier: np.ndarray = None  # (N,) bool: lifted off the face
 
 
 _models: dict = {}
@@ -81,7 +84,7 @@ def make_scene(kind: str, size: int, split: str, index: int) -> Scene:
                        np.zeros(3))
     rv, rf = range_scan(v, f, view_direction=view, spacing=SPACING)
     points, tri = sample_surface(v, f, size if kind == "clean" else int(size * 1.4), rng)
-    p_rate = 0.8
+    p_rate, n_out = 0.8, 0
     if kind == "partial":
         side = -np.sign(spec["yaw"])  # the far cheek, which the scan has only in part
         keep = ~(side * rv[rf].max(axis=1)[:, 0] > CHEEK)
@@ -92,9 +95,13 @@ def make_scene(kind: str, size: int, split: str, index: int) -> Scene:
         normals = vertex_normals(v, f)[f[tri[:n_out], 0]]
         points[:n_out] += normals * rng.uniform(5.0, 25.0, size=(n_out, 1))
         p_rate = 0.7
+    outlier = np.arange(len(points)) < n_out
+    on_face = points
     points = points + rng.normal(scale=NOISE, size=points.shape)
     r_true = rigid.rotation_about_axis(rng.normal(size=3), START_DEG)
     direction = rng.normal(size=3)
     t_true = START_MM * direction / np.linalg.norm(direction)
     probe = rigid.apply(points, *rigid.invert(r_true, t_true))
-    return Scene(f"{kind} {split} {spec['model']} seed {seed}", probe, (rv, rf), r_true, t_true, p_rate)
+    cross = np.cross(v[f[tri, 1]] - v[f[tri, 0]], v[f[tri, 2]] - v[f[tri, 0]])
+    return Scene(f"{kind} {split} {spec['model']} seed {seed}", probe, (rv, rf), r_true, t_true, p_rate,
+                 on_face, cross / np.linalg.norm(cross, axis=1)[:, None], outlier)
