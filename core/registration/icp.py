@@ -15,10 +15,11 @@ pair's residual measured on the Phong tessellation (Boubekeur & Alexa 2008) of i
 triangle, along the interpolated vertex normal (``_phong_step_pairs``: a scan's triangles are
 chords of the face, and exact point-to-chord residuals shift the fixed point by their systematic
 offsets), the pairs that steer ranked by that residual; pairs beyond the border or far off keep the
-exact residual along ``(q - c) / |q - c|``, and so do all pairs while fewer than half are kept
-(``_PHONG_KEPT``: there the kept pairs are the nearest few, the chords' offsets would rank them more
-than the noise does, and the pose stays E's minimum, the paper's score). ``"point_to_point"``, the
-paper's closed-form least-squares step (Kabsch) onto the closest points.
+exact residual along ``(q - c) / |q - c|``, and so do all pairs unless more than half are kept
+(``_PHONG_KEPT``; so at p <= 0.5, recognition's default included: the kept pairs are the nearest
+ones, the chords' offsets would rank them more than the noise does, and the pose stays E's
+minimum, the paper's score). ``"point_to_point"``, the paper's closed-form least-squares step
+(Kabsch) onto the closest points.
 
 Automatic overlap (``p_rate="auto"``): each iteration keeps the fraction ``xi`` that minimises
 ``e(xi) / xi^(1 + lambda)`` with ``e`` the trimmed mean squared distance and ``lambda = 2``
@@ -115,7 +116,7 @@ _MAX_RATIO = 0.95  # ... when the second is shorter than this x the first
 _MAX_JUMP = 4.0  # an extrapolation moves at most this x the last step
 _PLANE_ROUNDS = 4  # re-trims on the tangent planes after a step (see _plane_steps)
 _TURNED_COS = -0.9  # a step this opposed to the one before turns the probe back (a cycle, see _cycling)
-_PHONG_KEPT = 0.5  # point-to-plane steps measure on Phong patches while this fraction is kept (see _phong_step_pairs)
+_PHONG_KEPT = 0.5  # point-to-plane steps measure on Phong patches while more than this fraction is kept
 _PHONG_ALPHA = 0.75  # Phong tessellation's shape factor (Boubekeur & Alexa's default; see _phong_step_pairs)
 
 
@@ -248,6 +249,7 @@ def partial_icp(
     # the coarse steps' last vertices start the walk when they ran on every point
     start = nearest if subset is not None and len(subset) == n else None
     accelerator = _Accelerator(radius)
+    phong_from = kept_count(_PHONG_KEPT, n)  # more kept pairs than this: Phong steps
     history = []
     motions = []  # the steps as 6-vectors (_motion), for the cycle test
     status = "max_iterations"
@@ -278,7 +280,7 @@ def partial_icp(
         normals, beyond = _surface_pairs(q, closest, dist, tri, surface.face_normals, surface.on_border(tri, v, w),
                                          sideways)
         foot, residual, ranked = closest, dist, kept
-        if step == "point_to_plane" and len(kept) >= _PHONG_KEPT * n:  # see _phong_step_pairs
+        if step == "point_to_plane" and len(kept) > phong_from:  # see _phong_step_pairs
             foot, residual, normals, ranked = _phong_step_pairs(q, closest, dist, tri, v, w, normals, beyond, kept,
                                                                 surface)
         pairs = _steering(ranked, residual, beyond, surface.cover)
@@ -343,7 +345,7 @@ def _phong_step_pairs(q, closest, dist, tri, v, w, normals, beyond, kept, surfac
     as many pairs as ``kept`` (the trimming of the exact distances), the ones with the smallest
     step residuals (a trimming of exact distances would prefer, among the chords' offsets, the
     pairs whose noise cancels them, and bring the offsets back). E and the kept pairs are not
-    touched. Used while at least ``_PHONG_KEPT`` of the pairs are kept (module docstring): on the
+    touched. Used while more than ``_PHONG_KEPT`` of the pairs are kept (module docstring): on the
     p-rate sweep's ICT scans, Phong steps at p <= 0.4 lowered the nearest impostor's E over the
     genuine one's by 3-10 % and took up to 50 % more warm-started steps (p = 0.05)."""
     exact = beyond | (dist > _NEAR * surface.cover)

@@ -206,17 +206,18 @@ def test_the_chords_of_a_coarse_reference_do_not_shift_the_pose(chord_case, p_ra
     assert result.rms == pytest.approx(float(np.sqrt(np.mean(result.distances[result.kept] ** 2))))
 
 
-def test_below_half_the_pairs_kept_the_steps_are_the_exact_ones(chord_case, monkeypatch):
-    # at low p-rates the pose stays E's own minimum (the paper's score): the same as with Phong
-    # steps switched off, and not the same as with them on
+@pytest.mark.parametrize("p_rate", [0.3, 0.5])
+def test_up_to_half_the_pairs_kept_the_steps_are_the_exact_ones(chord_case, monkeypatch, p_rate):
+    # at low p-rates (recognition's 0.5 too) the pose stays E's own minimum (the paper's score):
+    # the same as with Phong steps switched off, and not the same as with them on
     import facerecon.core.registration.icp as icp
 
     probe, ref = chord_case
-    low = partial_icp(probe, ref, p_rate=0.3)
-    monkeypatch.setattr(icp, "_PHONG_KEPT", 2.0)
-    assert np.array_equal(partial_icp(probe, ref, p_rate=0.3).rotation, low.rotation)
+    low = partial_icp(probe, ref, p_rate=p_rate)
+    monkeypatch.setattr(icp, "_PHONG_KEPT", 1.0)
+    assert np.array_equal(partial_icp(probe, ref, p_rate=p_rate).rotation, low.rotation)
     monkeypatch.setattr(icp, "_PHONG_KEPT", 0.0)
-    assert not np.array_equal(partial_icp(probe, ref, p_rate=0.3).rotation, low.rotation)
+    assert not np.array_equal(partial_icp(probe, ref, p_rate=p_rate).rotation, low.rotation)
 
 
 def test_a_probe_overlapping_nothing_is_decided_early(face, surface):
