@@ -203,3 +203,12 @@ class ProxyTree:
         _closest(pt, parts[0], d2, tri, v, w, *args)
         for thread in threads:
             thread.join()
+
+    def nearest_triangles(self, points, workers=1) -> np.ndarray:
+        """(N,) the triangle of each point's (N, 3) nearest proxy (equally near proxies, e.g. the
+        shared longest edge's midpoint of two right triangles: the lowest triangle id), by the
+        vertex tree's search over the proxies' boxes (``vertex_tree.nearest_rows``; ``workers``
+        threads): a walk's start without a second tree over the proxies."""
+        from .vertex_tree import nearest_rows  # (vertex_tree builds on this module)
+
+        return nearest_rows(points, self._nodes, self._leaves, self._proxies, self._owner, workers)[1]

@@ -42,7 +42,7 @@ the grid or without, by the proxy tree or the tracker.
 The build is compiled passes over the triangles and corners (``index_kernel``: triangle
 constants, normals, enclosing balls, proxies, vertex rings and neighbours, the triangle across each
 edge, the border) and the vertices' compiled tree (``vertex_tree``). The proxies' cKDTree (the
-tracker's passes, ``_nearest_proxies``, the grid's build) is built at its first use: a
+tracker's passes, the grid's build) is built at its first use: a
 registration does not ask for it.
 
 A query (a tree pass) over many points (``_PARALLEL_POINTS``) runs on two threads in the main
@@ -228,9 +228,9 @@ class Surface:
 
     @property
     def _tree(self):
-        """cKDTree of the proxies, for the tracker's passes, ``_nearest_proxies`` and the candidate
-        grid's build; built at its first use (one registration never asks for it: the walk starts
-        from the coarse stage's vertices and the compiled ``proxy_tree`` certifies)."""
+        """cKDTree of the proxies, for the tracker's passes and the candidate grid's build; built at
+        its first use (one registration never asks for it: the walk starts from the coarse stage's
+        vertices or from ``_nearest_triangles``, and the compiled ``proxy_tree`` certifies)."""
         if self._proxy_kdtree is None:
             from scipy.spatial import cKDTree
 
@@ -301,14 +301,11 @@ class Surface:
         degree). Built with the index (``index_kernel.topology``)."""
         return self._neighbour_vertices
 
-    def _nearest_proxies(self, points) -> np.ndarray:
-        """(N,) the nearest proxy of each point: a pass bounded at ``3 cover``, then an unbounded one
-        for the points it left without (see ``nearest_vertices``)."""
-        _, idx = self._tree.query(points, distance_upper_bound=3.0 * self.cover, workers=_tree_workers(len(points)))
-        far = np.flatnonzero(idx == self._tree.n)
-        if len(far):
-            idx[far] = self._tree.query(points[far], workers=_tree_workers(len(far)))[1]
-        return idx
+    def _nearest_triangles(self, points) -> np.ndarray:
+        """(N,) the triangle of each point's nearest proxy (equally near ones: the lowest triangle
+        id), from the compiled proxy tree the walk's certified query uses anyway
+        (``proxy_tree.ProxyTree.nearest_triangles``, ``_tree_workers`` threads)."""
+        return self.proxy_tree.nearest_triangles(points, _tree_workers(len(points)))
 
     @property
     def vertex_ids(self) -> np.ndarray:
@@ -737,7 +734,7 @@ class SurfaceWalker:
         if not fresh:  # each point from its last triangle
             cand, index = self._tri[:, None], np.arange(n)
         elif start is None:  # the triangle of each point's nearest proxy
-            cand, index = s._owner[:, None], s._nearest_proxies(p)
+            cand, index = s._nearest_triangles(p)[:, None], np.arange(n)
         else:  # the triangles around each point's start vertex
             cand, index = s.vertex_rings, np.ascontiguousarray(start, dtype=np.int64)
             if index.shape != (n,) or (n and (index.min() < 0 or index.max() >= len(cand))):

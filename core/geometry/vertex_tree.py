@@ -12,6 +12,8 @@ rooted once, as cKDTree does: its answers bit for bit, built in about half its b
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from ..jit import kernel
@@ -19,13 +21,12 @@ from .proxy_tree import LEAF, _STACK, _box_distance2, _build, morton_order
 
 
 @kernel
-def _nearest(points, nodes, leaves, data, rows, order):
-    """``(distances (N,), rows (N,))`` of the points (N, 3) over the sorted vertices ``data`` (P, 4)
-    whose rows (as given) are ``rows`` (P,); the points are taken in ``order`` (N,), each starting
+def _nearest(points, nodes, leaves, data, rows, order, gap, found):
+    """Write ``gap[i]`` and ``found[i]``, the distance and row of the nearest of the sorted vertices
+    ``data`` (P, 4) whose rows (as given) are ``rows`` (P,), for the points ``points[i]`` (N, 3) of
+    ``order`` (the others are not touched); the points are taken in that order, each starting
     from the distance to the last one's nearest vertex (an upper bound: the answers do not depend
     on the order)."""
-    n = points.shape[0]
-    gap, found = np.empty(n), np.empty(n, dtype=np.int64)
     stack = np.empty(_STACK, dtype=np.int64)
     gaps = np.empty(_STACK)
     p = len(data)
@@ -62,6 +63,24 @@ def _nearest(points, nodes, leaves, data, rows, order):
                     best, row, at = e, rows[j], j
         gap[i] = np.sqrt(best)
         found[i] = row
+
+
+def nearest_rows(points, nodes, leaves, data, rows, workers: int = 1):
+    """``(distances (N,), rows (N,))`` of the points (N, 3) in a tree of ``_build``'s layout (this
+    module's or ``proxy_tree``'s: the boxes are the points', a radius column is not read; ``rows``
+    names each sorted point). ``workers`` > 1: that many threads take a share of the points' Morton
+    order each (the kernel releases the GIL; every point is answered on its own, the same bit for bit)."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    n = len(points)
+    gap, found = np.empty(n), np.empty(n, dtype=np.int64)
+    parts = np.array_split(morton_order(points), max(int(workers), 1))
+    args = (points, nodes, leaves, data, rows)
+    threads = [threading.Thread(target=_nearest, args=(*args, part, gap, found)) for part in parts[1:]]
+    for thread in threads:
+        thread.start()
+    _nearest(*args, parts[0], gap, found)
+    for thread in threads:
+        thread.join()
     return gap, found
 
 
@@ -80,5 +99,4 @@ class VertexTree:
         """``(distances (N,), rows (N,))``: each point's (N, 3) nearest row of the tree's points. The
         points are searched in Morton order, each from its predecessor's answer as the first bound
         (a neighbour's nearest vertex is near: 40 % less search on a probe 5 mm off a scan)."""
-        points = np.ascontiguousarray(points, dtype=np.float64)
-        return _nearest(points, self._nodes, self._leaves, self._data, self._rows, morton_order(points))
+        return nearest_rows(points, self._nodes, self._leaves, self._data, self._rows)

@@ -78,7 +78,7 @@ def test_walk_follows_its_rules_point_by_point_while_points_move(start):
     p = query_points(v, rng, 300)
     walker = s.walker()
     if start == "proxy":
-        first = s._owner[s._nearest_proxies(p)][:, None]
+        first = s._nearest_triangles(p)[:, None]
         kw = {}
     elif start == "vertex":
         near = s.vertex_ids[s.nearest_vertices(p)[1]]
@@ -96,6 +96,21 @@ def test_walk_follows_its_rules_point_by_point_while_points_move(start):
         assert np.array_equal(closest, s._point_at(tri, bv, bw))
         first, kw = tri[:, None], {}
         p = p @ rot.T + np.array([0.4, -0.3, 0.2])
+
+
+def test_first_start_is_the_triangle_of_the_nearest_proxy_lowest_id_on_ties():
+    """The walk's first start without a start vertex: each point's nearest proxy by brute force,
+    equally near proxies (a grid's right triangles share their hypotenuse's midpoint) to the lowest
+    triangle id, the same on one thread and on two."""
+    v, f = height_field(n=30, seed=5)
+    s = Surface(v, f)
+    p = np.vstack([query_points(v, np.random.default_rng(5), 300), s._proxies[::7]])  # exact ties too
+    d2 = np.square(s._proxies[None, :, :] - p[:, None, :]).sum(axis=2)
+    nearest = d2 == d2.min(axis=1, keepdims=True)
+    expected = np.where(nearest, s._owner[None, :], len(f)).min(axis=1)
+    assert (nearest.sum(axis=1) > 1).any()  # ties were tested
+    assert np.array_equal(s._nearest_triangles(p), expected)
+    assert np.array_equal(s.proxy_tree.nearest_triangles(p, workers=2), expected)
 
 
 def test_walk_answers_do_not_depend_on_the_point_order():

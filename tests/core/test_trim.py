@@ -1,9 +1,10 @@
-"""The p-rate rule (core.registration.trim): one check, one kept count, one trimmed RMS."""
+"""The p-rate rule (core.registration.trim): one check, one kept count, one trimmed RMS, the per-step
+selection (fixed p-rate and the automatic overlap against a plain numpy reference)."""
 
 import numpy as np
 import pytest
 
-from facerecon.core.registration.trim import check_p_rate, kept_count, rms, trimmed_rms
+from facerecon.core.registration.trim import check_p_rate, kept_count, rms, selector, trimmed_rms
 
 
 def test_check_p_rate_accepts_fractions_auto_and_numbers_from_a_command_line():
@@ -45,3 +46,49 @@ def test_partial_icp_and_recognition_score_the_same_best_fraction():
     result = partial_icp(probe, Surface(face.vertices, face.faces), p_rate=0.6, score_rate=0.3)
     assert Scoring(0.6, 0.3).score(result) == pytest.approx(result.score, rel=1e-12)
     assert result.kept.sum() == kept_count(0.6, len(probe))
+
+
+def _auto_reference(dist, lo, hi, lam, resolution):
+    """The automatic overlap as its rule says, in numpy: sort, running sum of the squares (those up
+    to ``resolution`` as zero), ``e(xi) / xi^(1 + lam)`` over the counts in [lo n, hi n], the last
+    of equal minima."""
+    n = len(dist)
+    order = np.argsort(dist, kind="stable")
+    counts = np.arange(1, n + 1)
+    first = min(max(3, int(np.ceil(lo * n))), n)
+    last = max(first, int(np.floor(hi * n)))
+    sq = np.square(np.where(dist[order] > resolution, dist[order], 0.0))
+    objective = np.cumsum(sq)[first - 1 : last] / counts[first - 1 : last] / (counts[first - 1 : last] / n) ** (1.0 + lam)
+    best = len(objective) - 1 - int(np.argmin(objective[::-1]))
+    return order[: first + best]
+
+
+@pytest.mark.parametrize("n", [3, 7, 200, 5000])
+def test_auto_selection_keeps_what_the_rule_says_smallest_first(n):
+    """Half-normal noise plus a far tail (the tail trimmed), exact zeros and ties (equal distances
+    in their given order), every range: the reference's pairs in its order, bit for bit."""
+    rng = np.random.default_rng(n)
+    for trial in range(4):
+        d = np.abs(rng.normal(0.0, 0.1, n))
+        d[: n // 5] += rng.uniform(2.0, 5.0, n // 5)  # not overlapping
+        d[rng.integers(0, n, n // 10)] = 0.0
+        d[rng.integers(0, n, n // 10)] = 1e-12  # below the resolution
+        d[rng.integers(0, n, n // 4)] = d[0]  # ties
+        for lo, hi in [(0.4, 1.0), (0.1, 0.95), (1.0, 1.0)]:
+            kept = selector("auto", n, (lo, hi), 2.0, 1e-9)(d)
+            assert np.array_equal(kept, _auto_reference(d, lo, hi, 2.0, 1e-9))
+    assert len(selector("auto", 1000, (0.4, 1.0), 2.0, 1e-9)(np.r_[np.full(800, 0.1), np.full(200, 9.0)])) == 800
+
+
+def test_auto_selection_orders_negative_and_infinite_values_as_numbers():
+    d = np.array([3.0, -1.0, np.inf, 0.0, -0.5, 2.0, -np.inf, 1.0])
+    kept = selector("auto", len(d), (1.0, 1.0), 2.0, 0.0)(d)
+    assert np.array_equal(kept, np.argsort(d, kind="stable"))
+
+
+def test_fixed_selection_keeps_the_smallest_count():
+    d = np.random.default_rng(3).uniform(0, 1, 101)
+    assert np.array_equal(np.sort(selector(0.5, 101, (0.4, 1.0), 2.0, 1e-9)(d)), np.sort(np.argsort(d)[:50]))
+    assert np.array_equal(selector(1.0, 101, (0.4, 1.0), 2.0, 1e-9)(d), np.arange(101))
+    with pytest.raises(ValueError, match="overlap_range"):
+        selector("auto", 101, (0.5, 0.4), 2.0, 1e-9)
