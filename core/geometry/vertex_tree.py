@@ -25,8 +25,8 @@ def _nearest(points, nodes, leaves, data, rows, order, gap, found):
     """Write ``gap[i]`` and ``found[i]``, the distance and row of the nearest of the sorted vertices
     ``data`` (P, 4) whose rows (as given) are ``rows`` (P,), for the points ``points[i]`` (N, 3) of
     ``order`` (the others are not touched); the points are taken in that order, each starting
-    from the distance to the last one's nearest vertex (an upper bound: the answers do not depend
-    on the order)."""
+    from the nearest vertex of the last one's leaf (an upper bound: the answers do not depend on
+    the order)."""
     stack = np.empty(_STACK, dtype=np.int64)
     gaps = np.empty(_STACK)
     p = len(data)
@@ -34,9 +34,13 @@ def _nearest(points, nodes, leaves, data, rows, order, gap, found):
     for i in order:
         x, y, z = points[i, 0], points[i, 1], points[i, 2]
         best, row = np.inf, -1
-        if at >= 0:
-            dx, dy, dz = data[at, 0] - x, data[at, 1] - y, data[at, 2] - z
-            best, row = dx * dx + dy * dy + dz * dz, rows[at]
+        if at >= 0:  # the last point's nearest vertex and its leaf: a first bound near the answer
+            first = (at // LEAF) * LEAF
+            for j in range(first, min(first + LEAF, p)):
+                dx, dy, dz = data[j, 0] - x, data[j, 1] - y, data[j, 2] - z
+                e = dx * dx + dy * dy + dz * dz
+                if e < best or (e == best and rows[j] < row):
+                    best, row, at = e, rows[j], j
         stack[0], gaps[0], top = 1, _box_distance2(x, y, z, nodes, 1), 1
         while top > 0:
             top -= 1

@@ -92,7 +92,8 @@ from .plane_kernel import normal_equations as _normal_equations, plane_distances
 from .plane_kernel import plane_motion as _plane_motion, steering as _steering_pairs, surface_pairs as _surface_pairs
 from .plane_kernel import tangent_planes as _tangent_planes, vertex_pairs as _vertex_pairs
 from .point_order import order_free
-from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, selector as _selector, trimmed_rms
+from .trim import DEFAULT_P_RATE, check_p_rate, kept_count, rms as _rms, trimmed_rms
+from .trim_kernel import auto_count as _auto_count
 
 STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
@@ -515,6 +516,32 @@ def _mask(indices, n):
     out = np.zeros(n, dtype=bool)
     out[indices] = True
     return out
+
+
+def _selector(p_rate, n, overlap_range, lam, resolution):
+    """``select(dist)``: indices of the pairs the trimming of ``p_rate`` (as ``check_p_rate``
+    returns it) keeps of ``n`` (with "auto" smallest first, ``trim_kernel.auto_count``). With
+    "auto", distances below ``resolution`` count as zero: the overlap criterion is scale-free, and
+    rounding noise on an exact match would otherwise decide the overlap."""
+    if p_rate == "auto":
+        lo, hi = (float(x) for x in overlap_range)
+        if not 0.0 < lo <= hi <= 1.0:
+            raise ValueError(f"overlap_range must satisfy 0 < low <= high <= 1, got {overlap_range!r}")
+        first = min(max(3, int(np.ceil(lo * n))), n)
+        last = max(first, int(np.floor(hi * n)))
+        penalty = (np.arange(first, last + 1) / n) ** (1.0 + lam)
+        resolution = float(resolution)
+
+        def select_auto(dist):  # ascending; equal objectives: the larger overlap
+            order, count = _auto_count(np.ascontiguousarray(dist, dtype=np.float64), resolution, first, last, penalty)
+            return order[:count]
+
+        return select_auto
+    count = kept_count(p_rate, n)
+    if count == n:
+        everything = np.arange(n)
+        return lambda dist: everything
+    return lambda dist: np.argpartition(dist, count - 1)[:count]
 
 
 def _score_count(score_rate, score_pairs, n):

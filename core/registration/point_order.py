@@ -13,7 +13,8 @@ costs about 4 % more CPU on its points sorted along one direction and 7 % more i
 than in scan order, and the same in this one. Where two points fall on one key (one row and equal x
 after rounding), the order is lexicographic on (x, y, z) (``np.lexsort``, stable): points with
 equal coordinates are interchangeable and keep the caller's relative order, so each gets the
-per-point outputs of its slot. Cost for 2,000 points: about 0.06 ms, 0.3 ms with ties.
+per-point outputs of its slot. Cost for 2,000 points: about 0.06 ms, 0.3 ms with ties (20,000: 0.4 ms,
+the sort compiled, ``trim_kernel``).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import functools
 import numpy as np
 
 from ..geometry.mesh import as_points
+from .trim_kernel import ascending
 
 
 def canonical_order(points) -> np.ndarray:
@@ -42,7 +44,7 @@ def canonical_order(points) -> np.ndarray:
     # row r, then x: r (2 width + 1) + dx with 0 <= dx <= width; rounding is monotone, so the
     # sum keeps that order or ties
     key = np.floor((y - y0) / spacing) * (2.0 * width + 1.0) + (x - x0)
-    order = np.argsort(key)
+    order = ascending(np.ascontiguousarray(key, dtype=np.float64))  # (np.argsort's order where keys differ)
     ranked = key[order]
     if (ranked[1:] == ranked[:-1]).any():  # a tie: an order that does not depend on the sort's pivots
         return np.lexsort((p[:, 2], p[:, 1], p[:, 0]))

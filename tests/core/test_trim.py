@@ -1,10 +1,13 @@
-"""The p-rate rule (core.registration.trim): one check, one kept count, one trimmed RMS, the per-step
-selection (fixed p-rate and the automatic overlap against a plain numpy reference)."""
+"""The p-rate rule (core.registration.trim): one check, one kept count, one trimmed RMS; partial ICP's
+per-step selection (fixed p-rate, and the automatic overlap of ``trim_kernel`` against a plain numpy
+reference)."""
 
 import numpy as np
 import pytest
 
-from facerecon.core.registration.trim import check_p_rate, kept_count, rms, selector, trimmed_rms
+from facerecon.core.registration.icp import _selector as selector
+from facerecon.core.registration.trim import check_p_rate, kept_count, rms, trimmed_rms
+from facerecon.core.registration.trim_kernel import ascending
 
 
 def test_check_p_rate_accepts_fractions_auto_and_numbers_from_a_command_line():
@@ -80,10 +83,11 @@ def test_auto_selection_keeps_what_the_rule_says_smallest_first(n):
     assert len(selector("auto", 1000, (0.4, 1.0), 2.0, 1e-9)(np.r_[np.full(800, 0.1), np.full(200, 9.0)])) == 800
 
 
-def test_auto_selection_orders_negative_and_infinite_values_as_numbers():
-    d = np.array([3.0, -1.0, np.inf, 0.0, -0.5, 2.0, -np.inf, 1.0])
-    kept = selector("auto", len(d), (1.0, 1.0), 2.0, 0.0)(d)
-    assert np.array_equal(kept, np.argsort(d, kind="stable"))
+def test_ascending_order_is_the_stable_argsort():
+    rng = np.random.default_rng(2)
+    for values in (rng.normal(0, 1, 3000), np.round(rng.uniform(0, 5, 3000), 1), np.zeros(5), np.zeros(0),
+                   np.array([3.0, -1.0, np.inf, 0.0, -0.5, 2.0, -np.inf, 1.0, -0.0, np.nan, 0.0, 1e-300, -1e-300])):
+        assert np.array_equal(ascending(values), np.argsort(values, kind="stable"))
 
 
 def test_fixed_selection_keeps_the_smallest_count():
