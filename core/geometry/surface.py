@@ -82,6 +82,9 @@ _GRID_AFTER = 32
 # a tree pass over at least this many points runs on two threads (see _tree_workers): below it
 # starting the threads costs about what the split saves
 _PARALLEL_POINTS = 4096
+# the walk's first start (column_grid): cells of this x cover (0.5 - 1.5 on the development scans: within
+# 10 % of each other; smaller cells settle fewer points, larger ones look at more proxies per point)
+_COLUMN_CELL = 0.75
 _TREE_THREADS = min(2, os.cpu_count() or 1)
 
 
@@ -160,6 +163,7 @@ class Surface:
     """
 
     _proxy_tree = None  # built by the first certified query (see proxy_tree)
+    _column_grid = None  # built by the walk's first start (see _nearest_triangles)
 
     def __init__(self, vertices, faces):
 
@@ -303,9 +307,15 @@ class Surface:
 
     def _nearest_triangles(self, points) -> np.ndarray:
         """(N,) the triangle of each point's nearest proxy (equally near ones: the lowest triangle
-        id), from the compiled proxy tree the walk's certified query uses anyway
-        (``proxy_tree.ProxyTree.nearest_triangles``, ``_tree_workers`` threads)."""
-        return self.proxy_tree.nearest_triangles(points, _tree_workers(len(points)))
+        id): the walk's first start. A grid of columns over the proxies (``column_grid``, cells of
+        ``_COLUMN_CELL`` x ``cover``, built at the first call) answers the points near the surface,
+        the compiled proxy tree the certified query uses anyway the others (``_tree_workers``
+        threads)."""
+        if self._column_grid is None:
+            from .column_grid import ColumnGrid
+
+            self._column_grid = ColumnGrid(self._proxies, self._owner, _COLUMN_CELL * self.cover, self.proxy_tree)
+        return self._column_grid.nearest_owners(points, _tree_workers(len(points)))
 
     @property
     def vertex_ids(self) -> np.ndarray:

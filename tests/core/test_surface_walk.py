@@ -98,11 +98,17 @@ def test_walk_follows_its_rules_point_by_point_while_points_move(start):
         p = p @ rot.T + np.array([0.4, -0.3, 0.2])
 
 
-def test_first_start_is_the_triangle_of_the_nearest_proxy_lowest_id_on_ties():
+@pytest.mark.parametrize("turn", [0.0, 90.0, 33.0])
+def test_first_start_is_the_triangle_of_the_nearest_proxy_lowest_id_on_ties(turn):
     """The walk's first start without a start vertex: each point's nearest proxy by brute force,
     equally near proxies (a grid's right triangles share their hypotenuse's midpoint) to the lowest
-    triangle id, the same on one thread and on two."""
+    triangle id, the same on one thread and on two; the column grid settles the points near the
+    surface and leaves the others (off it, far away) to the proxy tree, whatever way the surface
+    faces (columns along z, along y, askew)."""
+    from facerecon.core.geometry.column_grid import ColumnGrid
+
     v, f = height_field(n=30, seed=5)
+    v = rigid.apply(v, rigid.rotation_about_axis((1, 0, 0), turn))
     s = Surface(v, f)
     p = np.vstack([query_points(v, np.random.default_rng(5), 300), s._proxies[::7]])  # exact ties too
     d2 = np.square(s._proxies[None, :, :] - p[:, None, :]).sum(axis=2)
@@ -110,6 +116,17 @@ def test_first_start_is_the_triangle_of_the_nearest_proxy_lowest_id_on_ties():
     expected = np.where(nearest, s._owner[None, :], len(f)).min(axis=1)
     assert (nearest.sum(axis=1) > 1).any()  # ties were tested
     assert np.array_equal(s._nearest_triangles(p), expected)
+
+    class Tree:  # the proxy tree, counting the points left to it
+        count = 0
+
+        def nearest_triangles(self, points, workers=1):
+            Tree.count += len(points)
+            return s.proxy_tree.nearest_triangles(points, workers)
+
+    grid = ColumnGrid(s._proxies, s._owner, 0.75 * s.cover, Tree())
+    assert np.array_equal(grid.nearest_owners(p, workers=2), expected)
+    assert 0 < Tree.count < len(p) / 2
     assert np.array_equal(s.proxy_tree.nearest_triangles(p, workers=2), expected)
 
 

@@ -1,0 +1,129 @@
+"""The nearest of a surface's proxies for points near it, by columns of a grid: the walk's first start.
+
+The proxies (``surface._proxies``) are bucketed by a square grid over the two longest axes of their
+bounding box (a face scan seen from the front: columns along the depth, one or two layers of
+surface each). A point looks at the cells around its own, ring by ring, keeping the nearest proxy
+found (equally near ones: the lowest triangle id), until the square of the rings scanned holds the
+ball of that distance around it (the distance in the grid's plane bounds the distance in space from
+below): exact. A point the rings up to ``_REACH`` do not settle (far off the surface, beyond its
+border, in an empty column) is answered by the proxy tree (``vertex_tree.nearest_rows`` over
+``proxy_tree.ProxyTree``'s boxes), the same answers. About 20 proxies per point near the surface
+instead of the tree's ~35 plus ~70 box tests: the first call of the walk of a 20k-point probe
+started from a tree query over every point.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from ..jit import kernel
+
+_REACH = 3  # rings of cells a point looks at before it goes to the tree
+_SLACK = 1e-9  # x the cell size: rounding of the cells' edges against the bucketing
+
+
+@kernel
+def _bucket(points, axis_a, axis_b, lo_a, lo_b, cell, count_a, count_b):
+    """``(start (C + 1,), data (P, 3), members (P,))``: the points (P, 3) by cell ``ia count_b + ib``
+    of the grid (``ia = floor((x_a - lo_a) / cell)``, clamped), in their given order within a cell."""
+    p = len(points)
+    where = np.empty(p, dtype=np.int64)
+    start = np.zeros(count_a * count_b + 1, dtype=np.int64)
+    for j in range(p):
+        ia = min(max(int(np.floor((points[j, axis_a] - lo_a) / cell)), 0), count_a - 1)
+        ib = min(max(int(np.floor((points[j, axis_b] - lo_b) / cell)), 0), count_b - 1)
+        where[j] = ia * count_b + ib
+        start[where[j] + 1] += 1
+    for c in range(count_a * count_b):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    data, members = np.empty((p, 3)), np.empty(p, dtype=np.int64)
+    for j in range(p):
+        k = fill[where[j]]
+        fill[where[j]] += 1
+        data[k, 0], data[k, 1], data[k, 2] = points[j, 0], points[j, 1], points[j, 2]
+        members[k] = j
+    return start, data, members
+
+
+@kernel
+def _nearest(points, rows, start, data, owner, axis_a, axis_b, lo_a, lo_b, cell, count_a, count_b, found, settled):
+    """For each point ``points[i]`` (N, 3) of ``rows``: ``found[i]`` the owner (``owner`` (P,), by
+    data row) of its nearest grid point (equally near: the lowest owner) and ``settled[i]`` True, or
+    ``settled[i]`` False when the rings up to ``_REACH`` do not prove it."""
+    slack = _SLACK * cell
+    for i in rows:
+        x = (points[i, 0], points[i, 1], points[i, 2])
+        xa, xb = points[i, axis_a], points[i, axis_b]
+        ca, cb = int(np.floor((xa - lo_a) / cell)), int(np.floor((xb - lo_b) / cell))
+        best, row = np.inf, -1
+        settled[i] = False
+        for ring in range(_REACH + 1):
+            for ia in range(max(ca - ring, 0), min(ca + ring, count_a - 1) + 1):
+                edge = ia == ca - ring or ia == ca + ring
+                step = 1 if edge else 2 * ring
+                ib = cb - ring
+                while ib <= cb + ring:
+                    if 0 <= ib < count_b:
+                        c = ia * count_b + ib
+                        for j in range(start[c], start[c + 1]):
+                            dx, dy, dz = data[j, 0] - x[0], data[j, 1] - x[1], data[j, 2] - x[2]
+                            e = dx * dx + dy * dy + dz * dz
+                            if e < best or (e == best and owner[j] < row):
+                                best, row = e, owner[j]
+                    ib += step
+            if row < 0:
+                continue
+            r = np.sqrt(best) * (1.0 + 1e-12) + slack
+            if r > (_REACH + 1) * cell:
+                break  # the rings up to _REACH cannot hold that ball
+            if ((ca - ring <= 0 or xa - r >= lo_a + (ca - ring) * cell)
+                    and (ca + ring >= count_a - 1 or xa + r <= lo_a + (ca + ring + 1) * cell)
+                    and (cb - ring <= 0 or xb - r >= lo_b + (cb - ring) * cell)
+                    and (cb + ring >= count_b - 1 or xb + r <= lo_b + (cb + ring + 1) * cell)):
+                found[i], settled[i] = row, True
+                break
+
+
+class ColumnGrid:
+    """The grid over ``points`` (P, 3, a surface's proxies) with their ``owner`` triangles (P,), cells
+    of side ``cell``; ``nearest_owners`` answers with the tree ``tree`` (``proxy_tree.ProxyTree`` of
+    the same points) where the rings do not settle a point."""
+
+    def __init__(self, points, owner, cell, tree):
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        lo, hi = (np.array([f(points[:, k]) for k in range(3)]) for f in (np.min, np.max))  # (10x axis=0's speed)
+        self._a, self._b = (int(k) for k in np.sort(np.argsort(hi - lo)[1:]))
+        self._cell = float(cell)
+        self._lo = float(lo[self._a]), float(lo[self._b])
+        self._counts = tuple(int((hi[k] - lo[k]) // self._cell) + 1 for k in (self._a, self._b))
+        self._start, self._data, members = _bucket(points, self._a, self._b, *self._lo, self._cell, *self._counts)
+        self._owner = np.ascontiguousarray(np.asarray(owner, dtype=np.int64)[members])
+        self._tree = tree
+
+    def nearest_owners(self, points, workers: int = 1) -> np.ndarray:
+        """(N,) the owner of each point's (N, 3) nearest grid point (equally near: the lowest owner),
+        on ``workers`` threads (every point answered on its own: the same for any count)."""
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        n = len(points)
+        found, settled = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_)
+        args = (self._start, self._data, self._owner, self._a, self._b, *self._lo, self._cell, *self._counts,
+                found, settled)
+        _threads(_nearest, points, np.arange(n), args, workers)
+        rest = np.flatnonzero(~settled)
+        if len(rest):
+            found[rest] = self._tree.nearest_triangles(points[rest], workers if len(rest) >= 1024 else 1)
+        return found
+
+
+def _threads(fn, points, rows, args, workers):
+    """``fn(points, part, *args)`` over ``workers`` shares of ``rows``, the first in this thread."""
+    parts = np.array_split(rows, max(int(workers), 1))
+    threads = [threading.Thread(target=fn, args=(points, part, *args)) for part in parts[1:]]
+    for thread in threads:
+        thread.start()
+    fn(points, parts[0], *args)
+    for thread in threads:
+        thread.join()
