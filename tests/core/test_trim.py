@@ -85,7 +85,8 @@ def test_auto_selection_keeps_what_the_rule_says_smallest_first(n):
 
 def test_ascending_order_is_the_stable_argsort():
     rng = np.random.default_rng(2)
-    for values in (rng.normal(0, 1, 3000), np.round(rng.uniform(0, 5, 3000), 1), np.zeros(5), np.zeros(0),
+    close = 0.1 + np.spacing(0.1) * rng.integers(0, 1 << 22, 3000)  # differ in the low bits only
+    for values in (rng.normal(0, 1, 3000), np.round(rng.uniform(0, 5, 3000), 1), close, -close, np.zeros(5), np.zeros(0),
                    np.array([3.0, -1.0, np.inf, 0.0, -0.5, 2.0, -np.inf, 1.0, -0.0, np.nan, 0.0, 1e-300, -1e-300])):
         assert np.array_equal(ascending(values), np.argsort(values, kind="stable"))
 
