@@ -14,11 +14,10 @@ started from a tree query over every point.
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 
 from ..jit import kernel
+from ..parallel import threaded
 
 _REACH = 3  # rings of cells a point looks at before it goes to the tree
 _SLACK = 1e-9  # x the cell size: rounding of the cells' edges against the bucketing
@@ -111,19 +110,9 @@ class ColumnGrid:
         found, settled = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_)
         args = (self._start, self._data, self._owner, self._a, self._b, *self._lo, self._cell, *self._counts,
                 found, settled)
-        _threads(_nearest, points, np.arange(n), args, workers)
+        threaded(lambda part: _nearest(points, part, *args), np.array_split(np.arange(n), max(int(workers), 1)))
         rest = np.flatnonzero(~settled)
         if len(rest):
-            found[rest] = self._tree.nearest_triangles(points[rest], workers if len(rest) >= 1024 else 1)
+            found[rest] = self._tree.nearest_triangles(points[rest], workers)
         return found
 
-
-def _threads(fn, points, rows, args, workers):
-    """``fn(points, part, *args)`` over ``workers`` shares of ``rows``, the first in this thread."""
-    parts = np.array_split(rows, max(int(workers), 1))
-    threads = [threading.Thread(target=fn, args=(points, part, *args)) for part in parts[1:]]
-    for thread in threads:
-        thread.start()
-    fn(points, parts[0], *args)
-    for thread in threads:
-        thread.join()

@@ -713,7 +713,8 @@ class SurfaceWalker:
     position; where the closest point on it lies on an edge, the triangle across that edge is
     tried, where it lies on a corner, every triangle around that vertex, and the walk goes on
     (at most ``rounds`` times) while a better triangle turns up. The first call starts from the
-    triangles around each point's nearest vertex. The answer is a surface point, so its distance
+    triangles around a start vertex given for each point, or from the triangle of its nearest
+    proxy (``Surface._nearest_triangles``). The answer is a surface point, so its distance
     bounds the exact one from above, and it is the exact one whenever the walk ends on the
     closest triangle: nearly always near the surface, where a step moves a point by less than a
     triangle. It is not certified (``Surface.closest_points`` is, and takes the walk's triangles

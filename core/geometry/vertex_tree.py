@@ -12,11 +12,10 @@ rooted once, as cKDTree does: its answers bit for bit, built in about half its b
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 
 from ..jit import kernel
+from ..parallel import threaded
 from .proxy_tree import LEAF, _STACK, _box_distance2, _build, morton_order
 
 
@@ -72,19 +71,13 @@ def _nearest(points, nodes, leaves, data, rows, order, gap, found):
 def nearest_rows(points, nodes, leaves, data, rows, workers: int = 1):
     """``(distances (N,), rows (N,))`` of the points (N, 3) in a tree of ``_build``'s layout (this
     module's or ``proxy_tree``'s: the boxes are the points', a radius column is not read; ``rows``
-    names each sorted point). ``workers`` > 1: that many threads take a share of the points' Morton
-    order each (the kernel releases the GIL; every point is answered on its own, the same bit for bit)."""
+    names each sorted point), on ``workers`` threads, a share of the points' Morton order each
+    (``parallel.threaded``: the same answers bit for bit)."""
     points = np.ascontiguousarray(points, dtype=np.float64)
     n = len(points)
     gap, found = np.empty(n), np.empty(n, dtype=np.int64)
-    parts = np.array_split(morton_order(points), max(int(workers), 1))
-    args = (points, nodes, leaves, data, rows)
-    threads = [threading.Thread(target=_nearest, args=(*args, part, gap, found)) for part in parts[1:]]
-    for thread in threads:
-        thread.start()
-    _nearest(*args, parts[0], gap, found)
-    for thread in threads:
-        thread.join()
+    threaded(lambda part: _nearest(points, nodes, leaves, data, rows, part, gap, found),
+             np.array_split(morton_order(points), max(int(workers), 1)))
     return gap, found
 
 

@@ -61,7 +61,8 @@ def _auto_reference(dist, lo, hi, lam, resolution):
     first = min(max(3, int(np.ceil(lo * n))), n)
     last = max(first, int(np.floor(hi * n)))
     sq = np.square(np.where(dist[order] > resolution, dist[order], 0.0))
-    objective = np.cumsum(sq)[first - 1 : last] / counts[first - 1 : last] / (counts[first - 1 : last] / n) ** (1.0 + lam)
+    kept = counts[first - 1 : last]
+    objective = np.cumsum(sq)[first - 1 : last] / kept / (kept / n) ** (1.0 + lam)
     best = len(objective) - 1 - int(np.argmin(objective[::-1]))
     return order[: first + best]
 
@@ -86,7 +87,8 @@ def test_auto_selection_keeps_what_the_rule_says_smallest_first(n):
 def test_ascending_order_is_the_stable_argsort():
     rng = np.random.default_rng(2)
     close = 0.1 + np.spacing(0.1) * rng.integers(0, 1 << 22, 3000)  # differ in the low bits only
-    for values in (rng.normal(0, 1, 3000), np.round(rng.uniform(0, 5, 3000), 1), close, -close, np.zeros(5), np.zeros(0),
+    for values in (rng.normal(0, 1, 3000), np.round(rng.uniform(0, 5, 3000), 1), close, -close, np.zeros(5),
+                   np.zeros(0),
                    np.array([3.0, -1.0, np.inf, 0.0, -0.5, 2.0, -np.inf, 1.0, -0.0, np.nan, 0.0, 1e-300, -1e-300])):
         assert np.array_equal(ascending(values), np.argsort(values, kind="stable"))
 
