@@ -42,7 +42,7 @@ the grid or without, by the proxy tree or the tracker.
 The build is compiled passes over the triangles and corners (``index_kernel``: triangle
 constants, normals, enclosing balls, proxies, vertex rings and neighbours, the triangle across each
 edge, the border) and the vertices' compiled tree (``vertex_tree``). The proxies' cKDTree (the
-tracker's passes, ``_nearest_proxies``, the grid's build) is built at its first use: a
+tracker's passes, the grid's build) is built at its first use: a
 registration does not ask for it.
 
 A query (a tree pass) over many points (``_PARALLEL_POINTS``) runs on two threads in the main
@@ -82,6 +82,9 @@ _GRID_AFTER = 32
 # a tree pass over at least this many points runs on two threads (see _tree_workers): below it
 # starting the threads costs about what the split saves
 _PARALLEL_POINTS = 4096
+# the walk's first start (column_grid): cells of this x cover (0.5 - 1.5 on the development scans: within
+# 10 % of each other; smaller cells settle fewer points, larger ones look at more proxies per point)
+_COLUMN_CELL = 0.75
 _TREE_THREADS = min(2, os.cpu_count() or 1)
 
 
@@ -160,6 +163,7 @@ class Surface:
     """
 
     _proxy_tree = None  # built by the first certified query (see proxy_tree)
+    _column_grid = None  # built by the walk's first start (see _nearest_triangles)
 
     def __init__(self, vertices, faces):
 
@@ -228,9 +232,9 @@ class Surface:
 
     @property
     def _tree(self):
-        """cKDTree of the proxies, for the tracker's passes, ``_nearest_proxies`` and the candidate
-        grid's build; built at its first use (one registration never asks for it: the walk starts
-        from the coarse stage's vertices and the compiled ``proxy_tree`` certifies)."""
+        """cKDTree of the proxies, for the tracker's passes and the candidate grid's build; built at
+        its first use (one registration never asks for it: the walk starts from the coarse stage's
+        vertices or from ``_nearest_triangles``, and the compiled ``proxy_tree`` certifies)."""
         if self._proxy_kdtree is None:
             from scipy.spatial import cKDTree
 
@@ -301,14 +305,17 @@ class Surface:
         degree). Built with the index (``index_kernel.topology``)."""
         return self._neighbour_vertices
 
-    def _nearest_proxies(self, points) -> np.ndarray:
-        """(N,) the nearest proxy of each point: a pass bounded at ``3 cover``, then an unbounded one
-        for the points it left without (see ``nearest_vertices``)."""
-        _, idx = self._tree.query(points, distance_upper_bound=3.0 * self.cover, workers=_tree_workers(len(points)))
-        far = np.flatnonzero(idx == self._tree.n)
-        if len(far):
-            idx[far] = self._tree.query(points[far], workers=_tree_workers(len(far)))[1]
-        return idx
+    def _nearest_triangles(self, points) -> np.ndarray:
+        """(N,) the triangle of each point's nearest proxy (equally near ones: the lowest triangle
+        id): the walk's first start. A grid of columns over the proxies (``column_grid``, cells of
+        ``_COLUMN_CELL`` x ``cover``, built at the first call) answers the points near the surface,
+        the compiled proxy tree the certified query uses anyway the others (``_tree_workers``
+        threads)."""
+        if self._column_grid is None:
+            from .column_grid import ColumnGrid
+
+            self._column_grid = ColumnGrid(self._proxies, self._owner, _COLUMN_CELL * self.cover, self.proxy_tree)
+        return self._column_grid.nearest_owners(points, _tree_workers(len(points)))
 
     @property
     def vertex_ids(self) -> np.ndarray:
@@ -706,7 +713,8 @@ class SurfaceWalker:
     position; where the closest point on it lies on an edge, the triangle across that edge is
     tried, where it lies on a corner, every triangle around that vertex, and the walk goes on
     (at most ``rounds`` times) while a better triangle turns up. The first call starts from the
-    triangles around each point's nearest vertex. The answer is a surface point, so its distance
+    triangles around a start vertex given for each point, or from the triangle of its nearest
+    proxy (``Surface._nearest_triangles``). The answer is a surface point, so its distance
     bounds the exact one from above, and it is the exact one whenever the walk ends on the
     closest triangle: nearly always near the surface, where a step moves a point by less than a
     triangle. It is not certified (``Surface.closest_points`` is, and takes the walk's triangles
@@ -737,7 +745,7 @@ class SurfaceWalker:
         if not fresh:  # each point from its last triangle
             cand, index = self._tri[:, None], np.arange(n)
         elif start is None:  # the triangle of each point's nearest proxy
-            cand, index = s._owner[:, None], s._nearest_proxies(p)
+            cand, index = s._nearest_triangles(p)[:, None], np.arange(n)
         else:  # the triangles around each point's start vertex
             cand, index = s.vertex_rings, np.ascontiguousarray(start, dtype=np.int64)
             if index.shape != (n,) or (n and (index.min() < 0 or index.max() >= len(cand))):

@@ -15,17 +15,17 @@ from __future__ import annotations
 import numpy as np
 
 from ..jit import kernel
+from ..parallel import threaded
 from .proxy_tree import LEAF, _STACK, _box_distance2, _build, morton_order
 
 
 @kernel
-def _nearest(points, nodes, leaves, data, rows, order):
-    """``(distances (N,), rows (N,))`` of the points (N, 3) over the sorted vertices ``data`` (P, 4)
-    whose rows (as given) are ``rows`` (P,); the points are taken in ``order`` (N,), each starting
-    from the distance to the last one's nearest vertex (an upper bound: the answers do not depend
-    on the order)."""
-    n = points.shape[0]
-    gap, found = np.empty(n), np.empty(n, dtype=np.int64)
+def _nearest(points, nodes, leaves, data, rows, order, gap, found):
+    """Write ``gap[i]`` and ``found[i]``, the distance and row of the nearest of the sorted vertices
+    ``data`` (P, 4) whose rows (as given) are ``rows`` (P,), for the points ``points[i]`` (N, 3) of
+    ``order`` (the others are not touched); the points are taken in that order, each starting
+    from the nearest vertex of the last one's leaf (an upper bound: the answers do not depend on
+    the order)."""
     stack = np.empty(_STACK, dtype=np.int64)
     gaps = np.empty(_STACK)
     p = len(data)
@@ -33,9 +33,13 @@ def _nearest(points, nodes, leaves, data, rows, order):
     for i in order:
         x, y, z = points[i, 0], points[i, 1], points[i, 2]
         best, row = np.inf, -1
-        if at >= 0:
-            dx, dy, dz = data[at, 0] - x, data[at, 1] - y, data[at, 2] - z
-            best, row = dx * dx + dy * dy + dz * dz, rows[at]
+        if at >= 0:  # the last point's nearest vertex and its leaf: a first bound near the answer
+            first = (at // LEAF) * LEAF
+            for j in range(first, min(first + LEAF, p)):
+                dx, dy, dz = data[j, 0] - x, data[j, 1] - y, data[j, 2] - z
+                e = dx * dx + dy * dy + dz * dz
+                if e < best or (e == best and rows[j] < row):
+                    best, row, at = e, rows[j], j
         stack[0], gaps[0], top = 1, _box_distance2(x, y, z, nodes, 1), 1
         while top > 0:
             top -= 1
@@ -62,6 +66,18 @@ def _nearest(points, nodes, leaves, data, rows, order):
                     best, row, at = e, rows[j], j
         gap[i] = np.sqrt(best)
         found[i] = row
+
+
+def nearest_rows(points, nodes, leaves, data, rows, workers: int = 1):
+    """``(distances (N,), rows (N,))`` of the points (N, 3) in a tree of ``_build``'s layout (this
+    module's or ``proxy_tree``'s: the boxes are the points', a radius column is not read; ``rows``
+    names each sorted point), on ``workers`` threads, a share of the points' Morton order each
+    (``parallel.threaded``: the same answers bit for bit)."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    n = len(points)
+    gap, found = np.empty(n), np.empty(n, dtype=np.int64)
+    threaded(lambda part: _nearest(points, nodes, leaves, data, rows, part, gap, found),
+             np.array_split(morton_order(points), max(int(workers), 1)))
     return gap, found
 
 
@@ -80,5 +96,4 @@ class VertexTree:
         """``(distances (N,), rows (N,))``: each point's (N, 3) nearest row of the tree's points. The
         points are searched in Morton order, each from its predecessor's answer as the first bound
         (a neighbour's nearest vertex is near: 40 % less search on a probe 5 mm off a scan)."""
-        points = np.ascontiguousarray(points, dtype=np.float64)
-        return _nearest(points, self._nodes, self._leaves, self._data, self._rows, morton_order(points))
+        return nearest_rows(points, self._nodes, self._leaves, self._data, self._rows)
