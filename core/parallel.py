@@ -1,8 +1,24 @@
 """Worker processes for the batch jobs (gallery matching, expression-set generation): one rule for
-how they start, so every caller gets the same behaviour on every platform."""
+how they start, so every caller gets the same behaviour on every platform; and the second thread
+that one computation in the main process may share its work with.
+
+The second thread: compiled kernels release the GIL (``core.jit``), so two independent parts of one
+computation (two halves of a per-point query, two parts of an index build) can run on two cores at
+once. A single registration in the main process is what its user waits for (wall time); a pool's
+worker process keeps to one thread, the pool already filling every core. One thread is kept idle
+for it (handing it work costs ~20 us; starting a thread ~80 us), made again after a fork.
+"""
+
+from __future__ import annotations
 
 import multiprocessing
+import os
 import sys
+import threading
+
+_spare = None  # the helper thread's executor (see beside)
+_spare_lock = threading.Lock()
+THREADS = min(2, os.cpu_count() or 1)  # threads one computation may use in the main process
 
 
 def pool_context():
@@ -15,3 +31,54 @@ def pool_context():
     """
     linux = sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
     return multiprocessing.get_context("fork" if linux else "spawn")
+
+
+def threads() -> int:
+    """Threads one computation may use now: ``THREADS`` (2 on a machine of two cores or more) in
+    the main process, 1 in a pool's worker process."""
+    return 1 if multiprocessing.parent_process() is not None else max(int(THREADS), 1)
+
+
+def beside(fn, *args):
+    """Start ``fn(*args)`` on the helper thread when ``threads()`` allows two, else run it now;
+    returns a function that waits for its result (and raises what it raised). ``fn`` should spend
+    its time in compiled kernels (they release the GIL) for the two to overlap."""
+    if threads() < 2:
+        out = fn(*args)
+        return lambda: out
+    return _executor().submit(fn, *args).result
+
+
+def halves(run, count: int, least: int):
+    """``run(start, stop)`` over the index range ``[0, count)``: the second half on the helper thread
+    beside the first here when ``threads()`` allows two and ``count >= least``, else in one call.
+    For per-point work that writes each point's answer on its own (the same bit for bit either way)."""
+    if count < least or threads() < 2:
+        run(0, count)
+        return
+    half = count // 2
+    other = _executor().submit(run, half, count)
+    try:
+        run(0, half)
+    finally:
+        other.result()
+
+
+def _executor():
+    global _spare
+    from concurrent.futures import ThreadPoolExecutor
+
+    with _spare_lock:
+        if _spare is None:
+            _spare = ThreadPoolExecutor(1, thread_name_prefix="facerecon")
+        return _spare
+
+
+def _forget():
+    """After a fork: the child has none of its parent's threads (a new helper when it needs one)."""
+    global _spare, _spare_lock
+    _spare, _spare_lock = None, threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget)

@@ -3,30 +3,33 @@
 The proxies of ``surface._proxies`` (every point of a triangle within its proxy's radius of one of
 them) sorted along a Morton curve, ``LEAF`` to a leaf, the leaves under an implicit complete binary
 tree (node ``n``'s children ``2n`` and ``2n + 1``, the root 1); each node keeps the box of its
-proxies and their largest radius. A query point starts from its best distance so far ``U`` (a hint's
-triangle, or none: infinite) and visits the nodes whose box, less that radius, comes within ``U``
-of it, the nearer child first; a leaf's proxy whose lower bound ``|x - q| - r`` is within ``U`` has
-its triangle evaluated (Ericson's region method, ``triangle_kernel``), and ``U`` shrinks to each
-better distance found. Exact: a triangle at distance ``d <= U`` has a proxy ``q`` with
-``|x - q| - r <= d``, so neither that proxy nor a node holding it is passed over; ties (equal
-distances) go to the lowest triangle id, the bounds keeping equally near triangles (slack
-``_EPS``). The same answers as the cKDTree's passes of ``surface._Query`` (a k-nearest pass, then
-a ball pass for the points it leaves open), in one compiled call instead of tree passes, Python
-lists of neighbours and numpy steps over the flat candidate pairs.
+proxies' triangles (their corners). A query point starts from its best distance so far ``U`` (a
+hint's triangle, or none: infinite) and visits the nodes whose box comes within ``U`` of it,
+descending into the nearer child first; a leaf's proxy whose lower bound ``|x - q| - r`` is within
+``U`` has its triangle evaluated (Ericson's region method, ``triangle_kernel``), and ``U`` shrinks
+to each better distance found. Exact: a triangle at distance ``d <= U`` lies in the box of every
+node holding one of its proxies, and has a proxy ``q`` with ``|x - q| - r <= d``, so neither is
+passed over; ties (equal distances) go to the lowest triangle id, the bounds keeping equally near
+triangles (slack ``_EPS``). The same answers as the cKDTree's passes of ``surface._Query`` (a
+k-nearest pass, then a ball pass for the points it leaves open), in one compiled call instead of
+tree passes, Python lists of neighbours and numpy steps over the flat candidate pairs. (Boxes of
+the triangles rather than of the proxy points widened by their radius: 10 % fewer nodes visited.)
 """
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 
 from ..jit import kernel
+from ..parallel import halves
 from .triangle_kernel import closest_on_triangle
 
 LEAF = 8  # proxies per leaf
 _EPS = 1e-9  # relative slack of every bound (rounding of distances and boxes)
 _STACK = 128  # nodes pending per point: at most the tree's depth + 1 (2^127 leaves)
+# a query of at least this many points runs on two threads (core.parallel): ~1 us a point, handing
+# half to the helper thread costs ~30 us
+SPLIT_POINTS = 256
 
 
 @kernel
@@ -85,39 +88,55 @@ def morton_order(points):
 
 
 @kernel
-def _build(points, radius, owner, order, leaves):
-    """The proxies in ``order`` (P, 4: x, y, z, radius), their owners (P,) and the (2 L, 7) node
-    rows ``lo (3), hi (3), largest radius`` of the implicit tree over ``leaves`` (L, a power of
-    two) leaves of ``LEAF`` consecutive proxies; empty nodes get an empty box (lo inf, hi -inf)."""
+def _sorted(points, radius, owner, order):
+    """The items in ``order``: ``(rows (P, 4): x, y, z, radius; owners (P,))``."""
     p = len(order)
-    proxies, owners = np.empty((p, 4)), np.empty(p, dtype=np.int64)
+    data, owners = np.empty((p, 4)), np.empty(p, dtype=np.int64)
     for j in range(p):
         k = order[j]
-        proxies[j, 0], proxies[j, 1], proxies[j, 2], proxies[j, 3] = points[k, 0], points[k, 1], points[k, 2], radius[k]
+        data[j, 0], data[j, 1], data[j, 2], data[j, 3] = points[k, 0], points[k, 1], points[k, 2], radius[k]
         owners[j] = owner[k]
-    nodes = np.empty((2 * leaves, 7))
+    return data, owners
+
+
+@kernel
+def _nodes(lo, hi, leaves):
+    """The (2 L, 6) node rows ``lo (3), hi (3)`` of the implicit tree over ``leaves`` (L, a power of
+    two) leaves of ``LEAF`` consecutive items with boxes ``lo``, ``hi`` (P, 3); empty nodes get an
+    empty box (lo inf, hi -inf: infinitely far)."""
+    p = len(lo)
+    nodes = np.empty((2 * leaves, 6))
     for n in range(2 * leaves):
-        nodes[n, 0:3], nodes[n, 3:6], nodes[n, 6] = np.inf, -np.inf, 0.0
+        nodes[n, 0:3], nodes[n, 3:6] = np.inf, -np.inf
     for k in range(leaves):
         n = leaves + k
         for j in range(k * LEAF, min((k + 1) * LEAF, p)):
             for axis in range(3):
-                nodes[n, axis] = min(nodes[n, axis], proxies[j, axis])
-                nodes[n, 3 + axis] = max(nodes[n, 3 + axis], proxies[j, axis])
-            nodes[n, 6] = max(nodes[n, 6], proxies[j, 3])
+                nodes[n, axis] = min(nodes[n, axis], lo[j, axis])
+                nodes[n, 3 + axis] = max(nodes[n, 3 + axis], hi[j, axis])
     for n in range(leaves - 1, 0, -1):
         for axis in range(3):
             nodes[n, axis] = min(nodes[2 * n, axis], nodes[2 * n + 1, axis])
             nodes[n, 3 + axis] = max(nodes[2 * n, 3 + axis], nodes[2 * n + 1, 3 + axis])
-        nodes[n, 6] = max(nodes[2 * n, 6], nodes[2 * n + 1, 6])
-    return proxies, owners, nodes
+    return nodes
+
+
+@kernel
+def _triangle_boxes(owner, vertices, faces):
+    """``(lo, hi)`` (P, 3): the boxes of the triangles ``owner`` (P,) (their corners)."""
+    p = len(owner)
+    lo, hi = np.empty((p, 3)), np.empty((p, 3))
+    for j in range(p):
+        t = owner[j]
+        for axis in range(3):
+            a, b, c = vertices[faces[t, 0], axis], vertices[faces[t, 1], axis], vertices[faces[t, 2], axis]
+            lo[j, axis], hi[j, axis] = min(a, b, c), max(a, b, c)
+    return lo, hi
 
 
 @kernel
 def _box_distance2(x, y, z, nodes, n):
     """Squared distance from the point to node ``n``'s box (inf for an empty node)."""
-    if nodes[n, 0] > nodes[n, 3]:
-        return np.inf
     dx = max(nodes[n, 0] - x, 0.0, x - nodes[n, 3])
     dy = max(nodes[n, 1] - y, 0.0, y - nodes[n, 4])
     dz = max(nodes[n, 2] - z, 0.0, z - nodes[n, 5])
@@ -129,7 +148,7 @@ def _closest(pt, rows, d2, tri, v, w, nodes, leaves, proxies, owner, table, dege
     """Certified closest triangles of the points ``pt[:, rows]`` (see the module docstring); ``d2,
     tri, v, w`` (N,) hold each point's best so far (``d2`` inf where none; a finite one's
     triangle is not evaluated again) and are updated in place. A node (a proxy) is passed over
-    when the squared distance to its box (to the proxy) exceeds ``(U + radius)^2``."""
+    when the squared distance to its box exceeds ``U^2`` (to the proxy: ``(U + radius)^2``)."""
     stack = np.empty(_STACK, dtype=np.int64)
     gaps = np.empty(_STACK)  # the squared box distance of each pending node
     p = len(proxies)
@@ -138,31 +157,31 @@ def _closest(pt, rows, d2, tri, v, w, nodes, leaves, proxies, owner, table, dege
         best, best_t, best_v, best_w = d2[i], tri[i], v[i], w[i]
         hint = tri[i] if np.isfinite(best) else -1
         bound = np.sqrt(best) * (1 + _EPS) + slack
-        stack[0], gaps[0], top = 1, _box_distance2(x, y, z, nodes, 1), 1
+        reach = bound * bound
+        stack[0], gaps[0], top = 1, 0.0, 1
         while top > 0:
             top -= 1
             n = stack[top]
-            reach = bound + nodes[n, 6]
-            if gaps[top] > reach * reach:
+            if gaps[top] > reach:
                 continue
-            if n < leaves:  # the children within reach, the nearer on top
+            while n < leaves:  # down to the nearer child while within reach, the other pending
                 a, b = 2 * n, 2 * n + 1
                 ga, gb = _box_distance2(x, y, z, nodes, a), _box_distance2(x, y, z, nodes, b)
-                if ga <= gb:
+                if ga > gb:
                     a, b, ga, gb = b, a, gb, ga
-                ra, rb = bound + nodes[a, 6], bound + nodes[b, 6]
-                if ga <= ra * ra:
-                    stack[top], gaps[top] = a, ga
-                    top += 1
-                if gb <= rb * rb:
-                    stack[top], gaps[top] = b, gb
-                    top += 1
+                stack[top], gaps[top] = b, gb
+                top += gb <= reach
+                if ga > reach:
+                    n = 0
+                    break
+                n = a
+            if n == 0:
                 continue
             first = (n - leaves) * LEAF
             for j in range(first, min(first + LEAF, p)):
                 gx, gy, gz = x - proxies[j, 0], y - proxies[j, 1], z - proxies[j, 2]
-                reach = bound + proxies[j, 3]
-                if gx * gx + gy * gy + gz * gz > reach * reach:
+                near = bound + proxies[j, 3]
+                if gx * gx + gy * gy + gz * gz > near * near:
                     continue
                 t = owner[j]
                 if t == hint:
@@ -171,35 +190,37 @@ def _closest(pt, rows, d2, tri, v, w, nodes, leaves, proxies, owner, table, dege
                 if e < best or (e == best and t < best_t):
                     best, best_t, best_v, best_w = e, t, ev, ew
                     bound = min(bound, np.sqrt(e) * (1 + _EPS) + slack)
+                    reach = bound * bound
         d2[i], tri[i], v[i], w[i] = best, best_t, best_v, best_w
+
+
+def leaf_count(items: int) -> int:
+    """Leaves of the tree over ``items`` items: the power of two that holds them ``LEAF`` a leaf."""
+    return 1 << int(np.ceil(np.log2(max(-(-items // LEAF), 1))))
 
 
 class ProxyTree:
     """The tree over ``points`` (P, 3) with ``radius`` (P,) and ``owner`` triangles (P,) (the
-    surface's proxies), built once per surface (a Morton sort, a few ms for 40k proxies)."""
+    surface's proxies) of the triangles ``faces`` (M, 3) of ``vertices`` (N, 3), built once per
+    surface (a Morton sort, under a ms for 20k proxies)."""
 
-    def __init__(self, points, radius, owner, scale):
+    def __init__(self, points, radius, owner, scale, vertices, faces):
         """``scale``: a length of the surface (its cover) for the absolute slack of the bounds."""
         points = np.ascontiguousarray(points, dtype=np.float64)
+        owner = np.ascontiguousarray(owner, dtype=np.int64)
         # (the order of equal codes does not matter: the answers do not depend on the tree's shape)
         order = morton_order(points)
-        self._leaves = 1 << int(np.ceil(np.log2(max(-(-len(points) // LEAF), 1))))
-        self._proxies, self._owner, self._nodes = _build(
-            points, np.ascontiguousarray(radius, dtype=np.float64), np.ascontiguousarray(owner, dtype=np.int64),
-            order, self._leaves)
+        self._leaves = leaf_count(len(points))
+        self._proxies, self._owner = _sorted(points, np.ascontiguousarray(radius, dtype=np.float64), owner, order)
+        self._nodes = _nodes(*_triangle_boxes(self._owner, np.ascontiguousarray(vertices, dtype=np.float64),
+                                              np.ascontiguousarray(faces, dtype=np.int64)), self._leaves)
         self._slack = _EPS * float(scale)
 
-    def closest(self, pt, rows, d2, tri, v, w, table, degenerate, workers=1):
+    def closest(self, pt, rows, d2, tri, v, w, table, degenerate):
         """Certified closest triangles of the points ``pt[:, rows]`` (``pt`` (3, N), ``rows``
         distinct); ``d2, tri, v, w`` (N,) hold the best so far (``d2`` inf where none) and are
-        updated in place. ``workers`` > 1: that many threads take a share of the rows each (the
-        kernel releases the GIL; every point is answered on its own, the same bit for bit)."""
+        updated in place. Many rows: two threads take half each (``core.parallel.halves``; the
+        kernel releases the GIL, every point is answered on its own: the same bit for bit)."""
         rows = np.ascontiguousarray(rows, dtype=np.int64)
-        args = (self._nodes, self._leaves, self._proxies, self._owner, table, degenerate, self._slack)
-        parts = np.array_split(rows, max(int(workers), 1))
-        threads = [threading.Thread(target=_closest, args=(pt, part, d2, tri, v, w, *args)) for part in parts[1:]]
-        for thread in threads:
-            thread.start()
-        _closest(pt, parts[0], d2, tri, v, w, *args)
-        for thread in threads:
-            thread.join()
+        args = (d2, tri, v, w, self._nodes, self._leaves, self._proxies, self._owner, table, degenerate, self._slack)
+        halves(lambda start, stop: _closest(pt, rows[start:stop], *args), len(rows), SPLIT_POINTS)

@@ -45,21 +45,22 @@ edge, the border) and the vertices' compiled tree (``vertex_tree``). The proxies
 tracker's passes, ``_nearest_proxies``, the grid's build) is built at its first use: a
 registration does not ask for it.
 
-A query (a tree pass) over many points (``_PARALLEL_POINTS``) runs on two threads in the main
-process (one registration of a 20k-point probe: wall time is what its user waits for), on one in
-a pool's worker process (``_tree_workers``); the answers are the same bit for bit.
+Two threads in the main process (``core.parallel``; a single registration: wall time is what its
+user waits for), one in a pool's worker process: the build runs the topology and the vertex tree
+beside the triangles' arrays, proxies and proxy tree (built at the first certified query on one
+thread); the compiled trees' queries of a few hundred points or more split their points in two
+halves, a cKDTree pass of ``_PARALLEL_POINTS`` or more runs on two workers. The answers are the
+same bit for bit.
 """
 
 from __future__ import annotations
 
 import itertools
-import multiprocessing
-import os
 
 import numpy as np
 
 from . import index_kernel as _index
-from . import mesh as _mesh
+from ..parallel import beside, threads
 from .mesh import as_points, row_norms, validate_mesh
 from .border_kernel import on_border as _on_border
 from .surface_walk import walk as _surface_walk
@@ -79,21 +80,17 @@ _GRID_BAND = 3.0  # candidate grid: cells whose centre is within this x cover of
 # (a 9k-vertex scan) points per triangle, so a surface queried that much has paid at most twice
 # the build, one queried less (a single registration: a few points per triangle) never builds it
 _GRID_AFTER = 32
-# a tree pass over at least this many points runs on two threads (see _tree_workers): below it
+# a cKDTree pass over at least this many points runs on two threads (see _tree_workers): below it
 # starting the threads costs about what the split saves
 _PARALLEL_POINTS = 4096
-_TREE_THREADS = min(2, os.cpu_count() or 1)
 
 
 def _tree_workers(points: int) -> int:
-    """Threads for one cKDTree pass over ``points`` points: ``_TREE_THREADS`` for a big pass in
-    the main process (a single registration: wall time is what its user waits for), 1 for a
-    small one and always in a worker process of a pool (``core.parallel.pool_context``: the
-    gallery and all-vs-all workers already fill every core, one thread each). cKDTree answers
-    every point on its own, so the results are the same bit for bit for any count."""
-    if points < _PARALLEL_POINTS or _TREE_THREADS <= 1 or multiprocessing.parent_process() is not None:
-        return 1
-    return _TREE_THREADS
+    """Threads for one cKDTree pass over ``points`` points: ``core.parallel.threads()`` for a big
+    pass (two in the main process: a single registration's wall time is what its user waits for;
+    one in a pool's worker process, the pool already filling every core), 1 for a small one.
+    cKDTree answers every point on its own, so the results are the same bit for bit for any count."""
+    return 1 if points < _PARALLEL_POINTS else threads()
 
 
 def closest_on_triangles(points, a, b, c):
@@ -149,6 +146,14 @@ def _proxies(data, bv, bw, centres, radius):
     return _index.proxies(data, bv, bw, centres, radius, splits)
 
 
+def _topology_and_vertex_tree(v, f):
+    """``index_kernel.topology``'s arrays but ``used``, then the ids of the vertices triangles use
+    (``np.unique(f)``) and the compiled tree over them (``vertex_tree.VertexTree``)."""
+    *tables, used = _index.topology(v, f)
+    ids = np.flatnonzero(used)
+    return (*tables, ids, VertexTree(np.take(v, ids, axis=0)))
+
+
 class Surface:
     """A triangle mesh with an index for exact closest-point queries; build once, query often.
 
@@ -167,24 +172,20 @@ class Surface:
         v.flags.writeable = False
         f.flags.writeable = False
         self.vertices, self.faces = v, f
-        data, self._table, cross, norm, self.face_normals, bv, bw, centres, radius = _index.triangle_arrays(
-            np.ascontiguousarray(v), f)
+        v = np.ascontiguousarray(v)
+        # the topology and the vertex tree on the helper thread (core.parallel), the triangles'
+        # arrays, proxies and proxy tree here: independent compiled passes, the same arrays
+        topology = beside(_topology_and_vertex_tree, v, f)
+        data, self._table, cross, norm, self.face_normals, bv, bw, centres, radius = _index.triangle_arrays(v, f)
         self._data = data
         self._degenerate = _degenerate(data)
         self._ball_centres, self._ball_radius = centres, radius  # (surface_grid)
-        self.vertex_normals = _mesh.vertex_normals(v, f, face_cross=cross)
-        (self._rings, self._neighbour_vertices, self._stay2, self._neighbours, self._boundary_edge,
-         self._boundary_vertex, self._border_triangle, used) = _index.topology(np.ascontiguousarray(v), f)
-        for table in (self._rings, self._neighbour_vertices, self._neighbours):
-            table.flags.writeable = False
-        self._vertex_columns = np.ascontiguousarray(v.T)  # (3, V): one gather per coordinate (walk_vertices)
-        self._vertex_ids = np.flatnonzero(used)  # = np.unique(f)
-        used = np.take(self._vertex_columns, self._vertex_ids, axis=1)  # (3, U): reductions along rows are faster
-        self.bounds = (used.min(axis=1), used.max(axis=1))
-        self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
+        self.vertex_normals = _index.vertex_normal_sums(f, cross, len(v))  # (= mesh.vertex_normals)
         proxies, self._owner, self._radius = _proxies(data, bv, bw, centres, radius)
         self.cover = float(self._radius.max())
         self._proxies = proxies
+        if threads() > 1:  # beside the topology: free; else at the first certified query
+            self._proxy_tree = self._build_proxy_tree()
         self._proxy_kdtree = None  # built by its first use (see _tree)
         # first-pass candidates: the proxies within 1.25 x cover on a flat patch (an estimate;
         # exactness does not depend on it; 1.5 x certifies a few more points but costs more
@@ -193,7 +194,14 @@ class Surface:
         density = len(proxies) / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
         self._k_start = min(k, len(proxies))
-        self._vertex_tree = VertexTree(np.take(v, self._vertex_ids, axis=0))  # partial ICP's coarse steps
+        (self._rings, self._neighbour_vertices, self._stay2, self._neighbours, self._boundary_edge,
+         self._boundary_vertex, self._border_triangle, self._vertex_ids, self._vertex_tree) = topology()
+        for table in (self._rings, self._neighbour_vertices, self._neighbours):
+            table.flags.writeable = False
+        self._vertex_columns = np.ascontiguousarray(v.T)  # (3, V): one gather per coordinate (walk_vertices)
+        used = np.take(self._vertex_columns, self._vertex_ids, axis=1)  # (3, U): reductions along rows are faster
+        self.bounds = (used.min(axis=1), used.max(axis=1))
+        self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         self._grid = None
         self._queried = 0  # points of the certified queries so far (see _count_query)
 
@@ -244,10 +252,13 @@ class Surface:
         """The compiled tree over the proxies (``proxy_tree.ProxyTree``) that certifies the
         closest points the candidate grid does not answer; built at the first certified query."""
         if self._proxy_tree is None:
-            from .proxy_tree import ProxyTree
-
-            self._proxy_tree = ProxyTree(self._proxies, self._radius, self._owner, self.cover)
+            self._proxy_tree = self._build_proxy_tree()
         return self._proxy_tree
+
+    def _build_proxy_tree(self):
+        from .proxy_tree import ProxyTree
+
+        return ProxyTree(self._proxies, self._radius, self._owner, self.cover, self.vertices, self.faces)
 
     @property
     def grid(self):
@@ -540,8 +551,7 @@ class _Query:
         s, h = self.s, self.hits
         left = self.run_grid()
         if len(left):
-            s.proxy_tree.closest(self.pt, left, h.d2, h.tri, h.v, h.w, s._table, s._degenerate,
-                                 workers=_tree_workers(len(left)))
+            s.proxy_tree.closest(self.pt, left, h.d2, h.tri, h.v, h.w, s._table, s._degenerate)
         self.exact[:] = True
         return h
 

@@ -1,9 +1,10 @@
 """A compiled tree over a surface's vertices: each point's nearest vertex in one call.
 
 The vertices sorted along a Morton curve under the implicit complete binary tree of ``proxy_tree``
-(the same build, radius 0): a query point visits the nodes whose box is no farther than its best
-squared distance so far (from the distance to the nearest vertex of the point searched before it,
-in Morton order), the nearer child first, and compares every vertex of a leaf it reaches.
+(the same nodes: boxes of the vertices): a query point visits the nodes whose box is no farther
+than its best squared distance so far (from the distance to the nearest vertex of the point
+searched before it, in Morton order), descending into the nearer child first, and compares every
+vertex of a leaf it reaches.
 Exact: the nearest vertex's node is never passed over; equally near vertices go to the lowest row
 (of the vertices as given). Squared distances are summed ``dx^2 + dy^2 + dz^2`` in that order and
 rooted once, as cKDTree does: its answers bit for bit, built in about half its build time
@@ -15,17 +16,20 @@ from __future__ import annotations
 import numpy as np
 
 from ..jit import kernel
-from .proxy_tree import LEAF, _STACK, _box_distance2, _build, morton_order
+from ..parallel import halves
+from .proxy_tree import LEAF, _STACK, _box_distance2, _nodes, leaf_count, morton_order
+
+# a query of at least this many points runs on two threads (core.parallel): ~0.9 us a point 5 mm
+# off a scan, handing half to the helper thread costs ~30 us
+SPLIT_POINTS = 256
 
 
 @kernel
-def _nearest(points, nodes, leaves, data, rows, order):
-    """``(distances (N,), rows (N,))`` of the points (N, 3) over the sorted vertices ``data`` (P, 4)
-    whose rows (as given) are ``rows`` (P,); the points are taken in ``order`` (N,), each starting
-    from the distance to the last one's nearest vertex (an upper bound: the answers do not depend
-    on the order)."""
-    n = points.shape[0]
-    gap, found = np.empty(n), np.empty(n, dtype=np.int64)
+def _nearest(points, nodes, leaves, data, rows, order, gap, found):
+    """The distances ``gap`` (N,) and rows ``found`` (N,) (filled in) of the points (N, 3) over the
+    sorted vertices ``data`` (P, 3) whose rows (as given) are ``rows`` (P,), for the points
+    ``order`` in that order, each starting from the distance to the last one's nearest vertex (an
+    upper bound: the answers do not depend on the order)."""
     stack = np.empty(_STACK, dtype=np.int64)
     gaps = np.empty(_STACK)
     p = len(data)
@@ -36,23 +40,24 @@ def _nearest(points, nodes, leaves, data, rows, order):
         if at >= 0:
             dx, dy, dz = data[at, 0] - x, data[at, 1] - y, data[at, 2] - z
             best, row = dx * dx + dy * dy + dz * dz, rows[at]
-        stack[0], gaps[0], top = 1, _box_distance2(x, y, z, nodes, 1), 1
+        stack[0], gaps[0], top = 1, 0.0, 1
         while top > 0:
             top -= 1
             node = stack[top]
             if gaps[top] > best:
                 continue
-            if node < leaves:  # the children no farther than the best, the nearer on top
+            while node < leaves:  # down to the nearer child while no farther than the best, the other pending
                 a, b = 2 * node, 2 * node + 1
                 ga, gb = _box_distance2(x, y, z, nodes, a), _box_distance2(x, y, z, nodes, b)
-                if ga <= gb:
+                if ga > gb:
                     a, b, ga, gb = b, a, gb, ga
-                if ga <= best:
-                    stack[top], gaps[top] = a, ga
-                    top += 1
-                if gb <= best:
-                    stack[top], gaps[top] = b, gb
-                    top += 1
+                stack[top], gaps[top] = b, gb
+                top += gb <= best
+                if ga > best:
+                    node = 0
+                    break
+                node = a
+            if node == 0:
                 continue
             first = (node - leaves) * LEAF
             for j in range(first, min(first + LEAF, p)):
@@ -62,7 +67,6 @@ def _nearest(points, nodes, leaves, data, rows, order):
                     best, row, at = e, rows[j], j
         gap[i] = np.sqrt(best)
         found[i] = row
-    return gap, found
 
 
 class VertexTree:
@@ -71,14 +75,18 @@ class VertexTree:
     def __init__(self, points):
         points = np.ascontiguousarray(points, dtype=np.float64)
         self.n = len(points)
-        order = morton_order(points)
-        self._leaves = 1 << int(np.ceil(np.log2(max(-(-self.n // LEAF), 1))))
-        self._data, self._rows, self._nodes = _build(points, np.zeros(self.n), np.arange(self.n, dtype=np.int64),
-                                                     order, self._leaves)
+        self._rows = morton_order(points)
+        self._data = np.take(points, self._rows, axis=0)
+        self._leaves = leaf_count(self.n)
+        self._nodes = _nodes(self._data, self._data, self._leaves)
 
     def nearest(self, points) -> tuple[np.ndarray, np.ndarray]:
         """``(distances (N,), rows (N,))``: each point's (N, 3) nearest row of the tree's points. The
         points are searched in Morton order, each from its predecessor's answer as the first bound
         (a neighbour's nearest vertex is near: 40 % less search on a probe 5 mm off a scan)."""
         points = np.ascontiguousarray(points, dtype=np.float64)
-        return _nearest(points, self._nodes, self._leaves, self._data, self._rows, morton_order(points))
+        gap, found = np.empty(len(points)), np.empty(len(points), dtype=np.int64)
+        order, args = morton_order(points), (self._nodes, self._leaves, self._data, self._rows)
+        # many points: two threads, half of the Morton order each (core.parallel.halves)
+        halves(lambda start, stop: _nearest(points, *args, order[start:stop], gap, found), len(points), SPLIT_POINTS)
+        return gap, found

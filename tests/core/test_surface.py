@@ -290,17 +290,28 @@ def test_border_flags_of_a_grid():
     np.testing.assert_allclose(dist, [1.0, 0.5, np.hypot(2.0, 0.3), np.hypot(3.0, 1.0), np.sqrt(2.0), 0.0, 2.0])
 
 
-def _pool_tree_workers(points):
+def _pool_threads(points):
+    from facerecon.core import parallel
     from facerecon.core.geometry import surface
 
-    return surface._tree_workers(points)
+    return parallel.threads(), surface._tree_workers(points)
 
 
-def test_tree_passes_on_two_threads_give_the_same_answers_bit_for_bit(monkeypatch):
-    """A big query's tree passes may run on two threads (a single registration in the main process);
-    cKDTree answers each point on its own, so the exact query, the mesh walk's start and a whole
-    partial ICP come out the same bit for bit as on one thread. Never in a pool's worker process."""
-    from facerecon.core.geometry import rigid, surface
+def _index_arrays(s):
+    """Every array a Surface's build makes (its trees' too)."""
+    t, vt = s.proxy_tree, s.vertex_tree
+    return [s._data, s._table, s.face_normals, s.vertex_normals, s._proxies, s._owner, s._radius, s._rings,
+            s._neighbour_vertices, s._stay2, s._neighbours, s._boundary_edge, s._boundary_vertex, s._border_triangle,
+            s._vertex_ids, t._proxies, t._owner, t._nodes, vt._data, vt._rows, vt._nodes]
+
+
+def test_two_threads_give_the_same_index_and_answers_bit_for_bit(monkeypatch):
+    """In the main process the build runs in two parts on two threads and big queries split their
+    points (compiled trees) or run two cKDTree workers: every point is answered on its own, so the
+    index, the exact query, the mesh walk and a whole partial ICP come out the same bit for bit as
+    on one thread. A pool's worker process keeps to one thread."""
+    from facerecon.core import parallel
+    from facerecon.core.geometry import proxy_tree, rigid, surface, vertex_tree
     from facerecon.core.parallel import pool_context
     from facerecon.core.registration.icp import partial_icp
 
@@ -309,21 +320,41 @@ def test_tree_passes_on_two_threads_give_the_same_answers_bit_for_bit(monkeypatc
     p = query_points(v, rng, 600)
     probe = rigid.apply(v[rng.integers(len(v), size=900)] + rng.normal(scale=0.1, size=(900, 3)),
                         rigid.rotation_about_axis((1, 1, 0), 2.0), np.array([1.0, -0.5, 0.5]))
-    monkeypatch.setattr(surface, "_PARALLEL_POINTS", 64)  # these small queries count as big ones
+    # these small queries count as big ones
+    for module, name in ((surface, "_PARALLEL_POINTS"), (proxy_tree, "SPLIT_POINTS"), (vertex_tree, "SPLIT_POINTS")):
+        monkeypatch.setattr(module, name, 64)
     answers = []
     for threads in (1, 2):
-        monkeypatch.setattr(surface, "_TREE_THREADS", threads)
-        assert surface._tree_workers(100) == threads and surface._tree_workers(10) == 1
+        monkeypatch.setattr(parallel, "THREADS", threads)
+        assert parallel.threads() == threads and surface._tree_workers(100) == threads
+        assert surface._tree_workers(10) == 1
         s = Surface(v, f)
         walker = s.walker()
         walker.closest_points(p)
         r = partial_icp(probe, s, 0.9, coarse_points=100)
-        answers.append((s.closest_points(p), walker.exact(), (r.rotation, r.translation, r.distances, r.kept)))
+        answers.append((_index_arrays(s), s.closest_points(p), walker.exact(), s.nearest_vertices(p),
+                        (r.rotation, r.translation, r.distances, r.kept)))
     for one, two in zip(*answers):
         assert all(np.array_equal(x, y) for x, y in zip(one, two))
     assert_exact(Surface(v, f), p[::20])
     with pool_context().Pool(1) as pool:  # a worker process keeps to one thread
-        assert pool.apply(_pool_tree_workers, (10**6,)) == 1
+        assert pool.apply(_pool_threads, (10**6,)) == (1, 1)
+
+
+def test_a_failure_on_the_helper_thread_is_raised_by_the_caller(monkeypatch):
+    from facerecon.core import parallel
+
+    monkeypatch.setattr(parallel, "THREADS", 2)
+
+    def fail(start, stop):
+        if start > 0:
+            raise ValueError("second half")
+
+    with pytest.raises(ValueError, match="second half"):
+        parallel.halves(fail, 10, 2)
+    with pytest.raises(ZeroDivisionError):
+        parallel.beside(lambda: 1 / 0)()
+    assert parallel.beside(lambda a, b: a + b, 2, 3)() == 5
 
 
 def _plain_topology(v, f):
