@@ -1,19 +1,20 @@
-"""A compiled bounding-volume tree over a surface's proxies: certified closest points in one pass.
+"""A compiled bounding-volume tree over a surface's triangles: certified closest points in one pass.
 
-The proxies of ``surface._proxies`` (every point of a triangle within its proxy's radius of one of
-them) sorted along a Morton curve, ``LEAF`` to a leaf, the leaves under an implicit complete binary
-tree (node ``n``'s children ``2n`` and ``2n + 1``, the root 1); each node keeps the box of its
-proxies' triangles (their corners). A query point starts from its best distance so far ``U`` (a
-hint's triangle, or none: infinite) and visits the nodes whose box comes within ``U`` of it,
-descending into the nearer child first; a leaf's proxy whose lower bound ``|x - q| - r`` is within
-``U`` has its triangle evaluated (Ericson's region method, ``triangle_kernel``), and ``U`` shrinks
-to each better distance found. Exact: a triangle at distance ``d <= U`` lies in the box of every
-node holding one of its proxies, and has a proxy ``q`` with ``|x - q| - r <= d``, so neither is
+The triangles sorted along a Morton curve of their proxies (the centres of their enclosing balls,
+``surface``), ``LEAF`` to a leaf, the leaves under an implicit complete binary tree (node ``n``'s
+children ``2n`` and ``2n + 1``, the root 1); each triangle and each node keeps its box (of the
+triangles' corners). A query point starts from its best distance so far ``U`` (a hint's triangle,
+or none: infinite) and visits the nodes whose box comes within ``U`` of it, descending into the
+nearer child first; a leaf's triangle whose box is within ``U`` is evaluated (Ericson's region
+method, ``triangle_kernel``), and ``U`` shrinks to each better distance found. Exact: a triangle
+at distance ``d <= U`` lies in its box and in the box of every node holding it, so neither is
 passed over; ties (equal distances) go to the lowest triangle id, the bounds keeping equally near
-triangles (slack ``_EPS``). The same answers as the cKDTree's passes of ``surface._Query`` (a
-k-nearest pass, then a ball pass for the points it leaves open), in one compiled call instead of
-tree passes, Python lists of neighbours and numpy steps over the flat candidate pairs. (Boxes of
-the triangles rather than of the proxy points widened by their radius: 10 % fewer nodes visited.)
+triangles (slack ``_EPS``). The same answers as the cKDTree's passes of ``surface._Query`` over
+the proxies (a k-nearest pass, then a ball pass for the points it leaves open), in one compiled
+call instead of tree passes, Python lists of neighbours and numpy steps over the flat candidate
+pairs. (Boxes of the triangles rather than the proxies' balls: 20 % fewer nodes visited; one item
+per triangle rather than per proxy: a fifth fewer items on a range scan, whose slanted triangles
+are split into several proxies.)
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from ..jit import kernel
 from ..parallel import halves
 from .triangle_kernel import closest_on_triangle
 
-LEAF = 8  # proxies per leaf
+LEAF = 8  # items per leaf (triangles here, vertices in vertex_tree)
 _EPS = 1e-9  # relative slack of every bound (rounding of distances and boxes)
 _STACK = 128  # nodes pending per point: at most the tree's depth + 1 (2^127 leaves)
 # a query of at least this many points runs on two threads (core.parallel): ~1 us a point, handing
@@ -88,23 +89,11 @@ def morton_order(points):
 
 
 @kernel
-def _sorted(points, radius, owner, order):
-    """The items in ``order``: ``(rows (P, 4): x, y, z, radius; owners (P,))``."""
-    p = len(order)
-    data, owners = np.empty((p, 4)), np.empty(p, dtype=np.int64)
-    for j in range(p):
-        k = order[j]
-        data[j, 0], data[j, 1], data[j, 2], data[j, 3] = points[k, 0], points[k, 1], points[k, 2], radius[k]
-        owners[j] = owner[k]
-    return data, owners
-
-
-@kernel
-def _nodes(lo, hi, leaves):
+def _nodes(boxes, leaves):
     """The (2 L, 6) node rows ``lo (3), hi (3)`` of the implicit tree over ``leaves`` (L, a power of
-    two) leaves of ``LEAF`` consecutive items with boxes ``lo``, ``hi`` (P, 3); empty nodes get an
-    empty box (lo inf, hi -inf: infinitely far)."""
-    p = len(lo)
+    two) leaves of ``LEAF`` consecutive items with boxes ``boxes`` (P, 6, the same layout); empty
+    nodes get an empty box (lo inf, hi -inf: infinitely far)."""
+    p = len(boxes)
     nodes = np.empty((2 * leaves, 6))
     for n in range(2 * leaves):
         nodes[n, 0:3], nodes[n, 3:6] = np.inf, -np.inf
@@ -112,8 +101,8 @@ def _nodes(lo, hi, leaves):
         n = leaves + k
         for j in range(k * LEAF, min((k + 1) * LEAF, p)):
             for axis in range(3):
-                nodes[n, axis] = min(nodes[n, axis], lo[j, axis])
-                nodes[n, 3 + axis] = max(nodes[n, 3 + axis], hi[j, axis])
+                nodes[n, axis] = min(nodes[n, axis], boxes[j, axis])
+                nodes[n, 3 + axis] = max(nodes[n, 3 + axis], boxes[j, 3 + axis])
     for n in range(leaves - 1, 0, -1):
         for axis in range(3):
             nodes[n, axis] = min(nodes[2 * n, axis], nodes[2 * n + 1, axis])
@@ -122,16 +111,16 @@ def _nodes(lo, hi, leaves):
 
 
 @kernel
-def _triangle_boxes(owner, vertices, faces):
-    """``(lo, hi)`` (P, 3): the boxes of the triangles ``owner`` (P,) (their corners)."""
-    p = len(owner)
-    lo, hi = np.empty((p, 3)), np.empty((p, 3))
-    for j in range(p):
-        t = owner[j]
+def _triangle_boxes(order, vertices, faces):
+    """(M, 6): the boxes ``lo (3), hi (3)`` of the triangles ``order`` (M,) (their corners), in
+    that order."""
+    boxes = np.empty((len(order), 6))
+    for j in range(len(order)):
+        t = order[j]
         for axis in range(3):
             a, b, c = vertices[faces[t, 0], axis], vertices[faces[t, 1], axis], vertices[faces[t, 2], axis]
-            lo[j, axis], hi[j, axis] = min(a, b, c), max(a, b, c)
-    return lo, hi
+            boxes[j, axis], boxes[j, 3 + axis] = min(a, b, c), max(a, b, c)
+    return boxes
 
 
 @kernel
@@ -144,14 +133,15 @@ def _box_distance2(x, y, z, nodes, n):
 
 
 @kernel
-def _closest(pt, rows, d2, tri, v, w, nodes, leaves, proxies, owner, table, degenerate, slack):
+def _closest(pt, rows, d2, tri, v, w, nodes, leaves, boxes, order, table, degenerate, slack):
     """Certified closest triangles of the points ``pt[:, rows]`` (see the module docstring); ``d2,
     tri, v, w`` (N,) hold each point's best so far (``d2`` inf where none; a finite one's
-    triangle is not evaluated again) and are updated in place. A node (a proxy) is passed over
-    when the squared distance to its box exceeds ``U^2`` (to the proxy: ``(U + radius)^2``)."""
+    triangle is not evaluated again) and are updated in place. A node or triangle (``boxes``
+    (M, 6) in the tree's order, ids ``order`` (M,)) is passed over when the squared distance to
+    its box exceeds ``U^2``."""
     stack = np.empty(_STACK, dtype=np.int64)
     gaps = np.empty(_STACK)  # the squared box distance of each pending node
-    p = len(proxies)
+    p = len(boxes)
     for i in rows:
         x, y, z = pt[0, i], pt[1, i], pt[2, i]
         best, best_t, best_v, best_w = d2[i], tri[i], v[i], w[i]
@@ -179,11 +169,9 @@ def _closest(pt, rows, d2, tri, v, w, nodes, leaves, proxies, owner, table, dege
                 continue
             first = (n - leaves) * LEAF
             for j in range(first, min(first + LEAF, p)):
-                gx, gy, gz = x - proxies[j, 0], y - proxies[j, 1], z - proxies[j, 2]
-                near = bound + proxies[j, 3]
-                if gx * gx + gy * gy + gz * gz > near * near:
+                if _box_distance2(x, y, z, boxes, j) > reach:
                     continue
-                t = owner[j]
+                t = order[j]
                 if t == hint:
                     continue
                 e, ev, ew = closest_on_triangle(x, y, z, table, t, degenerate)
@@ -200,20 +188,18 @@ def leaf_count(items: int) -> int:
 
 
 class ProxyTree:
-    """The tree over ``points`` (P, 3) with ``radius`` (P,) and ``owner`` triangles (P,) (the
-    surface's proxies) of the triangles ``faces`` (M, 3) of ``vertices`` (N, 3), built once per
-    surface (a Morton sort, under a ms for 20k proxies)."""
+    """The tree over the triangles ``faces`` (M, 3) of ``vertices`` (N, 3), sorted by their proxies
+    ``centres`` (M, 3), built once per surface (a Morton sort and a pass over the triangles, under a
+    ms for 20k triangles)."""
 
-    def __init__(self, points, radius, owner, scale, vertices, faces):
+    def __init__(self, centres, vertices, faces, scale):
         """``scale``: a length of the surface (its cover) for the absolute slack of the bounds."""
-        points = np.ascontiguousarray(points, dtype=np.float64)
-        owner = np.ascontiguousarray(owner, dtype=np.int64)
         # (the order of equal codes does not matter: the answers do not depend on the tree's shape)
-        order = morton_order(points)
-        self._leaves = leaf_count(len(points))
-        self._proxies, self._owner = _sorted(points, np.ascontiguousarray(radius, dtype=np.float64), owner, order)
-        self._nodes = _nodes(*_triangle_boxes(self._owner, np.ascontiguousarray(vertices, dtype=np.float64),
-                                              np.ascontiguousarray(faces, dtype=np.int64)), self._leaves)
+        self._order = morton_order(np.ascontiguousarray(centres, dtype=np.float64))
+        self._leaves = leaf_count(len(self._order))
+        self._boxes = _triangle_boxes(self._order, np.ascontiguousarray(vertices, dtype=np.float64),
+                                      np.ascontiguousarray(faces, dtype=np.int64))
+        self._nodes = _nodes(self._boxes, self._leaves)
         self._slack = _EPS * float(scale)
 
     def closest(self, pt, rows, d2, tri, v, w, table, degenerate):
@@ -222,5 +208,5 @@ class ProxyTree:
         updated in place. Many rows: two threads take half each (``core.parallel.halves``; the
         kernel releases the GIL, every point is answered on its own: the same bit for bit)."""
         rows = np.ascontiguousarray(rows, dtype=np.int64)
-        args = (d2, tri, v, w, self._nodes, self._leaves, self._proxies, self._owner, table, degenerate, self._slack)
+        args = (d2, tri, v, w, self._nodes, self._leaves, self._boxes, self._order, table, degenerate, self._slack)
         halves(lambda start, stop: _closest(pt, rows[start:stop], *args), len(rows), SPLIT_POINTS)

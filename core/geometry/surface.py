@@ -130,20 +130,12 @@ def _degenerate(data):
     return aa * cc - bc * bc <= _DEGENERATE_SIN2 * aa * cc
 
 
-def _proxies(data, bv, bw, centres, radius):
-    """Proxy points for the tree: (points (P, 3), owner triangle (P,), radius (P,)) of the
-    triangles ``data`` (12, M) with smallest enclosing balls ``a + bv ab + bw ac`` = ``centres``
-    (3, M) of ``radius`` (M,) (``index_kernel.triangle_arrays``: acute triangles the circumcircle,
-    right, obtuse and degenerate ones the longest edge's midpoint, tighter than the centroid ball,
-    so fewer candidates per query).
-
-    Every point of a triangle lies within its proxies' radius of one of them: the centre of its
-    smallest enclosing ball, or, for a triangle larger than ``_SPLIT_RADIUS`` x the median, the
-    ball centres of its ``s x s`` similar sub-triangles (radius ``r / s``).
-    """
+def _splits(radius):
+    """(M,) int: the ``s`` of each triangle's ``s x s`` proxies (``index_kernel.proxies``): 1, or,
+    for a triangle whose enclosing radius is larger than ``_SPLIT_RADIUS`` x the median, enough
+    that its sub-triangles' radius ``r / s`` is within that (at most ``_MAX_SPLIT``)."""
     limit = _SPLIT_RADIUS * max(float(np.median(radius)), 1e-300)
-    splits = np.clip(np.ceil(radius / limit), 1, _MAX_SPLIT).astype(np.int64)
-    return _index.proxies(data, bv, bw, centres, radius, splits)
+    return np.clip(np.ceil(radius / limit), 1, _MAX_SPLIT).astype(np.int64)
 
 
 def _topology_and_vertex_tree(v, f):
@@ -181,9 +173,9 @@ class Surface:
         self._degenerate = _degenerate(data)
         self._ball_centres, self._ball_radius = centres, radius  # (surface_grid)
         self.vertex_normals = _index.vertex_normal_sums(f, cross, len(v))  # (= mesh.vertex_normals)
-        proxies, self._owner, self._radius = _proxies(data, bv, bw, centres, radius)
-        self.cover = float(self._radius.max())
-        self._proxies = proxies
+        self._ball_bary, self._splits = (bv, bw), _splits(radius)
+        self.cover = float((radius / self._splits).max())  # the proxies' largest radius
+        self._proxy_set = None  # (points, owner, radius), made at their first use (see _proxy_arrays)
         if threads() > 1:  # beside the topology: free; else at the first certified query
             self._proxy_tree = self._build_proxy_tree()
         self._proxy_kdtree = None  # built by its first use (see _tree)
@@ -191,9 +183,10 @@ class Surface:
         # exactness does not depend on it; 1.5 x certifies a few more points but costs more
         # tree time than they save)
         area = 0.5 * float(norm.sum())
-        density = len(proxies) / area if area > 0 else 1.0
+        count = int(np.dot(self._splits, self._splits))  # proxies
+        density = count / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
-        self._k_start = min(k, len(proxies))
+        self._k_start = min(k, count)
         (self._rings, self._neighbour_vertices, self._stay2, self._neighbours, self._boundary_edge,
          self._boundary_vertex, self._border_triangle, self._vertex_ids, self._vertex_tree) = topology()
         for table in (self._rings, self._neighbour_vertices, self._neighbours):
@@ -208,6 +201,30 @@ class Surface:
     @property
     def triangle_count(self) -> int:
         return len(self.faces)
+
+    def _proxy_arrays(self):
+        """The proxies of the cKDTree passes (tracker, ``_nearest_proxies``, the grid's build):
+        ``(points (P, 3), owner triangle (P,), radius (P,))``, made at their first use. Every point
+        of a triangle lies within its proxy's radius (at most ``cover``) of one of them: the centre
+        of its smallest enclosing ball (``index_kernel.triangle_arrays``: acute triangles the
+        circumcircle, right, obtuse and degenerate ones the longest edge's midpoint), or for a
+        large triangle the ball centres of its ``s x s`` similar sub-triangles (``_splits``)."""
+        if self._proxy_set is None:
+            self._proxy_set = _index.proxies(self._data, *self._ball_bary, self._ball_centres, self._ball_radius,
+                                             self._splits)
+        return self._proxy_set
+
+    @property
+    def _proxies(self):
+        return self._proxy_arrays()[0]
+
+    @property
+    def _owner(self):
+        return self._proxy_arrays()[1]
+
+    @property
+    def _radius(self):
+        return self._proxy_arrays()[2]
 
     def prepare_for_queries(self, cell: float | None = None, band: float | None = None):
         """Build the candidate grid (``surface_grid.CandidateGrid``) that answers exact closest-point
@@ -258,7 +275,7 @@ class Surface:
     def _build_proxy_tree(self):
         from .proxy_tree import ProxyTree
 
-        return ProxyTree(self._proxies, self._radius, self._owner, self.cover, self.vertices, self.faces)
+        return ProxyTree(self._ball_centres.T, self.vertices, self.faces, self.cover)
 
     @property
     def grid(self):

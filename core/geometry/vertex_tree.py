@@ -78,7 +78,7 @@ class VertexTree:
         self._rows = morton_order(points)
         self._data = np.take(points, self._rows, axis=0)
         self._leaves = leaf_count(self.n)
-        self._nodes = _nodes(self._data, self._data, self._leaves)
+        self._nodes = _nodes(np.concatenate([self._data, self._data], axis=1), self._leaves)
 
     def nearest(self, points) -> tuple[np.ndarray, np.ndarray]:
         """``(distances (N,), rows (N,))``: each point's (N, 3) nearest row of the tree's points. The

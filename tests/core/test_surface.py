@@ -302,7 +302,7 @@ def _index_arrays(s):
     t, vt = s.proxy_tree, s.vertex_tree
     return [s._data, s._table, s.face_normals, s.vertex_normals, s._proxies, s._owner, s._radius, s._rings,
             s._neighbour_vertices, s._stay2, s._neighbours, s._boundary_edge, s._boundary_vertex, s._border_triangle,
-            s._vertex_ids, t._proxies, t._owner, t._nodes, vt._data, vt._rows, vt._nodes]
+            s._vertex_ids, t._order, t._boxes, t._nodes, vt._data, vt._rows, vt._nodes]
 
 
 def test_two_threads_give_the_same_index_and_answers_bit_for_bit(monkeypatch):
