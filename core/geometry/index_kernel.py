@@ -19,13 +19,13 @@ def triangle_arrays(v, f):
     ``data`` (12, M): a, ab, ac (x, y, z each), |ab|^2, |ac|^2, ab.ac (the constants of the region
     test, field-major), its transpose ``table`` (M, 12), ``cross`` (M, 3) = ab x ac, its length
     ``norm`` (M,), the unit ``normals`` (M, 3, zero where ``norm`` is), and each triangle's smallest
-    enclosing ball: barycentric centre ``bv``, ``bw`` (M,), ``centres`` (3, M), ``radius`` (M,) (the
+    enclosing ball: barycentric centre ``bv``, ``bw`` (M,), ``centres`` (M, 3), ``radius`` (M,) (the
     largest distance from the centre to a corner; acute triangles: the circumcircle; right, obtuse
     and degenerate ones: the longest edge's midpoint)."""
     m = len(f)
     data, table = np.empty((12, m)), np.empty((m, 12))
     cross, norm, normals = np.empty((m, 3)), np.empty(m), np.empty((m, 3))
-    bv, bw, centres, radius = np.empty(m), np.empty(m), np.empty((3, m)), np.empty(m)
+    bv, bw, centres, radius = np.empty(m), np.empty(m), np.empty((m, 3)), np.empty(m)
     for t in range(m):
         i, j, k = f[t, 0], f[t, 1], f[t, 2]
         ax, ay, az = v[i, 0], v[i, 1], v[i, 2]
@@ -69,15 +69,15 @@ def triangle_arrays(v, f):
         s2 = qx * qx + qy * qy + qz * qz
         bv[t], bw[t] = cv, cw
         radius[t] = np.sqrt(max(max(s0, s1), s2))
-        centres[0, t] = ax + cv * bx + cw * cx
-        centres[1, t] = ay + cv * by + cw * cy
-        centres[2, t] = az + cv * bz + cw * cz
+        centres[t, 0] = ax + cv * bx + cw * cx
+        centres[t, 1] = ay + cv * by + cw * cy
+        centres[t, 2] = az + cv * bz + cw * cz
     return data, table, cross, norm, normals, bv, bw, centres, radius
 
 
 @kernel
 def proxies(data, bv, bw, centres, radius, splits):
-    """The tree's proxy points of the triangles ``data`` (12, M) with enclosing balls
+    """The proxy points of the triangles ``data`` (12, M) with enclosing balls
     (``triangle_arrays``) split ``splits`` (M,) ``s x s`` times: ``(points (P, 3), owner (P,),
     radius (P,))``, first the ball centres of the whole triangles (``s = 1``), then for each ``s``
     ascending, triangle by triangle, the ball centres of its ``s x s`` similar sub-triangles
@@ -93,7 +93,7 @@ def proxies(data, bv, bw, centres, radius, splits):
     out = 0
     for t in range(m):
         if splits[t] == 1:
-            points[out, 0], points[out, 1], points[out, 2] = centres[0, t], centres[1, t], centres[2, t]
+            points[out, 0], points[out, 1], points[out, 2] = centres[t, 0], centres[t, 1], centres[t, 2]
             owner[out], radii[out] = t, radius[t]
             out += 1
     for s in range(2, top + 1):
@@ -167,41 +167,39 @@ def _rings(f, count):
 
 
 @kernel
-def _edges(f, n):
-    """The undirected edges of faces ``f`` (M, 3) over ``n`` vertices, sorted by (lower, higher)
-    end: ``(lo (E,), hi (E,), count (E,), corner (E,), later (3M,))``, ``count`` the corners (edge
-    ab, bc or ca of a triangle, corner ``3 t + k`` for edge k of triangle t) that have it,
-    ``corner`` the first of them, ``later`` each corner's next corner of the same edge, or -1. A
-    counting sort of the corners by their lower end, then each vertex's few by the higher end: the
-    edges in the order of a sort of the edge keys ``lo n + hi``."""
+def _edges(f, n, start, flat):
+    """The undirected edges of faces ``f`` (M, 3) over ``n`` vertices with rings ``start``,
+    ``flat`` (``_rings``), sorted by (lower, higher) end: ``(lo (E,), hi (E,), count (E,), corner
+    (E,), later (3M,))``, ``count`` the corners (edge ab, bc or ca of a triangle, corner ``3 t + k``
+    for edge k of triangle t) that have it, ``corner`` the first of them, ``later`` each corner's
+    next corner of the same edge, or -1. Vertex by vertex, the edges of its ring's triangles whose
+    lower end it is, sorted by the higher end (insertion, corners ascending): the edges in the
+    order of a sort of the edge keys ``lo n + hi``."""
     m = len(f)
-    start = np.zeros(n + 1, dtype=np.int64)
-    for t in range(m):
-        for k in range(3):
-            start[min(f[t, k], f[t, (k + 1) % 3]) + 1] += 1
-    for x in range(n):
-        start[x + 1] += start[x]
-    fill = start[:-1].copy()
-    corner, high = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
-    for t in range(m):
-        for k in range(3):
-            s, e = f[t, k], f[t, (k + 1) % 3]
-            lo = min(s, e)
-            at = fill[lo]
-            fill[lo] += 1
-            # insertion by the higher end among the corners of lo so far
-            hi = max(s, e)
-            while at > start[lo] and high[at - 1] > hi:
-                corner[at], high[at] = corner[at - 1], high[at - 1]
-                at -= 1
-            corner[at], high[at] = 3 * t + k, hi
     lo_out, hi_out = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
-    count, first = np.zeros(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
+    count, first = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
     later = np.full(3 * m, -1, dtype=np.int64)
+    high, corner = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)  # one vertex's
     edges = 0
     for x in range(n):
-        for j in range(start[x], start[x + 1]):
-            if j > start[x] and high[j] == high[j - 1]:
+        size, last = 0, -1
+        for r in range(start[x], start[x + 1]):
+            t = flat[r]
+            if t == last:  # (a triangle with two corners at x is listed twice)
+                continue
+            last = t
+            for k in range(3):
+                s, e = f[t, k], f[t, (k + 1) % 3]
+                if min(s, e) != x:
+                    continue
+                hi, at = max(s, e), size
+                while at > 0 and high[at - 1] > hi:
+                    high[at], corner[at] = high[at - 1], corner[at - 1]
+                    at -= 1
+                high[at], corner[at] = hi, 3 * t + k
+                size += 1
+        for j in range(size):
+            if j > 0 and high[j] == high[j - 1]:
                 count[edges - 1] += 1
                 later[corner[j - 1]] = corner[j]
                 continue
@@ -227,8 +225,8 @@ def topology(v, f):
       one triangle uses, its ends, the triangles with a corner among them;
     - ``used`` (N,) bool: some triangle uses the vertex."""
     n, m = len(v), len(f)
-    rings, start, _ = _rings(f, n)
-    lo, hi, count, first, later = _edges(f, n)
+    rings, start, flat = _rings(f, n)
+    lo, hi, count, first, later = _edges(f, n, start, flat)
     lower = np.zeros(n, dtype=np.int64)  # edges to a higher vertex (or itself), then to a lower one
     degree = np.zeros(n, dtype=np.int64)
     for e in range(len(lo)):

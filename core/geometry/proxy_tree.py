@@ -35,56 +35,63 @@ SPLIT_POINTS = 256
 
 @kernel
 def _spread(c):
-    """The 21 low bits of ``c`` (uint64) two zero bits apart."""
-    c &= np.uint64(0x1FFFFF)
-    c = (c | (c << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
-    c = (c | (c << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
-    c = (c | (c << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
-    c = (c | (c << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
-    return (c | (c << np.uint64(2))) & np.uint64(0x1249249249249249)
+    """The 11 low bits of ``c`` (uint64) two zero bits apart (bit i to bit 3 i)."""
+    c &= np.uint64(0x7FF)
+    c = (c | (c << np.uint64(16))) & np.uint64(0x070000FF)
+    c = (c | (c << np.uint64(8))) & np.uint64(0x0700F00F)
+    c = (c | (c << np.uint64(4))) & np.uint64(0x430C30C3)
+    return (c | (c << np.uint64(2))) & np.uint64(0x49249249)
 
 
 @kernel
 def _morton(points):
-    """(P,) uint64 Morton codes of the points (P, 3) in their bounding box: 21 bits per
-    coordinate, interleaved."""
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    """(P,) uint64 Morton codes of the points (P, 3) in their bounding box: 11 bits per coordinate
+    (boxes of 1/2048 of the largest extent), interleaved x, y, z from the lowest bit."""
+    lo0 = lo1 = lo2 = np.inf
+    hi0 = hi1 = hi2 = -np.inf
     for i in range(len(points)):
-        for axis in range(3):
-            lo[axis] = min(lo[axis], points[i, axis])
-            hi[axis] = max(hi[axis], points[i, axis])
-    extent = max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
-    scale = 2097151.0 / extent if extent > 0 else 0.0
+        lo0, hi0 = min(lo0, points[i, 0]), max(hi0, points[i, 0])
+        lo1, hi1 = min(lo1, points[i, 1]), max(hi1, points[i, 1])
+        lo2, hi2 = min(lo2, points[i, 2]), max(hi2, points[i, 2])
+    extent = max(hi0 - lo0, hi1 - lo1, hi2 - lo2)
+    scale = 2048.0 / extent if extent > 0 else 0.0
     out = np.empty(len(points), dtype=np.uint64)
     for i in range(len(points)):
-        code = np.uint64(0)
-        for axis in range(3):
-            c = np.uint64(min(max((points[i, axis] - lo[axis]) * scale, 0.0), 2097151.0))
-            code |= _spread(c) << np.uint64(axis)
-        out[i] = code
+        a = np.uint64(np.int64(min(max((points[i, 0] - lo0) * scale, 0.0), 2047.0)))
+        b = np.uint64(np.int64(min(max((points[i, 1] - lo1) * scale, 0.0), 2047.0)))
+        c = np.uint64(np.int64(min(max((points[i, 2] - lo2) * scale, 0.0), 2047.0)))
+        out[i] = _spread(a) | (_spread(b) << np.uint64(1)) | (_spread(c) << np.uint64(2))
     return out
 
 
 @kernel
 def morton_order(points):
-    """(P,) int64: the points (P, 3) in the order of their Morton codes' top 33 bits (11 per
-    coordinate: boxes of 1/2048 of the extent; equal keys in their given order), by a radix
-    sort of three 11-bit digits (a few times faster than ``np.argsort`` of the codes)."""
-    keys = _morton(points) >> np.uint64(30)
+    """(P,) int64: the points (P, 3) in the order of their Morton codes (``_morton``; equal codes in
+    their given order), by a radix sort of three 11-bit digits (the three digits' counts in one
+    pass; a few times faster than ``np.argsort`` of the codes)."""
+    keys = _morton(points)
     p = len(keys)
-    order, spare = np.arange(p), np.empty(p, dtype=np.int64)
-    count = np.empty(2049, dtype=np.int64)
-    for shift in (0, 11, 22):
-        count[:] = 0
-        for j in range(p):
-            count[((keys[order[j]] >> np.uint64(shift)) & np.uint64(2047)) + 1] += 1
+    count = np.zeros((3, 2049), dtype=np.int64)
+    for j in range(p):
+        k = keys[j]
+        count[0, (k & np.uint64(2047)) + 1] += 1
+        count[1, ((k >> np.uint64(11)) & np.uint64(2047)) + 1] += 1
+        count[2, ((k >> np.uint64(22)) & np.uint64(2047)) + 1] += 1
+    for r in range(3):
         for d in range(2048):
-            count[d + 1] += count[d]
+            count[r, d + 1] += count[r, d]
+    order, spare = np.arange(p), np.empty(p, dtype=np.int64)
+    now, moved = keys, np.empty(p, dtype=np.uint64)  # the keys in the order so far
+    for r in range(3):
+        shift = np.uint64(11 * r)
         for j in range(p):
-            d = (keys[order[j]] >> np.uint64(shift)) & np.uint64(2047)
-            spare[count[d]] = order[j]
-            count[d] += 1
+            k = now[j]
+            d = (k >> shift) & np.uint64(2047)
+            at = count[r, d]
+            spare[at], moved[at] = order[j], k
+            count[r, d] = at + 1
         order, spare = spare, order
+        now, moved = moved, now
     return order
 
 

@@ -171,7 +171,7 @@ class Surface:
         data, self._table, cross, norm, self.face_normals, bv, bw, centres, radius = _index.triangle_arrays(v, f)
         self._data = data
         self._degenerate = _degenerate(data)
-        self._ball_centres, self._ball_radius = centres, radius  # (surface_grid)
+        self._ball_centres, self._ball_radius = centres, radius  # (M, 3), (M,): the proxy tree's order, surface_grid
         self.vertex_normals = _index.vertex_normal_sums(f, cross, len(v))  # (= mesh.vertex_normals)
         self._ball_bary, self._splits = (bv, bw), _splits(radius)
         self.cover = float((radius / self._splits).max())  # the proxies' largest radius
@@ -275,7 +275,7 @@ class Surface:
     def _build_proxy_tree(self):
         from .proxy_tree import ProxyTree
 
-        return ProxyTree(self._ball_centres.T, self.vertices, self.faces, self.cover)
+        return ProxyTree(self._ball_centres, self.vertices, self.faces, self.cover)
 
     @property
     def grid(self):

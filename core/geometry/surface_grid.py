@@ -84,7 +84,7 @@ class CandidateGrid:
         for group in (np.flatnonzero(~large), np.flatnonzero(large)):
             if not len(group):
                 continue
-            balls, widest = cKDTree(ball[:, group].T), float(radius[group].max())
+            balls, widest = cKDTree(ball[group]), float(radius[group].max())
             for part in np.array_split(np.argsort(upper, kind="stable"), _BANDS):
                 if not len(part):
                     continue
@@ -128,7 +128,7 @@ class CandidateGrid:
         self._prefix = table[:, 1:].astype(np.uint8 if longest < 256 else np.uint16 if longest < 65536 else np.int64)
         self._centre_distance = _rounded(dc, np.dtype(np.float32), down=False)
         # each triangle's enclosing ball for the second filter: centre and radius in one row (M, 4)
-        self._balls = np.ascontiguousarray(np.c_[surface._ball_centres.T, surface._ball_radius])
+        self._balls = np.ascontiguousarray(np.c_[surface._ball_centres, surface._ball_radius])
 
     def _centres(self, cells):
         ijk = np.stack(np.unravel_index(cells, tuple(self.dims)), axis=1)

@@ -231,12 +231,16 @@ def test_equally_near_vertices_go_to_the_lowest_row():
 
 
 def test_morton_order_sorts_the_codes():
-    """The trees' radix sort: a permutation whose Morton keys (top 33 bits) ascend, equal keys in
-    their given order (as a stable argsort)."""
+    """The trees' radix sort: a permutation whose Morton keys ascend, equal keys in their given
+    order (as a stable argsort); the keys interleave the points' 11-bit box coordinates."""
     from facerecon.core.geometry.proxy_tree import _morton, morton_order
 
     rng = np.random.default_rng(4)
     points = np.concatenate([rng.normal(size=(3000, 3)), np.zeros((5, 3)), rng.integers(0, 3, (40, 3)) * 1.0])
-    keys = _morton(points) >> np.uint64(30)
+    keys = _morton(points)
     assert np.array_equal(morton_order(points), np.argsort(keys, kind="stable"))
     assert len(morton_order(points[:0])) == 0
+    box = np.array([[0.0, 0.0, 0.0], [2048.0, 1.0, 2.0], [1.0, 2047.0, 5.0], [5.0, 3.0, 1024.0]])
+    cells = np.minimum(box, 2047).astype(np.uint64)  # extent 2048: one cell per unit
+    plain = [sum(((int(c) >> i) & 1) << (3 * i + axis) for axis, c in enumerate(row) for i in range(11)) for row in cells]
+    assert _morton(box).tolist() == plain
