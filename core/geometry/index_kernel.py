@@ -21,13 +21,18 @@ def triangle_arrays(v, f):
     ``norm`` (M,), the unit ``normals`` (M, 3, zero where ``norm`` is), and each triangle's smallest
     enclosing ball: barycentric centre ``bv``, ``bw`` (M,), ``centres`` (M, 3), ``radius`` (M,) (the
     largest distance from the centre to a corner; acute triangles: the circumcircle; right, obtuse
-    and degenerate ones: the longest edge's midpoint)."""
+    and degenerate ones: the longest edge's midpoint), and its box ``boxes`` (M, 6: lo, hi of
+    the corners)."""
     m = len(f)
     data, table = np.empty((12, m)), np.empty((m, 12))
     cross, norm, normals = np.empty((m, 3)), np.empty(m), np.empty((m, 3))
     bv, bw, centres, radius = np.empty(m), np.empty(m), np.empty((m, 3)), np.empty(m)
+    boxes = np.empty((m, 6))
     for t in range(m):
         i, j, k = f[t, 0], f[t, 1], f[t, 2]
+        for axis in range(3):
+            p, q, r = v[i, axis], v[j, axis], v[k, axis]
+            boxes[t, axis], boxes[t, 3 + axis] = min(p, q, r), max(p, q, r)
         ax, ay, az = v[i, 0], v[i, 1], v[i, 2]
         bx, by, bz = v[j, 0] - ax, v[j, 1] - ay, v[j, 2] - az  # ab
         cx, cy, cz = v[k, 0] - ax, v[k, 1] - ay, v[k, 2] - az  # ac
@@ -72,7 +77,7 @@ def triangle_arrays(v, f):
         centres[t, 0] = ax + cv * bx + cw * cx
         centres[t, 1] = ay + cv * by + cw * cy
         centres[t, 2] = az + cv * bz + cw * cz
-    return data, table, cross, norm, normals, bv, bw, centres, radius
+    return data, table, cross, norm, normals, bv, bw, centres, radius, boxes
 
 
 @kernel

@@ -118,19 +118,6 @@ def _nodes(boxes, leaves):
 
 
 @kernel
-def _triangle_boxes(order, vertices, faces):
-    """(M, 6): the boxes ``lo (3), hi (3)`` of the triangles ``order`` (M,) (their corners), in
-    that order."""
-    boxes = np.empty((len(order), 6))
-    for j in range(len(order)):
-        t = order[j]
-        for axis in range(3):
-            a, b, c = vertices[faces[t, 0], axis], vertices[faces[t, 1], axis], vertices[faces[t, 2], axis]
-            boxes[j, axis], boxes[j, 3 + axis] = min(a, b, c), max(a, b, c)
-    return boxes
-
-
-@kernel
 def _box_distance2(x, y, z, nodes, n):
     """Squared distance from the point to node ``n``'s box (inf for an empty node)."""
     dx = max(nodes[n, 0] - x, 0.0, x - nodes[n, 3])
@@ -195,17 +182,16 @@ def leaf_count(items: int) -> int:
 
 
 class ProxyTree:
-    """The tree over the triangles ``faces`` (M, 3) of ``vertices`` (N, 3), sorted by their proxies
-    ``centres`` (M, 3), built once per surface (a Morton sort and a pass over the triangles, under a
-    ms for 20k triangles)."""
+    """The tree over the triangles of boxes ``boxes`` (M, 6: lo, hi of their corners), sorted by
+    their proxies ``centres`` (M, 3), built once per surface (a Morton sort and a pass over the
+    boxes, a few tenths of a ms for 20k triangles)."""
 
-    def __init__(self, centres, vertices, faces, scale):
+    def __init__(self, centres, boxes, scale):
         """``scale``: a length of the surface (its cover) for the absolute slack of the bounds."""
         # (the order of equal codes does not matter: the answers do not depend on the tree's shape)
         self._order = morton_order(np.ascontiguousarray(centres, dtype=np.float64))
         self._leaves = leaf_count(len(self._order))
-        self._boxes = _triangle_boxes(self._order, np.ascontiguousarray(vertices, dtype=np.float64),
-                                      np.ascontiguousarray(faces, dtype=np.int64))
+        self._boxes = np.take(np.ascontiguousarray(boxes, dtype=np.float64), self._order, axis=0)
         self._nodes = _nodes(self._boxes, self._leaves)
         self._slack = _EPS * float(scale)
 

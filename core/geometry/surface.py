@@ -168,7 +168,8 @@ class Surface:
         # the topology and the vertex tree on the helper thread (core.parallel), the triangles'
         # arrays, proxies and proxy tree here: independent compiled passes, the same arrays
         topology = beside(_topology_and_vertex_tree, v, f)
-        data, self._table, cross, norm, self.face_normals, bv, bw, centres, radius = _index.triangle_arrays(v, f)
+        (data, self._table, cross, norm, self.face_normals, bv, bw, centres, radius,
+         self._boxes) = _index.triangle_arrays(v, f)
         self._data = data
         self._degenerate = _degenerate(data)
         self._ball_centres, self._ball_radius = centres, radius  # (M, 3), (M,): the proxy tree's order, surface_grid
@@ -275,7 +276,7 @@ class Surface:
     def _build_proxy_tree(self):
         from .proxy_tree import ProxyTree
 
-        return ProxyTree(self._ball_centres, self.vertices, self.faces, self.cover)
+        return ProxyTree(self._ball_centres, self._boxes, self.cover)
 
     @property
     def grid(self):
