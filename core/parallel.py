@@ -18,6 +18,7 @@ import threading
 
 _spare = None  # the helper thread's executor (see beside)
 _spare_lock = threading.Lock()
+_on_helper = threading.local()  # .yes on the helper thread
 THREADS = min(2, os.cpu_count() or 1)  # threads one computation may use in the main process
 
 
@@ -35,8 +36,11 @@ def pool_context():
 
 def threads() -> int:
     """Threads one computation may use now: ``THREADS`` (2 on a machine of two cores or more) in
-    the main process, 1 in a pool's worker process."""
-    return 1 if multiprocessing.parent_process() is not None else max(int(THREADS), 1)
+    the main process, 1 in a pool's worker process and on the helper thread itself (work it runs
+    never waits for itself)."""
+    if multiprocessing.parent_process() is not None or getattr(_on_helper, "yes", False):
+        return 1
+    return max(int(THREADS), 1)
 
 
 def beside(fn, *args):
@@ -70,8 +74,12 @@ def _executor():
 
     with _spare_lock:
         if _spare is None:
-            _spare = ThreadPoolExecutor(1, thread_name_prefix="facerecon")
+            _spare = ThreadPoolExecutor(1, thread_name_prefix="facerecon", initializer=_mark_helper)
         return _spare
+
+
+def _mark_helper():
+    _on_helper.yes = True
 
 
 def _forget():

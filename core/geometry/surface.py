@@ -10,11 +10,11 @@ enclosing ball; a triangle much larger than the median is split into ``s x s`` s
 sub-triangles and contributes each one's centre), such that every point of the triangle lies
 within its proxy's radius, at most ``cover``, of a proxy: a triangle at distance ``d`` has a proxy
 with ``proxy distance - radius <= d``. ``closest_points`` and ``SurfaceWalker.exact`` search a
-compiled tree over the proxies (``proxy_tree.ProxyTree``, built at the first certified query) from
-the best distance so far (a hint's triangle), evaluating exactly (Ericson's region method) every
-triangle whose bound can still beat it, the bound shrinking as better triangles turn up: one
-compiled pass per query, certified. Degenerate (zero-area) triangles are evaluated as their
-three edges.
+compiled tree over the triangles' boxes (``proxy_tree.ProxyTree``, in the order of their first
+proxies) from the best distance so far (a hint's triangle), evaluating exactly (Ericson's region
+method) every triangle whose box can still beat it, the bound shrinking as better triangles turn
+up: one compiled pass per query, certified. Degenerate (zero-area) triangles are evaluated as
+their three edges.
 
 ``ClosestPointTracker`` keeps each point's candidates between calls for a point set that moves a
 little at a time, from cKDTree passes over the same proxies (``_Query.run``: the ``k`` nearest
@@ -40,17 +40,17 @@ others from the proxy tree, the same answers. Equally near triangles go to the l
 the grid or without, by the proxy tree or the tracker.
 
 The build is compiled passes over the triangles and corners (``index_kernel``: triangle
-constants, normals, enclosing balls, proxies, vertex rings and neighbours, the triangle across each
-edge, the border) and the vertices' compiled tree (``vertex_tree``). The proxies' cKDTree (the
-tracker's passes, ``_nearest_proxies``, the grid's build) is built at its first use: a
-registration does not ask for it.
+constants, normals, enclosing balls and boxes, vertex rings and neighbours, the triangle across
+each edge, the border) and the vertices' compiled tree (``vertex_tree``). The proxies and their
+cKDTree (the tracker's passes, ``_nearest_proxies``, the grid's build) are made at their first
+use: a registration does not ask for them.
 
 Two threads in the main process (``core.parallel``; a single registration: wall time is what its
 user waits for), one in a pool's worker process: the build runs the topology and the vertex tree
-beside the triangles' arrays, proxies and proxy tree (built at the first certified query on one
-thread); the compiled trees' queries of a few hundred points or more split their points in two
-halves, a cKDTree pass of ``_PARALLEL_POINTS`` or more runs on two workers. The answers are the
-same bit for bit.
+beside the triangles' arrays and the proxy tree (on one thread the proxy tree is built at the
+first certified query); the compiled trees' queries of a few hundred points or more split their
+points in two halves, a cKDTree pass of ``_PARALLEL_POINTS`` or more runs on two workers. The
+answers are the same bit for bit.
 """
 
 from __future__ import annotations
@@ -166,7 +166,7 @@ class Surface:
         self.vertices, self.faces = v, f
         v = np.ascontiguousarray(v)
         # the topology and the vertex tree on the helper thread (core.parallel), the triangles'
-        # arrays, proxies and proxy tree here: independent compiled passes, the same arrays
+        # arrays and the proxy tree here: independent compiled passes, the same arrays
         topology = beside(_topology_and_vertex_tree, v, f)
         (data, self._table, cross, norm, self.face_normals, bv, bw, centres, radius,
          self._boxes) = _index.triangle_arrays(v, f)
@@ -267,8 +267,9 @@ class Surface:
 
     @property
     def proxy_tree(self):
-        """The compiled tree over the proxies (``proxy_tree.ProxyTree``) that certifies the
-        closest points the candidate grid does not answer; built at the first certified query."""
+        """The compiled tree over the triangles (``proxy_tree.ProxyTree``) that certifies the
+        closest points the candidate grid does not answer; built with the index on two threads,
+        else at the first certified query."""
         if self._proxy_tree is None:
             self._proxy_tree = self._build_proxy_tree()
         return self._proxy_tree
