@@ -172,49 +172,6 @@ def _rings(f, count):
 
 
 @kernel
-def _edges(f, n, start, flat):
-    """The undirected edges of faces ``f`` (M, 3) over ``n`` vertices with rings ``start``,
-    ``flat`` (``_rings``), sorted by (lower, higher) end: ``(lo (E,), hi (E,), count (E,), corner
-    (E,), later (3M,))``, ``count`` the corners (edge ab, bc or ca of a triangle, corner ``3 t + k``
-    for edge k of triangle t) that have it, ``corner`` the first of them, ``later`` each corner's
-    next corner of the same edge, or -1. Vertex by vertex, the edges of its ring's triangles whose
-    lower end it is, sorted by the higher end (insertion, corners ascending): the edges in the
-    order of a sort of the edge keys ``lo n + hi``."""
-    m = len(f)
-    lo_out, hi_out = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
-    count, first = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
-    later = np.full(3 * m, -1, dtype=np.int64)
-    high, corner = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)  # one vertex's
-    edges = 0
-    for x in range(n):
-        size, last = 0, -1
-        for r in range(start[x], start[x + 1]):
-            t = flat[r]
-            if t == last:  # (a triangle with two corners at x is listed twice)
-                continue
-            last = t
-            for k in range(3):
-                s, e = f[t, k], f[t, (k + 1) % 3]
-                if min(s, e) != x:
-                    continue
-                hi, at = max(s, e), size
-                while at > 0 and high[at - 1] > hi:
-                    high[at], corner[at] = high[at - 1], corner[at - 1]
-                    at -= 1
-                high[at], corner[at] = hi, 3 * t + k
-                size += 1
-        for j in range(size):
-            if j > 0 and high[j] == high[j - 1]:
-                count[edges - 1] += 1
-                later[corner[j - 1]] = corner[j]
-                continue
-            lo_out[edges], hi_out[edges], first[edges] = x, high[j], corner[j]
-            count[edges] = 1
-            edges += 1
-    return lo_out[:edges], hi_out[:edges], count[:edges], first[:edges], later
-
-
-@kernel
 def topology(v, f):
     """The mesh's topology from vertices ``v`` (N, 3) and faces ``f`` (M, 3) int64:
 
@@ -228,45 +185,75 @@ def topology(v, f):
       edge of more than two triangles);
     - ``boundary_edge`` (M, 3), ``boundary_vertex`` (N,), ``border_triangle`` (M,) bool: an edge
       one triangle uses, its ends, the triangles with a corner among them;
-    - ``used`` (N,) bool: some triangle uses the vertex."""
+    - ``used`` (N,) bool: some triangle uses the vertex.
+
+    The edges vertex by vertex: those of its ring's triangles whose lower end it is, sorted by the
+    higher end (insertion; corners ``3 t + k``, edge k of triangle t, ascending among equal ends),
+    each with the corners that have it: the order of a sort of the edge keys ``lo n + hi``."""
     n, m = len(v), len(f)
     rings, start, flat = _rings(f, n)
-    lo, hi, count, first, later = _edges(f, n, start, flat)
+    lo, hi = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)  # the edges in order
     lower = np.zeros(n, dtype=np.int64)  # edges to a higher vertex (or itself), then to a lower one
     degree = np.zeros(n, dtype=np.int64)
-    for e in range(len(lo)):
-        lower[lo[e]] += 1
-        degree[lo[e]] += 1
-        degree[hi[e]] += 1
-    width = 1
-    for x in range(n):
-        width = max(width, degree[x])
-    neighbours = np.empty((n, width), dtype=np.int64)
-    up, down = np.zeros(n, dtype=np.int64), lower.copy()
     shortest = np.full(n, np.inf)
     across = np.empty((m, 3), dtype=np.int64)
     for t in range(m):
         across[t, 0], across[t, 1], across[t, 2] = t, t, t
     boundary_edge = np.zeros((m, 3), dtype=np.bool_)
     boundary_vertex = np.zeros(n, dtype=np.bool_)
-    for e in range(len(lo)):
+    high, corner = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)  # one vertex's
+    edges = 0
+    for x in range(n):
+        size, last = 0, -1
+        for r in range(start[x], start[x + 1]):
+            t = flat[r]
+            if t == last:  # (a triangle with two corners at x is listed twice)
+                continue
+            last = t
+            for k in range(3):
+                a, b = f[t, k], f[t, (k + 1) % 3]
+                if min(a, b) != x:
+                    continue
+                y, at = max(a, b), size
+                while at > 0 and high[at - 1] > y:
+                    high[at], corner[at] = high[at - 1], corner[at - 1]
+                    at -= 1
+                high[at], corner[at] = y, 3 * t + k
+                size += 1
+        j = 0
+        while j < size:  # one edge (x, y) and its corners j .. e - 1
+            y, e = high[j], j + 1
+            while e < size and high[e] == y:
+                e += 1
+            lo[edges], hi[edges] = x, y
+            edges += 1
+            lower[x] += 1
+            degree[x] += 1
+            degree[y] += 1
+            dx, dy, dz = v[x, 0] - v[y, 0], v[x, 1] - v[y, 1], v[x, 2] - v[y, 2]
+            length = np.sqrt(dx * dx + dy * dy + dz * dz)
+            shortest[x] = min(shortest[x], length)
+            shortest[y] = min(shortest[y], length)
+            c = corner[j]
+            if e - j == 1:
+                boundary_edge[c // 3, c % 3] = True
+                boundary_vertex[x] = True
+                boundary_vertex[y] = True
+            elif e - j == 2:
+                d = corner[j + 1]
+                across[c // 3, c % 3], across[d // 3, d % 3] = d // 3, c // 3
+            j = e
+    width = 1
+    for x in range(n):
+        width = max(width, degree[x])
+    neighbours = np.empty((n, width), dtype=np.int64)
+    up, down = np.zeros(n, dtype=np.int64), lower.copy()
+    for e in range(edges):
         a, b = lo[e], hi[e]
         neighbours[a, up[a]] = b
         up[a] += 1
         neighbours[b, down[b]] = a
         down[b] += 1
-        dx, dy, dz = v[a, 0] - v[b, 0], v[a, 1] - v[b, 1], v[a, 2] - v[b, 2]
-        length = np.sqrt(dx * dx + dy * dy + dz * dz)
-        shortest[a] = min(shortest[a], length)
-        shortest[b] = min(shortest[b], length)
-        c = first[e]
-        if count[e] == 1:
-            boundary_edge[c // 3, c % 3] = True
-            boundary_vertex[a] = True
-            boundary_vertex[b] = True
-        elif count[e] == 2:
-            d = later[c]
-            across[c // 3, c % 3], across[d // 3, d % 3] = d // 3, c // 3
     for x in range(n):
         for r in range(down[x], width):
             neighbours[x, r] = x
