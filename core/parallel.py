@@ -3,14 +3,17 @@ how they start, so every caller gets the same behaviour on every platform; and t
 that one computation in the main process may share its work with.
 
 The second thread: compiled kernels release the GIL (``core.jit``), so two independent parts of one
-computation (two halves of a per-point query, two parts of an index build) can run on two cores at
+computation (the parts of a per-point query, two parts of an index build) can run on two cores at
 once. A single registration in the main process is what its user waits for (wall time); a pool's
 worker process keeps to one thread, the pool already filling every core. One thread is kept idle
-for it (handing it work costs ~20 us; starting a thread ~80 us), made again after a fork.
+for it (handing it work costs ~20 us; starting a thread ~80 us), made again after a fork. Work the
+helper has not started when it is needed is done by the caller: on a loaded machine the helper may
+wait milliseconds for a core, and the caller then does not wait for it.
 """
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import os
 import sys
@@ -20,6 +23,7 @@ _spare = None  # the helper thread's executor (see beside)
 _spare_lock = threading.Lock()
 _on_helper = threading.local()  # .yes on the helper thread
 THREADS = min(2, os.cpu_count() or 1)  # threads one computation may use in the main process
+_PARTS, _PART_POINTS = 8, 64  # share: at most 8 parts, of at least 64 points
 
 
 def pool_context():
@@ -45,27 +49,40 @@ def threads() -> int:
 
 def beside(fn, *args):
     """Start ``fn(*args)`` on the helper thread when ``threads()`` allows two, else run it now;
-    returns a function that waits for its result (and raises what it raised). ``fn`` should spend
-    its time in compiled kernels (they release the GIL) for the two to overlap."""
+    returns a function that waits for its result (and raises what it raised), or runs it itself
+    when the helper has not started it by then (a loaded machine may not give the helper a core
+    for milliseconds). ``fn`` should spend its time in compiled kernels (they release the GIL)
+    for the two to overlap."""
     if threads() < 2:
         out = fn(*args)
         return lambda: out
-    return _executor().submit(fn, *args).result
+    future = _executor().submit(fn, *args)
+    return lambda: fn(*args) if future.cancel() else future.result()
 
 
-def halves(run, count: int, least: int):
-    """``run(start, stop)`` over the index range ``[0, count)``: the second half on the helper thread
-    beside the first here when ``threads()`` allows two and ``count >= least``, else in one call.
-    For per-point work that writes each point's answer on its own (the same bit for bit either way)."""
+def share(run, count: int, least: int):
+    """``run(start, stop)`` over the index range ``[0, count)`` in up to ``_PARTS`` consecutive
+    parts, which this thread and the helper thread take one at a time while any is left, when
+    ``threads()`` allows two and ``count >= least``; else in one call. For per-point work that
+    writes each point's answer on its own: the same bit for bit whoever runs which part, and no
+    wait for a helper that gets no core (this thread then runs every part)."""
     if count < least or threads() < 2:
         run(0, count)
         return
-    half = count // 2
-    other = _executor().submit(run, half, count)
+    parts = max(2, min(_PARTS, count // _PART_POINTS))
+    bounds = [count * k // parts for k in range(parts + 1)]
+    taken = itertools.count()  # (next() holds the GIL: each part goes to one thread)
+
+    def work():
+        while (k := next(taken)) < parts:
+            run(bounds[k], bounds[k + 1])
+
+    other = _executor().submit(work)
     try:
-        run(0, half)
+        work()
     finally:
-        other.result()
+        if not other.cancel():
+            other.result()
 
 
 def _executor():

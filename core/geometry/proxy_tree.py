@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..jit import kernel
-from ..parallel import halves
+from ..parallel import share
 from .triangle_kernel import closest_on_triangle
 
 LEAF = 8  # items per leaf (triangles here, vertices in vertex_tree)
@@ -198,8 +198,8 @@ class ProxyTree:
     def closest(self, pt, rows, d2, tri, v, w, table, degenerate):
         """Certified closest triangles of the points ``pt[:, rows]`` (``pt`` (3, N), ``rows``
         distinct); ``d2, tri, v, w`` (N,) hold the best so far (``d2`` inf where none) and are
-        updated in place. Many rows: two threads take half each (``core.parallel.halves``; the
+        updated in place. Many rows: two threads share them in parts (``core.parallel.share``; the
         kernel releases the GIL, every point is answered on its own: the same bit for bit)."""
         rows = np.ascontiguousarray(rows, dtype=np.int64)
         args = (d2, tri, v, w, self._nodes, self._leaves, self._boxes, self._order, table, degenerate, self._slack)
-        halves(lambda start, stop: _closest(pt, rows[start:stop], *args), len(rows), SPLIT_POINTS)
+        share(lambda start, stop: _closest(pt, rows[start:stop], *args), len(rows), SPLIT_POINTS)

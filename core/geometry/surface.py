@@ -48,8 +48,8 @@ use: a registration does not ask for them.
 Two threads in the main process (``core.parallel``; a single registration: wall time is what its
 user waits for), one in a pool's worker process: the build runs the topology and the vertex tree
 beside the triangles' arrays and the proxy tree (on one thread the proxy tree is built at the
-first certified query); the compiled trees' queries of a few hundred points or more split their
-points in two halves, a cKDTree pass of ``_PARALLEL_POINTS`` or more runs on two workers. The
+first certified query); the compiled trees' queries of a few hundred points or more share their
+points between the two threads, a cKDTree pass of ``_PARALLEL_POINTS`` or more runs on two workers. The
 answers are the same bit for bit.
 """
 

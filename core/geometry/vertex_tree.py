@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..jit import kernel
-from ..parallel import halves
+from ..parallel import share
 from .proxy_tree import LEAF, _STACK, _box_distance2, _nodes, leaf_count, morton_order
 
 # a query of at least this many points runs on two threads (core.parallel): ~0.9 us a point 5 mm
@@ -87,6 +87,6 @@ class VertexTree:
         points = np.ascontiguousarray(points, dtype=np.float64)
         gap, found = np.empty(len(points)), np.empty(len(points), dtype=np.int64)
         order, args = morton_order(points), (self._nodes, self._leaves, self._data, self._rows)
-        # many points: two threads, half of the Morton order each (core.parallel.halves)
-        halves(lambda start, stop: _nearest(points, *args, order[start:stop], gap, found), len(points), SPLIT_POINTS)
+        # many points: two threads, half of the Morton order each (core.parallel.share)
+        share(lambda start, stop: _nearest(points, *args, order[start:stop], gap, found), len(points), SPLIT_POINTS)
         return gap, found

@@ -348,10 +348,17 @@ def test_a_failure_on_the_helper_thread_is_raised_by_the_caller(monkeypatch):
 
     def fail(start, stop):
         if start > 0:
-            raise ValueError("second half")
+            raise ValueError("a later part")
 
-    with pytest.raises(ValueError, match="second half"):
-        parallel.halves(fail, 10, 2)
+    with pytest.raises(ValueError, match="a later part"):
+        parallel.share(fail, 1000, 2)
+    done = np.zeros(1000, dtype=int)
+
+    def mark(start, stop):
+        done[start:stop] += 1
+
+    parallel.share(mark, 1000, 2)
+    assert (done == 1).all()  # every index once
     with pytest.raises(ZeroDivisionError):
         parallel.beside(lambda: 1 / 0)()
     assert parallel.beside(lambda a, b: a + b, 2, 3)() == 5
