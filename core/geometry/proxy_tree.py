@@ -127,6 +127,24 @@ def _box_distance2(x, y, z, nodes, n):
 
 
 @kernel
+def _descend(x, y, z, nodes, leaves, n, reach, stack, gaps, top):
+    """From node ``n`` down to the nearer child while it is within ``reach`` (a squared distance),
+    the other child pushed on ``stack`` (its squared box distance on ``gaps``) where within it:
+    ``(the leaf reached, or 0 where the nearer child is out of reach; the stack's new top)``."""
+    while n < leaves:
+        a, b = 2 * n, 2 * n + 1
+        ga, gb = _box_distance2(x, y, z, nodes, a), _box_distance2(x, y, z, nodes, b)
+        if ga > gb:
+            a, b, ga, gb = b, a, gb, ga
+        stack[top], gaps[top] = b, gb
+        top += gb <= reach
+        if ga > reach:
+            return 0, top
+        n = a
+    return n, top
+
+
+@kernel
 def _closest(pt, rows, d2, tri, v, w, nodes, leaves, boxes, order, table, degenerate, slack):
     """Certified closest triangles of the points ``pt[:, rows]`` (see the module docstring); ``d2,
     tri, v, w`` (N,) hold each point's best so far (``d2`` inf where none; a finite one's
@@ -148,17 +166,7 @@ def _closest(pt, rows, d2, tri, v, w, nodes, leaves, boxes, order, table, degene
             n = stack[top]
             if gaps[top] > reach:
                 continue
-            while n < leaves:  # down to the nearer child while within reach, the other pending
-                a, b = 2 * n, 2 * n + 1
-                ga, gb = _box_distance2(x, y, z, nodes, a), _box_distance2(x, y, z, nodes, b)
-                if ga > gb:
-                    a, b, ga, gb = b, a, gb, ga
-                stack[top], gaps[top] = b, gb
-                top += gb <= reach
-                if ga > reach:
-                    n = 0
-                    break
-                n = a
+            n, top = _descend(x, y, z, nodes, leaves, n, reach, stack, gaps, top)
             if n == 0:
                 continue
             first = (n - leaves) * LEAF

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..jit import kernel
 from ..parallel import share
-from .proxy_tree import LEAF, _STACK, _box_distance2, _nodes, leaf_count, morton_order
+from .proxy_tree import LEAF, _STACK, _descend, _nodes, leaf_count, morton_order
 
 # a query of at least this many points runs on two threads (core.parallel): ~0.9 us a point 5 mm
 # off a scan, handing half to the helper thread costs ~30 us
@@ -46,17 +46,7 @@ def _nearest(points, nodes, leaves, data, rows, order, gap, found):
             node = stack[top]
             if gaps[top] > best:
                 continue
-            while node < leaves:  # down to the nearer child while no farther than the best, the other pending
-                a, b = 2 * node, 2 * node + 1
-                ga, gb = _box_distance2(x, y, z, nodes, a), _box_distance2(x, y, z, nodes, b)
-                if ga > gb:
-                    a, b, ga, gb = b, a, gb, ga
-                stack[top], gaps[top] = b, gb
-                top += gb <= best
-                if ga > best:
-                    node = 0
-                    break
-                node = a
+            node, top = _descend(x, y, z, nodes, leaves, node, best, stack, gaps, top)
             if node == 0:
                 continue
             first = (node - leaves) * LEAF
