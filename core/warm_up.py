@@ -51,7 +51,7 @@ def _calls():
     turn = np.array([[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])
     points = face.vertices[::2] @ turn.T + [0.5, -0.3, 0.2]
     first = partial_icp(points, surface, 0.9)  # coarse vertex steps, walk, certified query (proxy tree)
-    partial_icp(points, surface, "auto")
+    partial_icp(points, surface, "auto", coarse_points=None)  # no coarse start: the walk starts by the column grid
     partial_icp(points, surface, 0.8, initial=first)  # warm start: the tangent-plane re-trims
     _, _, tri = surface.closest_points(points)
     surface.closest_points(points, hint=tri)  # a hint's pairs first (keep_nearest)

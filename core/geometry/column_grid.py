@@ -6,8 +6,8 @@ surface each). A point looks at the cells around its own, ring by ring, keeping 
 found (equally near ones: the lowest triangle id), until the square of the rings scanned holds the
 ball of that distance around it (the distance in the grid's plane bounds the distance in space from
 below): exact. A point the rings up to ``_REACH`` do not settle (far off the surface, beyond its
-border, in an empty column) is answered by the proxy tree (``vertex_tree.nearest_rows`` over
-``proxy_tree.ProxyTree``'s boxes), the same answers. Most points near the surface are settled by
+border, in an empty column) is answered by a compiled tree over the proxies
+(``vertex_tree.VertexTree``, built at the first such point), the same answers. Most points near the surface are settled by
 the 3 x 3 cells around them (cells of 0.75 cover on a scan: two proxies each, ~20 distances)
 where the tree computes ~35 distances and ~70 box distances per point: 13-14 -> 7-9 ms CPU for
 the first walk's start of a 20k-point probe on a development scan (~80 % of the points settled).
@@ -18,7 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..jit import kernel
-from ..parallel import threaded
+from ..parallel import share
+from .vertex_tree import SPLIT_POINTS, VertexTree
 
 _REACH = 3  # rings of cells a point looks at before it goes to the tree
 _SLACK = 1e-9  # x the cell size: rounding of the cells' edges against the bucketing
@@ -89,10 +90,10 @@ def _nearest(points, rows, start, data, owner, axis_a, axis_b, lo_a, lo_b, cell,
 
 class ColumnGrid:
     """The grid over ``points`` (P, 3, a surface's proxies) with their ``owner`` triangles (P,), cells
-    of side ``cell``; ``nearest_owners`` answers with the tree ``tree`` (``proxy_tree.ProxyTree`` of
-    the same points) where the rings do not settle a point."""
+    of side ``cell``; ``nearest_owners`` answers the points the rings do not settle from a
+    ``VertexTree`` of the same points (built at its first use)."""
 
-    def __init__(self, points, owner, cell, tree):
+    def __init__(self, points, owner, cell):
         points = np.ascontiguousarray(points, dtype=np.float64)
         lo, hi = (np.array([f(points[:, k]) for k in range(3)]) for f in (np.min, np.max))  # (10x axis=0's speed)
         self._a, self._b = (int(k) for k in np.sort(np.argsort(hi - lo)[1:]))
@@ -100,20 +101,32 @@ class ColumnGrid:
         self._lo = float(lo[self._a]), float(lo[self._b])
         self._counts = tuple(int((hi[k] - lo[k]) // self._cell) + 1 for k in (self._a, self._b))
         self._start, self._data, members = _bucket(points, self._a, self._b, *self._lo, self._cell, *self._counts)
-        self._owner = np.ascontiguousarray(np.asarray(owner, dtype=np.int64)[members])
-        self._tree = tree
+        self._points, owner = points, np.asarray(owner, dtype=np.int64)
+        self._owner = np.ascontiguousarray(owner[members])
+        self._all_owner = owner
+        self._tree = None  # (tree, owner of its rows): see _rest
 
-    def nearest_owners(self, points, workers: int = 1) -> np.ndarray:
-        """(N,) the owner of each point's (N, 3) nearest grid point (equally near: the lowest owner),
-        on ``workers`` threads (every point answered on its own: the same for any count)."""
+    def nearest_owners(self, points) -> np.ndarray:
+        """(N,) the owner of each point's (N, 3) nearest grid point (equally near: the lowest owner);
+        many points share the two threads (``core.parallel.share``: every point is answered on its
+        own, the same for any split)."""
         points = np.ascontiguousarray(points, dtype=np.float64)
         n = len(points)
         found, settled = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_)
         args = (self._start, self._data, self._owner, self._a, self._b, *self._lo, self._cell, *self._counts,
                 found, settled)
-        threaded(lambda part: _nearest(points, part, *args), np.array_split(np.arange(n), max(int(workers), 1)))
+        rows = np.arange(n)
+        share(lambda start, stop: _nearest(points, rows[start:stop], *args), n, SPLIT_POINTS)
         rest = np.flatnonzero(~settled)
         if len(rest):
-            found[rest] = self._tree.nearest_triangles(points[rest], workers)
+            found[rest] = self._rest(points[rest])
         return found
 
+    def _rest(self, points) -> np.ndarray:
+        """The owners of the points' nearest grid points by the tree over them: its rows sorted by
+        owner (stable), so that its lowest row among equally near points is the lowest owner."""
+        if self._tree is None:
+            by_owner = np.argsort(self._all_owner, kind="stable")
+            self._tree = VertexTree(self._points[by_owner]), self._all_owner[by_owner]
+        tree, owner = self._tree
+        return owner[tree.nearest(points)[1]]

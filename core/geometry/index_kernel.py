@@ -19,15 +19,20 @@ def triangle_arrays(v, f):
     ``data`` (12, M): a, ab, ac (x, y, z each), |ab|^2, |ac|^2, ab.ac (the constants of the region
     test, field-major), its transpose ``table`` (M, 12), ``cross`` (M, 3) = ab x ac, its length
     ``norm`` (M,), the unit ``normals`` (M, 3, zero where ``norm`` is), and each triangle's smallest
-    enclosing ball: barycentric centre ``bv``, ``bw`` (M,), ``centres`` (3, M), ``radius`` (M,) (the
+    enclosing ball: barycentric centre ``bv``, ``bw`` (M,), ``centres`` (M, 3), ``radius`` (M,) (the
     largest distance from the centre to a corner; acute triangles: the circumcircle; right, obtuse
-    and degenerate ones: the longest edge's midpoint)."""
+    and degenerate ones: the longest edge's midpoint), and its box ``boxes`` (M, 6: lo, hi of
+    the corners)."""
     m = len(f)
     data, table = np.empty((12, m)), np.empty((m, 12))
     cross, norm, normals = np.empty((m, 3)), np.empty(m), np.empty((m, 3))
-    bv, bw, centres, radius = np.empty(m), np.empty(m), np.empty((3, m)), np.empty(m)
+    bv, bw, centres, radius = np.empty(m), np.empty(m), np.empty((m, 3)), np.empty(m)
+    boxes = np.empty((m, 6))
     for t in range(m):
         i, j, k = f[t, 0], f[t, 1], f[t, 2]
+        for axis in range(3):
+            p, q, r = v[i, axis], v[j, axis], v[k, axis]
+            boxes[t, axis], boxes[t, 3 + axis] = min(p, q, r), max(p, q, r)
         ax, ay, az = v[i, 0], v[i, 1], v[i, 2]
         bx, by, bz = v[j, 0] - ax, v[j, 1] - ay, v[j, 2] - az  # ab
         cx, cy, cz = v[k, 0] - ax, v[k, 1] - ay, v[k, 2] - az  # ac
@@ -69,15 +74,15 @@ def triangle_arrays(v, f):
         s2 = qx * qx + qy * qy + qz * qz
         bv[t], bw[t] = cv, cw
         radius[t] = np.sqrt(max(max(s0, s1), s2))
-        centres[0, t] = ax + cv * bx + cw * cx
-        centres[1, t] = ay + cv * by + cw * cy
-        centres[2, t] = az + cv * bz + cw * cz
-    return data, table, cross, norm, normals, bv, bw, centres, radius
+        centres[t, 0] = ax + cv * bx + cw * cx
+        centres[t, 1] = ay + cv * by + cw * cy
+        centres[t, 2] = az + cv * bz + cw * cz
+    return data, table, cross, norm, normals, bv, bw, centres, radius, boxes
 
 
 @kernel
 def proxies(data, bv, bw, centres, radius, splits):
-    """The tree's proxy points of the triangles ``data`` (12, M) with enclosing balls
+    """The proxy points of the triangles ``data`` (12, M) with enclosing balls
     (``triangle_arrays``) split ``splits`` (M,) ``s x s`` times: ``(points (P, 3), owner (P,),
     radius (P,))``, first the ball centres of the whole triangles (``s = 1``), then for each ``s``
     ascending, triangle by triangle, the ball centres of its ``s x s`` similar sub-triangles
@@ -93,7 +98,7 @@ def proxies(data, bv, bw, centres, radius, splits):
     out = 0
     for t in range(m):
         if splits[t] == 1:
-            points[out, 0], points[out, 1], points[out, 2] = centres[0, t], centres[1, t], centres[2, t]
+            points[out, 0], points[out, 1], points[out, 2] = centres[t, 0], centres[t, 1], centres[t, 2]
             owner[out], radii[out] = t, radius[t]
             out += 1
     for s in range(2, top + 1):
@@ -167,51 +172,6 @@ def _rings(f, count):
 
 
 @kernel
-def _edges(f, n):
-    """The undirected edges of faces ``f`` (M, 3) over ``n`` vertices, sorted by (lower, higher)
-    end: ``(lo (E,), hi (E,), count (E,), corner (E,), later (3M,))``, ``count`` the corners (edge
-    ab, bc or ca of a triangle, corner ``3 t + k`` for edge k of triangle t) that have it,
-    ``corner`` the first of them, ``later`` each corner's next corner of the same edge, or -1. A
-    counting sort of the corners by their lower end, then each vertex's few by the higher end: the
-    edges in the order of a sort of the edge keys ``lo n + hi``."""
-    m = len(f)
-    start = np.zeros(n + 1, dtype=np.int64)
-    for t in range(m):
-        for k in range(3):
-            start[min(f[t, k], f[t, (k + 1) % 3]) + 1] += 1
-    for x in range(n):
-        start[x + 1] += start[x]
-    fill = start[:-1].copy()
-    corner, high = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
-    for t in range(m):
-        for k in range(3):
-            s, e = f[t, k], f[t, (k + 1) % 3]
-            lo = min(s, e)
-            at = fill[lo]
-            fill[lo] += 1
-            # insertion by the higher end among the corners of lo so far
-            hi = max(s, e)
-            while at > start[lo] and high[at - 1] > hi:
-                corner[at], high[at] = corner[at - 1], high[at - 1]
-                at -= 1
-            corner[at], high[at] = 3 * t + k, hi
-    lo_out, hi_out = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
-    count, first = np.zeros(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)
-    later = np.full(3 * m, -1, dtype=np.int64)
-    edges = 0
-    for x in range(n):
-        for j in range(start[x], start[x + 1]):
-            if j > start[x] and high[j] == high[j - 1]:
-                count[edges - 1] += 1
-                later[corner[j - 1]] = corner[j]
-                continue
-            lo_out[edges], hi_out[edges], first[edges] = x, high[j], corner[j]
-            count[edges] = 1
-            edges += 1
-    return lo_out[:edges], hi_out[:edges], count[:edges], first[:edges], later
-
-
-@kernel
 def topology(v, f):
     """The mesh's topology from vertices ``v`` (N, 3) and faces ``f`` (M, 3) int64:
 
@@ -225,45 +185,75 @@ def topology(v, f):
       edge of more than two triangles);
     - ``boundary_edge`` (M, 3), ``boundary_vertex`` (N,), ``border_triangle`` (M,) bool: an edge
       one triangle uses, its ends, the triangles with a corner among them;
-    - ``used`` (N,) bool: some triangle uses the vertex."""
+    - ``used`` (N,) bool: some triangle uses the vertex.
+
+    The edges vertex by vertex: those of its ring's triangles whose lower end it is, sorted by the
+    higher end (insertion; corners ``3 t + k``, edge k of triangle t, ascending among equal ends),
+    each with the corners that have it: the order of a sort of the edge keys ``lo n + hi``."""
     n, m = len(v), len(f)
-    rings, start, _ = _rings(f, n)
-    lo, hi, count, first, later = _edges(f, n)
+    rings, start, flat = _rings(f, n)
+    lo, hi = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)  # the edges in order
     lower = np.zeros(n, dtype=np.int64)  # edges to a higher vertex (or itself), then to a lower one
     degree = np.zeros(n, dtype=np.int64)
-    for e in range(len(lo)):
-        lower[lo[e]] += 1
-        degree[lo[e]] += 1
-        degree[hi[e]] += 1
-    width = 1
-    for x in range(n):
-        width = max(width, degree[x])
-    neighbours = np.empty((n, width), dtype=np.int64)
-    up, down = np.zeros(n, dtype=np.int64), lower.copy()
     shortest = np.full(n, np.inf)
     across = np.empty((m, 3), dtype=np.int64)
     for t in range(m):
         across[t, 0], across[t, 1], across[t, 2] = t, t, t
     boundary_edge = np.zeros((m, 3), dtype=np.bool_)
     boundary_vertex = np.zeros(n, dtype=np.bool_)
-    for e in range(len(lo)):
+    high, corner = np.empty(3 * m, dtype=np.int64), np.empty(3 * m, dtype=np.int64)  # one vertex's
+    edges = 0
+    for x in range(n):
+        size, last = 0, -1
+        for r in range(start[x], start[x + 1]):
+            t = flat[r]
+            if t == last:  # (a triangle with two corners at x is listed twice)
+                continue
+            last = t
+            for k in range(3):
+                a, b = f[t, k], f[t, (k + 1) % 3]
+                if min(a, b) != x:
+                    continue
+                y, at = max(a, b), size
+                while at > 0 and high[at - 1] > y:
+                    high[at], corner[at] = high[at - 1], corner[at - 1]
+                    at -= 1
+                high[at], corner[at] = y, 3 * t + k
+                size += 1
+        j = 0
+        while j < size:  # one edge (x, y) and its corners j .. e - 1
+            y, e = high[j], j + 1
+            while e < size and high[e] == y:
+                e += 1
+            lo[edges], hi[edges] = x, y
+            edges += 1
+            lower[x] += 1
+            degree[x] += 1
+            degree[y] += 1
+            dx, dy, dz = v[x, 0] - v[y, 0], v[x, 1] - v[y, 1], v[x, 2] - v[y, 2]
+            length = np.sqrt(dx * dx + dy * dy + dz * dz)
+            shortest[x] = min(shortest[x], length)
+            shortest[y] = min(shortest[y], length)
+            c = corner[j]
+            if e - j == 1:
+                boundary_edge[c // 3, c % 3] = True
+                boundary_vertex[x] = True
+                boundary_vertex[y] = True
+            elif e - j == 2:
+                d = corner[j + 1]
+                across[c // 3, c % 3], across[d // 3, d % 3] = d // 3, c // 3
+            j = e
+    width = 1
+    for x in range(n):
+        width = max(width, degree[x])
+    neighbours = np.empty((n, width), dtype=np.int64)
+    up, down = np.zeros(n, dtype=np.int64), lower.copy()
+    for e in range(edges):
         a, b = lo[e], hi[e]
         neighbours[a, up[a]] = b
         up[a] += 1
         neighbours[b, down[b]] = a
         down[b] += 1
-        dx, dy, dz = v[a, 0] - v[b, 0], v[a, 1] - v[b, 1], v[a, 2] - v[b, 2]
-        length = np.sqrt(dx * dx + dy * dy + dz * dz)
-        shortest[a] = min(shortest[a], length)
-        shortest[b] = min(shortest[b], length)
-        c = first[e]
-        if count[e] == 1:
-            boundary_edge[c // 3, c % 3] = True
-            boundary_vertex[a] = True
-            boundary_vertex[b] = True
-        elif count[e] == 2:
-            d = later[c]
-            across[c // 3, c % 3], across[d // 3, d % 3] = d // 3, c // 3
     for x in range(n):
         for r in range(down[x], width):
             neighbours[x, r] = x

@@ -10,11 +10,11 @@ enclosing ball; a triangle much larger than the median is split into ``s x s`` s
 sub-triangles and contributes each one's centre), such that every point of the triangle lies
 within its proxy's radius, at most ``cover``, of a proxy: a triangle at distance ``d`` has a proxy
 with ``proxy distance - radius <= d``. ``closest_points`` and ``SurfaceWalker.exact`` search a
-compiled tree over the proxies (``proxy_tree.ProxyTree``, built at the first certified query) from
-the best distance so far (a hint's triangle), evaluating exactly (Ericson's region method) every
-triangle whose bound can still beat it, the bound shrinking as better triangles turn up: one
-compiled pass per query, certified. Degenerate (zero-area) triangles are evaluated as their
-three edges.
+compiled tree over the triangles' boxes (``proxy_tree.ProxyTree``, in the order of their first
+proxies) from the best distance so far (a hint's triangle), evaluating exactly (Ericson's region
+method) every triangle whose box can still beat it, the bound shrinking as better triangles turn
+up: one compiled pass per query, certified. Degenerate (zero-area) triangles are evaluated as
+their three edges.
 
 ``ClosestPointTracker`` keeps each point's candidates between calls for a point set that moves a
 little at a time, from cKDTree passes over the same proxies (``_Query.run``: the ``k`` nearest
@@ -40,26 +40,27 @@ others from the proxy tree, the same answers. Equally near triangles go to the l
 the grid or without, by the proxy tree or the tracker.
 
 The build is compiled passes over the triangles and corners (``index_kernel``: triangle
-constants, normals, enclosing balls, proxies, vertex rings and neighbours, the triangle across each
-edge, the border) and the vertices' compiled tree (``vertex_tree``). The proxies' cKDTree (the
-tracker's passes, the grid's build) is built at its first use: a
-registration does not ask for it.
+constants, normals, enclosing balls and boxes, vertex rings and neighbours, the triangle across
+each edge, the border) and the vertices' compiled tree (``vertex_tree``). The proxies, their
+cKDTree (the tracker's passes, the grid's build) and their column grid (the walk's first start,
+``_nearest_triangles``) are made at their first use.
 
-A query (a tree pass) over many points (``_PARALLEL_POINTS``) runs on two threads in the main
-process (one registration of a 20k-point probe: wall time is what its user waits for), on one in
-a pool's worker process (``_tree_workers``); the answers are the same bit for bit.
+Two threads in the main process (``core.parallel``; a single registration: wall time is what its
+user waits for), one in a pool's worker process: the build runs the topology and the vertex tree
+beside the triangles' arrays and the proxy tree (on one thread the proxy tree is built at the
+first certified query); the compiled trees' queries of a few hundred points or more share their
+points between the two threads, a cKDTree pass of ``_PARALLEL_POINTS`` or more runs on two workers. The
+answers are the same bit for bit.
 """
 
 from __future__ import annotations
 
 import itertools
-import multiprocessing
-import os
 
 import numpy as np
 
 from . import index_kernel as _index
-from . import mesh as _mesh
+from ..parallel import beside, threads
 from .mesh import as_points, row_norms, validate_mesh
 from .border_kernel import on_border as _on_border
 from .surface_walk import walk as _surface_walk
@@ -79,24 +80,20 @@ _GRID_BAND = 3.0  # candidate grid: cells whose centre is within this x cover of
 # (a 9k-vertex scan) points per triangle, so a surface queried that much has paid at most twice
 # the build, one queried less (a single registration: a few points per triangle) never builds it
 _GRID_AFTER = 32
-# a tree pass over at least this many points runs on two threads (see _tree_workers): below it
+# a cKDTree pass over at least this many points runs on two threads (see _tree_workers): below it
 # starting the threads costs about what the split saves
 _PARALLEL_POINTS = 4096
 # the walk's first start (column_grid): cells of this x cover (0.5 - 1.5 on the development scans: within
 # 10 % of each other; smaller cells settle fewer points, larger ones look at more proxies per point)
 _COLUMN_CELL = 0.75
-_TREE_THREADS = min(2, os.cpu_count() or 1)
 
 
 def _tree_workers(points: int) -> int:
-    """Threads for one cKDTree pass over ``points`` points: ``_TREE_THREADS`` for a big pass in
-    the main process (a single registration: wall time is what its user waits for), 1 for a
-    small one and always in a worker process of a pool (``core.parallel.pool_context``: the
-    gallery and all-vs-all workers already fill every core, one thread each). cKDTree answers
-    every point on its own, so the results are the same bit for bit for any count."""
-    if points < _PARALLEL_POINTS or _TREE_THREADS <= 1 or multiprocessing.parent_process() is not None:
-        return 1
-    return _TREE_THREADS
+    """Threads for one cKDTree pass over ``points`` points: ``core.parallel.threads()`` for a big
+    pass (two in the main process: a single registration's wall time is what its user waits for;
+    one in a pool's worker process, the pool already filling every core), 1 for a small one.
+    cKDTree answers every point on its own, so the results are the same bit for bit for any count."""
+    return 1 if points < _PARALLEL_POINTS else threads()
 
 
 def closest_on_triangles(points, a, b, c):
@@ -136,20 +133,20 @@ def _degenerate(data):
     return aa * cc - bc * bc <= _DEGENERATE_SIN2 * aa * cc
 
 
-def _proxies(data, bv, bw, centres, radius):
-    """Proxy points for the tree: (points (P, 3), owner triangle (P,), radius (P,)) of the
-    triangles ``data`` (12, M) with smallest enclosing balls ``a + bv ab + bw ac`` = ``centres``
-    (3, M) of ``radius`` (M,) (``index_kernel.triangle_arrays``: acute triangles the circumcircle,
-    right, obtuse and degenerate ones the longest edge's midpoint, tighter than the centroid ball,
-    so fewer candidates per query).
-
-    Every point of a triangle lies within its proxies' radius of one of them: the centre of its
-    smallest enclosing ball, or, for a triangle larger than ``_SPLIT_RADIUS`` x the median, the
-    ball centres of its ``s x s`` similar sub-triangles (radius ``r / s``).
-    """
+def _splits(radius):
+    """(M,) int: the ``s`` of each triangle's ``s x s`` proxies (``index_kernel.proxies``): 1, or,
+    for a triangle whose enclosing radius is larger than ``_SPLIT_RADIUS`` x the median, enough
+    that its sub-triangles' radius ``r / s`` is within that (at most ``_MAX_SPLIT``)."""
     limit = _SPLIT_RADIUS * max(float(np.median(radius)), 1e-300)
-    splits = np.clip(np.ceil(radius / limit), 1, _MAX_SPLIT).astype(np.int64)
-    return _index.proxies(data, bv, bw, centres, radius, splits)
+    return np.clip(np.ceil(radius / limit), 1, _MAX_SPLIT).astype(np.int64)
+
+
+def _topology_and_vertex_tree(v, f):
+    """``index_kernel.topology``'s arrays but ``used``, then the ids of the vertices triangles use
+    (``np.unique(f)``) and the compiled tree over them (``vertex_tree.VertexTree``)."""
+    *tables, used = _index.topology(v, f)
+    ids = np.flatnonzero(used)
+    return (*tables, ids, VertexTree(np.take(v, ids, axis=0)))
 
 
 class Surface:
@@ -171,39 +168,68 @@ class Surface:
         v.flags.writeable = False
         f.flags.writeable = False
         self.vertices, self.faces = v, f
-        data, self._table, cross, norm, self.face_normals, bv, bw, centres, radius = _index.triangle_arrays(
-            np.ascontiguousarray(v), f)
+        v = np.ascontiguousarray(v)
+        # the topology and the vertex tree on the helper thread (core.parallel), the triangles'
+        # arrays and the proxy tree here: independent compiled passes, the same arrays
+        topology = beside(_topology_and_vertex_tree, v, f)
+        (data, self._table, cross, norm, self.face_normals, bv, bw, centres, radius,
+         self._boxes) = _index.triangle_arrays(v, f)
         self._data = data
         self._degenerate = _degenerate(data)
-        self._ball_centres, self._ball_radius = centres, radius  # (surface_grid)
-        self.vertex_normals = _mesh.vertex_normals(v, f, face_cross=cross)
-        (self._rings, self._neighbour_vertices, self._stay2, self._neighbours, self._boundary_edge,
-         self._boundary_vertex, self._border_triangle, used) = _index.topology(np.ascontiguousarray(v), f)
-        for table in (self._rings, self._neighbour_vertices, self._neighbours):
-            table.flags.writeable = False
-        self._vertex_columns = np.ascontiguousarray(v.T)  # (3, V): one gather per coordinate (walk_vertices)
-        self._vertex_ids = np.flatnonzero(used)  # = np.unique(f)
-        used = np.take(self._vertex_columns, self._vertex_ids, axis=1)  # (3, U): reductions along rows are faster
-        self.bounds = (used.min(axis=1), used.max(axis=1))
-        self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
-        proxies, self._owner, self._radius = _proxies(data, bv, bw, centres, radius)
-        self.cover = float(self._radius.max())
-        self._proxies = proxies
+        self._ball_centres, self._ball_radius = centres, radius  # (M, 3), (M,): the proxy tree's order, surface_grid
+        self.vertex_normals = _index.vertex_normal_sums(f, cross, len(v))  # (= mesh.vertex_normals)
+        self._ball_bary, self._splits = (bv, bw), _splits(radius)
+        self.cover = float((radius / self._splits).max())  # the proxies' largest radius
+        self._proxy_set = None  # (points, owner, radius), made at their first use (see _proxy_arrays)
+        if threads() > 1:  # beside the topology: free; else at the first certified query
+            self._proxy_tree = self._build_proxy_tree()
         self._proxy_kdtree = None  # built by its first use (see _tree)
         # first-pass candidates: the proxies within 1.25 x cover on a flat patch (an estimate;
         # exactness does not depend on it; 1.5 x certifies a few more points but costs more
         # tree time than they save)
         area = 0.5 * float(norm.sum())
-        density = len(proxies) / area if area > 0 else 1.0
+        count = int(np.dot(self._splits, self._splits))  # proxies
+        density = count / area if area > 0 else 1.0
         k = int(np.clip(np.ceil(np.pi * (1.25 * self.cover) ** 2 * density), 4, 48))
-        self._k_start = min(k, len(proxies))
-        self._vertex_tree = VertexTree(np.take(v, self._vertex_ids, axis=0))  # partial ICP's coarse steps
+        self._k_start = min(k, count)
+        (self._rings, self._neighbour_vertices, self._stay2, self._neighbours, self._boundary_edge,
+         self._boundary_vertex, self._border_triangle, self._vertex_ids, self._vertex_tree) = topology()
+        for table in (self._rings, self._neighbour_vertices, self._neighbours):
+            table.flags.writeable = False
+        self._vertex_columns = np.ascontiguousarray(v.T)  # (3, V): one gather per coordinate (walk_vertices)
+        used = np.take(self._vertex_columns, self._vertex_ids, axis=1)  # (3, U): reductions along rows are faster
+        self.bounds = (used.min(axis=1), used.max(axis=1))
+        self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         self._grid = None
         self._queried = 0  # points of the certified queries so far (see _count_query)
 
     @property
     def triangle_count(self) -> int:
         return len(self.faces)
+
+    def _proxy_arrays(self):
+        """The proxies of the cKDTree passes (tracker, ``_nearest_proxies``, the grid's build):
+        ``(points (P, 3), owner triangle (P,), radius (P,))``, made at their first use. Every point
+        of a triangle lies within its proxy's radius (at most ``cover``) of one of them: the centre
+        of its smallest enclosing ball (``index_kernel.triangle_arrays``: acute triangles the
+        circumcircle, right, obtuse and degenerate ones the longest edge's midpoint), or for a
+        large triangle the ball centres of its ``s x s`` similar sub-triangles (``_splits``)."""
+        if self._proxy_set is None:
+            self._proxy_set = _index.proxies(self._data, *self._ball_bary, self._ball_centres, self._ball_radius,
+                                             self._splits)
+        return self._proxy_set
+
+    @property
+    def _proxies(self):
+        return self._proxy_arrays()[0]
+
+    @property
+    def _owner(self):
+        return self._proxy_arrays()[1]
+
+    @property
+    def _radius(self):
+        return self._proxy_arrays()[2]
 
     def prepare_for_queries(self, cell: float | None = None, band: float | None = None):
         """Build the candidate grid (``surface_grid.CandidateGrid``) that answers exact closest-point
@@ -245,13 +271,17 @@ class Surface:
 
     @property
     def proxy_tree(self):
-        """The compiled tree over the proxies (``proxy_tree.ProxyTree``) that certifies the
-        closest points the candidate grid does not answer; built at the first certified query."""
+        """The compiled tree over the triangles (``proxy_tree.ProxyTree``) that certifies the
+        closest points the candidate grid does not answer; built with the index on two threads,
+        else at the first certified query."""
         if self._proxy_tree is None:
-            from .proxy_tree import ProxyTree
-
-            self._proxy_tree = ProxyTree(self._proxies, self._radius, self._owner, self.cover)
+            self._proxy_tree = self._build_proxy_tree()
         return self._proxy_tree
+
+    def _build_proxy_tree(self):
+        from .proxy_tree import ProxyTree
+
+        return ProxyTree(self._ball_centres, self._boxes, self.cover)
 
     @property
     def grid(self):
@@ -309,13 +339,12 @@ class Surface:
         """(N,) the triangle of each point's nearest proxy (equally near ones: the lowest triangle
         id): the walk's first start. A grid of columns over the proxies (``column_grid``, cells of
         ``_COLUMN_CELL`` x ``cover``, built at the first call) answers the points near the surface,
-        the compiled proxy tree the certified query uses anyway the others (``_tree_workers``
-        threads)."""
+        a compiled tree over the proxies the others."""
         if self._column_grid is None:
             from .column_grid import ColumnGrid
 
-            self._column_grid = ColumnGrid(self._proxies, self._owner, _COLUMN_CELL * self.cover, self.proxy_tree)
-        return self._column_grid.nearest_owners(points, _tree_workers(len(points)))
+            self._column_grid = ColumnGrid(self._proxies, self._owner, _COLUMN_CELL * self.cover)
+        return self._column_grid.nearest_owners(points)
 
     @property
     def vertex_ids(self) -> np.ndarray:
@@ -547,8 +576,7 @@ class _Query:
         s, h = self.s, self.hits
         left = self.run_grid()
         if len(left):
-            s.proxy_tree.closest(self.pt, left, h.d2, h.tri, h.v, h.w, s._table, s._degenerate,
-                                 workers=_tree_workers(len(left)))
+            s.proxy_tree.closest(self.pt, left, h.d2, h.tri, h.v, h.w, s._table, s._degenerate)
         self.exact[:] = True
         return h
 

@@ -4,6 +4,7 @@ a plain per-point reference of the walk's rules, point-order independence, bad s
 import numpy as np
 import pytest
 
+from facerecon.core import parallel
 from facerecon.core.geometry import rigid
 from facerecon.core.geometry.surface import Surface
 from helpers import grid
@@ -99,7 +100,7 @@ def test_walk_follows_its_rules_point_by_point_while_points_move(start):
 
 
 @pytest.mark.parametrize("turn", [0.0, 90.0, 33.0])
-def test_first_start_is_the_triangle_of_the_nearest_proxy_lowest_id_on_ties(turn):
+def test_first_start_is_the_triangle_of_the_nearest_proxy_lowest_id_on_ties(turn, monkeypatch):
     """The walk's first start without a start vertex: each point's nearest proxy by brute force,
     equally near proxies (a grid's right triangles share their hypotenuse's midpoint) to the lowest
     triangle id, the same on one thread and on two; the column grid settles the points near the
@@ -117,17 +118,13 @@ def test_first_start_is_the_triangle_of_the_nearest_proxy_lowest_id_on_ties(turn
     assert (nearest.sum(axis=1) > 1).any()  # ties were tested
     assert np.array_equal(s._nearest_triangles(p), expected)
 
-    class Tree:  # the proxy tree, counting the points left to it
-        count = 0
-
-        def nearest_triangles(self, points, workers=1):
-            Tree.count += len(points)
-            return s.proxy_tree.nearest_triangles(points, workers)
-
-    grid = ColumnGrid(s._proxies, s._owner, 0.75 * s.cover, Tree())
-    assert np.array_equal(grid.nearest_owners(p, workers=2), expected)
-    assert 0 < Tree.count < len(p) / 2
-    assert np.array_equal(s.proxy_tree.nearest_triangles(p, workers=2), expected)
+    grid = ColumnGrid(s._proxies, s._owner, 0.75 * s.cover)
+    rest, left = grid._rest, []
+    grid._rest = lambda points: left.append(len(points)) or rest(points)  # counts the points left to the tree
+    assert np.array_equal(grid.nearest_owners(p), expected)
+    assert 0 < sum(left) < len(p) / 2
+    monkeypatch.setattr(parallel, "THREADS", 1)
+    assert np.array_equal(grid.nearest_owners(p), expected)
 
 
 def test_walk_answers_do_not_depend_on_the_point_order():
