@@ -30,7 +30,8 @@ about 85 %, so it trims a noise tail on top of the true non-overlap. Its choice 
 smallest distances alone.
 
 No overlap: ICP is a local method. A match whose kept pairs end with an RMS above ``max_rms``
-(default 5 % of the surface's bounding-box diagonal, about 12 mm on a face) is reported with
+(default 5 % of the surface's bounding-box diagonal, about 12 mm on a face), and whose nearest
+half of the points does too (``_reach``: far outliers kept at p = 1 raise E, not that), is reported with
 ``overlap=False``, ``converged=False`` and ``status="no_overlap"`` (its numbers are still filled
 in). A probe whose every point starts farther from the surface's bounding box than that
 diagonal is not iterated at all: it comes back the same way, with the box distances (lower
@@ -43,7 +44,8 @@ Rusinkiewicz & Levoy 2001): pairs whose closest point lies on the reference's op
 the residual running along the surface (a probe point beyond the border, whose pull drags the
 pose sideways: probe and gallery scans never cover the same region), and pairs farther than 2.5
 robust standard deviations of the others. While the probe is still far off (median kept distance
-above 3 triangle sizes) every kept pair steers, as in classic ICP.
+above 3 triangle sizes) every pair off the border steers, as in classic ICP, but for the outliers
+of Hampel's X84 rule (stray points kept at p = 1 would turn the first steps).
 
 Cost (profiled on a recognition comparison, 2k probe points onto a 2k-vertex gallery face: before,
 ~60 % of the time went to certified exact closest-point queries, ~7 per match, and ~25 % to the
@@ -58,8 +60,8 @@ distances. The final pose gets one certified exact query (seeded with the walk's
 E, the kept pairs and every reported distance come from it: all exact. Where two successive steps
 point the same way and shrink (a slide along the flat valley of the trimmed error), the pose is
 extrapolated along them (``_Accelerator``, Besl & McKay 1992) and the jump undone if E rises. A
-match whose E is above ``max_rms`` and falls by less than 5 % in a step stops there as
-``no_overlap``. A step's per-pair work (the vertex walk and the brute-force lookup of its few
+match whose E (and nearest half, ``_reach``) is above ``max_rms`` and whose E falls by less than
+5 % in a step stops there as ``no_overlap``. A step's per-pair work (the vertex walk and the brute-force lookup of its few
 stragglers, the residuals on vertex normals, the border tests, the steering pairs, the point-to-plane
 normal equations and their solution, the re-trims' tangent planes) runs in compiled kernels
 (``plane_kernel``, ``geometry.vertex_walk``, ``geometry.border_kernel``): at 1-2k points each of the
@@ -111,7 +113,8 @@ _REJECT_SIGMAS = 2.5  # pairs beyond this many robust sigmas do not steer (see _
 _NO_OVERLAP_GAIN = 0.05  # above max_rms, a step must lower E by this fraction or the match stops
 _SIDEWAYS_COS = 0.3  # a border pair steers unless its residual is within 17.5 deg of the surface
 _REJECT_FLOOR = 0.25  # x cover: nearer pairs always steer (see _steering)
-_NEAR = 3.0  # border and far pairs steer while the kept pairs' median distance exceeds this x cover
+_NEAR = 3.0  # far pairs steer while the kept pairs' median distance exceeds this x cover (see _steering)
+_X84 = 5.2  # ... but for those beyond this many median absolute deviations above it (Hampel's X84 rule)
 _ALIGNED_COS = 0.95  # two steps this aligned (18 deg) may be extrapolated (_Accelerator)
 _MAX_RATIO = 0.95  # ... when the second is shorter than this x the first
 _MAX_JUMP = 4.0  # an extrapolation moves at most this x the last step
@@ -251,6 +254,7 @@ def partial_icp(
     start = nearest if subset is not None and len(subset) == n else None
     accelerator = _Accelerator(radius)
     phong_from = kept_count(_PHONG_KEPT, n)  # more kept pairs than this: Phong steps
+    half = kept_count(0.5, n)  # the overlap test's nearest pairs (see _reach)
     history = []
     motions = []  # the steps as 6-vectors (_motion), for the cycle test
     status = "max_iterations"
@@ -274,7 +278,8 @@ def partial_icp(
         ):
             status = "converged"
             break
-        if len(history) > 1 and history[-1] > max(limit, (1.0 - _NO_OVERLAP_GAIN) * history[-2]):
+        if (len(history) > 1 and history[-1] > max(limit, (1.0 - _NO_OVERLAP_GAIN) * history[-2])
+                and _reach(dist, kept, half) > limit):
             break  # far from the surface and hardly approaching it: no overlap, decided now
         if iteration == max_iterations - coarse_steps:
             break
@@ -306,10 +311,21 @@ def partial_icp(
     closest, dist, tri = walker.exact()  # = surface.closest_points(q, hint=the walk's triangles)
     kept = select(dist)
     history[-1] = _rms(dist[kept])
-    if history[-1] > limit:
+    if history[-1] > limit and _reach(dist, kept, half) > limit:
         status = "no_overlap"
     return _result(rotation, translation, dist, kept, score_count, coarse_steps + steps, coarse_steps,
                    status, history, closest, tri)
+
+
+def _reach(dist, kept, half) -> float:
+    """The RMS the overlap test compares with ``max_rms``: E, or where more than ``half`` pairs are
+    kept the RMS of the nearest ``half``. A probe with far outliers kept (p = 1 on a scan with
+    stray points) has an E of ~10 mm at the right pose, however well its face part matches; its
+    nearest half is as near as the overlap's. A probe that overlaps nothing has even its nearest
+    half far."""
+    if len(kept) <= half:
+        return _rms(dist[kept])
+    return trimmed_rms(dist, half)
 
 
 def _plane_steps(q, closest, dist, face_normals, beyond, kept, select, cover, d_rot, d_trans):
@@ -404,10 +420,15 @@ def _steering(kept, dist, border, cover):
     those farther than ``_REJECT_SIGMAS`` robust standard deviations (1.4826 x the median distance)
     of the others and than ``_REJECT_FLOOR`` x ``cover`` (nearer pairs carry the misalignment
     itself; point-to-point steps converge slowly without them). E and the kept set are unchanged.
-    Every kept pair steers while their median distance exceeds ``_NEAR`` x ``cover``: a probe that
-    far off is pulled in as by classic ICP (near pairs alone would leave it stranded). Compiled
-    (``plane_kernel.steering``): the same pairs in the same order as numpy's masks gave."""
-    return _steering_pairs(kept, dist, border, _NEAR * cover, _REJECT_FLOOR * cover, _REJECT_SIGMAS * 1.4826)
+    While their median distance (of those off the border) exceeds ``_NEAR`` x ``cover``, a probe
+    that far off is pulled in as by classic ICP (near pairs alone would leave it stranded): every
+    pair off the border steers but the outliers of Hampel's X84 rule (farther than ``_X84`` median
+    absolute deviations above the median; as in Trucco et al. 1999): points tens of millimetres off
+    (stray points, a probe that covers twice the reference, kept at p = 1) turned the first steps
+    by up to 20 deg. Compiled (``plane_kernel.steering``): the same pairs in the same order as
+    numpy's masks give (``tests/core/test_icp_kernels.py``)."""
+    return _steering_pairs(kept, dist, border, _NEAR * cover, _REJECT_FLOOR * cover, _REJECT_SIGMAS * 1.4826,
+                           _X84)
 
 
 def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):

@@ -195,29 +195,30 @@ def plane_distances(moved, across, offset):
 
 
 @kernel
-def steering(kept, dist, border, near, floor, sigmas):
-    """The kept pairs that steer a step (``icp._steering``), in ``kept``'s order: all of them while
-    their median distance exceeds ``near``; else those not on the ``border`` and not farther than
-    ``sigmas`` x the median distance of those (and than ``floor``); the ones not on the border when
-    fewer than 3 remain, all when fewer than 3 are not on it."""
+def steering(kept, dist, border, near, floor, sigmas, x84):
+    """The kept pairs that steer a step (``icp._steering``), in ``kept``'s order: those not on the
+    ``border`` (all when fewer than 3 are not) and of those, while their median distance exceeds
+    ``near``, the ones not beyond ``x84`` median absolute deviations above it; else the ones not
+    farther than ``sigmas`` x that median (and than ``floor``); all of those not on the border when
+    fewer than 3 remain."""
     k = len(kept)
     if k < 3:
         return kept
-    d = np.empty(k)
-    for m in range(k):
-        d[m] = dist[kept[m]]
-    if np.median(d) > near:
-        return kept
     inner = np.empty(k, dtype=kept.dtype)
+    d = np.empty(k)
     count = 0
     for m in range(k):
         if not border[kept[m]]:
             inner[count] = kept[m]
-            d[count] = d[m]
+            d[count] = dist[kept[m]]
             count += 1
     if count < 3:
         return kept
-    limit = max(sigmas * np.median(d[:count]), floor)
+    middle = np.median(d[:count])
+    if middle > near:  # far off: all but the X84 outliers (Hampel: beyond median + 5.2 MAD)
+        limit = middle + x84 * np.median(np.abs(d[:count] - middle))
+    else:
+        limit = max(sigmas * middle, floor)
     close = np.empty(count, dtype=kept.dtype)
     found = 0
     for m in range(count):

@@ -271,3 +271,31 @@ def test_bad_points_raise(surface):
         partial_icp([[0.0, 0, 0], [1, 0, 0], [np.nan, 0, 1]], surface)
     with pytest.raises(TypeError, match="Surface"):
         partial_icp(np.zeros((5, 3)), (np.zeros((3, 3)), [[0, 1, 2]]))
+
+
+@pytest.fixture(scope="module")
+def half_covered():
+    """p = 1 on a probe the reference covers half of: the range scan of ``wider_probe``'s face cut
+    at half its width, 20000 probe points on the whole face with 0.1 mm noise, 5 % of them stray
+    points 5-25 mm off. E at the true pose is ~10 mm, about the default ``max_rms``."""
+    face = synthetic_face(n_vertices=4000)
+    view = rigid.apply(np.array([0.0, 0.0, -1.0]), rigid.euler_xyz(10.0, 35.0, 0.0))
+    v, f = range_scan(face.vertices, face.faces, view_direction=view, spacing=2.0)
+    x = v[f].mean(axis=1)[:, 0]
+    ref = Surface(v, f[x < 0.5 * (v[:, 0].min() + v[:, 0].max())])
+    rng = np.random.default_rng(2)
+    points = sample_surface(face.vertices, face.faces, 20000, rng)[0] + rng.normal(scale=0.1, size=(20000, 3))
+    stray = rng.normal(size=(1000, 3))
+    points[:1000] += stray / np.linalg.norm(stray, axis=1)[:, None] * rng.uniform(5, 25, size=(1000, 1))
+    return moved_away(points), ref
+
+
+def test_p1_on_a_probe_the_reference_covers_half_of_converges(half_covered):
+    # before: the far-off first steps were turned ~37 deg by the pairs beyond the border and the
+    # stray points; and E above max_rms (the uncovered half) stopped the match as "no overlap"
+    probe, ref = half_covered
+    result = partial_icp(probe, ref, p_rate=1.0)
+    rot, trans = errors(result)
+    assert rot < 0.05 and trans < 0.05, (rot, trans)
+    assert result.status == "converged" and result.overlap
+    assert result.rms > 0.05 * ref.diagonal  # E itself stays the exact RMS of every pair
