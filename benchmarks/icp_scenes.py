@@ -14,7 +14,10 @@ Splits (see ``SPLITS``; scene ``i`` is identity seed ``first_seed + i``): "devel
 with identity seeds 0, 1, 2 ..., is what the method was tuned on; "development-surrey", the Surrey
 model with identity seeds 10, 11 ... and the ICT view, is where the coarser model's scans were
 studied; "held-out", the Surrey model with identity seeds 100, 101 ... and the view turned the other
-way, was run only for the report.
+way, was run only for the report (scene 8's 20k p = 1 run, 25 deg off, was then looked at: the
+far-off steering's X84 rule came from it and was checked on the development splits);
+"held-out-ict", the ICT model with identity seeds 200, 201 ... and that view, was first run
+after that change.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ SPLITS = {
     "development": {"model": "ict", "first_seed": 0, "yaw": 15.0},
     "development-surrey": {"model": "surrey", "first_seed": 10, "yaw": 15.0},
     "held-out": {"model": "surrey", "first_seed": 100, "yaw": -15.0},
+    "held-out-ict": {"model": "ict", "first_seed": 200, "yaw": -15.0},
 }
 START_DEG, START_MM = 5.0, 5.0
 NOISE = 0.1
