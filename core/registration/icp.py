@@ -119,7 +119,8 @@ _ALIGNED_COS = 0.95  # two steps this aligned (18 deg) may be extrapolated (_Acc
 _MAX_RATIO = 0.95  # ... when the second is shorter than this x the first
 _MAX_JUMP = 4.0  # an extrapolation moves at most this x the last step
 _PLANE_ROUNDS = 4  # re-trims on the tangent planes after a step (see _plane_steps)
-_TURNED_COS = -0.9  # a step this opposed to the one before turns the probe back (a cycle, see _cycling)
+_TURNED_COS = -0.9  # a step this opposed to the one before turns the probe back (a cycle, see _cycle)
+_CYCLE_SHARE = float(np.sqrt((1.0 + _TURNED_COS) / 2.0))  # 3- and 4-step cycles (see _cycle)
 _PHONG_KEPT = 0.5  # point-to-plane steps measure on Phong patches while more than this fraction is kept
 _PHONG_ALPHA = 0.75  # Phong tessellation's shape factor (Boubekeur & Alexa's default; see _phong_step_pairs)
 
@@ -257,6 +258,7 @@ def partial_icp(
     half = kept_count(0.5, n)  # the overlap test's nearest pairs (see _reach)
     history = []
     motions = []  # the steps as 6-vectors (_motion), for the cycle test
+    poses = []  # the pose of each E in history (the cycle test's way back)
     status = "max_iterations"
     moved = np.inf
     steps, evaluated = 0, False
@@ -271,11 +273,17 @@ def partial_icp(
             evaluated = False
             continue
         history.append(e)
+        poses.append((rotation, translation))
         evaluated = True  # history[-1] is E at the current pose
-        if len(history) > 1 and (
-            abs(history[-2] - history[-1]) <= tolerance * history[-2] or moved <= step_limit
-            or _cycling(history, motions, tolerance)
-        ):
+        if len(history) > 1 and (abs(history[-2] - history[-1]) <= tolerance * history[-2] or moved <= step_limit):
+            status = "converged"
+            break
+        period = _cycle(history, motions, tolerance)
+        if period:  # the cycle's pose of least E
+            best = int(np.argmin(history[-1 - period:]))
+            if best != period:
+                rotation, translation = poses[-1 - period + best]
+                evaluated = False
             status = "converged"
             break
         if (len(history) > 1 and history[-1] > max(limit, (1.0 - _NO_OVERLAP_GAIN) * history[-2])
@@ -373,13 +381,24 @@ def _phong_step_pairs(q, closest, dist, tri, v, w, normals, beyond, kept, surfac
     return foot, residual, direction, ranked
 
 
-def _cycling(history, motions, tolerance) -> bool:
-    """E came back to within ``tolerance`` (relative) of its value two poses before while the last
-    step turned the probe back (``_TURNED_COS``): the pose cycles between two kept sets."""
-    if len(history) < 3 or len(motions) < 2 or abs(history[-3] - history[-1]) > tolerance * history[-3]:
-        return False
-    a, b = motions[-1], motions[-2]
-    return float(a @ b) < _TURNED_COS * float(np.linalg.norm(a) * np.linalg.norm(b))
+def _cycle(history, motions, tolerance) -> int:
+    """The period of the cycle the pose runs in between kept sets, 0 for none: 2 when E came back to
+    within ``tolerance`` (relative) of its value two poses before while the last step turned the
+    probe back (``_TURNED_COS``); ``k`` = 3 or 4 when E came back to its value ``k`` poses before while
+    the last ``k`` steps brought the probe back about where it was (their sum no longer than
+    ``_CYCLE_SHARE`` of their lengths' sum: the two-step test's bound for equal steps)."""
+    if len(history) < 3 or len(motions) < 2:
+        return 0
+    if abs(history[-3] - history[-1]) <= tolerance * history[-3]:
+        a, b = motions[-1], motions[-2]
+        if float(a @ b) < _TURNED_COS * float(np.linalg.norm(a) * np.linalg.norm(b)):
+            return 2
+    for k in (3, 4):
+        if len(history) > k and len(motions) >= k and abs(history[-1 - k] - history[-1]) <= tolerance * history[-1 - k]:
+            last = motions[-k:]
+            if np.linalg.norm(np.sum(last, axis=0)) <= _CYCLE_SHARE * sum(float(np.linalg.norm(m)) for m in last):
+                return k
+    return 0
 
 
 def _motion(parts, radius) -> np.ndarray:

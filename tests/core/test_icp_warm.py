@@ -80,11 +80,42 @@ def test_the_tangent_plane_re_trims_reach_the_answer_in_fewer_steps(case, monkey
     assert refined.rms <= plain.rms * (1 + 1e-3)
 
 
-def test_a_pose_cycling_between_two_kept_sets_stops():
+def test_a_pose_cycling_between_kept_sets_stops():
     """E back to within the tolerance of its value two poses before, the probe turned back: a cycle
-    (which otherwise runs to max_iterations); the same E with the probe moving on is a slide."""
+    of period 2 (which otherwise runs to max_iterations); the same E with the probe moving on is a
+    slide. Three steps that bring the probe back where it was with E back too: period 3."""
     there, back = np.array([1.0, 0, 0, 0.5, 0, 0]), np.array([-1.0, 0, 0, -0.5, 0, 0])
-    assert icp._cycling([2.0, 1.99, 2.0], [there, back], 1e-4)
-    assert not icp._cycling([2.0, 1.99, 2.0], [there, there], 1e-4)
-    assert not icp._cycling([2.0, 1.99, 1.98], [there, back], 1e-4)
-    assert not icp._cycling([1.99, 2.0], [back], 1e-4)
+    assert icp._cycle([2.0, 1.99, 2.0], [there, back], 1e-4) == 2
+    assert icp._cycle([2.0, 1.99, 2.0], [there, there], 1e-4) == 0
+    assert icp._cycle([2.0, 1.99, 1.98], [there, back], 1e-4) == 0
+    assert icp._cycle([1.99, 2.0], [back], 1e-4) == 0
+    a, b = np.array([1.0, 0, 0, 0, 0, 0]), np.array([0, 1.0, 0, 0, 0, 0])
+    c = -(a + b)
+    assert icp._cycle([2.0, 1.98, 1.99, 2.0], [a, b, c], 1e-4) == 3
+    assert icp._cycle([2.0, 1.98, 1.99, 2.0], [a, b, a], 1e-4) == 0  # moving on
+    assert icp._cycle([2.0, 1.98, 1.99, 1.97], [a, b, c], 1e-4) == 0  # E lower: not back
+
+
+def test_a_three_step_cycle_ends_at_its_pose_of_least_e(ict_model_path):
+    """An impostor pair of the recognition benchmark (``benchmarks/identify.py --seed 5``, pair 3)
+    whose automatic overlap runs through three kept sets (E 1.1643 -> 1.1631 -> 1.1678 ...): it
+    stops after a round at the cycle's pose of least E, not after 50 steps at any of them."""
+    from facerecon.evaluation.expression_set import make_scan
+    from facerecon.evaluation.face_model import load_face_model
+
+    model = load_face_model(ict_model_path.parent)
+    identities = [model.random_identity(np.random.default_rng([5, i])) for i in range(15)]
+    rng = np.random.default_rng(9)
+    for k in range(4):  # the benchmark's probes 0-3
+        subject = int(rng.integers(15))
+        v = make_scan(model, identities[subject], ("smile", "surprise", "sad")[k % 3], rng.uniform(0.6, 1.0), rng,
+                      "truth")[0]
+    pick = np.random.default_rng(5)
+    pick.integers(15)
+    gallery = int(pick.integers(15))
+    face = make_scan(model, identities[gallery], "neutral", 0.0, np.random.default_rng([6, gallery]), "truth")[:2]
+    surface = Surface(*face)
+    surface.prepare_for_queries()
+    result = partial_icp(v, surface, "auto")
+    assert result.status == "converged" and result.iterations < 30
+    assert result.rms < 1.1635
