@@ -7,10 +7,11 @@ found (equally near ones: the lowest triangle id), until the square of the rings
 ball of that distance around it (the distance in the grid's plane bounds the distance in space from
 below): exact. A point the rings up to ``_REACH`` do not settle (far off the surface, beyond its
 border, in an empty column) is answered by a compiled tree over the proxies
-(``vertex_tree.VertexTree``, built at the first such point), the same answers. Most points near the surface are settled by
-the 3 x 3 cells around them (cells of 0.75 cover on a scan: two proxies each, ~20 distances)
-where the tree computes ~35 distances and ~70 box distances per point: 13-14 -> 7-9 ms CPU for
-the first walk's start of a 20k-point probe on a development scan (~80 % of the points settled).
+(``vertex_tree.VertexTree``, built at the first such point), the same answers. Most points near
+the surface are settled by the 3 x 3 cells around them (cells of 0.75 cover on a scan: two
+proxies each, ~20 distances) where a tree computes ~35 distances and ~70 box distances per point:
+13-14 -> 7-9 ms CPU for the first walk's start of a 20k-point probe on a development scan (~80 %
+of the points settled).
 """
 
 from __future__ import annotations

@@ -208,7 +208,7 @@ class Surface:
         return len(self.faces)
 
     def _proxy_arrays(self):
-        """The proxies of the cKDTree passes (tracker, ``_nearest_proxies``, the grid's build):
+        """The proxies of the cKDTree passes (tracker, the grid's build) and the column grid:
         ``(points (P, 3), owner triangle (P,), radius (P,))``, made at their first use. Every point
         of a triangle lies within its proxy's radius (at most ``cover``) of one of them: the centre
         of its smallest enclosing ball (``index_kernel.triangle_arrays``: acute triangles the
