@@ -23,13 +23,14 @@ import numpy as np
 
 from ..jit import kernel
 from ..parallel import share
+from .radix_sort import radix_order
 from .triangle_kernel import closest_on_triangle
 
 LEAF = 8  # items per leaf (triangles here, vertices in vertex_tree)
 _EPS = 1e-9  # relative slack of every bound (rounding of distances and boxes)
 _STACK = 128  # nodes pending per point: at most the tree's depth + 1 (2^127 leaves)
-# a query of at least this many points runs on two threads (core.parallel): ~1 us a point, handing
-# half to the helper thread costs ~30 us
+# a query of at least this many points runs on two threads (core.parallel; here and in vertex_tree,
+# column_grid): ~1 us a point, handing half to the helper thread costs ~30 us
 SPLIT_POINTS = 256
 
 
@@ -64,35 +65,10 @@ def _morton(points):
     return out
 
 
-@kernel
 def morton_order(points):
     """(P,) int64: the points (P, 3) in the order of their Morton codes (``_morton``; equal codes in
-    their given order), by a radix sort of three 11-bit digits (the three digits' counts in one
-    pass; a few times faster than ``np.argsort`` of the codes)."""
-    keys = _morton(points)
-    p = len(keys)
-    count = np.zeros((3, 2049), dtype=np.int64)
-    for j in range(p):
-        k = keys[j]
-        count[0, (k & np.uint64(2047)) + 1] += 1
-        count[1, ((k >> np.uint64(11)) & np.uint64(2047)) + 1] += 1
-        count[2, ((k >> np.uint64(22)) & np.uint64(2047)) + 1] += 1
-    for r in range(3):
-        for d in range(2048):
-            count[r, d + 1] += count[r, d]
-    order, spare = np.arange(p), np.empty(p, dtype=np.int64)
-    now, moved = keys, np.empty(p, dtype=np.uint64)  # the keys in the order so far
-    for r in range(3):
-        shift = np.uint64(11 * r)
-        for j in range(p):
-            k = now[j]
-            d = (k >> shift) & np.uint64(2047)
-            at = count[r, d]
-            spare[at], moved[at] = order[j], k
-            count[r, d] = at + 1
-        order, spare = spare, order
-        now, moved = moved, now
-    return order
+    their given order), by a radix sort of the 33-bit codes (``radix_sort``)."""
+    return radix_order(_morton(points), 33)
 
 
 @kernel

@@ -17,11 +17,7 @@ import numpy as np
 
 from ..jit import kernel
 from ..parallel import share
-from .proxy_tree import LEAF, _STACK, _descend, _nodes, leaf_count, morton_order
-
-# a query of at least this many points runs on two threads (core.parallel): ~0.9 us a point 5 mm
-# off a scan, handing half to the helper thread costs ~30 us
-SPLIT_POINTS = 256
+from .proxy_tree import LEAF, SPLIT_POINTS, _STACK, _descend, _nodes, leaf_count, morton_order
 
 
 @kernel

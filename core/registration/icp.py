@@ -31,7 +31,7 @@ smallest distances alone.
 
 No overlap: ICP is a local method. A match whose kept pairs end with an RMS above ``max_rms``
 (default 5 % of the surface's bounding-box diagonal, about 12 mm on a face), and whose nearest
-half of the points does too (``_reach``: far outliers kept at p = 1 raise E, not that), is reported with
+half of the points does too (``_far``: far outliers kept at p = 1 raise E, not that), is reported with
 ``overlap=False``, ``converged=False`` and ``status="no_overlap"`` (its numbers are still filled
 in). A probe whose every point starts farther from the surface's bounding box than that
 diagonal is not iterated at all: it comes back the same way, with the box distances (lower
@@ -60,9 +60,9 @@ distances. The final pose gets one certified exact query (seeded with the walk's
 E, the kept pairs and every reported distance come from it: all exact. Where two successive steps
 point the same way and shrink (a slide along the flat valley of the trimmed error), the pose is
 extrapolated along them (``_Accelerator``, Besl & McKay 1992) and the jump undone if E rises. A
-match whose E (and nearest half, ``_reach``) is above ``max_rms`` and whose E falls by less than
-5 % in a step stops there as ``no_overlap``. A step's per-pair work (the vertex walk and the brute-force lookup of its few
-stragglers, the residuals on vertex normals, the border tests, the steering pairs, the point-to-plane
+match whose E (and nearest half, ``_far``) is above ``max_rms`` and whose E falls by less than
+5 % in a step stops there as ``no_overlap``. A step's per-pair work (the vertex walk and the
+brute-force lookup of its few stragglers, the residuals on vertex normals, the border tests, the steering pairs, the point-to-plane
 normal equations and their solution, the re-trims' tangent planes) runs in compiled kernels
 (``plane_kernel``, ``geometry.vertex_walk``, ``geometry.border_kernel``): at 1-2k points each of the
 ~20 numpy calls a step made cost about as much as its arithmetic, and the coarse stage was mostly
@@ -255,7 +255,7 @@ def partial_icp(
     start = nearest if subset is not None and len(subset) == n else None
     accelerator = _Accelerator(radius)
     phong_from = kept_count(_PHONG_KEPT, n)  # more kept pairs than this: Phong steps
-    half = kept_count(0.5, n)  # the overlap test's nearest pairs (see _reach)
+    half = kept_count(0.5, n)  # the overlap test's nearest pairs (see _far)
     history = []
     motions = []  # the steps as 6-vectors (_motion), for the cycle test
     poses = []  # the pose of each E in history (the cycle test's way back)
@@ -286,8 +286,8 @@ def partial_icp(
                 evaluated = False
             status = "converged"
             break
-        if (len(history) > 1 and history[-1] > max(limit, (1.0 - _NO_OVERLAP_GAIN) * history[-2])
-                and _reach(dist, kept, half) > limit):
+        hardly_closer = len(history) > 1 and e > (1.0 - _NO_OVERLAP_GAIN) * history[-2]
+        if hardly_closer and _far(e, dist, kept, half, limit):
             break  # far from the surface and hardly approaching it: no overlap, decided now
         if iteration == max_iterations - coarse_steps:
             break
@@ -319,21 +319,19 @@ def partial_icp(
     closest, dist, tri = walker.exact()  # = surface.closest_points(q, hint=the walk's triangles)
     kept = select(dist)
     history[-1] = _rms(dist[kept])
-    if history[-1] > limit and _reach(dist, kept, half) > limit:
+    if _far(history[-1], dist, kept, half, limit):
         status = "no_overlap"
     return _result(rotation, translation, dist, kept, score_count, coarse_steps + steps, coarse_steps,
                    status, history, closest, tri)
 
 
-def _reach(dist, kept, half) -> float:
-    """The RMS the overlap test compares with ``max_rms``: E, or where more than ``half`` pairs are
-    kept the RMS of the nearest ``half``. A probe with far outliers kept (p = 1 on a scan with
-    stray points) has an E of ~10 mm at the right pose, however well its face part matches; its
-    nearest half is as near as the overlap's. A probe that overlaps nothing has even its nearest
-    half far."""
-    if len(kept) <= half:
-        return _rms(dist[kept])
-    return trimmed_rms(dist, half)
+def _far(e, dist, kept, half, limit) -> bool:
+    """The overlap test: E ``e`` above ``limit`` (``max_rms``) and, where more than ``half`` pairs
+    are kept, the RMS of the nearest ``half`` too. A probe with far outliers kept (p = 1 on a scan
+    with stray points) has an E of ~10 mm at the right pose, however well its face part matches;
+    its nearest half is as near as the overlap's. A probe that overlaps nothing has even its
+    nearest half far."""
+    return e > limit and (len(kept) <= half or trimmed_rms(dist, half) > limit)
 
 
 def _plane_steps(q, closest, dist, face_normals, beyond, kept, select, cover, d_rot, d_trans):

@@ -2,8 +2,9 @@
 ascending order of float64 values.
 
 ``ascending``: ``np.argsort``'s order where the values are distinct, equal values in their given
-order (as ``kind="stable"``), by a radix sort: 0.37 ms for 20k values against 1.55 ms (``np.argsort``),
-for ``auto_count`` and the canonical point order (``point_order.canonical_order``).
+order (as ``kind="stable"``), by a radix sort (``geometry.radix_sort``): 0.37 ms for 20k values
+against 1.55 ms (``np.argsort``), for ``auto_count`` and the canonical point order
+(``point_order.canonical_order``).
 ``auto_count``: the automatic overlap of ``icp`` (Chetverikov et al. 2005) from one sort and one
 running sum, instead of numpy's argsort, cumsum and argmin (1.3 ms a step at 20k pairs). Kept out of
 ``trim`` (numpy only: the add-on reads its defaults at registration, without numba and scipy).
@@ -11,17 +12,15 @@ running sum, instead of numpy's argsort, cumsum and argmin (1.3 ms a step at 20k
 
 import numpy as np
 
+from ..geometry.radix_sort import radix_order
 from ..jit import kernel
-
-_DIGIT = 11  # radix sort: bits per pass (6 passes over a 64-bit key, 2048 buckets each)
 
 
 @kernel
 def ascending(values):
     """(N,) int64: the order of ``values`` (N,, contiguous) ascending (equal values in their given
-    order, NaN last), by a least-significant-digit radix sort of the values' bit patterns (sign
-    bit set for positives, all bits flipped for negatives: unsigned order is float order); a pass
-    whose digit every value shares is skipped (the exponent bits of distances, mostly)."""
+    order, NaN last), by a radix sort (``geometry.radix_sort``) of the values' bit patterns (sign
+    bit set for positives, all bits flipped for negatives: unsigned order is float order)."""
     n = len(values)
     keys = np.empty(n, dtype=np.uint64)
     bits = values.view(np.uint64)
@@ -36,26 +35,7 @@ def ascending(values):
             keys[i] = ~b
         else:
             keys[i] = b | top
-    passes = (64 + _DIGIT - 1) // _DIGIT
-    mask = np.uint64((1 << _DIGIT) - 1)
-    count = np.zeros((passes, (1 << _DIGIT) + 1), dtype=np.int64)
-    for i in range(n):
-        for k in range(passes):
-            count[k, ((keys[i] >> np.uint64(k * _DIGIT)) & mask) + 1] += 1
-    order, spare = np.arange(n), np.empty(n, dtype=np.int64)
-    for k in range(passes):
-        shift = np.uint64(k * _DIGIT)
-        if n == 0 or count[k, ((keys[0] >> shift) & mask) + 1] == n:
-            continue
-        start = count[k]
-        for d in range(1 << _DIGIT):
-            start[d + 1] += start[d]
-        for j in range(n):
-            d = (keys[order[j]] >> shift) & mask
-            spare[start[d]] = order[j]
-            start[d] += 1
-        order, spare = spare, order
-    return order
+    return radix_order(keys, 64)
 
 
 @kernel
