@@ -20,7 +20,8 @@ more accurate on the partial case (it still converges from these starts, not fro
 
 Scan scenes ("scan-clean", "scan-partial", see ``benchmarks/icp_scenes.py``): a range scan as the
 reference and samples of the whole face as the probe, unequal coverage as in every real pair of
-scans; partial_icp at p = 1, the scene's fixed p < 1 and "auto", against Open3D point-to-plane at
+scans; partial_icp at p = 1, the scene's fixed p < 1 and "auto" (and the last two with
+``steer="inliers"``, the rigid-scan option), against Open3D point-to-plane at
 3, 10 and 15 mm and small_gicp ICP, PLANE_ICP and GICP (2 threads, 10 mm, no downsampling, 20
 neighbours for normals and covariances), on the same data in the same process. Reported: medians
 (and the largest) over the scenes of the rotation / translation error, wall and CPU time with the
@@ -238,12 +239,12 @@ def small_gicp_method(kind, distance=SMALL_GICP_DISTANCE, threads=2):
     return prepare, run
 
 
-def ours_scene(p_rate):
+def ours_scene(p_rate, steer="kept"):
     def prepare(vertices, faces):
         return Surface(vertices, faces)
 
     def run(probe, surface):
-        r = partial_icp(probe, surface, p_rate, max_iterations=MAX_ITERATIONS)
+        r = partial_icp(probe, surface, p_rate, max_iterations=MAX_ITERATIONS, steer=steer)
         return r.rotation, r.translation, r.iterations
 
     return prepare, run
@@ -251,7 +252,8 @@ def ours_scene(p_rate):
 
 def scene_methods(p_rate, have):
     out = {"partial_icp p=1": ours_scene(1.0), f"partial_icp p={p_rate:g}": ours_scene(p_rate),
-           "partial_icp auto": ours_scene("auto")}
+           "partial_icp auto": ours_scene("auto"),
+           f"p={p_rate:g} steer=inliers": ours_scene(p_rate, "inliers"), "auto steer=inliers": ours_scene("auto", "inliers")}
     if have["open3d"]:
         for distance in OPEN3D_SCENE_DISTANCES:
             out[f"open3d plane {distance:g} mm"] = open3d_plane(distance)

@@ -72,6 +72,7 @@ def main(argv=None):
     parser.add_argument("--size", type=int, default=20000)
     parser.add_argument("--scenes", type=int, default=6)
     parser.add_argument("--from-truth", action="store_true", help="start at the true pose (the fixed point)")
+    parser.add_argument("--steer", choices=["kept", "inliers"], default="kept", help="partial_icp's steer")
     args = parser.parse_args(argv)
     if not icp_scenes.available():
         print("the face models are not in ../shared/data", file=sys.stderr)
@@ -86,8 +87,8 @@ def main(argv=None):
         best = oracle(scene, surface)
         found = {}
         for p in (1.0, scene.p_rate, "auto"):
-            kw = {"initial": (scene.rotation, scene.translation), "tolerance": 1e-7, "max_iterations": 200} \
-                if args.from_truth else {}
+            kw = {"initial": (scene.rotation, scene.translation), "tolerance": 1e-7, "max_iterations": 200, "steer": args.steer} \
+                if args.from_truth else {"steer": args.steer}
             found[f"p={p:g}" if p != "auto" else "auto"] = partial_icp(scene.probe, surface, p, **kw).rotation
         o3d = open3d_rotation(scene, surface)
         if o3d is not None:

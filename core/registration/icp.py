@@ -105,6 +105,7 @@ from .trim_kernel import auto_count as _auto_count
 
 STEPS = ("point_to_plane", "point_to_point")
 STATUSES = ("converged", "max_iterations", "no_overlap")
+STEER = ("kept", "inliers")
 _COARSE_KEPT = 50  # the coarse subsample keeps at least this many pairs
 _APPROXIMATE_GAIN = 1e-4  # coarse steps stop when E drops by less than this fraction
 _COARSE_TRIM = 0.9  # the coarse subsample keeps this x a fixed p-rate (see _coarse_rate)
@@ -174,6 +175,7 @@ def partial_icp(
     max_rms: float | None = None,
     coarse_points: int | None = 1000,
     border_pairs_steer: bool = False,
+    steer: str = "kept",
 ) -> IcpResult:
     """Match ``points`` (N, 3) onto ``surface`` by partial ICP; see the module docstring.
 
@@ -196,6 +198,15 @@ def partial_icp(
 
     ``border_pairs_steer``: True lets the pairs beyond the reference's border steer too (the far
     pairs are still rejected), as before border-aware pairs; E and the kept pairs are the same.
+
+    ``steer``: which pairs the steps solve once the probe is near. ``"kept"`` (the paper's partial
+    ICP): the kept pairs (less the border and far ones, ``_steering``), so the pose is E's minimum.
+    ``"inliers"``: every pair off the border within ``_REJECT_SIGMAS`` robust sigmas of the kept
+    ones, kept or not (the reweighting step of least trimmed squares, Rousseeuw & Leroy 1987): for
+    rigid scans, where the trimming (``"auto"``, or p below the overlap) cuts the noise's tail too
+    and a pose fitted to the trimmed pairs alone is less accurate; E, the kept pairs and the
+    distances are the p-rate's, at that pose. Not for faces that differ in expression: the
+    pairs a deformation moved by a little steer too.
     """
     p = as_points(points, "probe points", min_count=3)
     if not isinstance(surface, Surface):
@@ -226,6 +237,9 @@ def partial_icp(
     if not isinstance(border_pairs_steer, (bool, np.bool_)):
         raise ValueError(f"border_pairs_steer must be True or False, got {border_pairs_steer!r}")
     sideways = 0.0 if border_pairs_steer else _SIDEWAYS_COS  # 0: no border pair counts as beyond
+    if steer not in STEER:
+        raise ValueError(f"steer must be one of {STEER}, got {steer!r}")
+    pool = np.arange(n) if steer == "inliers" else None  # the pairs that may steer besides the kept ones
 
     def step_from(q, closest, dist, normals, pairs):
         if step == "point_to_plane":
@@ -297,11 +311,11 @@ def partial_icp(
         if step == "point_to_plane" and len(kept) > phong_from:  # see _phong_step_pairs
             foot, residual, normals, ranked = _phong_step_pairs(q, closest, dist, tri, v, w, normals, beyond, kept,
                                                                 surface)
-        pairs = _steering(ranked, residual, beyond, surface.cover)
+        pairs = _steering(ranked, residual, beyond, surface.cover, pool)
         d_rot, d_trans = step_from(q, foot, residual, normals, pairs)
         if step == "point_to_plane" and warm is not None:  # re-trims: see the module docstring
             d_rot, d_trans = _plane_steps(q, foot, residual, normals, beyond, ranked, select, surface.cover,
-                                          d_rot, d_trans)
+                                          d_rot, d_trans, pool)
         now = rigid.apply(centre, rotation, translation)
         parts = _step_parts(d_rot, d_trans, now)
         moved = _displacement(parts, radius)
@@ -334,7 +348,7 @@ def _far(e, dist, kept, half, limit) -> bool:
     return e > limit and (len(kept) <= half or trimmed_rms(dist, half) > limit)
 
 
-def _plane_steps(q, closest, dist, face_normals, beyond, kept, select, cover, d_rot, d_trans):
+def _plane_steps(q, closest, dist, face_normals, beyond, kept, select, cover, d_rot, d_trans, pool):
     """The step ``(d_rot, d_trans)`` from the pairs ``kept`` at the points ``q``, refined
     ``_PLANE_ROUNDS`` times while the kept set moves: each moved point's distance to the plane
     through its closest point across its residual (the face normal where it lies on the surface)
@@ -350,7 +364,7 @@ def _plane_steps(q, closest, dist, face_normals, beyond, kept, select, cover, d_
         if np.array_equal(mask, used):
             break  # the step already solved these pairs
         used = mask
-        pairs = _steering(now, d, beyond, cover)
+        pairs = _steering(now, d, beyond, cover, pool)
         r2, t2 = _point_to_plane_step(moved, on_plane, d, across, pairs)
         d_rot, d_trans = rigid.compose(r2, t2, d_rot, d_trans)
     return d_rot, d_trans
@@ -430,7 +444,7 @@ def _warm_triangles(initial, n, surface):
     return tri
 
 
-def _steering(kept, dist, border, cover):
+def _steering(kept, dist, border, cover, pool):
     """The kept pairs that steer a step (Turk & Levoy 1994; Rusinkiewicz & Levoy 2001): not those
     ``border`` marks (closest point on the surface's open border, residual within 17.5 deg of the
     surface: a point beyond the border, whose pull along the surface drags the pose sideways), nor
@@ -442,10 +456,11 @@ def _steering(kept, dist, border, cover):
     pair off the border steers but the outliers of Hampel's X84 rule (farther than ``_X84`` median
     absolute deviations above the median; as in Trucco et al. 1999): points tens of millimetres off
     (stray points, a probe that covers twice the reference, kept at p = 1) turned the first steps
-    by up to 20 deg. Compiled (``plane_kernel.steering``): the same pairs in the same order as
-    numpy's masks give (``tests/core/test_icp_kernels.py``)."""
+    by up to 20 deg. ``pool``: the pairs near ones are chosen from (None: ``kept``; all pairs for
+    ``steer="inliers"``), the robust sigma still the kept ones'. Compiled (``plane_kernel.steering``):
+    the same pairs in the same order as numpy's masks give (``tests/core/test_icp_kernels.py``)."""
     return _steering_pairs(kept, dist, border, _NEAR * cover, _REJECT_FLOOR * cover, _REJECT_SIGMAS * 1.4826,
-                           _X84)
+                           _X84, kept if pool is None else pool)
 
 
 def _result(rotation, translation, dist, kept, score_count, iterations, coarse, status, history, closest, tri):
@@ -498,7 +513,7 @@ def _vertex_steps(points, surface, rotation, translation, select, step_from, bud
         if back is not None:
             rotation, translation = back
             continue
-        pairs = _steering(kept, dist, on_border, surface.cover)
+        pairs = _steering(kept, dist, on_border, surface.cover, None)
         d_rot, d_trans = step_from(q, target, dist, n, pairs)
         now = rigid.apply(centre, rotation, translation)
         parts = _step_parts(d_rot, d_trans, now)

@@ -195,12 +195,13 @@ def plane_distances(moved, across, offset):
 
 
 @kernel
-def steering(kept, dist, border, near, floor, sigmas, x84):
-    """The kept pairs that steer a step (``icp._steering``), in ``kept``'s order: those not on the
+def steering(kept, dist, border, near, floor, sigmas, x84, pool):
+    """The pairs that steer a step (``icp._steering``): of the ``kept`` pairs those not on the
     ``border`` (all when fewer than 3 are not) and of those, while their median distance exceeds
-    ``near``, the ones not beyond ``x84`` median absolute deviations above it; else the ones not
-    farther than ``sigmas`` x that median (and than ``floor``); all of those not on the border when
-    fewer than 3 remain."""
+    ``near``, the ones not beyond ``x84`` median absolute deviations above it, in ``kept``'s order;
+    else the pairs of ``pool`` (``kept`` itself, or more) not on the border and not farther than
+    ``sigmas`` x that median (and than ``floor``), in ``pool``'s order; all of the kept ones not on
+    the border when fewer than 3 remain."""
     k = len(kept)
     if k < 3:
         return kept
@@ -217,13 +218,20 @@ def steering(kept, dist, border, near, floor, sigmas, x84):
     middle = np.median(d[:count])
     if middle > near:  # far off: all but the X84 outliers (Hampel: beyond median + 5.2 MAD)
         limit = middle + x84 * np.median(np.abs(d[:count] - middle))
-    else:
-        limit = max(sigmas * middle, floor)
-    close = np.empty(count, dtype=kept.dtype)
+        close = np.empty(count, dtype=kept.dtype)
+        found = 0
+        for m in range(count):
+            if d[m] <= limit:
+                close[found] = inner[m]
+                found += 1
+        return close[:found] if found >= 3 else inner[:count]
+    limit = max(sigmas * middle, floor)
+    close = np.empty(len(pool), dtype=kept.dtype)
     found = 0
-    for m in range(count):
-        if d[m] <= limit:
-            close[found] = inner[m]
+    for m in range(len(pool)):
+        j = pool[m]
+        if not border[j] and dist[j] <= limit:
+            close[found] = j
             found += 1
     return close[:found] if found >= 3 else inner[:count]
 

@@ -88,6 +88,26 @@ def test_automatic_overlap(partial_case):
     assert 0.8 * 0.8 <= result.p_rate_used <= 0.8
 
 
+@pytest.mark.parametrize("p_rate", [0.6, "auto"])
+def test_steering_with_the_inliers_gives_the_pose_of_all_of_them(partial_case, p_rate):
+    # a rigid probe trimmed below its overlap (p = 0.6 of 80 %; "auto" trims the noise tail):
+    # with steer="inliers" every pair within the kept ones' noise band steers, so the pose is the
+    # one of all the inliers (p = 1's: the outliers and the pairs beyond the border never steer),
+    # while E and the kept pairs stay the p-rate's
+    probe, ref, inlier = partial_case
+    full = partial_icp(probe, ref, p_rate=1.0)
+    result = partial_icp(probe, ref, p_rate=p_rate, steer="inliers")
+    assert result.converged and max(errors(result)) < 0.05, errors(result)
+    assert rigid.rotation_angle_deg(result.rotation, full.rotation) < 0.002
+    assert np.linalg.norm(result.translation - full.translation) < 0.003
+    assert not result.kept[~inlier].any() and result.p_rate_used <= 0.8
+    assert result.rms == pytest.approx(float(np.sqrt(np.mean(result.distances[result.kept] ** 2))))
+    if p_rate == 0.6:
+        assert result.kept.sum() == 0.6 * len(probe)
+        trimmed = partial_icp(probe, ref, p_rate=p_rate)  # the kept pairs alone: another pose
+        assert rigid.rotation_angle_deg(trimmed.rotation, full.rotation) > 0.01
+
+
 def test_expression_regions_are_discarded():
     """Smiling probe onto the neutral face of the same person: the pairs partial ICP discards are
     the ones the smile moved (the paper's Fig. 1b)."""
@@ -257,6 +277,7 @@ def test_a_face_far_off_is_still_pulled_in(face, surface):
         ({"initial": (2 * np.eye(3), np.zeros(3))}, "rotation"),
         ({"p_rate": "auto", "overlap_range": (0.0, 1.0)}, "overlap_range"),
         ({"border_pairs_steer": "yes"}, "border_pairs_steer"),
+        ({"steer": "all"}, "steer must be one of"),
     ],
 )
 def test_bad_options_raise(surface, face, kwargs, message):

@@ -164,18 +164,18 @@ def _barycentric(s, tri, x):
     return (d22 * d1 - d12 * d2) / den, (d11 * d2 - d12 * d1) / den
 
 
-def _reference_steering(kept, dist, border, near, floor, sigmas, x84):
+def _reference_steering(kept, dist, border, near, floor, sigmas, x84, pool):
     if len(kept) < 3:
         return kept
     inner = kept[~border[kept]]
     if len(inner) < 3:
         return kept
     middle = np.median(dist[inner])
-    if middle > near:  # far off: the X84 rule
-        limit = middle + x84 * np.median(np.abs(dist[inner] - middle))
+    if middle > near:  # far off: the X84 rule, on the kept pairs
+        close = inner[dist[inner] <= middle + x84 * np.median(np.abs(dist[inner] - middle))]
     else:
-        limit = max(sigmas * middle, floor)
-    close = inner[dist[inner] <= limit]
+        off = pool[~border[pool]]
+        close = off[dist[off] <= max(sigmas * middle, floor)]
     return close if len(close) >= 3 else inner
 
 
@@ -186,13 +186,19 @@ def test_steering_pairs_drop_border_and_far_pairs_in_order():
         border = rng.random(n) < 0.2
         kept = rng.permutation(n)[: max(2, int(0.7 * n))]
         for near in (0.01, 10.0):  # far off: border pairs and X84 outliers dropped; near: border and far pairs
-            got = steering(kept, dist, border, near, 0.02, 2.5 * 1.4826, 5.2)
-            ref = _reference_steering(kept, dist, border, near, 0.02, 2.5 * 1.4826, 5.2)
+            got = steering(kept, dist, border, near, 0.02, 2.5 * 1.4826, 5.2, kept)
+            ref = _reference_steering(kept, dist, border, near, 0.02, 2.5 * 1.4826, 5.2, kept)
             assert np.array_equal(got, ref)
             if n >= 50:
                 assert not border[got].any() and len(got) < (~border[kept]).sum()  # far pairs were dropped
+            everyone = np.arange(n)  # steer="inliers": near ones from every pair, the sigma still the kept ones'
+            wide = steering(kept, dist, border, near, 0.02, 2.5 * 1.4826, 5.2, everyone)
+            assert np.array_equal(wide, _reference_steering(kept, dist, border, near, 0.02, 2.5 * 1.4826, 5.2,
+                                                            everyone))
+            if n >= 50 and near > 1.0:  # unkept pairs within the band steer too
+                assert len(wide) > len(got) and not np.isin(wide, kept).all()
     border[:] = True  # fewer than 3 off the border: all of them
-    assert np.array_equal(steering(kept, dist, border, 10.0, 0.02, 3.7, 5.2), kept)
+    assert np.array_equal(steering(kept, dist, border, 10.0, 0.02, 3.7, 5.2, kept), kept)
 
 
 def test_vertex_pairs_are_tangent_planes_except_beyond_borders_and_far():
