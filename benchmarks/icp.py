@@ -27,7 +27,10 @@ neighbours for normals and covariances), on the same data in the same process. R
 (and the largest) over the scenes of the rotation / translation error, wall and CPU time with the
 reference's index (our ``Surface``; small_gicp's tree and covariances) built inside the timing
 and without it (Open3D builds its tree inside every call, so its two figures differ only by the
-target cloud's construction), and the ratio of wall time with index to Open3D at 15 mm.
+target cloud's construction), the ratio of wall time with index to Open3D at 15 mm, and scene by
+scene against Open3D at 3 mm the median ratios of the errors and the scenes where both are smaller
+(a paired comparison: medians over a few scenes rank two methods near the noise floor by chance,
+while the errors of both on one scene move together).
 ``--split development`` are the scenes the method was tuned on; the default, ``held-out``, were
 only run for the report.
 
@@ -297,26 +300,39 @@ def bench_scenes(kind, size, split, count, have, repeats=3):
             for key, value in zip(("wall", "cpu", "wall_build", "cpu_build"), np.median(runs, axis=0)):
                 samples[name][key].append(float(value))
     rows = {name: {k: float(np.median(v)) for k, v in s.items()} | {"rot_max": float(np.max(s["rot"])),
-                                                                  "trans_max": float(np.max(s["trans"]))}
+                                                                  "trans_max": float(np.max(s["trans"])),
+                                                                  "rot_scenes": s["rot"], "trans_scenes": s["trans"]}
             for name, s in samples.items()}
     return {"case": kind, "split": split, "points": size, "scenes": [sc.name for sc in scenes],
             "reference_vertices": int(np.median([len(sc.reference[0]) for sc in scenes])),
             "p_rate": scenes[0].p_rate, "methods": rows}
 
 
+def _paired(row, other) -> str:
+    """Scene by scene against ``other`` (Open3D 3 mm): the median ratio of the rotation errors and of
+    the translation errors, and in how many scenes both were smaller. Medians of ten scenes each
+    move by about a third between samples; the errors of two methods on one scene move together."""
+    if other is None or row is other:
+        return "-"
+    rot = np.array(row["rot_scenes"]) / np.array(other["rot_scenes"])
+    trans = np.array(row["trans_scenes"]) / np.array(other["trans_scenes"])
+    return f"{np.median(rot):.2f} {np.median(trans):.2f} {int(((rot < 1) & (trans < 1)).sum())}/{len(rot)}"
+
+
 def print_scene_table(result):
     rows = result["methods"]
     base = rows.get(f"open3d plane {OPEN3D_SCENE_DISTANCES[-1]:g} mm")
+    tight = rows.get(f"open3d plane {OPEN3D_SCENE_DISTANCES[0]:g} mm")
     print(f"\n{result['case']} scan scenes, {result['split']} ({', '.join(result['scenes'])}): {result['points']} probe "
           f"points, reference scans of about {result['reference_vertices']} vertices; medians (max) over the scenes")
     print(f"{'method':24s} {'rot deg':>18s} {'trans mm':>18s} {'wall+idx':>9s} {'x o3d15':>8s} {'cpu+idx':>8s} "
-          f"{'wall':>7s} {'cpu':>7s} {'iters':>6s}")
+          f"{'wall':>7s} {'cpu':>7s} {'iters':>6s}  {'/ o3d3 rot trans both':>21s}")
     for name, r in rows.items():
         ratio = f"{r['wall_build'] / base['wall_build']:.2f}" if base else "-"
         its = f"{r['its']:.0f}" if r["its"] >= 0 else "-"
         print(f"{name:24s} {r['rot']:8.3f} ({r['rot_max']:7.3f}) {r['trans']:8.3f} ({r['trans_max']:7.3f}) "
               f"{1000 * r['wall_build']:9.1f} {ratio:>8s} {1000 * r['cpu_build']:8.1f} {1000 * r['wall']:7.1f} "
-              f"{1000 * r['cpu']:7.1f} {its:>6s}")
+              f"{1000 * r['cpu']:7.1f} {its:>6s}  {_paired(r, tight):>21s}")
 
 
 def _importable(name):

@@ -8,7 +8,8 @@ from ..core.registration.trim import FACE_P_RATE  # numpy only: cheap at registr
 
 
 class IcpSettings:
-    """Mixin for a PropertyGroup: kept fraction (fixed p-rate or automatic), step type, iterations."""
+    """Mixin for a PropertyGroup: kept fraction (fixed p-rate or automatic), step type, the pairs
+    that steer, iterations."""
 
     overlap: EnumProperty(
         name="Overlap",
@@ -31,6 +32,16 @@ class IcpSettings:
         ),
         default="POINT_TO_PLANE",
     )
+    steer: EnumProperty(
+        name="Steering",
+        description="Which point pairs compute each step (E and the kept pairs are the overlap's either way)",
+        items=(
+            ("KEPT", "Kept Pairs", "The kept pairs: the pose that minimises E (faces that may differ in expression)"),
+            ("INLIERS", "Inliers", "Every pair within the kept pairs' noise, kept or not: more accurate on rigid "
+             "scans of one surface, where the trimming also cuts the noise's tail"),
+        ),
+        default="KEPT",
+    )
     max_iterations: IntProperty(name="Iterations", description="Most ICP iterations", default=50, min=1, max=1000)
 
 
@@ -41,6 +52,7 @@ def draw(layout, settings) -> None:
     row.enabled = settings.overlap == "FIXED"
     row.prop(settings, "p_rate")
     layout.prop(settings, "step")
+    layout.prop(settings, "steer")
     layout.prop(settings, "max_iterations")
 
 
@@ -51,4 +63,4 @@ def p_rate(settings):
 
 def options(settings) -> dict:
     """The other ``partial_icp`` keyword arguments the settings hold."""
-    return {"step": settings.step.lower(), "max_iterations": int(settings.max_iterations)}
+    return {"step": settings.step.lower(), "steer": settings.steer.lower(), "max_iterations": int(settings.max_iterations)}

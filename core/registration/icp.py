@@ -45,7 +45,10 @@ the residual running along the surface (a probe point beyond the border, whose p
 pose sideways: probe and gallery scans never cover the same region), and pairs farther than 2.5
 robust standard deviations of the others. While the probe is still far off (median kept distance
 above 3 triangle sizes) every pair off the border steers, as in classic ICP, but for the outliers
-of Hampel's X84 rule (stray points kept at p = 1 would turn the first steps).
+of Hampel's X84 rule (stray points kept at p = 1 would turn the first steps). With
+``steer="inliers"`` (rigid scans) the near steps take every pair within that band, kept or not: a
+trimming below the overlap (``"auto"`` cuts the noise's tail) then chooses E's pairs but not the
+pose, which is the more accurate fit to all the inliers (least trimmed squares' reweighting step).
 
 Cost (profiled on a recognition comparison, 2k probe points onto a 2k-vertex gallery face: before,
 ~60 % of the time went to certified exact closest-point queries, ~7 per match, and ~25 % to the

@@ -80,6 +80,24 @@ def test_without_apply_transform_the_probe_stays_put(pair, bridge):
     assert np.median(distance[~chin]) < 0.05  # distances are those at the matched pose
 
 
+def test_inlier_steering_reaches_the_core_and_matches_a_rigid_scan(pair, bridge, core, fr):
+    # a rigid, noisy probe (no bump) at an automatic overlap: with "Inliers" steering the operator's
+    # pose is partial_icp's with steer="inliers" on the meshes it reads
+    reference, probe, _, move = pair
+    noise = np.random.default_rng(4).normal(scale=0.05, size=(len(probe.data.vertices), 3))
+    for vertex, co, offset in zip(probe.data.vertices, bridge.read_local_mesh(reference)[0], noise):
+        vertex.co = co + offset
+    probe.data.update()
+    surface = fr.core.geometry.surface.Surface(*bridge.read_mesh(reference))
+    expected = fr.core.registration.icp.partial_icp(bridge.read_positions(probe), surface, "auto", steer="inliers")
+    settings = bpy.context.scene.facerecon_match
+    settings.overlap, settings.steer = "AUTO", "INLIERS"
+    assert bpy.ops.facerecon.match_faces() == {"FINISHED"}
+    np.testing.assert_allclose(bridge.world_matrix(probe), expected.matrix @ move, atol=1e-6)
+    assert core["rigid"].rotation_angle_deg(bridge.world_matrix(probe)[:3, :3]) < 0.05
+    assert settings.last_kept == pytest.approx(expected.p_rate_used) and settings.last_kept < 0.95
+
+
 def test_operator_is_undoable(fr):
     # bpy.ops.ed.undo needs a window, which the bpy module has not: check the undo flag instead
     assert "UNDO" in bpy.types.FACERECON_OT_match_faces.bl_options
