@@ -35,11 +35,12 @@ def surface(case):
     return Surface(case[1], case[2])
 
 
-@pytest.mark.parametrize("p_rate", P_RATES)
-def test_shuffled_probe_gives_the_same_match_bit_for_bit(case, surface, p_rate):
+@pytest.mark.parametrize("p_rate, steer", [(p, "kept") for p in P_RATES] + [("auto", "inliers"), (0.7, "inliers")])
+def test_shuffled_probe_gives_the_same_match_bit_for_bit(case, surface, p_rate, steer):
     points = case[0]
     perm = np.random.default_rng(1).permutation(len(points))
-    a, b = partial_icp(points, surface, p_rate), partial_icp(points[perm], surface, p_rate)
+    a = partial_icp(points, surface, p_rate, steer=steer)
+    b = partial_icp(points[perm], surface, p_rate, steer=steer)
     assert a.rms == b.rms and a.score == b.score and a.iterations == b.iterations
     np.testing.assert_array_equal(b.rotation, a.rotation)
     np.testing.assert_array_equal(b.translation, a.translation)
