@@ -2,7 +2,8 @@
 
     python scripts/identify.py --gallery DIR --probes DIR [--method partial-icp|icp|pca]
         [--p-rate P|auto] [--prepare none|align|align+crop] [--vertices N] [--workers N] [--prune]
-        [--step point_to_plane|point_to_point] [--max-iterations N] --json OUT.json [--csv SCORES.csv]
+        [--step point_to_plane|point_to_point] [--steer kept|inliers] [--max-iterations N] --json OUT.json
+        [--csv SCORES.csv]
 
 Each mesh file (.ply/.obj/.stl, millimetres) of ``--gallery`` is enrolled, and each of ``--probes``
 is ranked against all of them. Methods: ``partial-icp`` (E of partial ICP with ``--p-rate``, the
@@ -57,6 +58,9 @@ def parse_args(argv):
     p.add_argument("--workers", type=int, default=1, help="processes for matching (default 1)")
     p.add_argument("--prune", action="store_true", help="three-stage ranking for large galleries (prefilter, registered, full)")
     p.add_argument("--step", choices=("point_to_plane", "point_to_point"), default="point_to_plane")
+    p.add_argument("--steer", choices=("kept", "inliers"), default="kept",
+                   help="the pairs that steer ICP's steps: the kept ones (default; faces that may differ in expression) "
+                        "or every pair within their noise (rigid scans)")
     p.add_argument("--max-iterations", type=int, default=50)
     p.add_argument("--json", required=True, help="write the rankings here")
     p.add_argument("--csv", help="also write the probe x gallery score matrix here")
@@ -101,7 +105,7 @@ def _icp_rankings(args, gallery, probes):
 
     scoring = Scoring(args.p_rate)
     pruning = Pruning() if args.prune else None
-    options = {"step": args.step, "max_iterations": args.max_iterations}
+    options = {"step": args.step, "steer": args.steer, "max_iterations": args.max_iterations}
     with Matcher(Gallery(gallery), workers=args.workers, icp_options=options) as matcher:
         return [matcher.rank(p[0], scoring, pruning) for p in probes]
 
@@ -154,6 +158,7 @@ def main(argv):
     report = {
         "method": args.method,
         "p_rate": None if args.method == "pca" else args.p_rate,
+        "steer": None if args.method == "pca" else args.steer,
         "prepare": args.prepare,
         "prepared_vertices": args.vertices if args.prepare == "align+crop" else None,
         "workers": args.workers,

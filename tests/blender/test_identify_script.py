@@ -67,6 +67,19 @@ def test_partial_icp_ranks_each_probe_and_writes_json_and_csv(folders, tmp_path)
     assert matrix.argmin(axis=1).tolist() == [1, 2]
 
 
+def test_steer_reaches_partial_icp_and_is_recorded(folders, tmp_path):
+    out = run("--gallery", folders / "gallery", "--probes", folders / "probes", "--p-rate", "auto",
+              "--steer", "inliers", "--max-iterations", "30", "--json", tmp_path / "r.json")
+    assert out.returncode == 0, out.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["p_rate"] == "auto" and report["steer"] == "inliers"
+    assert {p["probe"]: p["best"] for p in report["probes"]} == {"a_smile.obj": "person1.obj",
+                                                                 "b_neutral.obj": "person2.obj"}
+    out = run("--gallery", folders / "gallery", "--probes", folders / "probes", "--steer", "all",
+              "--json", tmp_path / "r.json")
+    assert out.returncode == 2 and "--steer" in out.stderr and out.stderr.count("\n") == 1
+
+
 def test_prepare_aligns_and_crops_scans_in_any_pose_first(folders, tmp_path):
     """Probes turned 30 deg and moved 80 mm: only after alignment do they land on their faces."""
     rng = np.random.default_rng(4)
