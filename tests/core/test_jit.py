@@ -1,4 +1,5 @@
-"""core.jit: kernels compile with IEEE arithmetic in the written order (the same answer on every CPU)."""
+"""core.jit: kernels compile with IEEE arithmetic in the written order (the same answer on every CPU),
+and without a writable cache folder they still compile."""
 
 import platform
 
@@ -39,3 +40,17 @@ def test_kernels_have_no_fused_multiply_add_instructions():
     asm = "\n".join(fresh.inspect_asm().values())
     assert "vmulpd" in asm or "vmulsd" in asm or "mulsd" in asm  # the listing is there
     assert "vfmadd" not in asm and "vfmsub" not in asm
+
+
+def test_without_a_writable_cache_folder_a_kernel_compiles_uncached(monkeypatch):
+    # numba raises at decoration when no cache locator applies (a read-only install and no writable
+    # user cache folder): the package must still import and run, compiling in each process
+    from numba.core import caching
+
+    monkeypatch.setattr(caching.CacheImpl, "_locator_classes", [])
+    with pytest.raises(RuntimeError, match="no locator available"):
+        numba.njit(cache=True)(_multiply_add.py_func)
+    uncached = kernel(_multiply_add.py_func)
+    out = np.empty(3)
+    assert uncached(np.ones(3), np.full(3, 2.0), np.ones(3), out) == 9.0 and np.array_equal(out, [3.0, 3.0, 3.0])
+    assert uncached.stats.cache_path is None and not uncached.stats.cache_hits  # compiled here, nothing cached
