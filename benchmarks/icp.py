@@ -255,8 +255,8 @@ def ours_scene(p_rate, steer="kept"):
 
 def scene_methods(p_rate, have):
     out = {"partial_icp p=1": ours_scene(1.0), f"partial_icp p={p_rate:g}": ours_scene(p_rate),
-           "partial_icp auto": ours_scene("auto"),
-           f"p={p_rate:g} steer=inliers": ours_scene(p_rate, "inliers"), "auto steer=inliers": ours_scene("auto", "inliers")}
+           "partial_icp auto": ours_scene("auto"), f"p={p_rate:g} steer=inliers": ours_scene(p_rate, "inliers"),
+           "auto steer=inliers": ours_scene("auto", "inliers")}
     if have["open3d"]:
         for distance in OPEN3D_SCENE_DISTANCES:
             out[f"open3d plane {distance:g} mm"] = open3d_plane(distance)
@@ -310,8 +310,8 @@ def bench_scenes(kind, size, split, count, have, repeats=3):
 
 def _paired(row, other) -> str:
     """Scene by scene against ``other`` (Open3D 3 mm): the median ratio of the rotation errors and of
-    the translation errors, and in how many scenes both were smaller. Medians of ten scenes each
-    move by about a third between samples; the errors of two methods on one scene move together."""
+    the translation errors, and in how many scenes both were smaller (the errors of two methods on
+    one scene move together; their medians over a few scenes rank them partly by chance)."""
     if other is None or row is other:
         return "-"
     rot = np.array(row["rot_scenes"]) / np.array(other["rot_scenes"])

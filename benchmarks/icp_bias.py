@@ -27,7 +27,7 @@ from scipy.spatial.transform import Rotation
 import icp_scenes
 from facerecon.core.geometry import rigid
 from facerecon.core.geometry.surface import Surface
-from facerecon.core.registration.icp import partial_icp
+from facerecon.core.registration.icp import STEER, partial_icp
 
 ON_REFERENCE = 0.25  # mm: the oracle's points lie this near the reference
 
@@ -72,7 +72,7 @@ def main(argv=None):
     parser.add_argument("--size", type=int, default=20000)
     parser.add_argument("--scenes", type=int, default=6)
     parser.add_argument("--from-truth", action="store_true", help="start at the true pose (the fixed point)")
-    parser.add_argument("--steer", choices=["kept", "inliers"], default="kept", help="partial_icp's steer")
+    parser.add_argument("--steer", choices=STEER, default="kept", help="partial_icp's steer")
     args = parser.parse_args(argv)
     if not icp_scenes.available():
         print("the face models are not in ../shared/data", file=sys.stderr)
@@ -80,16 +80,19 @@ def main(argv=None):
     start = "from the truth" if args.from_truth else "from the scenes' start"
     print(f"{args.kind} scan scenes, {args.split}, {args.size} points, {start}: rotation error deg "
           f"(distance from the oracle)")
+    options = {"steer": args.steer}
+    if args.from_truth:
+        options.update(tolerance=1e-7, max_iterations=200)
     columns, rows = None, []
     for i in range(args.scenes):
         scene = icp_scenes.make_scene(args.kind, args.size, args.split, i)
         surface = Surface(*scene.reference)
         best = oracle(scene, surface)
         found = {}
+        initial = {"initial": (scene.rotation, scene.translation)} if args.from_truth else {}
         for p in (1.0, scene.p_rate, "auto"):
-            kw = {"initial": (scene.rotation, scene.translation), "tolerance": 1e-7, "max_iterations": 200, "steer": args.steer} \
-                if args.from_truth else {"steer": args.steer}
-            found[f"p={p:g}" if p != "auto" else "auto"] = partial_icp(scene.probe, surface, p, **kw).rotation
+            name = f"p={p:g}" if p != "auto" else "auto"
+            found[name] = partial_icp(scene.probe, surface, p, **options, **initial).rotation
         o3d = open3d_rotation(scene, surface)
         if o3d is not None:
             found["open3d 3 mm"] = o3d

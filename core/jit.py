@@ -12,11 +12,11 @@ of the Blender lines (3.11, 3.13), against their numpy (1.26, 2.3); the extensio
 Settings: ``cache=True`` (machine code cached on disk beside the module, or in the user's cache
 folder where that is read-only: a kernel compiles once per install, not per process or pool
 worker; where neither is writable, a read-only install in a sandbox, no cache: the kernels then
-compile in every process instead of the package failing at import); ``error_model="numpy"`` (a division by zero gives inf or nan, as in numpy, not an
-exception); ``nogil=True`` (threads run beside it: cKDTree's passes, a host application's own);
-no ``fastmath`` and no ``parallel``: IEEE arithmetic in the written order (no reassociation, no
-fused multiply-add), so a kernel gives the same answer bit for bit on every x86-64 CPU, any thread
-count.
+compile in every process instead of the package failing at import); ``error_model="numpy"`` (a
+division by zero gives inf or nan, as in numpy, not an exception); ``nogil=True`` (threads run
+beside it: cKDTree's passes, a host application's own); no ``fastmath`` and no ``parallel``: IEEE
+arithmetic in the written order (no reassociation, no fused multiply-add), so a kernel gives the
+same answer bit for bit on every x86-64 CPU, any thread count.
 """
 
 import numba

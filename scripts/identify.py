@@ -37,6 +37,7 @@ import _meshdir
 
 from facerecon.core.recognition.recognition import (MIN_FACE_OVERLAP, OVERLAP_MM, PREPARE_MODES, PREPARE_VERTICES,
                                                     Pruning, Scoring, prepare_face)
+from facerecon.core.registration.icp import STEER
 from facerecon.core.registration.trim import FACE_P_RATE, check_p_rate
 
 METHODS = ("partial-icp", "icp", "pca")
@@ -58,7 +59,7 @@ def parse_args(argv):
     p.add_argument("--workers", type=int, default=1, help="processes for matching (default 1)")
     p.add_argument("--prune", action="store_true", help="three-stage ranking for large galleries (prefilter, registered, full)")
     p.add_argument("--step", choices=("point_to_plane", "point_to_point"), default="point_to_plane")
-    p.add_argument("--steer", choices=("kept", "inliers"), default="kept",
+    p.add_argument("--steer", choices=STEER, default="kept",
                    help="the pairs that steer ICP's steps: the kept ones (default; faces that may differ in expression) "
                         "or every pair within their noise (rigid scans)")
     p.add_argument("--max-iterations", type=int, default=50)

@@ -216,16 +216,10 @@ def steering(kept, dist, border, near, floor, sigmas, x84, pool):
     if count < 3:
         return kept
     middle = np.median(d[:count])
-    if middle > near:  # far off: all but the X84 outliers (Hampel: beyond median + 5.2 MAD)
-        limit = middle + x84 * np.median(np.abs(d[:count] - middle))
-        close = np.empty(count, dtype=kept.dtype)
-        found = 0
-        for m in range(count):
-            if d[m] <= limit:
-                close[found] = inner[m]
-                found += 1
-        return close[:found] if found >= 3 else inner[:count]
-    limit = max(sigmas * middle, floor)
+    if middle > near:  # far off: the kept pairs but the X84 outliers (Hampel: beyond median + 5.2 MAD)
+        limit, pool = middle + x84 * np.median(np.abs(d[:count] - middle)), kept
+    else:
+        limit = max(sigmas * middle, floor)
     close = np.empty(len(pool), dtype=kept.dtype)
     found = 0
     for m in range(len(pool)):
