@@ -222,6 +222,12 @@ def partial_icp(
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 0:
         raise ValueError(f"max_iterations must be a non-negative integer, got {max_iterations!r}")
     score_count = _score_count(score_rate, score_pairs, n)
+    if not isinstance(border_pairs_steer, (bool, np.bool_)):
+        raise ValueError(f"border_pairs_steer must be True or False, got {border_pairs_steer!r}")
+    sideways = 0.0 if border_pairs_steer else _SIDEWAYS_COS  # 0: no border pair counts as beyond
+    if steer not in STEER:
+        raise ValueError(f"steer must be one of {STEER}, got {steer!r}")
+    pool = np.arange(n) if steer == "inliers" else None  # the pairs that may steer besides the kept ones
     warm = _warm_triangles(initial, n, surface)
     if isinstance(initial, IcpResult):
         initial = (initial.rotation, initial.translation)
@@ -236,13 +242,6 @@ def partial_icp(
         kept = select(gap)
         nowhere = np.full((n, 3), np.nan), np.full(n, -1, dtype=np.int64)
         return _result(rotation, translation, gap, kept, score_count, 0, 0, "no_overlap", [_rms(gap[kept])], *nowhere)
-
-    if not isinstance(border_pairs_steer, (bool, np.bool_)):
-        raise ValueError(f"border_pairs_steer must be True or False, got {border_pairs_steer!r}")
-    sideways = 0.0 if border_pairs_steer else _SIDEWAYS_COS  # 0: no border pair counts as beyond
-    if steer not in STEER:
-        raise ValueError(f"steer must be one of {STEER}, got {steer!r}")
-    pool = np.arange(n) if steer == "inliers" else None  # the pairs that may steer besides the kept ones
 
     def step_from(q, closest, dist, normals, pairs):
         if step == "point_to_plane":

@@ -285,6 +285,16 @@ def test_bad_options_raise(surface, face, kwargs, message):
         partial_icp(face.vertices[:50], surface, **kwargs)
 
 
+@pytest.mark.parametrize("kwargs", [{"steer": "all"}, {"border_pairs_steer": "yes"}])
+def test_bad_options_raise_for_a_probe_out_of_reach_too(surface, face, kwargs):
+    # a probe farther than the surface's diagonal returns early as no_overlap: a bad option must
+    # still be reported as one, not hidden behind that answer
+    far = face.vertices[:50] + 10.0 * surface.diagonal
+    assert partial_icp(far, surface).status == "no_overlap"
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        partial_icp(far, surface, **kwargs)
+
+
 def test_bad_points_raise(surface):
     with pytest.raises(ValueError, match="at least 3"):
         partial_icp(np.zeros((2, 3)), surface)
