@@ -231,7 +231,8 @@ def similarity_stages(split, pairs):
             for label in variants:
                 t0 = time.perf_counter()
                 if label.startswith("icp"):  # rigid partial ICP (no scale) as the start instead of CPD
-                    fit = partial_icp(V, surface, "auto", initial=(np.eye(3), X.mean(0) - V.mean(0)))
+                    # the kept pairs steer: the pair differs by a deformation (see icp.default_steer)
+                    fit = partial_icp(V, surface, "auto", initial=(np.eye(3), X.mean(0) - V.mean(0)), steer="kept")
                     start = (1.0, fit.rotation, fit.translation)
                 else:
                     opts = {} if label == "cpd w=0.1" else {"w": "auto", "mixing": "estimated"}

@@ -20,8 +20,9 @@ more accurate on the partial case (it still converges from these starts, not fro
 
 Scan scenes ("scan-clean", "scan-partial", see ``benchmarks/icp_scenes.py``): a range scan as the
 reference and samples of the whole face as the probe, unequal coverage as in every real pair of
-scans; partial_icp at p = 1, the scene's fixed p < 1 and "auto" (and the last two with
-``steer="inliers"``, the rigid-scan option), against Open3D point-to-plane at
+scans; partial_icp at p = 1, the scene's fixed p < 1 and "auto" with their default steering (the
+kept pairs at a fixed p-rate, the inliers with "auto"), and each of the last two with the other
+(``steer="inliers"`` at p < 1, ``steer="kept"`` with "auto"), against Open3D point-to-plane at
 3, 10 and 15 mm and small_gicp ICP, PLANE_ICP and GICP (2 threads, 10 mm, no downsampling, 20
 neighbours for normals and covariances), on the same data in the same process. Reported: medians
 (and the largest) over the scenes of the rotation / translation error, wall and CPU time with the
@@ -35,7 +36,8 @@ while the errors of both on one scene move together).
 only run for the report.
 
     python benchmarks/icp.py [--runs 5] [--sizes 2000 20000] [--cases scan-clean scan-partial clean partial]
-        [--split held-out|development|development-surrey] [--scenes 3] [--repeats 3] [--json benchmarks/out/icp.json]
+        [--split held-out|development|development-surrey] [--scenes 3] [--first-scene 0] [--repeats 3]
+        [--json benchmarks/out/icp.json]
 """
 
 import sys, os; sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scripts")); import _bootstrap  # noqa
@@ -242,7 +244,7 @@ def small_gicp_method(kind, distance=SMALL_GICP_DISTANCE, threads=2):
     return prepare, run
 
 
-def ours_scene(p_rate, steer="kept"):
+def ours_scene(p_rate, steer=None):
     def prepare(vertices, faces):
         return Surface(vertices, faces)
 
@@ -256,7 +258,7 @@ def ours_scene(p_rate, steer="kept"):
 def scene_methods(p_rate, have):
     out = {"partial_icp p=1": ours_scene(1.0), f"partial_icp p={p_rate:g}": ours_scene(p_rate),
            "partial_icp auto": ours_scene("auto"), f"p={p_rate:g} steer=inliers": ours_scene(p_rate, "inliers"),
-           "auto steer=inliers": ours_scene("auto", "inliers")}
+           "auto steer=kept": ours_scene("auto", "kept")}
     if have["open3d"]:
         for distance in OPEN3D_SCENE_DISTANCES:
             out[f"open3d plane {distance:g} mm"] = open3d_plane(distance)
@@ -272,13 +274,14 @@ def _timed(fn, *args):
     return out, time.perf_counter() - start, time.process_time() - cpu
 
 
-def bench_scenes(kind, size, split, count, have, repeats=3):
-    """Every method on ``count`` scenes (one identity each) of ``kind``: median errors and times,
-    with (``build``) and without the reference index built inside the timing. Each scene is timed
-    ``repeats`` times per method (its median kept); the errors are the first run's."""
+def bench_scenes(kind, size, split, count, have, repeats=3, first=0):
+    """Every method on ``count`` scenes (one identity each, from scene ``first`` on) of ``kind``:
+    median errors and times, with (``build``) and without the reference index built inside the
+    timing. Each scene is timed ``repeats`` times per method (its median kept); the errors are the
+    first run's."""
     import icp_scenes
 
-    scenes = [icp_scenes.make_scene(kind, size, split, i) for i in range(count)]
+    scenes = [icp_scenes.make_scene(kind, size, split, i) for i in range(first, first + count)]
     runners = scene_methods(scenes[0].p_rate, have)
     for prepare, run in runners.values():  # warm-up: first-call costs (imports, allocations)
         run(scenes[0].probe, prepare(*scenes[0].reference))
@@ -355,6 +358,8 @@ def main(argv=None):
     parser.add_argument("--split", choices=list(icp_scenes.SPLITS), default="held-out",
                         help="scan scenes: the identities tuned on, or the held-out ones (see icp_scenes)")
     parser.add_argument("--scenes", type=int, default=3, help="scan scenes per case (one identity each)")
+    parser.add_argument("--first-scene", type=int, default=0,
+                        help="the scan scenes from this one on (identity seed = the split's first seed + it)")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per scan scene and method (median)")
     parser.add_argument("--json", type=Path, default=OUT / "icp.json")
     args = parser.parse_args(argv)
@@ -367,7 +372,7 @@ def main(argv=None):
                 if not icp_scenes.available():
                     print(f"{icp_scenes.SHARED} has no face models: scan scenes skipped")
                     continue
-                result = bench_scenes(kind[5:], size, args.split, args.scenes, have, args.repeats)
+                result = bench_scenes(kind[5:], size, args.split, args.scenes, have, args.repeats, args.first_scene)
                 print_scene_table(result)
             else:
                 result = bench(kind, size, args.runs if size <= 5000 else max(3, args.runs // 2), have["open3d"])

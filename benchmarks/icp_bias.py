@@ -72,7 +72,8 @@ def main(argv=None):
     parser.add_argument("--size", type=int, default=20000)
     parser.add_argument("--scenes", type=int, default=6)
     parser.add_argument("--from-truth", action="store_true", help="start at the true pose (the fixed point)")
-    parser.add_argument("--steer", choices=STEER, default="kept", help="partial_icp's steer")
+    parser.add_argument("--steer", choices=STEER, default=None,
+                        help="partial_icp's steer (default: its own, icp.default_steer)")
     args = parser.parse_args(argv)
     if not icp_scenes.available():
         print("the face models are not in ../shared/data", file=sys.stderr)

@@ -7,9 +7,27 @@ from bpy.props import EnumProperty, FloatProperty, IntProperty
 from ..core.registration.trim import FACE_P_RATE  # numpy only: cheap at registration
 
 
+def steering(default: str):
+    """The ``steer`` property, whose default differs by panel (Match: by the overlap, as
+    ``partial_icp``; Identify: the kept pairs, as ``core.recognition``): declared by each settings
+    class."""
+    return EnumProperty(
+        name="Steering",
+        description="Which point pairs compute each step (E and the kept pairs are the overlap's either way)",
+        items=(
+            ("OVERLAP", "By Overlap", "Inliers with an automatic overlap (rigid scans of unknown overlap), "
+             "the kept pairs with a fixed p-rate"),
+            ("KEPT", "Kept Pairs", "The kept pairs: the pose that minimises E (faces that may differ in expression)"),
+            ("INLIERS", "Inliers", "Every pair within the kept pairs' noise, kept or not: more accurate on rigid "
+             "scans of one surface, where the trimming also cuts the noise's tail"),
+        ),
+        default=default,
+    )
+
+
 class IcpSettings:
-    """Mixin for a PropertyGroup: kept fraction (fixed p-rate or automatic), step type, the pairs
-    that steer, iterations."""
+    """Mixin for a PropertyGroup: kept fraction (fixed p-rate or automatic), step type, iterations;
+    with ``steer`` (``steering``) the class's own."""
 
     overlap: EnumProperty(
         name="Overlap",
@@ -32,16 +50,6 @@ class IcpSettings:
         ),
         default="POINT_TO_PLANE",
     )
-    steer: EnumProperty(
-        name="Steering",
-        description="Which point pairs compute each step (E and the kept pairs are the overlap's either way)",
-        items=(
-            ("KEPT", "Kept Pairs", "The kept pairs: the pose that minimises E (faces that may differ in expression)"),
-            ("INLIERS", "Inliers", "Every pair within the kept pairs' noise, kept or not: more accurate on rigid "
-             "scans of one surface, where the trimming also cuts the noise's tail"),
-        ),
-        default="KEPT",
-    )
     max_iterations: IntProperty(name="Iterations", description="Most ICP iterations", default=50, min=1, max=1000)
 
 
@@ -63,4 +71,7 @@ def p_rate(settings):
 
 def options(settings) -> dict:
     """The other ``partial_icp`` keyword arguments the settings hold."""
-    return {"step": settings.step.lower(), "steer": settings.steer.lower(), "max_iterations": int(settings.max_iterations)}
+    from ..core.registration.icp import default_steer  # at run time: the kernels' module
+
+    steer = default_steer(p_rate(settings)) if settings.steer == "OVERLAP" else settings.steer.lower()
+    return {"step": settings.step.lower(), "steer": steer, "max_iterations": int(settings.max_iterations)}

@@ -29,6 +29,8 @@ class FaceReconIdentifyMatch(bpy.types.PropertyGroup):
 class FaceReconIdentifySettings(icp_settings.IcpSettings, bpy.types.PropertyGroup):
     """The Identify panel's settings and the last ranking (``Scene.facerecon_identify``)."""
 
+    steer: icp_settings.steering("KEPT")
+
     gallery: PointerProperty(
         name="Gallery", type=bpy.types.Collection,
         description="Collection whose meshes (children included) are the enrolled faces",

@@ -29,6 +29,8 @@ DEPTH_COLOR_PERCENTILE = 99.0
 class FaceReconMatchSettings(IcpSettings, bpy.types.PropertyGroup):
     """The Match panel's settings and the last match's figures (``Scene.facerecon_match``)."""
 
+    steer: icp_settings.steering("OVERLAP")
+
     apply_transform: BoolProperty(
         name="Apply Transform", description="Move the probe object onto the reference (its object matrix)",
         default=True,

@@ -166,8 +166,10 @@ def match_scores(probe: np.ndarray, surfaces, scorings, icp_options=None, warm_s
     its E from that run. ``warm_start``: see the module docstring. ``details``: also return the
     run's status (index into ``core.registration.icp.STATUSES``, int8), its kept share of the pairs and its
     overlap (share of probe points within ``OVERLAP_MM`` of the surface), each of the same shape.
+    The kept pairs steer at every p-rate unless ``icp_options`` say otherwise (``steer``; faces that
+    differ in expression: the pose is E's minimum, as the paper's partial ICP).
     """
-    icp_options = dict(icp_options or {})
+    icp_options = {"steer": "kept", **(icp_options or {})}
     first_initial = icp_options.pop("initial", None)
     out = np.empty((len(scorings), len(surfaces)))
     status = np.empty(out.shape, dtype=np.int8)

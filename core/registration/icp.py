@@ -46,9 +46,10 @@ pose sideways: probe and gallery scans never cover the same region), and pairs f
 robust standard deviations of the others. While the probe is still far off (median kept distance
 above 3 triangle sizes) every pair off the border steers, as in classic ICP, but for the outliers
 of Hampel's X84 rule (stray points kept at p = 1 would turn the first steps). With
-``steer="inliers"`` (rigid scans) the near steps take every pair within that band, kept or not: a
-trimming below the overlap (``"auto"`` cuts the noise's tail) then chooses E's pairs but not the
-pose, which is the more accurate fit to all the inliers (least trimmed squares' reweighting step).
+``steer="inliers"`` (rigid scans; the default with ``"auto"``, see ``default_steer``) the near steps
+take every pair within that band, kept or not: a trimming below the overlap (``"auto"`` cuts the
+noise's tail) then chooses E's pairs but not the pose, which is the more accurate fit to all the
+inliers (least trimmed squares' reweighting step). A fixed p-rate steers with the kept pairs.
 
 Cost (profiled on a recognition comparison, 2k probe points onto a 2k-vertex gallery face: before,
 ~60 % of the time went to certified exact closest-point queries, ~7 per match, and ~25 % to the
@@ -160,6 +161,16 @@ class IcpResult:
         return rigid.apply(as_points(points), self.rotation, self.translation)
 
 
+def default_steer(p_rate) -> str:
+    """The pairs that steer when the caller does not say (``partial_icp``'s ``steer=None``):
+    ``"inliers"`` with the automatic overlap, ``"kept"`` with a fixed p-rate. A fixed p-rate is the
+    paper's partial ICP, chosen for faces that may differ in expression: the pose is E's minimum.
+    The automatic overlap estimates an unknown overlap of rigid scans, and its criterion also cuts
+    the noise's tail (about 15 % of pure noise): the kept pairs alone give the less accurate pose.
+    Recognition (``core.recognition``) steers with the kept pairs at every p-rate unless told."""
+    return "inliers" if p_rate == "auto" else "kept"
+
+
 @order_free("distances", "kept", "closest", "triangle_ids")  # the same answer for any order of the points
 def partial_icp(
     points,
@@ -178,7 +189,7 @@ def partial_icp(
     max_rms: float | None = None,
     coarse_points: int | None = 1000,
     border_pairs_steer: bool = False,
-    steer: str = "kept",
+    steer: str | None = None,
 ) -> IcpResult:
     """Match ``points`` (N, 3) onto ``surface`` by partial ICP; see the module docstring.
 
@@ -209,7 +220,7 @@ def partial_icp(
     rigid scans, where the trimming (``"auto"``, or p below the overlap) cuts the noise's tail too
     and a pose fitted to the trimmed pairs alone is less accurate; E, the kept pairs and the
     distances are the p-rate's, at that pose. Not for faces that differ in expression: the
-    pairs a deformation moved by a little steer too.
+    pairs a deformation moved by a little steer too. ``None`` (default): ``default_steer(p_rate)``.
     """
     p = as_points(points, "probe points", min_count=3)
     if not isinstance(surface, Surface):
@@ -225,6 +236,8 @@ def partial_icp(
     if not isinstance(border_pairs_steer, (bool, np.bool_)):
         raise ValueError(f"border_pairs_steer must be True or False, got {border_pairs_steer!r}")
     sideways = 0.0 if border_pairs_steer else _SIDEWAYS_COS  # 0: no border pair counts as beyond
+    if steer is None:
+        steer = default_steer(p_rate)
     if steer not in STEER:
         raise ValueError(f"steer must be one of {STEER}, got {steer!r}")
     pool = np.arange(n) if steer == "inliers" else None  # the pairs that may steer besides the kept ones

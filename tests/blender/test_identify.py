@@ -117,6 +117,16 @@ def test_a_probe_with_two_vertices_cancels(gallery_scene):
 def test_settings_panel_and_list_are_registered(fr):
     settings = bpy.context.scene.facerecon_identify
     assert settings.overlap == "FIXED" and 0 < settings.p_rate <= 1
+    # recognition steers with the kept pairs at an automatic overlap too, unless "By Overlap" is chosen
+    import importlib
+
+    icp_settings = importlib.import_module(f"{fr.__name__}.facerecon_addon.icp_settings")
+    assert settings.steer == "KEPT"
+    settings.overlap = "AUTO"
+    assert icp_settings.options(settings)["steer"] == "kept"
+    settings.steer = "OVERLAP"
+    assert icp_settings.options(settings)["steer"] == "inliers"
+    settings.overlap, settings.steer = "FIXED", "KEPT"
     assert bpy.types.FACERECON_PT_identify.bl_parent_id == "FACERECON_PT_main"
     assert "UNDO" in bpy.types.FACERECON_OT_identify.bl_options
     assert hasattr(bpy.types, "FACERECON_UL_identify_results")

@@ -10,7 +10,8 @@ from helpers import modules, scene_state, select
 
 @pytest.fixture
 def core(fr):
-    return modules("core.geometry.rigid", "core.face.synthetic", "core.geometry.mesh")
+    return modules("core.geometry.rigid", "core.face.synthetic", "core.geometry.mesh", "core.geometry.surface",
+                   "core.registration.icp")
 
 
 @pytest.fixture
@@ -80,18 +81,21 @@ def test_without_apply_transform_the_probe_stays_put(pair, bridge):
     assert np.median(distance[~chin]) < 0.05  # distances are those at the matched pose
 
 
-def test_inlier_steering_reaches_the_core_and_matches_a_rigid_scan(pair, bridge, core, fr):
-    # a rigid, noisy probe (no bump) at an automatic overlap: with "Inliers" steering the operator's
-    # pose is partial_icp's with steer="inliers" on the meshes it reads
+@pytest.mark.parametrize("steer", ["OVERLAP", "INLIERS"])
+def test_inlier_steering_reaches_the_core_and_matches_a_rigid_scan(pair, bridge, core, steer):
+    # a rigid, noisy probe (no bump) at an automatic overlap: with "Inliers" steering, or the default
+    # "By Overlap" (partial_icp's default), the operator's pose is partial_icp's with
+    # steer="inliers" on the meshes it reads
+    assert bpy.context.scene.facerecon_match.bl_rna.properties["steer"].default == "OVERLAP"
     reference, probe, _, move = pair
     noise = np.random.default_rng(4).normal(scale=0.05, size=(len(probe.data.vertices), 3))
     for vertex, co, offset in zip(probe.data.vertices, bridge.read_local_mesh(reference)[0], noise):
         vertex.co = co + offset
     probe.data.update()
-    surface = fr.core.geometry.surface.Surface(*bridge.read_mesh(reference))
-    expected = fr.core.registration.icp.partial_icp(bridge.read_positions(probe), surface, "auto", steer="inliers")
+    surface = core["surface"].Surface(*bridge.read_mesh(reference))
+    expected = core["icp"].partial_icp(bridge.read_positions(probe), surface, "auto", steer="inliers")
     settings = bpy.context.scene.facerecon_match
-    settings.overlap, settings.steer = "AUTO", "INLIERS"
+    settings.overlap, settings.steer = "AUTO", steer
     assert bpy.ops.facerecon.match_faces() == {"FINISHED"}
     np.testing.assert_allclose(bridge.world_matrix(probe), expected.matrix @ move, atol=1e-6)
     assert core["rigid"].rotation_angle_deg(bridge.world_matrix(probe)[:3, :3]) < 0.05

@@ -7,7 +7,7 @@ import pytest
 from facerecon.core.face.synthetic import FaceExpression, FaceIdentity, synthetic_face
 from facerecon.core.geometry import rigid
 from facerecon.core.geometry.surface import Surface
-from facerecon.core.registration.icp import partial_icp
+from facerecon.core.registration.icp import default_steer, partial_icp
 from facerecon.evaluation.probes import partial_probe, sample_surface
 from facerecon.evaluation.scanner import range_scan
 
@@ -106,6 +106,19 @@ def test_steering_with_the_inliers_gives_the_pose_of_all_of_them(partial_case, p
         assert result.kept.sum() == 0.6 * len(probe)
         trimmed = partial_icp(probe, ref, p_rate=p_rate)  # the kept pairs alone: another pose
         assert rigid.rotation_angle_deg(trimmed.rotation, full.rotation) > 0.01
+
+
+def test_the_default_steering_follows_the_overlap(partial_case):
+    # "auto" estimates the overlap of rigid scans and cuts the noise's tail: the inliers steer; a
+    # fixed p-rate is the paper's partial ICP: the kept pairs steer (the pose is E's minimum)
+    probe, ref, _ = partial_case
+    assert default_steer("auto") == "inliers" and default_steer(0.6) == default_steer(1.0) == "kept"
+    default = {p: partial_icp(probe, ref, p_rate=p) for p in ("auto", 0.6)}
+    for p_rate, result in default.items():
+        given = partial_icp(probe, ref, p_rate=p_rate, steer=default_steer(p_rate))
+        assert np.array_equal(result.matrix, given.matrix) and result.rms == given.rms
+    kept = partial_icp(probe, ref, p_rate="auto", steer="kept")  # another pose, the same kept share
+    assert rigid.rotation_angle_deg(kept.rotation, default["auto"].rotation) > 1e-4
 
 
 def test_expression_regions_are_discarded():

@@ -116,6 +116,6 @@ def test_a_three_step_cycle_ends_at_its_pose_of_least_e(ict_model_path):
     face = make_scan(model, identities[gallery], "neutral", 0.0, np.random.default_rng([6, gallery]), "truth")[:2]
     surface = Surface(*face)
     surface.prepare_for_queries()
-    result = partial_icp(v, surface, "auto")
+    result = partial_icp(v, surface, "auto", steer="kept")  # as recognition steers
     assert result.status == "converged" and result.iterations < 30
     assert result.rms < 1.1635

@@ -137,6 +137,16 @@ def test_pruned_ranking_is_the_same_for_any_order_of_the_probe_points(gallery, f
                 np.testing.assert_array_equal(b.order, a.order)
 
 
+def test_recognition_steers_with_the_kept_pairs_unless_told(gallery, faces):
+    # faces differ in expression: at "auto" too the pose is E's minimum (partial_icp's own default
+    # there steers with the inliers, for rigid scans)
+    probe, surface = faces[2][1], gallery.surfaces[1]
+    scores = recognition.match_scores(probe, [surface], [Scoring("auto")])
+    assert scores[0, 0] == partial_icp(probe, surface, "auto", steer="kept").rms
+    told = recognition.match_scores(probe, [surface], [Scoring("auto")], icp_options={"steer": "inliers"})
+    assert told[0, 0] == partial_icp(probe, surface, "auto").rms != scores[0, 0]
+
+
 def test_the_depth_prefilter_measures_heights_above_each_face(gallery, faces):
     for i, (v, _) in enumerate(faces[0]):
         scores = gallery.prefilter_scores(v + [0.0, 0.0, 0.5], 0.5)  # the face itself, 0.5 mm in front
