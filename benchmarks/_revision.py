@@ -7,8 +7,10 @@ new, in one process on the same data (machine load then affects both alike).
 """
 
 import argparse
+import functools
 import importlib
 import importlib.util
+import inspect
 import io
 import re
 import subprocess
@@ -43,6 +45,15 @@ def load_revision(rev: str, paths=("__init__.py", "core")):
 def submodule(package, dotted: str):
     """``package``'s submodule ``dotted`` (e.g. ``"core.recognition.recognition"``)."""
     return importlib.import_module(f"{package.__name__}.{dotted}")
+
+
+def recognition_icp(partial_icp):
+    """``partial_icp`` steered as recognition steers it (``steer="kept"`` at every p-rate, as
+    ``core.recognition.match_scores`` passes it), for revisions with and without ``steer``: before
+    it, the kept pairs were the only steering."""
+    if "steer" not in inspect.signature(partial_icp).parameters:
+        return partial_icp
+    return functools.partial(partial_icp, steer="kept")
 
 
 def comparison_parser(doc: str, repeats: int) -> argparse.ArgumentParser:

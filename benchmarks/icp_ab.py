@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _revision import comparison_parser, load_revision, submodule
+from _revision import comparison_parser, load_revision, recognition_icp, submodule
 from facerecon.core.geometry import rigid
 from facerecon.core.geometry.surface import Surface
 from facerecon.core.registration.icp import partial_icp
@@ -66,7 +66,9 @@ def comparisons(base, count, seed, repeats):
     meshes, pairs = bench.comparison_pairs(load_face_model(bench.ICT), count, seed)
     gridded = [Surface(*m) for m in meshes]
     built = [_cpu(s.prepare_for_queries)[1] for s in gridded]
-    versions = [(base[1], [base[0](*m) for m in meshes]), (partial_icp, [Surface(*m) for m in meshes]), (partial_icp, gridded)]
+    ours = recognition_icp(partial_icp)
+    versions = [(recognition_icp(base[1]), [base[0](*m) for m in meshes]), (ours, [Surface(*m) for m in meshes]),
+                (ours, gridded)]
     for icp, surfaces in versions:  # warm-up
         icp(pairs[0][0], surfaces[0], 0.5)
     print(f"\none comparison, {count} pairs of seed {seed}: CPU ms of partial_icp (index prebuilt), medians; "

@@ -17,7 +17,8 @@ studied; "held-out", the Surrey model with identity seeds 100, 101 ... and the v
 way, was run only for the report (scene 8's 20k p = 1 run, 25 deg off, was then looked at: the
 far-off steering's X84 rule came from it and was checked on the development splits);
 "held-out-ict", the ICT model with identity seeds 200, 201 ... and that view, was first run
-after that change.
+after that change. Scenes 20-39 of both held-out splits (``benchmarks/icp.py --first-scene 20``)
+were first run after the automatic overlap's default steering changed to the inliers.
 """
 
 from __future__ import annotations

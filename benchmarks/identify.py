@@ -16,7 +16,8 @@ start) happens once per gallery, outside the timing, as for a deployed gallery.
         [--p-rate 0.5] [--workers 2] [--json benchmarks/out/identify.json]
 
 ``--comparisons N`` measures instead the cost of one comparison of the recognition protocol: the
-median CPU time (``time.process_time``, one thread) of ``partial_icp`` of one prepared probe (about
+median CPU time (``time.process_time``, one thread) of ``partial_icp``, steered as recognition
+steers it (the kept pairs, ``_revision.recognition_icp``), of one prepared probe (about
 2,000 vertices) onto one prepared gallery face (its ``Surface`` index built beforehand, as enrolment
 does), over N probe x gallery pairs (half of them the probe's own subject), at a fixed p-rate and
 with "auto". Faces and probes come from seed 5 / 9 (the held-out split; ``--seed`` picks others,
@@ -85,16 +86,16 @@ def comparison_cost(model, count, p_rates, seed, baseline=None, grids=True):
     where the code has it), as a face that answers every probe of a protocol builds its own."""
     import importlib
 
+    from _revision import load_revision, recognition_icp
+
     meshes, pairs = comparison_pairs(model, count, seed)
     packages = ["facerecon"]
     if baseline:
-        from _revision import load_revision
-
         packages.append(load_revision(baseline).__name__)
     codes = []
     for package in packages:
         surface = importlib.import_module(f"{package}.core.geometry.surface")
-        icp = importlib.import_module(f"{package}.core.registration.icp").partial_icp
+        icp = recognition_icp(importlib.import_module(f"{package}.core.registration.icp").partial_icp)
         surfaces = [surface.Surface(v, f) for v, f in meshes]
         if grids and hasattr(surface.Surface, "prepare_for_queries"):
             for s in surfaces:
