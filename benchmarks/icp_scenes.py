@@ -77,6 +77,26 @@ def available() -> bool:
     return all(p.exists() for p in MODELS.values())
 
 
+def lift_outliers(points, tri, vertices, faces, count, rng):
+    """``points`` (sampled on ``faces``' triangles ``tri``) with the first ``count`` lifted 5-25 mm
+    off the surface along its normal (a scan's stray points)."""
+    normals = vertex_normals(vertices, faces)[faces[tri[:count], 0]]
+    lifted = points.copy()
+    lifted[:count] += normals * rng.uniform(5.0, 25.0, size=(count, 1))
+    return lifted
+
+
+def noisy_start(points, rng):
+    """``(probe, true rotation, true translation)``: ``points`` with ``NOISE`` mm of noise, moved
+    ``START_DEG`` about a random axis and ``START_MM`` in a random direction off the truth (the
+    probe's true pose maps it back onto ``points``)."""
+    noisy = points + rng.normal(scale=NOISE, size=points.shape)
+    r_true = rigid.rotation_about_axis(rng.normal(size=3), START_DEG)
+    direction = rng.normal(size=3)
+    t_true = START_MM * direction / np.linalg.norm(direction)
+    return rigid.apply(noisy, *rigid.invert(r_true, t_true)), r_true, t_true
+
+
 def make_scene(kind: str, size: int, split: str, index: int) -> Scene:
     """Scene ``index`` (0, 1, 2 ...: one identity each) of ``kind`` "clean" or "partial"."""
     spec = SPLITS[split]
@@ -97,16 +117,11 @@ def make_scene(kind: str, size: int, split: str, index: int) -> Scene:
         below = points[:, 1] < FOREHEAD
         points, tri = points[below][:size], tri[below][:size]
         n_out = int(round(0.05 * len(points)))
-        normals = vertex_normals(v, f)[f[tri[:n_out], 0]]
-        points[:n_out] += normals * rng.uniform(5.0, 25.0, size=(n_out, 1))
+        points = lift_outliers(points, tri, v, f, n_out, rng)
         p_rate = 0.7
     outlier = np.arange(len(points)) < n_out
     on_face = points
-    points = points + rng.normal(scale=NOISE, size=points.shape)
-    r_true = rigid.rotation_about_axis(rng.normal(size=3), START_DEG)
-    direction = rng.normal(size=3)
-    t_true = START_MM * direction / np.linalg.norm(direction)
-    probe = rigid.apply(points, *rigid.invert(r_true, t_true))
+    probe, r_true, t_true = noisy_start(points, rng)
     cross = np.cross(v[f[tri, 1]] - v[f[tri, 0]], v[f[tri, 2]] - v[f[tri, 0]])
     return Scene(f"{kind} {split} {spec['model']} seed {seed}", probe, (rv, rf), r_true, t_true, p_rate,
                  on_face, cross / np.linalg.norm(cross, axis=1)[:, None], outlier)

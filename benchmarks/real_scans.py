@@ -14,6 +14,14 @@ most 2,000 points), as ``scripts/identify.py --prepare align+crop --vertices 0 |
 The table gives rank-1, the true match's E against the best other one, and the median CPU time of one
 comparison (index built once per gallery face, outside the timing).
 
+Then rigid registration with a known answer on the real geometry, as ``benchmarks/icp.py``'s partial
+scan scenes: the reference is each crop at the scanner's resolution less one cheek (x > 35 mm: it covers
+less than the probe), the probe 2,000 points sampled on the whole crop but its forehead (y > 60 mm),
+5 % of them lifted 5-25 mm off along the normal, 0.1 mm noise, started 5 deg + 5 mm off (three starts
+per scan). partial_icp at p = 1, p = 0.7 and auto (its default steering, and steered by the kept
+pairs) against Open3D point-to-plane at 3 and 15 mm when it is installed: the median (max) rotation
+and translation errors, and scene by scene the median ratio to Open3D 3 mm's.
+
     python benchmarks/real_scans.py [--runs 3] [--png benchmarks/out/real_scans.png]
 """
 
@@ -29,6 +37,7 @@ from facerecon.core.face.align import align_face
 from facerecon.core.face.crop import crop_face
 from facerecon.core.geometry import rigid
 from facerecon.core.geometry.depth_image import DepthGrid, depth_image
+from facerecon.core.geometry.mesh import submesh
 from facerecon.core.geometry.point_text import read_point_text
 from facerecon.core.geometry.range_image import range_image_triangles
 from facerecon.core.geometry.simplify import simplify
@@ -106,6 +115,60 @@ def _recognition(crops):
               f"{np.median(true):7.3f} {np.median(other):10.3f} {1000 * np.median(cpu):17.1f}")
 
 
+def _registration_scene(crop, rng):
+    """(probe, reference (vertices, faces), true rotation, true translation): see the module docstring."""
+    from icp_scenes import lift_outliers, noisy_start  # benchmarks/icp_scenes.py: the scan scenes' perturbation
+
+    v, f = crop.vertices, crop.faces
+    rv, rf, _ = submesh(v, f, ~(v[f].max(axis=1)[:, 0] > 35.0))
+    points, tri = sample_surface(v, f, 2800, rng)
+    below = points[:, 1] < 60.0
+    points, tri = points[below][:2000], tri[below][:2000]
+    points = lift_outliers(points, tri, v, f, int(round(0.05 * len(points))), rng)
+    probe, r_true, t_true = noisy_start(points, rng)
+    return probe, (rv, rf), r_true, t_true
+
+
+def _registration(crops, starts=3):
+    def ours(p_rate, **options):
+        def run(probe, surface, _reference):
+            result = partial_icp(probe, surface, p_rate, **options)
+            return result.rotation, result.translation
+        return run
+
+    methods = {"partial_icp p=1": ours(1.0), "partial_icp p=0.7": ours(0.7), "partial_icp auto": ours("auto"),
+               "auto steer=kept": ours("auto", steer="kept")}
+    try:
+        from icp import open3d_plane  # benchmarks/icp.py
+
+        for distance in (3.0, 15.0):
+            prepare, run = open3d_plane(distance)
+            methods[f"open3d plane {distance:g} mm"] = \
+                lambda probe, _, reference, prepare=prepare, run=run: run(probe, prepare(*reference))[:2]
+    except ImportError:
+        print("open3d not importable: its rows are skipped (pip install -r requirements-bench.txt)")
+    rng = np.random.default_rng(16)
+    errors = {name: [] for name in methods}
+    for crop in crops:
+        for _ in range(starts):
+            probe, reference, r_true, t_true = _registration_scene(crop, rng)
+            surface = Surface(*reference)
+            for name, method in methods.items():
+                rotation, translation = method(probe, surface, reference)
+                errors[name].append((rigid.rotation_angle_deg(rotation, r_true),
+                                     float(np.linalg.norm(translation - t_true))))
+    errors = {name: np.array(e) for name, e in errors.items()}
+    tight = errors.get("open3d plane 3 mm")
+    print(f"\nrigid registration on the real scans ({len(crops)} scans x {starts} starts): reference the crop less "
+          f"a cheek, probe 2,000 points of the crop but the forehead, 5 % outliers, 0.1 mm noise, 5 deg + 5 mm off")
+    print(f"{'method':22s} {'rot deg':>17s} {'trans mm':>17s}  {'/ o3d3 rot trans':>16s}")
+    for name, e in errors.items():
+        paired = "-" if tight is None or e is tight else \
+            f"{np.median(e[:, 0] / tight[:, 0]):.2f} {np.median(e[:, 1] / tight[:, 1]):.2f}"
+        print(f"{name:22s} {np.median(e[:, 0]):7.3f} ({e[:, 0].max():7.3f}) {np.median(e[:, 1]):7.3f} "
+              f"({e[:, 1].max():7.3f})  {paired:>16s}")
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=3)
@@ -129,6 +192,7 @@ def main():
         tiles.append(_tile(path.stem, crop, alignment))
         crops.append(crop)
     _recognition(crops)
+    _registration(crops)
     import cv2
 
     rows = [np.hstack(tiles[i:i + 4] + [np.full_like(tiles[0], 255)] * (4 - len(tiles[i:i + 4])))
