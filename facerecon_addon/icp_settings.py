@@ -10,16 +10,17 @@ from ..core.registration.trim import FACE_P_RATE  # numpy only: cheap at registr
 def steering(default: str):
     """The ``steer`` property, whose default differs by panel (Match: by the overlap, as
     ``partial_icp``; Identify: the kept pairs, as ``core.recognition``): declared by each settings
-    class."""
+    class. The items keep the numbers a .blend file stores (Kept Pairs 0 and Inliers 1 came first)."""
     return EnumProperty(
         name="Steering",
         description="Which point pairs compute each step (E and the kept pairs are the overlap's either way)",
         items=(
             ("OVERLAP", "By Overlap", "Inliers with an automatic overlap (rigid scans of unknown overlap), "
-             "the kept pairs with a fixed p-rate"),
-            ("KEPT", "Kept Pairs", "The kept pairs: the pose that minimises E (faces that may differ in expression)"),
+             "the kept pairs with a fixed p-rate", 2),
+            ("KEPT", "Kept Pairs", "The kept pairs: the pose that minimises E (faces that may differ in expression)",
+             0),
             ("INLIERS", "Inliers", "Every pair within the kept pairs' noise, kept or not: more accurate on rigid "
-             "scans of one surface, where the trimming also cuts the noise's tail"),
+             "scans of one surface, where the trimming also cuts the noise's tail", 1),
         ),
         default=default,
     )

@@ -102,6 +102,17 @@ def test_inlier_steering_reaches_the_core_and_matches_a_rigid_scan(pair, bridge,
     assert settings.last_kept == pytest.approx(expected.p_rate_used) and settings.last_kept < 0.95
 
 
+def test_steering_keeps_the_numbers_a_saved_file_holds(fr):
+    # a .blend stores an enum by its number: Kept Pairs (0) and Inliers (1) keep theirs, By Overlap is new
+    settings = bpy.context.scene.facerecon_match
+    items = settings.bl_rna.properties["steer"].enum_items
+    assert [item.identifier for item in items] == ["OVERLAP", "KEPT", "INLIERS"]
+    assert {item.identifier: item.value for item in items} == {"OVERLAP": 2, "KEPT": 0, "INLIERS": 1}
+    settings["steer"] = 1  # what a file saved with Inliers holds
+    assert settings.steer == "INLIERS"
+    settings.steer = "OVERLAP"
+
+
 def test_operator_is_undoable(fr):
     # bpy.ops.ed.undo needs a window, which the bpy module has not: check the undo flag instead
     assert "UNDO" in bpy.types.FACERECON_OT_match_faces.bl_options
