@@ -311,7 +311,7 @@ def bench_scenes(kind, size, split, count, have, repeats=3, first=0):
             "p_rate": scenes[0].p_rate, "methods": rows}
 
 
-def _paired(row, other) -> str:
+def paired(row, other) -> str:
     """Scene by scene against ``other`` (Open3D 3 mm): the median ratio of the rotation errors and of
     the translation errors, and in how many scenes both were smaller (the errors of two methods on
     one scene move together; their medians over a few scenes rank them partly by chance)."""
@@ -335,7 +335,7 @@ def print_scene_table(result):
         its = f"{r['its']:.0f}" if r["its"] >= 0 else "-"
         print(f"{name:24s} {r['rot']:8.3f} ({r['rot_max']:7.3f}) {r['trans']:8.3f} ({r['trans_max']:7.3f}) "
               f"{1000 * r['wall_build']:9.1f} {ratio:>8s} {1000 * r['cpu_build']:8.1f} {1000 * r['wall']:7.1f} "
-              f"{1000 * r['cpu']:7.1f} {its:>6s}  {_paired(r, tight):>21s}")
+              f"{1000 * r['cpu']:7.1f} {its:>6s}  {paired(r, tight):>21s}")
 
 
 def _importable(name):

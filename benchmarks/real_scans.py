@@ -20,7 +20,7 @@ less than the probe), the probe 2,000 points sampled on the whole crop but its f
 5 % of them lifted 5-25 mm off along the normal, 0.1 mm noise, started 5 deg + 5 mm off (three starts
 per scan). partial_icp at p = 1, p = 0.7 and auto (its default steering, and steered by the kept
 pairs) against Open3D point-to-plane at 3 and 15 mm when it is installed: the median (max) rotation
-and translation errors, and scene by scene the median ratio to Open3D 3 mm's.
+and translation errors, and scene by scene against Open3D 3 mm (`icp.paired`).
 
     python benchmarks/real_scans.py [--runs 3] [--png benchmarks/out/real_scans.png]
 """
@@ -130,43 +130,33 @@ def _registration_scene(crop, rng):
 
 
 def _registration(crops, starts=3):
-    def ours(p_rate, **options):
-        def run(probe, surface, _reference):
-            result = partial_icp(probe, surface, p_rate, **options)
-            return result.rotation, result.translation
-        return run
+    from icp import open3d_plane, ours_scene, paired  # benchmarks/icp.py: its methods and its comparison
 
-    methods = {"partial_icp p=1": ours(1.0), "partial_icp p=0.7": ours(0.7), "partial_icp auto": ours("auto"),
-               "auto steer=kept": ours("auto", steer="kept")}
+    methods = {"partial_icp p=1": ours_scene(1.0), "partial_icp p=0.7": ours_scene(0.7),
+               "partial_icp auto": ours_scene("auto"), "auto steer=kept": ours_scene("auto", "kept")}
     try:
-        from icp import open3d_plane  # benchmarks/icp.py
+        import open3d  # noqa: F401
 
-        for distance in (3.0, 15.0):
-            prepare, run = open3d_plane(distance)
-            methods[f"open3d plane {distance:g} mm"] = \
-                lambda probe, _, reference, prepare=prepare, run=run: run(probe, prepare(*reference))[:2]
+        methods.update({f"open3d plane {d:g} mm": open3d_plane(d) for d in (3.0, 15.0)})
     except ImportError:
         print("open3d not importable: its rows are skipped (pip install -r requirements-bench.txt)")
     rng = np.random.default_rng(16)
-    errors = {name: [] for name in methods}
+    errors = {name: {"rot_scenes": [], "trans_scenes": []} for name in methods}
     for crop in crops:
         for _ in range(starts):
             probe, reference, r_true, t_true = _registration_scene(crop, rng)
-            surface = Surface(*reference)
-            for name, method in methods.items():
-                rotation, translation = method(probe, surface, reference)
-                errors[name].append((rigid.rotation_angle_deg(rotation, r_true),
-                                     float(np.linalg.norm(translation - t_true))))
-    errors = {name: np.array(e) for name, e in errors.items()}
+            for name, (prepare, run) in methods.items():
+                rotation, translation, _ = run(probe, prepare(*reference))
+                errors[name]["rot_scenes"].append(rigid.rotation_angle_deg(rotation, r_true))
+                errors[name]["trans_scenes"].append(float(np.linalg.norm(translation - t_true)))
     tight = errors.get("open3d plane 3 mm")
     print(f"\nrigid registration on the real scans ({len(crops)} scans x {starts} starts): reference the crop less "
           f"a cheek, probe 2,000 points of the crop but the forehead, 5 % outliers, 0.1 mm noise, 5 deg + 5 mm off")
-    print(f"{'method':22s} {'rot deg':>17s} {'trans mm':>17s}  {'/ o3d3 rot trans':>16s}")
+    print(f"{'method':22s} {'rot deg':>17s} {'trans mm':>17s}  {'/ o3d3 rot trans both':>21s}")
     for name, e in errors.items():
-        paired = "-" if tight is None or e is tight else \
-            f"{np.median(e[:, 0] / tight[:, 0]):.2f} {np.median(e[:, 1] / tight[:, 1]):.2f}"
-        print(f"{name:22s} {np.median(e[:, 0]):7.3f} ({e[:, 0].max():7.3f}) {np.median(e[:, 1]):7.3f} "
-              f"({e[:, 1].max():7.3f})  {paired:>16s}")
+        rot, trans = np.array(e["rot_scenes"]), np.array(e["trans_scenes"])
+        print(f"{name:22s} {np.median(rot):7.3f} ({rot.max():7.3f}) {np.median(trans):7.3f} ({trans.max():7.3f})  "
+              f"{paired(e, tight):>21s}")
 
 
 def main():
